@@ -1,0 +1,80 @@
+"""Cart-pendulum Gymnasium environments modelled on the paper's rig.
+
+Importing the package registers three ids (each with a ``vector_entry_point``):
+
+=========================================== ================ ===================
+id                                          task             max_episode_steps
+=========================================== ================ ===================
+``pendulum_env/CartPendulum-v0``            identification   500 (5 s)
+``pendulum_env/CartPendulumBalance-v0``     balance          1000 (10 s)
+``pendulum_env/CartPendulumSwingUp-v0``     swingup          1000 (10 s)
+=========================================== ================ ===================
+
+``gym.make("pendulum_env:pendulum_env/CartPendulum-v0")`` imports this package itself;
+``gym.make_vec(id, num_envs=N, vectorization_mode="vector_entry_point")`` builds a
+:class:`CartPendulumVectorEnv`. The wrappers (``SinusoidalExcitation``, ``EncoderNoise``,
+``KalmanVelocityEstimator``) are importable from here too; they are loaded on first access, so a
+problem in :mod:`pendulum_env.wrappers` cannot break the environments.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+import gymnasium as gym
+
+from pendulum_env.dynamics import CartPendulumParams
+from pendulum_env.env import CartPendulumEnv
+from pendulum_env.vector import CartPendulumVectorEnv
+
+__all__ = [
+    "ENV_IDS",
+    "CartPendulumEnv",
+    "CartPendulumParams",
+    "CartPendulumVectorEnv",
+    "EncoderNoise",
+    "KalmanVelocityEstimator",
+    "SinusoidalExcitation",
+]
+
+#: Registered ids -> (task, max_episode_steps).
+ENV_IDS: dict[str, tuple[str, int]] = {
+    "pendulum_env/CartPendulum-v0": ("identification", 500),
+    "pendulum_env/CartPendulumBalance-v0": ("balance", 1000),
+    "pendulum_env/CartPendulumSwingUp-v0": ("swingup", 1000),
+}
+
+
+def _register() -> None:
+    for env_id, (task, steps) in ENV_IDS.items():
+        if env_id in gym.registry:  # re-import (e.g. importlib.reload) must not warn or fail
+            continue
+        gym.register(
+            id=env_id,
+            entry_point="pendulum_env.env:CartPendulumEnv",
+            vector_entry_point="pendulum_env.vector:CartPendulumVectorEnv",
+            max_episode_steps=steps,
+            kwargs={"task": task},
+        )
+
+
+_register()
+
+_LAZY = {
+    "SinusoidalExcitation": "pendulum_env.wrappers",
+    "EncoderNoise": "pendulum_env.wrappers",
+    "KalmanVelocityEstimator": "pendulum_env.wrappers",
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        value = getattr(importlib.import_module(_LAZY[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'pendulum_env' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_LAZY})

@@ -1,0 +1,284 @@
+"""N cart-pendulums stepped as one batched RK4 (a native gymnasium VectorEnv)."""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+from numpy.typing import ArrayLike, NDArray
+
+from pendulum_env import tasks as _tasks
+from pendulum_env.dynamics import CartPendulumParams, _constants, _rk4_components
+from pendulum_env.env import DEFAULT_SUBSTEPS, check_timing, resolve_params, resolve_task
+from pendulum_env.tasks import Task
+
+__all__ = ["CartPendulumVectorEnv"]
+
+_REASON_STRINGS = np.array(_tasks.REASONS)
+
+
+class CartPendulumVectorEnv(VectorEnv):
+    """``num_envs`` independent cart-pendulums with the physics and tasks of CartPendulumEnv.
+
+    Every env follows :class:`pendulum_env.env.CartPendulumEnv` exactly (same equations, same RK4
+    code, same task objects); the state of all envs is advanced by one numpy RK4 on arrays of
+    length ``num_envs``, without per-env Python loops.
+
+    Actions: an array of shape ``(num_envs, 1)`` (the batched ``action_space``) or
+    ``(num_envs,)``; finite values outside [−1, 1] are clipped, NaN/inf or another shape raise
+    ``ValueError``. Observations: ``(num_envs, 4)`` float64, the true states (so ``info`` holds no
+    ``"state"``); a step that would make an env's state non-finite or leave the observation bounds
+    is not taken for that env, which terminates (as in the single env).
+
+    Episode ends: termination as in the single env; truncation after ``max_episode_steps`` steps,
+    counted here because gymnasium's ``TimeLimit`` does not wrap vector envs (default: the task's
+    registered length, 500 / 1000 / 1000). Autoreset is gymnasium's ``NEXT_STEP`` mode, like
+    ``CartPoleVectorEnv``: the step after an env terminated or truncated ignores its action and
+    returns the new start state with reward 0 and both flags False.
+
+    ``info["termination"]`` is a ``(num_envs,)`` array of reason strings (``""``, ``"track"``,
+    ``"angle"``, ``"nonfinite"``, ``"bounds"``) with the mask ``info["_termination"]`` of the envs
+    that terminated on this step.
+
+    Parameters
+    ----------
+    num_envs : int
+        Number of envs, >= 1.
+    task, params, cart_mass, pole_mass, gravity, pole_length, cart_friction, force_gain, dt, \
+track_limit, substeps, angle_limit
+        As in :class:`~pendulum_env.env.CartPendulumEnv`.
+    max_episode_steps : int, optional
+        Truncation length in steps (default: the task's ``default_max_episode_steps``).
+    render_mode : {"rgb_array"}, optional
+        ``render()`` then returns one frame per env.
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {
+        "render_modes": ["rgb_array"],
+        "render_fps": 100,
+        "autoreset_mode": AutoresetMode.NEXT_STEP,
+    }
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        task: str | Task = "identification",
+        params: CartPendulumParams | None = None,
+        *,
+        cart_mass: float | None = None,
+        pole_mass: float | None = None,
+        gravity: float | None = None,
+        pole_length: float | None = None,
+        cart_friction: float | None = None,
+        force_gain: float | None = None,
+        dt: float = 0.01,
+        track_limit: float | None = None,
+        substeps: int = DEFAULT_SUBSTEPS,
+        angle_limit: float | None = None,
+        max_episode_steps: int | None = None,
+        render_mode: str | None = None,
+    ) -> None:
+        if isinstance(num_envs, bool) or int(num_envs) != num_envs or num_envs < 1:
+            raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+        self.num_envs = int(num_envs)
+        self._params = resolve_params(
+            params,
+            cart_mass=cart_mass,
+            pole_mass=pole_mass,
+            gravity=gravity,
+            pole_length=pole_length,
+            cart_friction=cart_friction,
+            force_gain=force_gain,
+        )
+        self._task = resolve_task(task, track_limit, angle_limit)
+        self._dt, self._substeps = check_timing(dt, substeps)
+        if max_episode_steps is None:
+            max_episode_steps = self._task.default_max_episode_steps
+        if int(max_episode_steps) != max_episode_steps or max_episode_steps < 1:
+            raise ValueError(
+                f"max_episode_steps must be an integer >= 1, got {max_episode_steps!r}"
+            )
+        self.max_episode_steps = int(max_episode_steps)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be 'rgb_array' or None, got {render_mode!r}")
+        self.render_mode = render_mode
+        if self._dt != 0.01:
+            self.metadata = {**self.metadata, "render_fps": round(1.0 / self._dt)}
+
+        high = self._task.observation_high()
+        self._high = high
+        self._high_col = high[:, None]
+        self.single_observation_space = spaces.Box(-high, high, shape=(4,), dtype=np.float64)
+        self.single_action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+
+        self._k = _constants(self._params)
+        self._h = self._dt / self._substeps
+        n = self.num_envs
+        # State rows [x, v, θ, ω], each contiguous over envs (faster than strided columns).
+        self._state = np.broadcast_to(
+            np.asarray(self._task.start_center, dtype=np.float64)[:, None], (4, n)
+        ).copy()
+        self._steps = np.zeros(n, dtype=np.int64)
+        self._prev_done = np.zeros(n, dtype=np.bool_)
+
+    # --- read-only views ----------------------------------------------------------------------
+    @property
+    def params(self) -> CartPendulumParams:
+        """Physical parameters (frozen)."""
+        return self._params
+
+    @property
+    def task(self) -> Task:
+        """The task shared by all envs."""
+        return self._task
+
+    @property
+    def dt(self) -> float:
+        """Time step [s]."""
+        return self._dt
+
+    @property
+    def substeps(self) -> int:
+        """RK4 sub-steps per ``dt``."""
+        return self._substeps
+
+    @property
+    def state(self) -> NDArray[np.float64]:
+        """A copy of the true states, shape (num_envs, 4)."""
+        return self._state.T.copy()
+
+    @property
+    def time(self) -> NDArray[np.float64]:
+        """Simulated time of each env since its last reset [s], shape (num_envs,)."""
+        return self._steps * self._dt
+
+    # --- gymnasium API ------------------------------------------------------------------------
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[NDArray[np.float64], dict[str, Any]]:
+        """Reset all envs; ``options={"state": ...}`` of shape (4,) or (num_envs, 4) sets starts."""
+        super().reset(seed=seed)
+        if options is not None and options.get("state") is not None:
+            start = self._check_start(options["state"])
+        else:
+            start = self._task.initial_state(self.np_random, self.num_envs)
+        self._state = np.array(start.T, order="C")  # always a copy, never the caller's array
+        self._steps[:] = 0
+        self._prev_done[:] = False
+        return self._state.T.copy(), {}
+
+    def _check_start(self, state: ArrayLike) -> NDArray[np.float64]:
+        try:
+            s = np.asarray(state, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError("options['state'] must be numeric") from None
+        if s.shape == (4,):
+            s = np.broadcast_to(s, (self.num_envs, 4))
+        if s.shape != (self.num_envs, 4):
+            raise ValueError(
+                f"options['state'] must have shape (4,) or ({self.num_envs}, 4), got {s.shape}"
+            )
+        if not np.isfinite(s).all():
+            raise ValueError("options['state'] must be finite")
+        if (np.abs(s) > self._high).any():
+            raise ValueError("options['state'] is outside the observation space")
+        return s
+
+    def _actions(self, actions: ArrayLike) -> NDArray[np.float64]:
+        n = self.num_envs
+        try:
+            a = np.asarray(actions, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(f"actions must be numeric of shape ({n}, 1) or ({n},)") from None
+        if a.shape == (n, 1):
+            a = a[:, 0]
+        elif a.shape != (n,):
+            raise ValueError(f"actions must have shape ({n}, 1) or ({n},), got shape {a.shape}")
+        if not np.isfinite(a).all():
+            what = "NaN" if np.isnan(a).any() else "inf"
+            raise ValueError(
+                f"actions contain {what} (env indices {np.flatnonzero(~np.isfinite(a))[:10]})"
+            )
+        return np.clip(a, -1.0, 1.0)
+
+    def step(
+        self, actions: ArrayLike
+    ) -> tuple[
+        NDArray[np.float64],
+        NDArray[np.float64],
+        NDArray[np.bool_],
+        NDArray[np.bool_],
+        dict[str, Any],
+    ]:
+        """Step every env by ``dt`` (envs done on the previous step are reset instead)."""
+        u = self._actions(actions)
+        s = self._state
+        k = self._k
+        with np.errstate(all="ignore"):  # overflow is detected below, not warned about
+            new = np.stack(
+                _rk4_components(
+                    s[0], s[1], s[2], s[3], k[6] * u, self._h, self._substeps, k, np.sin, np.cos
+                )
+            )
+            # NaN compares False, so this also rejects non-finite states.
+            valid = (np.abs(new) <= self._high_col).all(axis=0)
+        all_valid = bool(valid.all())
+        if not all_valid:  # keep the last valid state of the envs whose step failed
+            finite = np.isfinite(new).all(axis=0)
+            new = np.where(valid, new, s)
+        track, angle = self._task._violations(new[0], new[2])
+        terminated = track | angle
+        if not all_valid:
+            terminated |= ~valid
+        code: NDArray[np.int8] | None = None
+        if terminated.any():
+            code = np.where(track, _tasks.TRACK, np.where(angle, _tasks.ANGLE, _tasks.NONE)).astype(
+                np.int8
+            )
+            if not all_valid:
+                code[~valid & finite] = _tasks.BOUNDS
+                code[~finite] = _tasks.NONFINITE
+        reward = np.asarray(
+            self._task._reward(new[0], new[1], new[2], new[3], u, np), dtype=np.float64
+        )
+        if reward.shape != (self.num_envs,):
+            reward = np.broadcast_to(reward, (self.num_envs,)).copy()
+        if all_valid:
+            self._steps += 1
+        else:
+            self._steps += valid
+        truncated = self._steps >= self.max_episode_steps
+
+        # NEXT_STEP autoreset: envs that ended on the previous step start anew now.
+        done = self._prev_done
+        if done.any():
+            k_done = int(done.sum())
+            new[:, done] = self._task.initial_state(self.np_random, k_done).T
+            self._steps[done] = 0
+            reward[done] = 0.0
+            terminated[done] = False
+            truncated[done] = False
+            if code is not None:
+                code[done] = _tasks.NONE
+        self._state = new
+        self._prev_done = terminated | truncated
+        reasons = (
+            np.zeros(self.num_envs, dtype=_REASON_STRINGS.dtype)  # all ""
+            if code is None
+            else _REASON_STRINGS[code]
+        )
+        info = {"termination": reasons, "_termination": terminated}
+        return new.T.copy(), reward, terminated, truncated, info
+
+    def render(self) -> tuple[NDArray[np.uint8], ...] | None:
+        """One (H, W, 3) uint8 frame per env in ``"rgb_array"`` mode."""
+        if self.render_mode is None:
+            return None
+        from pendulum_env.rendering import render_frame
+
+        return tuple(render_frame(s, self._params, self._task.track_limit) for s in self._state.T)

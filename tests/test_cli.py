@@ -1,0 +1,31 @@
+"""The console entry point and its demo job, end to end."""
+
+from __future__ import annotations
+
+import pytest
+
+from scripts.cli import main
+
+
+def test_help_lists_subcommands(capsys):
+    with pytest.raises(SystemExit) as excinfo:
+        main(["--help"])
+    assert excinfo.value.code == 0
+    assert "demo" in capsys.readouterr().out
+
+
+def test_unknown_subcommand_is_an_error():
+    with pytest.raises(SystemExit) as excinfo:
+        main(["no-such-job"])
+    assert excinfo.value.code == 2
+
+
+def test_demo_writes_figure_and_summary(tmp_path, capsys):
+    assert main(["demo", "--out", str(tmp_path), "--rollouts", "2", "--steps", "50"]) == 0
+    figure = tmp_path / "excited_rollouts.png"
+    assert figure.stat().st_size > 10_000
+    assert figure.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    lines = capsys.readouterr().out.splitlines()
+    rows = [line.split() for line in lines[1:3]]
+    assert [row[0] for row in rows] == ["0", "1"]
+    assert all(row[1] == "50" for row in rows)

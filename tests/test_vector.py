@@ -1,0 +1,170 @@
+"""CartPendulumVectorEnv: agreement with the single env, autoreset, make_vec, bad input."""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.vector import AutoresetMode
+
+import pendulum_env
+from pendulum_env import CartPendulumEnv, CartPendulumVectorEnv
+
+
+def test_each_env_agrees_with_a_single_env():
+    """Env i of the vector env and a single env from the same state, same actions: 1e-12."""
+    n, steps = 8, 150
+    rng = np.random.default_rng(0)
+    starts = np.column_stack(
+        [
+            rng.uniform(-0.2, 0.2, n),
+            rng.uniform(-0.3, 0.3, n),
+            rng.uniform(-4.0, 4.0, n),
+            rng.uniform(-3.0, 3.0, n),
+        ]
+    )
+    actions = rng.uniform(-1.2, 1.2, size=(steps, n, 1)).astype(np.float32)  # some get clipped
+    venv = CartPendulumVectorEnv(n, task="swingup", params=pendulum_env.CartPendulumParams())
+    obs, _ = venv.reset(seed=0, options={"state": starts})
+    vec_obs, vec_rew = [obs], []
+    for a in actions:
+        obs, rew, term, trunc, _ = venv.step(a)
+        assert not (term.any() or trunc.any())
+        vec_obs.append(obs)
+        vec_rew.append(rew)
+    vec_obs, vec_rew = np.array(vec_obs), np.array(vec_rew)
+    for i in range(n):
+        env = CartPendulumEnv(task="swingup")
+        o, _ = env.reset(options={"state": starts[i]})
+        single_obs, single_rew = [o], []
+        for a in actions[:, i]:
+            o, r, *_ = env.step(a)
+            single_obs.append(o)
+            single_rew.append(r)
+        np.testing.assert_allclose(vec_obs[:, i], np.array(single_obs), rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(vec_rew[:, i], single_rew, rtol=1e-12, atol=1e-12)
+
+
+def test_make_vec_with_vector_entry_point_at_1024_envs():
+    for env_id, (_, steps) in pendulum_env.ENV_IDS.items():
+        envs = gym.make_vec(env_id, num_envs=1024, vectorization_mode="vector_entry_point")
+        assert isinstance(envs, CartPendulumVectorEnv)
+        assert envs.max_episode_steps == steps
+        assert envs.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
+        obs, _ = envs.reset(seed=0)
+        assert obs.shape == (1024, 4) and obs.dtype == np.float64
+        envs.action_space.seed(0)
+        for _ in range(5):
+            obs, rew, term, trunc, info = envs.step(envs.action_space.sample())
+            assert envs.observation_space.contains(obs)
+            assert rew.shape == term.shape == trunc.shape == (1024,)
+            assert rew.dtype == np.float64 and term.dtype == trunc.dtype == np.bool_
+            assert info["termination"].shape == (1024,)
+        envs.close()
+    balance = gym.make_vec(
+        "pendulum_env/CartPendulumBalance-v0", num_envs=4, angle_limit=0.2, max_episode_steps=9
+    )
+    assert balance.unwrapped.task.angle_limit == 0.2 and balance.max_episode_steps == 9
+
+
+def test_next_step_autoreset_after_termination():
+    venv = CartPendulumVectorEnv(3, task="identification")
+    starts = np.array([[0.499, 1.0, math.pi, 0.0], [0.0, 0.0, math.pi, 0.0], [0.0, 0.0, 3.0, 0.0]])
+    venv.reset(seed=0, options={"state": starts})
+    obs, rew, term, trunc, info = venv.step(np.ones((3, 1)))
+    np.testing.assert_array_equal(term, [True, False, False])
+    assert list(info["termination"]) == ["track", "", ""]
+    np.testing.assert_array_equal(info["_termination"], term)
+    assert obs[0, 0] > 0.5  # the terminal observation is returned on the terminating step
+    before = obs.copy()
+    obs, rew, term, trunc, info = venv.step(np.ones((3, 1)))
+    # env 0 is reset (its action ignored): the task's start, reward 0, no flags
+    np.testing.assert_array_equal(obs[0], [0.0, 0.0, math.pi, 0.0])
+    assert rew[0] == 0.0 and not term[0] and not trunc[0]
+    assert venv.time[0] == 0.0 and venv.time[1] == pytest.approx(0.02)
+    assert np.all(obs[1:] != before[1:])  # the others kept going
+    obs, *_ = venv.step(np.ones((3, 1)))
+    assert obs[0, 1] > 0.0  # and env 0 runs again
+
+
+def test_truncation_is_counted_inside():
+    venv = CartPendulumVectorEnv(2, task="swingup", max_episode_steps=3)
+    venv.reset(seed=1)
+    flags = [venv.step(np.zeros((2, 1)))[3].copy() for _ in range(4)]
+    np.testing.assert_array_equal(flags, [[False] * 2, [False] * 2, [True] * 2, [False] * 2])
+    # step 4 was the reset step: back to a fresh start and counting from zero
+    assert np.all(venv.time == 0.0)
+
+
+def test_seeding_is_deterministic():
+    def run(seed):
+        venv = CartPendulumVectorEnv(16, task="balance")
+        obs, _ = venv.reset(seed=seed)
+        out = [obs]
+        rng = np.random.default_rng(0)
+        for _ in range(100):  # long enough for several balance episodes to end and restart
+            out.append(venv.step(rng.uniform(-1, 1, (16, 1)))[0])
+        return np.array(out)
+
+    np.testing.assert_array_equal(run(3), run(3))
+    assert not np.allclose(run(3), run(4))
+
+
+def test_action_shapes_clipping_and_errors():
+    venv = CartPendulumVectorEnv(4)
+    venv.reset(seed=0)
+    a = np.array([0.5, -0.5, 2.0, -7.0])
+    o1 = venv.step(a)[0]
+    venv.reset(seed=0)
+    o2 = venv.step(np.clip(a, -1, 1)[:, None])[0]
+    np.testing.assert_array_equal(o1, o2)  # (N,) == (N, 1), and clipped
+    with pytest.raises(ValueError, match="NaN"):
+        venv.step(np.array([0.0, np.nan, 0.0, 0.0]))
+    with pytest.raises(ValueError, match="inf"):
+        venv.step(np.array([[0.0], [0.0], [np.inf], [0.0]]))
+    with pytest.raises(ValueError, match=r"shape \(4, 1\) or \(4,\)"):
+        venv.step(np.zeros((3, 1)))
+    with pytest.raises(ValueError, match=r"shape \(4, 1\) or \(4,\)"):
+        venv.step(np.zeros((4, 2)))
+    with pytest.raises(ValueError, match="numeric"):
+        venv.step(["a", "b", "c", "d"])
+    with pytest.raises(ValueError, match="num_envs"):
+        CartPendulumVectorEnv(0)
+
+
+def test_reset_options_state():
+    venv = CartPendulumVectorEnv(3, task="balance")
+    obs, _ = venv.reset(options={"state": [0.1, 0.0, 0.2, 0.0]})
+    np.testing.assert_array_equal(obs, np.tile([0.1, 0.0, 0.2, 0.0], (3, 1)))
+    with pytest.raises(ValueError, match=r"\(3, 4\)"):
+        venv.reset(options={"state": np.zeros((2, 4))})
+    with pytest.raises(ValueError, match="finite"):
+        venv.reset(options={"state": [np.nan, 0, 0, 0]})
+    with pytest.raises(ValueError, match="outside"):
+        venv.reset(options={"state": [0, 0, 0, 1e3]})
+
+
+def test_nonfinite_and_out_of_bounds_envs_terminate_alone():
+    venv = CartPendulumVectorEnv(3, force_gain=1e300)
+    obs0, _ = venv.reset(seed=0)
+    obs, rew, term, _, info = venv.step(np.array([1.0, 0.0, 0.0]))
+    assert list(info["termination"]) == ["nonfinite", "", ""]
+    np.testing.assert_array_equal(obs[0], obs0[0])
+    assert np.all(np.isfinite(obs)) and np.all(np.isfinite(rew))
+    venv = CartPendulumVectorEnv(2, force_gain=1e4)
+    obs0, _ = venv.reset(seed=0)
+    obs, _, term, _, info = venv.step(np.array([0.0, 1.0]))
+    assert list(info["termination"]) == ["", "bounds"]
+    np.testing.assert_array_equal(term, [False, True])
+    np.testing.assert_array_equal(obs[1], obs0[1])
+    assert venv.observation_space.contains(obs)
+
+
+def test_render_returns_one_frame_per_env():
+    venv = CartPendulumVectorEnv(2, render_mode="rgb_array")
+    venv.reset(seed=0)
+    frames = venv.render()
+    assert len(frames) == 2 and frames[0].shape[2] == 3 and frames[0].dtype == np.uint8
+    assert CartPendulumVectorEnv(2).render() is None
