@@ -1,0 +1,313 @@
+r"""Multi-index sets for tensor-product polynomial bases.
+
+An observable of the basis is :math:`\psi_\alpha(t) = \prod_j \pi_{\alpha_j}(t_j)` (paper eq. 9);
+this module builds the sets of multi-indices :math:`\alpha \in \mathbb{N}^n`.
+
+Two sets are provided:
+
+* the p-q (hyperbolic) set of the paper, eq. (10),
+
+  .. math:: \mathcal{A}_{p,q} = \{\alpha \in \mathbb{N}^n : \|\alpha\|_q < p\},
+            \qquad \|\alpha\|_q = \Big(\sum_j \alpha_j^q\Big)^{1/q},
+
+  strict, with a relative float tolerance (see :func:`pq_indices`);
+* the full tensor set :math:`\{\alpha : \alpha_j \le p\ \forall j\}` of traditional EDMD
+  (:func:`full_tensor_indices`; ``n = 4, p = 1`` gives 16 elements).
+
+Ordering convention (both sets)
+-------------------------------
+``order="graded"`` (default): rows sorted by total degree :math:`|\alpha| = \sum_j \alpha_j`
+ascending, and inside one total degree by *descending* lexicographic order of
+:math:`(\alpha_1, \ldots, \alpha_n)` (graded lexicographic).  Hence the constant is row 0 and,
+when present, the order-one element of variable ``j`` is row ``1 + j``; degree two reads
+``x1², x1 x2, …, x1 xn, x2², …``.
+
+``order="paper"``: the paper's Matlab ``dec2base`` counting order, i.e. ascending lexicographic
+order of :math:`(\alpha_n, \ldots, \alpha_1)` (the first variable is the fastest digit):
+``1, x1, x1², x2, x1 x2, x2², …`` (the listing of eqs. 15 and 17).  The constant is first too.
+
+Both sets are downward closed: if :math:`\alpha` is in the set, so is every
+:math:`\beta \le \alpha` component-wise (the q-sum is increasing in every component).
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from typing import Literal
+
+import numpy as np
+
+__all__ = ["count_full_tensor_indices", "count_pq_indices", "full_tensor_indices", "pq_indices"]
+
+Order = Literal["graded", "paper"]
+
+#: Default refusal threshold for the number of multi-indices (rows) of a set.
+DEFAULT_MAX_SIZE = 1_000_000
+
+
+# --------------------------------------------------------------------------------------------
+# validation helpers
+# --------------------------------------------------------------------------------------------
+def _check_n(n: object) -> int:
+    if isinstance(n, bool) or not isinstance(n, numbers.Integral) or int(n) < 1:
+        raise ValueError(f"n (number of variables) must be an integer >= 1, got {n!r}")
+    return int(n)
+
+
+def _check_real(name: str, value: object) -> float:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ValueError(f"{name} must be a real number, got {value!r}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    return v
+
+
+def _check_pq(p: object, q: object, tol: object) -> tuple[float, float, float]:
+    pf = _check_real("p", p)
+    if pf < 1:
+        raise ValueError(f"p must be >= 1, got p={p!r}")
+    qf = _check_real("q", q)
+    if qf <= 0:
+        raise ValueError(f"q must be > 0, got q={q!r}")
+    tf = _check_real("tol", tol)
+    if not 0 <= tf < 1:
+        raise ValueError(f"tol must be in [0, 1), got tol={tol!r}")
+    return pf, qf, tf
+
+
+def _check_order(order: str) -> str:
+    if order not in ("graded", "paper"):
+        raise ValueError(f"order must be 'graded' or 'paper', got {order!r}")
+    return order
+
+
+def _check_size(size: int, max_size: int | None, what: str) -> None:
+    if max_size is not None and size > max_size:
+        raise ValueError(
+            f"{what} has {size} multi-indices, more than max_size={max_size}; "
+            "refusing to allocate it (lower p or q, or raise max_size)"
+        )
+
+
+def _budget(p: float, q: float, tol: float) -> tuple[float, np.ndarray]:
+    """Budget ``B = p**q * (1 - tol)`` and weights ``w[a] = a**q`` of the admissible degrees.
+
+    A degree ``a`` can appear at all iff ``a**q < B``; ``a < p`` always bounds it.
+    """
+    bound = p**q * (1.0 - tol)
+    amax = max(math.ceil(p) - 1, 0)
+    w = np.arange(amax + 1, dtype=np.float64) ** q
+    w = w[w < bound]  # drops degrees that reach the boundary within the tolerance
+    return bound, w
+
+
+def _order_rows(alpha: np.ndarray, order: str) -> np.ndarray:
+    """Reorder a *symmetric* set given in ascending lexicographic order of its rows.
+
+    ``"paper"``: reversing the columns maps the set onto itself (it is symmetric in the
+    variables) and makes the order ascending in ``(alpha_n, ..., alpha_1)``.  ``"graded"``:
+    reversed rows are descending lexicographic; a stable sort by total degree keeps that order
+    inside each degree.  Both are O(d n) and avoid an n-key lexsort.
+    """
+    if order == "paper":
+        return np.ascontiguousarray(alpha[:, ::-1])
+    rev = alpha[::-1]
+    perm = np.argsort(rev.sum(axis=1), kind="stable")
+    return np.ascontiguousarray(rev[perm])
+
+
+# --------------------------------------------------------------------------------------------
+# p-q sets
+# --------------------------------------------------------------------------------------------
+def count_pq_indices(n: int, p: float, q: float, *, tol: float = 1e-9) -> int:
+    r"""Number of multi-indices of the p-q set, without building it.
+
+    Counts :math:`\{\alpha \in \mathbb{N}^n : \sum_j \alpha_j^q < p^q (1 - \mathrm{tol})\}`
+    (the rule of :func:`pq_indices`).  The rule is symmetric in the variables, so the count is a
+    sum over the *multisets* of non-zero degrees (integer partitions with a q-budget), each
+    weighted by its number of placements :math:`\binom{n}{k} k! / \prod_a m_a!` (``k`` non-zero
+    entries, ``m_a`` of them equal to ``a``).  The partitions are few even when the set is huge,
+    so the count is cheap and exact (Python integers).
+
+    Parameters
+    ----------
+    n, p, q, tol
+        As in :func:`pq_indices`.
+
+    Returns
+    -------
+    int
+        The size ``d`` of the set.
+
+    Examples
+    --------
+    >>> count_pq_indices(4, 3, 1.3)
+    32
+    >>> count_pq_indices(50, 5, 1.0)  # would be 51**50 candidates to enumerate
+    316251
+    """
+    n = _check_n(n)
+    p, q, tol = _check_pq(p, q, tol)
+    bound, w = _budget(p, q, tol)
+    weights = [float(x) for x in w[1:]]  # degree a = i + 1
+    total = 0
+
+    # Depth-first over non-increasing sequences of non-zero degrees a_1 >= a_2 >= ... .
+    def rec(max_deg: int, used: float, k: int, denom: int, run: int) -> None:
+        # ``denom`` is prod(m_a!) for the closed runs; ``run`` the length of the open run of
+        # degree max_deg (the last one placed).
+        nonlocal total
+        total += math.comb(n, k) * math.factorial(k) // (denom * math.factorial(run))
+        if k == n:
+            return
+        for a in range(max_deg, 0, -1):
+            s = used + weights[a - 1]
+            if s < bound:
+                if a == max_deg:
+                    rec(a, s, k + 1, denom, run + 1)
+                else:
+                    rec(a, s, k + 1, denom * math.factorial(run), 1)
+
+    rec(len(weights), 0.0, 0, 1, 0)
+    return total
+
+
+def pq_indices(
+    n: int,
+    p: float,
+    q: float,
+    *,
+    tol: float = 1e-9,
+    max_size: int | None = DEFAULT_MAX_SIZE,
+    order: Order = "graded",
+) -> np.ndarray:
+    r"""The p-q multi-index set :math:`\{\alpha \in \mathbb{N}^n : \|\alpha\|_q < p\}`.
+
+    Membership rule (strict, with a relative tolerance): :math:`\alpha` is kept iff
+
+    .. math:: \sum_{j=1}^n \alpha_j^q \;<\; p^q\,(1 - \mathrm{tol}),
+
+    which is :math:`\|\alpha\|_q < p` with every index whose q-sum lies within a relative
+    ``tol`` of the boundary :math:`p^q` counted as *on* the boundary, hence excluded.  So
+    ``(3, 0, 0, 0)`` is never in the ``p = 3`` set, whatever the rounding of ``3.0**q``.
+    This convention reproduces every basis size the paper reports (see DESIGN.md).
+
+    The set is built variable by variable, vectorized over the prefixes: the prefixes after
+    ``j`` variables are the p-q set in ``j`` variables, each step stores parent pointers only,
+    so the work is ``O(n · d · p)`` and the ``(p+1)**n`` candidates of the paper's Matlab code
+    are never formed.  The size is checked with :func:`count_pq_indices` before any allocation.
+
+    Parameters
+    ----------
+    n : int
+        Number of variables (>= 1).
+    p : float
+        Degree bound (>= 1); ``p = 1`` gives the constant only.
+    q : float
+        Quasi-norm exponent (> 0, finite).  ``q = 1`` is the total-degree set
+        :math:`|\alpha| < p`; small ``q`` removes interactions.
+    tol : float, default 1e-9
+        Relative boundary tolerance (see the rule above).
+    max_size : int or None, default 1_000_000
+        Refuse (``ValueError`` stating the size) a set with more rows; ``None`` disables.
+    order : {"graded", "paper"}
+        Row order; see the module docstring.  The constant is always row 0.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(d, n)`` int64 array of multi-indices.
+
+    Examples
+    --------
+    >>> pq_indices(2, 3, 0.7)[:6].tolist()
+    [[0, 0], [1, 0], [0, 1], [2, 0], [1, 1], [0, 2]]
+    >>> pq_indices(4, 3, 1.3).shape
+    (32, 4)
+    """
+    n = _check_n(n)
+    p, q, tol = _check_pq(p, q, tol)
+    order = _check_order(order)
+    size = count_pq_indices(n, p, q, tol=tol)
+    _check_size(size, max_size, f"the p-q set (n={n}, p={p:g}, q={q:g})")
+
+    bound, w = _budget(p, q, tol)
+    # Breadth over variables, depth-first in spirit: the admissible prefixes after j variables
+    # are the p-q set in j variables.  Each step stores only (parent prefix, new degree); the
+    # columns are rebuilt at the end by walking the parents back, O(n d) in all.
+    used = np.zeros(1)
+    parents: list[np.ndarray] = []
+    degrees: list[np.ndarray] = []
+    for _ in range(n):
+        ok = used[:, None] + w[None, :] < bound  # (P, A); degree 0 is always admissible
+        rows, cols = np.nonzero(ok)  # row-major: prefix order, then ascending degree
+        parents.append(rows)
+        degrees.append(cols)
+        used = used[rows] + w[cols]
+    if used.size != size:  # pragma: no cover - count and build share one rule
+        raise RuntimeError(f"internal error: built {used.size} indices, counted {size}")
+    alpha = np.empty((size, n), dtype=np.int64)
+    node = np.arange(size)
+    for j in range(n - 1, -1, -1):
+        alpha[:, j] = degrees[j][node]
+        node = parents[j][node]
+    # Rows are now in ascending lexicographic order.
+    return _order_rows(alpha, order)
+
+
+# --------------------------------------------------------------------------------------------
+# full tensor sets
+# --------------------------------------------------------------------------------------------
+def count_full_tensor_indices(n: int, p: int) -> int:
+    """Size ``(p + 1)**n`` of the full tensor set (exact integer)."""
+    n = _check_n(n)
+    p = _check_tensor_p(p)
+    return (p + 1) ** n
+
+
+def _check_tensor_p(p: object) -> int:
+    if isinstance(p, bool) or not isinstance(p, numbers.Real) or float(p) != int(p) or p < 1:
+        raise ValueError(f"p must be an integer >= 1 for the full tensor set, got p={p!r}")
+    return int(p)
+
+
+def full_tensor_indices(
+    n: int, p: int, *, max_size: int | None = DEFAULT_MAX_SIZE, order: Order = "graded"
+) -> np.ndarray:
+    r"""The full tensor set :math:`\{\alpha \in \mathbb{N}^n : \alpha_j \le p\ \forall j\}`.
+
+    The basis of traditional EDMD (paper section 2, Table 2): ``(p + 1)**n`` elements, refused
+    before allocation when that exceeds ``max_size``.
+
+    Parameters
+    ----------
+    n : int
+        Number of variables (>= 1).
+    p : int
+        Largest univariate degree (integer >= 1).
+    max_size : int or None, default 1_000_000
+        Refusal threshold on the number of rows.
+    order : {"graded", "paper"}
+        Row order (module docstring); ``"paper"`` gives exactly the order of Table 2.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``((p+1)**n, n)`` int64 array, constant first.
+
+    Examples
+    --------
+    >>> full_tensor_indices(4, 1).shape
+    (16, 4)
+    >>> full_tensor_indices(2, 1, order="paper").tolist()
+    [[0, 0], [1, 0], [0, 1], [1, 1]]
+    """
+    n = _check_n(n)
+    p = _check_tensor_p(p)
+    order = _check_order(order)
+    size = (p + 1) ** n
+    _check_size(size, max_size, f"the full tensor set (n={n}, p={p})")
+    grids = np.indices((p + 1,) * n, dtype=np.int64).reshape(n, -1).T  # ascending lex order
+    return _order_rows(grids, order)
