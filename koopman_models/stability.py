@@ -1,0 +1,503 @@
+r"""Spectrum of a lifted model without its constant mode, and stabilised fits.
+
+Constant mode
+-------------
+When the basis holds the constant ``ψ_c = 1`` the fitted ``A`` has the row ``e_c^T``
+(``1 = A_c Ψ(x) + B_c u`` holds exactly), so with the constant first
+
+.. math:: A = \begin{pmatrix} 1 & 0^\top \\ a & A_r \end{pmatrix}, \qquad
+          \operatorname{spec}(A) = \{1\} \cup \operatorname{spec}(A_r)
+
+(block lower triangular). The eigenvalue 1 is the constant itself, not a dynamic mode; the
+rollout ``z_{k+1} = A z_k + B u_k`` is bounded for bounded inputs iff ``A_r`` is (``a`` acts as a
+constant input). :func:`eigenvalues` returns ``spec(A_r)``.
+
+Why stabilise
+-------------
+With trigonometric embeddings the columns of ``Ψ(X)`` are (nearly) dependent; the least-squares
+``A`` is then unconstrained along directions the data barely excite, and gets spurious modes of
+modulus 1.02-1.2 (measured on excited cart-pendulum data, trig Legendre p-q bases with p ≥ 3).
+One-step errors stay tiny, but a 10× longer open-loop rollout reaches 1e20-1e180.
+
+Recommended: :func:`stable_fit` (data-aware)
+--------------------------------------------
+1. *Whitening.* Without the constant, centre ``Z = Ψ(X) - μ`` and take its thin SVD
+   ``Z = U S V^T``; keep the ``k`` directions with ``s_i > rtol · s_1`` and use the coordinates
+   ``w = D (z - μ)``, ``D = \sqrt N S_k^{-1} V_k^T``, ``z ≈ μ + E w``, ``E = V_k S_k / \sqrt N``.
+   In them the training data are orthonormal, ``W_X^T W_X / N = I``, so a change ``ΔÃ`` of the
+   dynamics changes the one-step predictions on the training data by exactly
+   ``\|W_X ΔÃ^T\|_F / \sqrt N = \|ΔÃ\|_F`` (RMS). Dropping the ``s_i ≤ rtol · s_1`` directions is a
+   truncated-SVD regularisation of the exactly dependent trig directions.
+2. *Least squares* ``w^+ ≈ Ã w + c + \tilde B u`` (``c``, ``\tilde B`` eliminated exactly, optional
+   ridge ``alpha \|Ã\|_F^2``). Without truncation this is the plain least-squares fit in other
+   coordinates; if ``ρ(Ã) ≤ max_radius`` it is returned unchanged.
+3. *Projection*, ``method=``
+
+   ``"clip"`` (default)
+       Real Schur form ``Ã = Q T Q^T`` (``Q`` orthogonal, so perfectly conditioned, unlike an
+       eigenvector basis); every 1×1 block with ``|λ| > max_radius`` is set to
+       ``sign(λ) r_c`` and every 2×2 block (complex pair) is scaled by ``r_c / |λ|``, with
+       ``r_c = max_radius (1 - margin)``. Blocks inside the disk are not touched. Because
+       ``Q`` is orthogonal in the whitened metric, the change of the one-step predictions equals
+       the change of the diagonal blocks. The margin keeps a repaired mode strictly inside the
+       disk: a mode placed exactly on the circle, with the strongly non-normal ``T`` these fits
+       have, still grows polynomially (measured: 10× error 283 at ``margin = 0`` vs 45 at 1e-3
+       for p = 3, q = 1.3). Rounding of ``Q T' Q^T`` can leave computed eigenvalues of a strongly
+       non-normal ``T`` outside the disk: the clip is repeated with margins ×4, ×16, ×64
+       (:data:`CLIP_PASSES` passes), then falls back to ``"norm"``.
+   ``"norm"``
+       The convex problem ``min f(Ã)`` s.t. ``\|Ã\|_2 ≤ max_radius`` (spectral norm in the
+       whitened coordinates), by FISTA with step ``1/λ_max(H)`` and the exact projection
+       (singular values clipped). A certificate: ``\|Ã^j\|_2 ≤ 1`` for all ``j``, so
+       ``\|A_r^j\|_2 ≤ κ(S_k)`` and no transient growth in the data metric. Conservative: it also
+       damps the true lightly damped modes (validation error about 2.5× that of ``"clip"``).
+4. ``c`` and ``\tilde B`` are refitted by least squares for the final ``Ã`` (this does not touch
+   the spectrum), and the model is mapped back: ``A_r = E Ã D``, ``a = μ + E c - A_r μ``,
+   ``B_r = E \tilde B``; the constant's row is ``e_c^T``. ``spec(A_r) = spec(Ã) ∪ \{0\}``
+   (``D E = I_k``).
+
+Measured (``python scripts/bench_koopman.py --no-timing --no-sweep --stability``: 5 excited
+training rollouts of 222 samples, trig Legendre p-q bases, validation ε on 2 rollouts of 245,
+10× rollouts of 2 unseen excitations of 2450 samples; a model that outputs the training mean
+state scores 10× ε = 0.236, max 2.59):
+
+======== ===== ====== ========= ============ ========= ============ =========
+(p, q)   d     ρ lsq  ρ clip    val ε lsq    val ε clip 10× max lsq 10× max clip
+======== ===== ====== ========= ============ ========= ============ =========
+(3, 1.3) 78    1.0181 0.9990    0.0359       0.0490    5.6e15       0.76
+(4, 0.9) 69    1.0065 0.9990    0.0385       0.0456    4276         0.59
+(5, 0.7) 72    1.0100 0.9990    0.0394       0.0371    1.6e7        0.24
+(3, 0.9) 27    1.0020 0.9990    0.0398       0.0369    5.9          0.28
+======== ===== ====== ========= ============ ========= ============ =========
+
+``"norm"`` gives ρ ≈ 0.998 and 10× max ≈ 1.4 on all of them, but validation ε 0.33-0.39.
+On harder data (the test helper's seed 0, whose 10× rollouts swing twice as far as the training
+data) ``"clip"`` stays bounded but with transient growth (10× max 14-25 vs 12 for ``"norm"``,
+the mean predictor 8.9): the sweep's extended-rollout test rejects such models.
+
+Use in ``PQEDMD.fit`` (for ``stabilize="clip" | "norm"``)::
+
+    A, B = stability.stable_fit(psi_x_kept, psi_y_kept, inputs, method=self.stabilize,
+                                constant_index=const, **stabilize_kw)
+
+in place of the plain least squares (``alpha`` may be passed through); it returns the full
+``(A, B)`` of the kept observables, constant row ``e_c^T``, ``B[c] = 0``.
+
+:func:`stabilize` is the data-free fallback (Schur clipping of ``A_r`` in the model's own
+coordinates); without the whitened metric it can wreck accuracy (validation ε 8.5e3 for
+p = 3, q = 0.9), so prefer :func:`stable_fit`.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import scipy.linalg
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = [
+    "METHODS",
+    "eigenvalues",
+    "schur_clip",
+    "spectral_radius",
+    "stabilize",
+    "stable_fit",
+]
+
+#: Deviation of the constant's row from ``e_c^T`` above which the block-triangular argument is
+#: not used (e.g. after a Tikhonov fit that did not pin the row).
+CONSTANT_ROW_TOL: float = 1e-8
+
+#: Schur-clipping passes of ``stable_fit(method="clip")`` before the fallback to ``"norm"``.
+CLIP_PASSES: int = 4
+
+#: Methods of :func:`stable_fit` (``"none"``: the whitened least squares, no projection).
+METHODS: tuple[str, ...] = ("clip", "norm", "none")
+
+
+# ----------------------------------------------------------------------------------------------
+# spectrum
+# ----------------------------------------------------------------------------------------------
+
+
+def _check_square(A: ArrayLike) -> NDArray[np.float64]:
+    A = np.asarray(A, dtype=float)
+    if A.ndim != 2 or A.shape[0] != A.shape[1]:
+        raise ValueError(f"A must be square, got shape {A.shape}")
+    if not np.all(np.isfinite(A)):
+        raise ValueError("A has non-finite entries")
+    return A
+
+
+def _split_constant(A: NDArray, constant_index: int | None) -> tuple[NDArray, NDArray, bool]:
+    """``(A_r, keep, exact)``: ``A`` without the constant's row/column, and whether row = e_c."""
+    d = A.shape[0]
+    keep = np.ones(d, dtype=bool)
+    if constant_index is None:
+        return A, keep, True
+    c = int(constant_index)
+    if not -d <= c < d:
+        raise ValueError(f"constant_index {constant_index} out of range for a {d}×{d} matrix")
+    c %= d
+    e = np.zeros(d)
+    e[c] = 1.0
+    exact = bool(np.max(np.abs(A[c] - e)) <= CONSTANT_ROW_TOL)
+    keep[c] = False
+    return A[np.ix_(keep, keep)], keep, exact
+
+
+def eigenvalues(A: ArrayLike, constant_index: int | None = 0) -> NDArray[np.complex128]:
+    r"""Eigenvalues of ``A`` without the constant observable's mode.
+
+    Parameters
+    ----------
+    A : array_like, shape (d, d)
+    constant_index : int or None, default 0
+        Position of the constant observable; ``None`` returns the whole spectrum.
+
+    Returns
+    -------
+    numpy.ndarray of complex, shape (d - 1,) (``(d,)`` with ``constant_index=None``)
+        :math:`\operatorname{spec}(A_r)`, ``A_r`` being ``A`` without the constant's row and
+        column (see the module docstring), sorted by decreasing modulus. If the constant's row is
+        not ``e_c^T`` (to :data:`CONSTANT_ROW_TOL`) the block argument does not hold: the whole
+        spectrum is computed and the eigenvalue closest to 1 is removed instead.
+    """
+    A = _check_square(A)
+    if A.shape[0] == 0:
+        return np.zeros(0, dtype=complex)
+    Ar, _, exact = _split_constant(A, constant_index)
+    if exact:
+        lam = np.linalg.eigvals(Ar) if Ar.size else np.zeros(0, dtype=complex)
+    else:
+        lam = np.linalg.eigvals(A)
+        lam = np.delete(lam, int(np.argmin(np.abs(lam - 1.0))))
+    lam = np.asarray(lam, dtype=complex)
+    return lam[np.argsort(-np.abs(lam), kind="stable")]
+
+
+def spectral_radius(A: ArrayLike, constant_index: int | None = 0) -> float:
+    r"""Spectral radius without the constant mode, :math:`\rho(A_r) = \max_i |λ_i(A_r)|`.
+
+    Returns 0 when nothing is left (a basis of the constant only).
+    """
+    lam = eigenvalues(A, constant_index)
+    return float(np.max(np.abs(lam))) if lam.size else 0.0
+
+
+# ----------------------------------------------------------------------------------------------
+# projections
+# ----------------------------------------------------------------------------------------------
+
+
+def schur_clip(M: ArrayLike, radius: float) -> NDArray[np.float64]:
+    r"""Move the eigenvalues of ``M`` outside ``|λ| ≤ radius`` onto the circle ``|λ| = radius``.
+
+    Real Schur form :math:`M = Q T Q^\top`; a 1×1 block ``λ`` with ``|λ| > radius`` becomes
+    ``sign(λ) radius``, a 2×2 block (complex pair ``|λ|``) is multiplied by ``radius / |λ|``;
+    :math:`Q T' Q^\top` is returned. The other blocks and the strictly upper part are kept, so the
+    Frobenius change equals that of the modified diagonal blocks.
+    """
+    M = np.asarray(M, dtype=float)
+    if M.size == 0:
+        return M.copy()
+    T, Q = scipy.linalg.schur(M, output="real")
+    T = T.copy()
+    n = T.shape[0]
+    i = 0
+    while i < n:
+        if i + 1 < n and T[i + 1, i] != 0.0:
+            # complex pair of a standardised 2×2 block: |λ|² = det
+            blk = T[i : i + 2, i : i + 2]
+            mod = float(np.sqrt(abs(blk[0, 0] * blk[1, 1] - blk[0, 1] * blk[1, 0])))
+            if mod > radius:
+                T[i : i + 2, i : i + 2] *= radius / mod
+            i += 2
+        else:
+            if abs(T[i, i]) > radius:
+                T[i, i] = np.copysign(radius, T[i, i])
+            i += 1
+    return Q @ T @ Q.T
+
+
+def _project_norm_ball(X: NDArray, radius: float) -> NDArray:
+    u, s, vt = np.linalg.svd(X, full_matrices=False)
+    return (u * np.minimum(s, radius)) @ vt
+
+
+def _norm_constrained(
+    H: NDArray, M: NDArray, start: NDArray, radius: float, max_iter: int, tol: float
+) -> tuple[NDArray, int]:
+    r"""FISTA for :math:`\min_X \tfrac12 \mathrm{tr}(X H X^\top) - \mathrm{tr}(M X^\top)`.
+
+    Subject to :math:`\|X\|_2 \le` ``radius``; returns ``(X, iterations)``.
+    """
+    lip = float(np.max(np.linalg.eigvalsh(H)))
+    lip = lip if lip > 0 else 1.0
+    x = _project_norm_ball(start, radius)
+    y = x.copy()
+    t = 1.0
+    it = 0
+    while it < max_iter:
+        it += 1
+        x_new = _project_norm_ball(y - (y @ H - M) / lip, radius)
+        t_new = 0.5 * (1.0 + np.sqrt(1.0 + 4.0 * t * t))
+        y = x_new + ((t - 1.0) / t_new) * (x_new - x)
+        step = np.linalg.norm(x_new - x)
+        x, t = x_new, t_new
+        if step <= tol * max(1.0, np.linalg.norm(x)):
+            break
+    return x, it
+
+
+# ----------------------------------------------------------------------------------------------
+# fits
+# ----------------------------------------------------------------------------------------------
+
+
+def _as_2d(a: ArrayLike, name: str) -> NDArray[np.float64]:
+    arr = np.asarray(a, dtype=float)
+    if arr.ndim == 1:
+        arr = arr[:, None]
+    if arr.ndim != 2:
+        raise ValueError(f"{name} must be 2-D (samples, features), got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} has non-finite entries")
+    return arr
+
+
+def stable_fit(
+    psi_x: ArrayLike,
+    psi_y: ArrayLike,
+    u: ArrayLike | None,
+    *,
+    method: str = "clip",
+    max_radius: float = 1.0,
+    margin: float = 1e-3,
+    alpha: float = 0.0,
+    constant_index: int | None = 0,
+    rtol: float = 1e-8,
+    max_iter: int = 500,
+    tol: float = 1e-8,
+    return_info: bool = False,
+) -> Any:
+    r"""Least-squares EDMD fit ``Ψ(y) ≈ A Ψ(x) + B u`` with ``ρ(A_r) ≤ max_radius``.
+
+    See the module docstring for the method (whitening, least squares, Schur clipping or
+    spectral-norm constraint, refit of the affine part and ``B``).
+
+    Parameters
+    ----------
+    psi_x, psi_y : array_like, shape (N, d)
+        Observables at the snapshot pairs (samples as rows).
+    u : array_like, shape (N, r), or None
+        Inputs; ``None`` for an autonomous model (then ``B`` is ``None``).
+    method : {"clip", "norm", "none"}, default "clip"
+        ``"clip"``: real-Schur clipping of the unstable modes in the whitened coordinates;
+        ``"norm"``: spectral-norm-constrained least squares (certified, conservative);
+        ``"none"``: only the whitened, truncated least squares (no stability guarantee).
+    max_radius : float, default 1.0
+        Bound on the spectral radius without the constant mode.
+    margin : float, default 1e-3
+        ``"clip"`` puts repaired modes at modulus ``max_radius (1 - margin)``.
+    alpha : float, default 0.0
+        Ridge :math:`\alpha \|Ã\|_F^2` on the whitened dynamics (``H → H + α I``).
+    constant_index : int or None, default 0
+        Column of the constant observable (its row of ``A`` is set to ``e_c^T``; its column holds
+        the affine term). ``None``: no constant, no centring, no affine term.
+    rtol : float, default 1e-8
+        Whitening keeps the singular directions with ``s_i > rtol · s_1``.
+    max_iter, tol : int, float
+        FISTA iterations and relative step tolerance (``"norm"``).
+    return_info : bool, default False
+        Also return a dict of diagnostics (``rank``, ``radius_lstsq``, ``radius``, ``method``,
+        ``iterations``, ``changed``).
+
+    Returns
+    -------
+    A : numpy.ndarray, shape (d, d)
+    B : numpy.ndarray, shape (d, r), or None
+    info : dict
+        Only with ``return_info=True``.
+
+    Raises
+    ------
+    ValueError
+        Unknown method, inconsistent shapes, non-finite data, ``max_radius <= 0``.
+    """
+    if method not in METHODS:
+        raise ValueError(f"unknown stabilisation method {method!r}; choose one of {METHODS}")
+    if not max_radius > 0:
+        raise ValueError(f"max_radius must be > 0, got {max_radius}")
+    if not 0 <= margin < 1:
+        raise ValueError(f"margin must be in [0, 1), got {margin}")
+    px = _as_2d(psi_x, "psi_x")
+    py = _as_2d(psi_y, "psi_y")
+    n, d = px.shape
+    if py.shape != (n, d):
+        raise ValueError(f"psi_y has shape {py.shape}, expected {(n, d)} like psi_x")
+    uu = np.zeros((n, 0)) if u is None else _as_2d(u, "u")
+    if uu.shape[0] != n:
+        raise ValueError(f"u has {uu.shape[0]} rows, psi_x has {n}")
+    r = uu.shape[1]
+    if n < 2:
+        raise ValueError("stable_fit needs at least 2 snapshot pairs")
+
+    keep = np.ones(d, dtype=bool)
+    if constant_index is not None:
+        c_idx = int(constant_index) % d
+        keep[c_idx] = False
+    zx, zy = px[:, keep], py[:, keep]
+    if constant_index is not None:
+        mu = zx.mean(axis=0)
+        g = np.concatenate([np.ones((n, 1)), uu], axis=1)
+    else:
+        mu = np.zeros(zx.shape[1])
+        g = uu
+    x0, y0 = zx - mu, zy - mu
+
+    # Whitening: orthonormal coordinates of the training data (truncated SVD).
+    if x0.shape[1]:
+        _, s, vt = np.linalg.svd(x0, full_matrices=False)
+        k = int(np.sum(s > rtol * s[0])) if s.size and s[0] > 0 else 0
+    else:
+        s, vt, k = np.zeros(0), np.zeros((0, 0)), 0
+    vk, sk = vt[:k].T, s[:k]
+    dmat = (np.sqrt(n) / sk)[:, None] * vk.T  # (k, d') : w = D (z - μ)
+    emat = vk * (sk / np.sqrt(n))[None, :]  # (d', k) : z = μ + E w
+    wx, wy = x0 @ dmat.T, y0 @ dmat.T
+
+    # Eliminate c and B~: project off span(g).
+    if g.shape[1]:
+        qg, rg = np.linalg.qr(g)
+        qg = qg[:, np.abs(np.diag(rg)) > 1e-12 * max(1.0, np.abs(rg).max())]
+        pwx = wx - qg @ (qg.T @ wx)
+    else:
+        pwx = wx
+    h = pwx.T @ pwx / n + alpha * np.eye(k)
+    m = wy.T @ pwx / n
+    a_t = scipy.linalg.solve(h, m.T, assume_a="sym").T if k else np.zeros((0, 0))
+
+    def rho(mat: NDArray) -> float:
+        return float(np.max(np.abs(np.linalg.eigvals(mat)))) if mat.size else 0.0
+
+    rho_ls = rho(a_t)
+    info: dict[str, Any] = {
+        "rank": k,
+        "radius_lstsq": rho_ls,
+        "method": method,
+        "iterations": 0,
+        "changed": False,
+    }
+    used = method
+    if method != "none" and rho_ls > max_radius:
+        info["changed"] = True
+        if method == "clip":
+            cand, ok = a_t, False
+            for j in range(CLIP_PASSES):
+                # A re-clip with a 4× larger margin each pass: rounding of the reconstruction
+                # Q T' Q^T moves the computed eigenvalues of a strongly non-normal T outwards.
+                cand = schur_clip(cand, max_radius * (1.0 - min(margin * 4.0**j, 0.5)))
+                radius_now = rho(cand)
+                if radius_now <= max_radius:
+                    ok = True
+                    break
+            info["clip_passes"] = j + 1
+            if ok:
+                a_t = cand
+            else:  # still outside: use the certified route
+                used = "norm"
+        if used == "norm":
+            a_t, info["iterations"] = _norm_constrained(h, m, a_t, max_radius, max_iter, tol)
+    info["method"] = used
+
+    # Affine part and input matrix for the final dynamics.
+    resid = wy - wx @ a_t.T
+    if g.shape[1]:
+        cb, *_ = scipy.linalg.lstsq(g, resid, check_finite=False)
+    else:
+        cb = np.zeros((0, k))
+    A = np.zeros((d, d))
+    B = np.zeros((d, r))
+    a_r = emat @ a_t @ dmat
+    idx = np.flatnonzero(keep)
+    A[np.ix_(idx, idx)] = a_r
+    if constant_index is not None:
+        c_vec, b_t = cb[0], cb[1:].T
+        A[idx, c_idx] = mu + emat @ c_vec - a_r @ mu
+        A[c_idx, c_idx] = 1.0
+    else:
+        b_t = cb.T
+    B[idx] = emat @ b_t
+    if not info["changed"] or method == "none":
+        info["radius"] = rho_ls
+    elif used == "clip":
+        info["radius"] = radius_now
+    else:
+        info["radius"] = rho(a_t)
+    out_b = B if u is not None else None
+    if return_info:
+        return A, out_b, info
+    return A, out_b
+
+
+def stabilize(
+    A: ArrayLike,
+    B: ArrayLike | None = None,
+    *,
+    method: str = "clip",
+    max_radius: float = 1.0,
+    margin: float = 1e-3,
+    constant_index: int | None = 0,
+) -> NDArray[np.float64]:
+    r"""Data-free stabilisation: clip the unstable modes of ``A_r`` (real Schur form).
+
+    Parameters
+    ----------
+    A : array_like, shape (d, d)
+    B : array_like, optional
+        Unused (kept for a uniform call; the input matrix does not affect stability).
+    method : {"clip", "reflect"}, default "clip"
+        ``"clip"``: modes with ``|λ| > max_radius`` are put at modulus ``max_radius (1 - margin)``
+        (:func:`schur_clip`); ``"reflect"``: at modulus ``max_radius² / |λ|`` (mirror image in the
+        circle, so a strongly unstable mode becomes strongly damped), capped by the same margin.
+    max_radius, margin : float
+    constant_index : int or None, default 0
+        The constant's row and column are left alone (see :func:`eigenvalues`).
+
+    Returns
+    -------
+    numpy.ndarray, shape (d, d)
+        ``A`` with ``ρ(A_r) ≤ max_radius`` (unchanged when already so).
+
+    Notes
+    -----
+    The Schur basis is orthogonal in the model's own coordinates, which for ill-conditioned bases
+    are far from the data metric: prefer :func:`stable_fit`, which clips in whitened coordinates.
+    """
+    del B
+    if method not in ("clip", "reflect"):
+        raise ValueError(f"unknown method {method!r} for stabilize; choose 'clip' or 'reflect'")
+    A = _check_square(A).copy()
+    Ar, keep, _ = _split_constant(A, constant_index)
+    if spectral_radius(A, constant_index) <= max_radius:
+        return A
+    target = max_radius * (1.0 - margin)
+    if method == "clip":
+        new = schur_clip(Ar, target)
+    else:
+        T, Q = scipy.linalg.schur(Ar, output="real")
+        T = T.copy()
+        n = T.shape[0]
+        i = 0
+        while i < n:
+            size = 2 if i + 1 < n and T[i + 1, i] != 0.0 else 1
+            blk = T[i : i + size, i : i + size]
+            mod = float(np.max(np.abs(np.linalg.eigvals(blk))))
+            if mod > max_radius:
+                T[i : i + size, i : i + size] *= min(max_radius**2 / mod, target) / mod
+            i += size
+        new = Q @ T @ Q.T
+    A[np.ix_(keep, keep)] = new
+    return A

@@ -1,0 +1,142 @@
+"""Sweep: deduplication, stability-aware selection, table output, joblib determinism."""
+
+from __future__ import annotations
+
+import csv
+
+import numpy as np
+import pytest
+from _pendulum_data import make_dataset
+
+from koopman_models.sweep import TABLE_COLUMNS, sweep
+
+Q = [0.3, 0.5, 0.7, 0.9, 1.1, 1.3]
+
+
+@pytest.fixture(scope="module")
+def data() -> dict:
+    return make_dataset(0)
+
+
+@pytest.fixture(scope="module")
+def jacobi(data: dict):
+    return sweep(
+        data["train"],
+        data["validation"],
+        families=["jacobi"],
+        p=[2, 3, 5],
+        q=Q,
+        family_params={"jacobi": {"a": 5, "b": 3}},
+        progress=False,
+    )
+
+
+def test_dedup_fits_each_distinct_index_set_once(jacobi) -> None:
+    # DESIGN.md: n = 4, p ∈ {2, 3, 5}, the q grid -> exactly 12 distinct sets.
+    assert jacobi.n_fits == 12
+    assert len(jacobi.rows) == 18
+    sizes = sorted(r["n_initial"] for r in jacobi.table)
+    assert sizes == [5, 9, 11, 15, 17, 23, 31, 32, 39, 70, 122, 172]
+    for row in jacobi.rows:  # every grid point points at the row of its basis
+        assert jacobi.table[row["id"]]["n_initial"] == row["n_initial"]
+    assert sum(r["n_grid_points"] for r in jacobi.table) == 18
+
+
+def test_selection_never_picks_an_unstable_model(jacobi) -> None:
+    best = jacobi.best_row
+    assert best is not None and best["selected"] and best["stable"]
+    assert best["spectral_radius"] <= 1 + 1e-3
+    assert sum(r["selected"] for r in jacobi.table) == 1
+    stable = [r for r in jacobi.table if r["stable"]]
+    assert best["val_mean_abs"] == min(r["val_mean_abs"] for r in stable)
+    assert any(not r["stable"] for r in jacobi.table)
+    assert np.isclose(
+        jacobi.best.score(make_dataset(0)["validation"])["mean_abs"], best["val_mean_abs"]
+    )
+    for r in jacobi.table:
+        if r["status"] == "unstable":
+            assert r["spectral_radius"] > 1 + 1e-3
+
+
+def test_unstable_model_with_the_smallest_short_horizon_error_loses(data, monkeypatch) -> None:
+    import koopman_models.sweep as sweep_mod
+
+    real = sweep_mod._evaluate
+
+    def fake(cfg, *args):
+        row, model = real(cfg, *args)
+        if cfg["p"] == 3:  # pretend: the best short-horizon error, but unstable
+            row.update(val_mean_abs=1e-6, spectral_radius=1.2, status="unstable", stable=False)
+        elif cfg["p"] == 4:  # pretend: stable spectrum, diverging extended rollout
+            row.update(val_mean_abs=2e-6, long_max_dev=1e9, status="diverged", stable=False)
+        return row, model
+
+    monkeypatch.setattr(sweep_mod, "_evaluate", fake)
+    res = sweep(
+        data["train"],
+        data["validation"],
+        families=["legendre"],
+        p=[2, 3, 4],
+        q=[0.5],
+        trig=[2],
+        progress=False,
+    )
+    assert res.best_row is not None and res.best_row["p"] == 2
+    assert res.best.p == 2
+
+
+def test_table_csv_and_markdown(jacobi, tmp_path) -> None:
+    path = jacobi.to_csv(tmp_path / "sweep.csv")
+    with path.open() as fh:
+        rows = list(csv.reader(fh))
+    assert tuple(rows[0]) == TABLE_COLUMNS
+    assert len(rows) == 1 + jacobi.n_fits
+    assert all(len(r) == len(TABLE_COLUMNS) for r in rows)
+    md = jacobi.to_markdown().splitlines()
+    assert len(md) == 2 + jacobi.n_fits
+    assert len({line.count("|") for line in md}) == 1
+    assert "0.3;0.5;0.7;0.9" in md[2]  # all q giving the first basis
+
+
+def _strip(table: list[dict]) -> list[dict]:
+    def norm(v):  # NaN (rollout not run) compares unequal to itself
+        return "nan" if isinstance(v, float) and np.isnan(v) else v
+
+    return [{k: norm(v) for k, v in r.items() if k != "fit_time"} for r in table]
+
+
+def test_n_jobs_2_gives_the_same_table(data) -> None:
+    kw = dict(families=["legendre", "hermite"], p=[2, 3], q=[0.5, 1.1], trig=[2], progress=False)
+    one = sweep(data["train"], data["validation"], n_jobs=1, **kw)
+    two = sweep(data["train"], data["validation"], n_jobs=2, **kw)
+    assert _strip(one.table) == _strip(two.table)
+    assert one.best_row["id"] == two.best_row["id"]
+
+
+def test_error_rows_and_no_stable_candidate(data) -> None:
+    with pytest.warns(UserWarning, match="no stable candidate"):
+        res = sweep(
+            data["train"][:1],
+            data["validation"],
+            families=["legendre"],
+            p=[5],
+            q=[1.3],
+            trig=[2],
+            progress=False,
+        )
+    assert res.best is None and res.table[0]["status"] == "error"
+    assert "too few" in res.table[0]["error"]
+
+
+def test_bad_arguments(data) -> None:
+    tr, va = data["train"], data["validation"]
+    with pytest.raises(ValueError, match="validation"):
+        sweep(tr, None)
+    with pytest.raises(ValueError, match="empty sweep grid"):
+        sweep(tr, va, p=[], progress=False)
+    with pytest.raises(ValueError, match="criterion"):
+        sweep(tr, va, criterion="r2", progress=False)
+    with pytest.raises(ValueError, match="family_params"):
+        sweep(tr, va, families=["legendre"], family_params={"jacobi": {"a": 1}}, progress=False)
+    with pytest.raises(ValueError, match="states"):
+        sweep(tr, [(np.zeros((5, 2)), np.zeros((4, 1)), 0.01)], progress=False)
