@@ -1,4 +1,4 @@
-"""Excited cart-pendulum rollouts for tests (pure numpy, no dependency on ``pendulum_env``).
+"""Excited cart-pendulum rollouts for tests, stepped with :mod:`pendulum_env.dynamics`.
 
 Physics of ``DESIGN.md`` (Lagrangian cart with a point mass at the rod end, paper Table 1),
 RK4 with substeps, state ``[x, v, θ, ω]``, ``θ = π`` hanging. Excitation of the paper: start at
@@ -12,31 +12,16 @@ from __future__ import annotations
 
 import numpy as np
 
-M, m, g, L, MU, G = 1.12, 0.0905, 9.81, 0.365, 6.65, 7.5
+from pendulum_env.dynamics import CartPendulumParams
+from pendulum_env.dynamics import rk4_step as _rk4_step
+
 DT = 0.01
-
-
-def derivatives(s: np.ndarray, u: np.ndarray) -> np.ndarray:
-    """Time derivative of ``s (..., 4)`` under the command ``u (...)``."""
-    v, th, om = s[..., 1], s[..., 2], s[..., 3]
-    sn, cs = np.sin(th), np.cos(th)
-    force = G * u - MU * v
-    den = M + m * sn**2
-    vdot = (force + m * L * om**2 * sn - m * g * sn * cs) / den
-    omdot = ((M + m) * g * sn - cs * (force + m * L * om**2 * sn)) / (L * den)
-    return np.stack([v, vdot, om, omdot], axis=-1)
+_PARAMS = CartPendulumParams()  # the paper's Table 1
 
 
 def rk4_step(s: np.ndarray, u: np.ndarray, dt: float = DT, substeps: int = 2) -> np.ndarray:
-    """One sampling period of RK4 with ``substeps`` inner steps (zero-order hold on ``u``)."""
-    h = dt / substeps
-    for _ in range(substeps):
-        k1 = derivatives(s, u)
-        k2 = derivatives(s + 0.5 * h * k1, u)
-        k3 = derivatives(s + 0.5 * h * k2, u)
-        k4 = derivatives(s + h * k3, u)
-        s = s + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
-    return s
+    """One sampling period of the project's RK4 (zero-order hold on ``u``), 2 sub-steps."""
+    return _rk4_step(s, u, dt, substeps, _PARAMS)
 
 
 def excited_rollout(
