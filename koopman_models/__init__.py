@@ -1,7 +1,6 @@
 """Koopman linear predictors from data: orthogonal-polynomial p-q bases with function embeddings.
 
-The package works on arrays and knows nothing of any particular system. Public names are
-imported lazily so that ``import koopman_models`` stays cheap.
+The package works on arrays and knows nothing of any particular system.
 
 Examples
 --------
@@ -12,36 +11,33 @@ Examples
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+# Imported eagerly: a lazy export named like its submodule (``sweep``) would be shadowed by the
+# submodule as soon as anything imports ``koopman_models.sweep`` directly.
+from koopman_models.basis import AffineScaling, PolynomialBasis
+from koopman_models.data import Trajectory, as_trajectories
+from koopman_models.edmd import PQEDMD, NotFittedError
+from koopman_models.embeddings import FunctionEmbedding, TrigEmbedding, build_embedding
+from koopman_models.indices import count_pq_indices, full_tensor_indices, pq_indices
+from koopman_models.polynomials import FAMILIES, get_family
+from koopman_models.sweep import SweepResult, sweep
 
 __version__ = "0.1.0"
 
-_EXPORTS = {
-    "pq_indices": "koopman_models.indices",
-    "full_tensor_indices": "koopman_models.indices",
-    "count_pq_indices": "koopman_models.indices",
-    "get_family": "koopman_models.polynomials",
-    "FAMILIES": "koopman_models.polynomials",
-    "TrigEmbedding": "koopman_models.embeddings",
-    "FunctionEmbedding": "koopman_models.embeddings",
-    "PolynomialBasis": "koopman_models.basis",
-    "AffineScaling": "koopman_models.basis",
-    "Trajectory": "koopman_models.data",
-    "as_trajectories": "koopman_models.data",
-    "PQEDMD": "koopman_models.edmd",
-    "sweep": "koopman_models.sweep",
-    "SweepResult": "koopman_models.sweep",
-}
-
-__all__ = sorted(_EXPORTS)
-
-
-def __getattr__(name: str) -> Any:
-    if name in _EXPORTS:
-        return getattr(importlib.import_module(_EXPORTS[name]), name)
-    raise AttributeError(f"module 'koopman_models' has no attribute {name!r}")
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
+__all__ = [
+    "FAMILIES",
+    "PQEDMD",
+    "AffineScaling",
+    "FunctionEmbedding",
+    "NotFittedError",
+    "PolynomialBasis",
+    "SweepResult",
+    "Trajectory",
+    "TrigEmbedding",
+    "as_trajectories",
+    "build_embedding",
+    "count_pq_indices",
+    "full_tensor_indices",
+    "get_family",
+    "pq_indices",
+    "sweep",
+]

@@ -189,6 +189,11 @@ class PolynomialFamily:
         args = "".join(f", {k}={v!r}" for k, v in sorted(self._params.items()))
         return f"get_family({self.name!r}{args})"
 
+    def __reduce__(self) -> tuple[Any, ...]:
+        # Rebuilt through the constructor: the frozen __setattr__ would refuse pickle's
+        # default slot restore, and joblib's worker processes need to pickle families.
+        return (PolynomialFamily, (self.name, dict(self._params)))
+
     def __setattr__(self, key: str, value: Any) -> None:
         if hasattr(self, "_c1"):  # set once in __init__, then frozen
             raise AttributeError("PolynomialFamily is immutable")

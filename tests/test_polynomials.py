@@ -148,3 +148,15 @@ def test_family_registry_and_identity():
 def test_bad_names_and_parameters(name, params, match):
     with pytest.raises(ValueError, match=match):
         get_family(name, **params)
+
+
+@pytest.mark.parametrize("name", FAMILIES)
+def test_families_pickle_round_trip(name):
+    """joblib workers pickle families: the copy equals and evaluates like the original."""
+    import pickle
+
+    family = get_family(name)
+    copy = pickle.loads(pickle.dumps(family))
+    assert copy == family and copy.params == family.params
+    t = np.linspace(-1.0, 1.0, 7)
+    np.testing.assert_array_equal(copy.evaluate(t, 4), family.evaluate(t, 4))

@@ -108,9 +108,12 @@ def _strip(table: list[dict]) -> list[dict]:
 def test_n_jobs_2_gives_the_same_table(data) -> None:
     kw = dict(families=["legendre", "hermite"], p=[2, 3], q=[0.5, 1.1], trig=[2], progress=False)
     one = sweep(data["train"], data["validation"], n_jobs=1, **kw)
-    two = sweep(data["train"], data["validation"], n_jobs=2, **kw)
+    two = sweep(data["train"], data["validation"], n_jobs=2, keep_models=True, **kw)
     assert _strip(one.table) == _strip(two.table)
     assert one.best_row["id"] == two.best_row["id"]
+    # Models fitted in worker processes come back whole (families, embeddings, scalings pickle).
+    assert set(two.models) == {row["id"] for row in two.table if row["status"] != "error"}
+    np.testing.assert_array_equal(two.best.A, one.best.A)
 
 
 def test_error_rows_and_no_stable_candidate(data) -> None:

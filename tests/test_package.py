@@ -1,0 +1,32 @@
+"""The public names of each package resolve to what the issues promise."""
+
+from __future__ import annotations
+
+import importlib
+import subprocess
+import sys
+
+
+def test_koopman_models_sweep_is_the_function_even_after_submodule_import():
+    code = (
+        "import koopman_models.sweep\n"
+        "from koopman_models import sweep, PQEDMD, Trajectory, pq_indices\n"
+        "assert callable(sweep) and sweep.__name__ == 'sweep', sweep\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_koopman_models_never_imports_pendulum_env_or_agents():
+    code = (
+        "import sys, koopman_models\n"
+        "bad = [m for m in sys.modules if m.split('.')[0] in ('pendulum_env', 'agents')]\n"
+        "assert not bad, bad\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_all_names_exist():
+    for package in ("koopman_models", "pendulum_env"):
+        module = importlib.import_module(package)
+        for name in getattr(module, "__all__", ()):
+            assert getattr(module, name) is not None, (package, name)
