@@ -1,0 +1,36 @@
+"""Controllers for the cart-pendulum: LQR baselines, Koopman LQR, energy swing-up, evaluation.
+
+Public names are imported lazily (``agents.KoopmanLQR`` loads :mod:`agents.lqr` on first use), so
+``import agents`` stays cheap and does not pull in python-control or the models.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+_EXPORTS = {
+    "LinearizedLQR": "agents.lqr",
+    "KoopmanLQR": "agents.lqr",
+    "KoopmanMPC": "agents.lqr",
+    "lqr_gain": "agents.lqr",
+    "EnergySwingUp": "agents.swingup",
+    "simulate": "agents.evaluation",
+    "region_of_attraction": "agents.evaluation",
+    "evaluate_controller": "agents.evaluation",
+    "Measurement": "agents.evaluation",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str) -> Any:
+    if name in _EXPORTS:
+        value = getattr(importlib.import_module(_EXPORTS[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'agents' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_EXPORTS})

@@ -30,11 +30,13 @@ from pendulum_env.vector import CartPendulumVectorEnv
 
 __all__ = [
     "ENV_IDS",
+    "SURROGATE_ENV_ID",
     "CartPendulumEnv",
     "CartPendulumParams",
     "CartPendulumVectorEnv",
     "EncoderNoise",
     "KalmanVelocityEstimator",
+    "KoopmanSurrogateEnv",
     "SinusoidalExcitation",
 ]
 
@@ -44,6 +46,9 @@ ENV_IDS: dict[str, tuple[str, int]] = {
     "pendulum_env/CartPendulumBalance-v0": ("balance", 1000),
     "pendulum_env/CartPendulumSwingUp-v0": ("swingup", 1000),
 }
+
+#: Id of the surrogate env (keywords ``model``, an object or a path, and ``task``).
+SURROGATE_ENV_ID = "pendulum_env/CartPendulumSurrogate-v0"
 
 
 def _register() -> None:
@@ -57,6 +62,14 @@ def _register() -> None:
             max_episode_steps=steps,
             kwargs={"task": task},
         )
+    if SURROGATE_ENV_ID not in gym.registry:
+        # A string entry point: koopman_models is imported only when the env is made.
+        gym.register(
+            id=SURROGATE_ENV_ID,
+            entry_point="pendulum_env.surrogate:KoopmanSurrogateEnv",
+            max_episode_steps=1000,
+            kwargs={"task": "balance"},
+        )
 
 
 _register()
@@ -65,6 +78,7 @@ _LAZY = {
     "SinusoidalExcitation": "pendulum_env.wrappers",
     "EncoderNoise": "pendulum_env.wrappers",
     "KalmanVelocityEstimator": "pendulum_env.wrappers",
+    "KoopmanSurrogateEnv": "pendulum_env.surrogate",
 }
 
 

@@ -1,0 +1,160 @@
+"""KoopmanSurrogateEnv: steps equal the model's predictor, shared task code, checkers, guard."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import pendulum_env
+from koopman_models import PQEDMD
+from pendulum_env.control_data import collect_upright_rollouts
+from pendulum_env.surrogate import KoopmanSurrogateEnv
+
+
+@pytest.fixture(scope="module")
+def data():
+    return collect_upright_rollouts(60, seed=1)
+
+
+@pytest.fixture(scope="module", params=["append", "replace"])
+def model(request, data):
+    kw = {"trig": [2], "trig_mode": "replace"} if request.param == "replace" else {}
+    return PQEDMD(family="legendre", p=3, q=1.0, **kw).fit(data)
+
+
+@pytest.fixture(scope="module")
+def model_path(tmp_path_factory, data):
+    model = PQEDMD(family="legendre", p=3, q=1.0).fit(data)
+    return model.save(tmp_path_factory.mktemp("surrogate") / "model.npz")
+
+
+def test_steps_equal_model_predict(model):
+    env = KoopmanSurrogateEnv(model, task="balance")
+    obs, _ = env.reset(seed=3)
+    actions = np.random.default_rng(0).uniform(-1, 1, size=(60, 1)).astype(np.float32)
+    observed = [obs]
+    for a in actions:
+        obs, _, terminated, truncated, _ = env.step(a)
+        assert not truncated
+        observed.append(obs)
+        if terminated:
+            break
+    observed = np.array(observed)
+    # Same start as the real env with the same seed (the task draws it in both).
+    real_start, _ = pendulum_env.CartPendulumEnv(task="balance").reset(seed=3)
+    pred = model.predict(real_start, actions[: len(observed) - 1].astype(float))
+    np.testing.assert_allclose(observed, pred, rtol=0, atol=1e-12)
+    assert len(observed) > 10
+
+
+def test_relift_is_the_iterated_one_step_predictor(model):
+    env = KoopmanSurrogateEnv(model, relift=True)
+    obs, _ = env.reset(seed=2)
+    for u in (0.25, -0.5, 0.125):  # exact in float32
+        expected = model.predict(obs, [[u]])[1]
+        obs, *_ = env.step(np.array([u], dtype=np.float32))
+        np.testing.assert_allclose(obs, expected, atol=1e-12)
+
+
+def test_reward_and_termination_come_from_the_task(model):
+    env = KoopmanSurrogateEnv(model, task="balance")
+    env.reset(seed=0, options={"state": [0.49, 0.0, 0.0, 0.0]})
+    task = env.task
+    for _ in range(200):
+        before = env.state
+        obs, reward, terminated, _, info = env.step(np.array([1.0], dtype=np.float32))
+        assert reward == pytest.approx(float(task.reward(before, 1.0, obs)))
+        term, _ = task.termination(obs)
+        assert terminated == bool(term)
+        if terminated:
+            break
+    assert terminated and info["termination"] in ("track", "angle")
+    assert not info.get("diverged", False)
+    swing = KoopmanSurrogateEnv(model, task="swingup")
+    obs, _ = swing.reset(seed=1, options={"state": [0.1, 0.0, 0.2, 0.0]})
+    obs, reward, *_ = swing.step(np.array([0.0], dtype=np.float32))
+    assert reward == pytest.approx(float(swing.task.reward(None, 0.0, obs)))
+
+
+def test_spaces_match_the_real_task(model):
+    ids = {"identification": "", "balance": "Balance", "swingup": "SwingUp"}
+    for task, suffix in ids.items():
+        real = gym.make(f"pendulum_env/CartPendulum{suffix}-v0")
+        sur = KoopmanSurrogateEnv(model, task=task)
+        assert sur.observation_space == real.observation_space
+        assert sur.action_space == real.action_space
+
+
+def test_registered_env_and_both_checkers(model_path):
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    env = gym.make("pendulum_env/CartPendulumSurrogate-v0", model=model_path)
+    assert isinstance(env, gym.wrappers.TimeLimit)
+    assert env.spec.max_episode_steps == 1000
+    assert env.unwrapped.task.name == "balance"
+    check_env(env.unwrapped)  # with a spec: the render mode is re-made from the path too
+    sb3_check_env(env.unwrapped, warn=True)
+    other = gym.make(
+        "pendulum_env/CartPendulumSurrogate-v0", model=PQEDMD.load(model_path), task="swingup"
+    )
+    assert other.unwrapped.task.name == "swingup"
+    check_env(other.unwrapped)  # the checker re-makes the env from its spec: the model deep-copies
+    check_env(KoopmanSurrogateEnv(PQEDMD.load(model_path)), skip_render_check=True)
+    frame = KoopmanSurrogateEnv(model_path, render_mode="rgb_array")
+    frame.reset(seed=0)
+    assert frame.render().ndim == 3
+
+
+class _Exploding:
+    """A minimal model object whose lifted state grows by 10x per step."""
+
+    n_states_ = 4
+    dt_ = 0.01
+    A = 10.0 * np.eye(5)
+    B = np.ones((5, 1))
+    C = np.eye(5)[1:]
+
+    def lift(self, x):
+        x = np.asarray(x, dtype=float)
+        return np.concatenate([np.ones((*x.shape[:-1], 1)), x], axis=-1)
+
+
+def test_divergence_guard():
+    env = KoopmanSurrogateEnv(_Exploding(), task="identification", max_lifted_norm=1e3)
+    obs, _ = env.reset(seed=0)
+    for _ in range(50):
+        new, reward, terminated, _, info = env.step(np.array([0.0], dtype=np.float32))
+        if terminated:
+            break
+        obs = new
+    assert terminated and info["diverged"] and info["termination"] == "diverged"
+    assert env.observation_space.contains(new) and np.isfinite(reward)
+    np.testing.assert_array_equal(new, obs)  # the diverging step is not taken
+
+
+def test_bad_models_and_actions(model):
+    with pytest.raises(ValueError, match="fitted PQEDMD"):
+        KoopmanSurrogateEnv(PQEDMD())
+    with pytest.raises(ValueError, match="fitted PQEDMD"):
+        KoopmanSurrogateEnv(object())
+    env = KoopmanSurrogateEnv(model)
+    env.reset(seed=0)
+    with pytest.raises(ValueError):
+        env.step(np.array([np.nan]))
+    with pytest.raises(ValueError):
+        env.step(np.zeros(2))
+
+
+def test_registration_does_not_import_koopman_models():
+    code = (
+        "import sys, gymnasium as gym, pendulum_env\n"
+        "assert 'pendulum_env/CartPendulumSurrogate-v0' in gym.registry\n"
+        "assert 'koopman_models' not in sys.modules\n"
+        "assert pendulum_env.KoopmanSurrogateEnv.__name__ == 'KoopmanSurrogateEnv'\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
