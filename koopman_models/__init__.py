@@ -11,15 +11,15 @@ Examples
 
 from __future__ import annotations
 
-# Imported eagerly: a lazy export named like its submodule (``sweep``) would be shadowed by the
-# submodule as soon as anything imports ``koopman_models.sweep`` directly.
+# Imported eagerly, so that every public name is the object itself. No submodule shares a public
+# name (the sweep lives in ``basis_sweep``): an import of such a submodule would rebind the name.
 from koopman_models.basis import AffineScaling, PolynomialBasis
+from koopman_models.basis_sweep import SweepResult, sweep
 from koopman_models.data import Trajectory, as_trajectories
 from koopman_models.edmd import PQEDMD, NotFittedError
 from koopman_models.embeddings import FunctionEmbedding, TrigEmbedding, build_embedding
 from koopman_models.indices import count_pq_indices, full_tensor_indices, pq_indices
 from koopman_models.polynomials import FAMILIES, get_family
-from koopman_models.sweep import SweepResult, sweep
 
 __version__ = "0.1.0"
 

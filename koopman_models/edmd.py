@@ -87,6 +87,7 @@ from typing import Any
 import numpy as np
 import scipy.linalg
 
+from koopman_models._blas import single_blas_thread
 from koopman_models.data import as_trajectories
 from koopman_models.metrics import trajectory_errors
 
@@ -528,6 +529,7 @@ class PQEDMD:
 
     # -- fit -----------------------------------------------------------------------------------
 
+    @single_blas_thread
     def fit(self, trajectories: Any, y: None = None) -> PQEDMD:
         """Fit the predictor on training trajectories.
 
@@ -814,6 +816,7 @@ class PQEDMD:
 
     # -- prediction ----------------------------------------------------------------------------
 
+    @single_blas_thread
     def predict(self, x0: Any, inputs: Any) -> np.ndarray:
         r"""Open-loop rollout of the lifted model.
 
@@ -892,6 +895,7 @@ class PQEDMD:
 
     # -- evaluation ----------------------------------------------------------------------------
 
+    @single_blas_thread
     def score(self, trajectories: Any) -> dict[str, Any]:
         """Open-loop errors on trajectories (the paper's ε and ε_M).
 

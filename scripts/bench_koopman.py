@@ -27,8 +27,8 @@ import time  # noqa: E402
 import numpy as np  # noqa: E402
 
 from koopman_models import PQEDMD, count_pq_indices, stability  # noqa: E402
+from koopman_models.basis_sweep import DEFAULT_P, DEFAULT_Q, FAMILIES, sweep  # noqa: E402
 from koopman_models.data import as_trajectories, snapshot_pairs  # noqa: E402
-from koopman_models.sweep import DEFAULT_P, DEFAULT_Q, FAMILIES, sweep  # noqa: E402
 from pendulum_env.dynamics import rk4_step  # noqa: E402
 
 DT = 0.01

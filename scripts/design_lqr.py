@@ -4,7 +4,7 @@ Run as ``koopman-pendulum lqr`` or ``python -m scripts.design_lqr``. Steps:
 
 1. Data around the upright (:func:`pendulum_env.control_data.collect_upright_rollouts`), split
    60/20/20 into train / validation / test rollouts.
-2. Model selection with :func:`koopman_models.sweep.sweep`, once without and once with the
+2. Model selection with :func:`koopman_models.basis_sweep.sweep`, once without and once with the
    trigonometric embedding of θ, on validation *windows* of 25 steps (0.25 s, the horizon that
    matters for feedback; whole open-loop rollouts of an unstable plant measure only the growth of
    the unstable mode) with ``radius_tol=0.2`` (the upright is unstable, ρ ≈ 1.055 per step, so
@@ -52,7 +52,7 @@ def _windows(rollouts: list[Any], width: int) -> list[Any]:
 
 
 def _select_model(train: list[Any], val: list[Any], test: list[Any], args: argparse.Namespace):
-    from koopman_models.sweep import sweep
+    from koopman_models.basis_sweep import sweep
 
     if args.quick:
         grid = {"families": ["legendre", "chebyshev_t"], "p": [2, 3], "q": [1.0, 1.3]}

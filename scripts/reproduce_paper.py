@@ -407,13 +407,13 @@ def sweep_chunk(
     sweep_kw: dict[str, Any],
     progress: bool = False,
 ) -> dict[str, Any]:
-    """One ``koopman_models.sweep`` (in this process), every distinct basis scored held-out.
+    """One ``koopman_models.basis_sweep`` (in this process), every distinct basis scored held-out.
 
     Returns plain data (picklable): one row per distinct basis (the sweep's table row, the
     configuration to refit it, and the held-out scores), the number of grid points and the
     sweep's warnings. The held-out scores never enter the sweep's selection.
     """
-    from koopman_models.sweep import sweep
+    from koopman_models.basis_sweep import sweep
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", UserWarning)
@@ -461,7 +461,7 @@ def run_sweep(
     evalsets: dict[str, list[Any]],
     **sweep_kw: Any,
 ) -> SweepOutcome:
-    """``koopman_models.sweep`` on (train, val) with held-out scores and both selections.
+    """``koopman_models.basis_sweep`` on (train, val) with held-out scores and both selections.
 
     With ``n_jobs == 1`` one sweep runs here with its own progress bar. With more jobs, the
     families are swept in parallel, one sweep per family in a joblib worker (bar: one tick per
@@ -532,7 +532,7 @@ def _honest_among(rows: list[dict[str, Any]]) -> dict[str, Any] | None:
 
 
 def _write_sweep_csv(ctx: Context, protocol: str, outcome: SweepOutcome) -> Path:
-    from koopman_models.sweep import TABLE_COLUMNS
+    from koopman_models.basis_sweep import TABLE_COLUMNS
 
     extra = sorted(
         {

@@ -7,11 +7,13 @@ import subprocess
 import sys
 
 
-def test_koopman_models_sweep_is_the_function_even_after_submodule_import():
+def test_koopman_models_sweep_is_the_function_even_after_submodule_imports():
     code = (
-        "import koopman_models.sweep\n"
+        "import koopman_models.basis_sweep as module\n"
+        "import koopman_models.edmd\n"
         "from koopman_models import sweep, PQEDMD, Trajectory, pq_indices\n"
-        "assert callable(sweep) and sweep.__name__ == 'sweep', sweep\n"
+        "assert callable(sweep) and sweep is module.sweep, sweep\n"
+        "assert PQEDMD is koopman_models.edmd.PQEDMD\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True)
 

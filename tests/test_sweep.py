@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from _pendulum_data import make_dataset
 
-from koopman_models.sweep import TABLE_COLUMNS, sweep
+from koopman_models.basis_sweep import TABLE_COLUMNS, sweep
 
 Q = [0.3, 0.5, 0.7, 0.9, 1.1, 1.3]
 
@@ -59,7 +59,7 @@ def test_selection_never_picks_an_unstable_model(jacobi) -> None:
 
 
 def test_unstable_model_with_the_smallest_short_horizon_error_loses(data, monkeypatch) -> None:
-    import koopman_models.sweep as sweep_mod
+    import koopman_models.basis_sweep as sweep_mod
 
     real = sweep_mod._evaluate
 

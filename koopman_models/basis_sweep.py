@@ -29,13 +29,10 @@ paper's ε, or ``"max_abs"``, ε_M) wins; ties keep the first in grid order. If 
 Parallelism and determinism
 ---------------------------
 The distinct fits run through :class:`joblib.Parallel` (``n_jobs``, loky processes), in grid
-order (``return_as="generator"``, ordered), with a ``tqdm`` bar. The workers get the BLAS thread
-count of the calling process (``inner_max_num_threads``, read from ``OPENBLAS_NUM_THREADS`` /
-``OMP_NUM_THREADS`` / ``MKL_NUM_THREADS``, else the usable CPUs): the ill-conditioned fits amplify
-the rounding of a different thread count to ~1e-5 in ``ρ``, and with equal counts the table does
-not depend on ``n_jobs`` (apart from ``fit_time``). Set ``OPENBLAS_NUM_THREADS=1`` for sweeps:
-the fits are small and extra threads only oversubscribe the cores (measured: a 7-family sweep
-took 166 s with 2 workers × 2 threads on a loaded 2-core machine, a few seconds with 1 thread).
+order (``return_as="generator"``, ordered), with a ``tqdm`` bar. Every evaluation runs with one
+BLAS thread (:mod:`koopman_models._blas`): the fits are small, extra threads only oversubscribe
+the cores, and the ill-conditioned fits would otherwise amplify the rounding of another thread
+count (~1e-5 in ``ρ``); so the table does not depend on ``n_jobs`` (apart from ``fit_time``).
 The winner is refitted in the calling process (one extra fit) unless ``keep_models=True``.
 """
 
@@ -45,7 +42,6 @@ import csv
 import itertools
 import math
 import numbers
-import os
 import time
 import warnings
 from collections.abc import Mapping, Sequence
@@ -55,6 +51,7 @@ from typing import Any
 
 import numpy as np
 
+from koopman_models._blas import single_blas_thread
 from koopman_models.data import as_trajectories
 
 __all__ = [
@@ -206,6 +203,7 @@ class SweepResult:
 # ----------------------------------------------------------------------------------------------
 
 
+@single_blas_thread
 def _evaluate(
     cfg: dict[str, Any],
     train: list[Any],
@@ -294,18 +292,6 @@ def _evaluate(
 # ----------------------------------------------------------------------------------------------
 # the sweep
 # ----------------------------------------------------------------------------------------------
-
-
-def _blas_threads() -> int:
-    """Thread count OpenBLAS/OpenMP use in this process (their environment rules, else the CPUs)."""
-    for var in ("OPENBLAS_NUM_THREADS", "GOTO_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-        value = os.environ.get(var, "").split(",")[0].strip()
-        if value.isdigit() and int(value) > 0:
-            return int(value)
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:  # not on Linux
-        return max(1, os.cpu_count() or 1)
 
 
 def _index_key(m: int, p: Any, q: Any, full_tensor: bool, index_tol: float) -> tuple[bytes, int]:
@@ -398,7 +384,7 @@ def sweep(
     >>> res = sweep(train, validation, families=["laguerre"], p=[2, 3], trig=[2])  # doctest: +SKIP
     >>> print(res.best_row["family"], res.to_markdown())  # doctest: +SKIP
     """
-    from joblib import Parallel, delayed, parallel_config
+    from joblib import Parallel, delayed
     from tqdm.auto import tqdm
 
     from koopman_models import embeddings
@@ -525,15 +511,11 @@ def sweep(
             results.append(fn(*a, **kw))
             bar.update()
     else:
-        # Workers get the BLAS thread count of this process: ill-conditioned fits amplify the
-        # rounding differences of another thread count (measured: 1e-5 in ρ), and the table
-        # must not depend on n_jobs.
-        with parallel_config(backend="loky", inner_max_num_threads=_blas_threads()):
-            gen = Parallel(n_jobs=int(n_jobs), return_as="generator")(jobs)
-            results = []
-            for res in gen:
-                results.append(res)
-                bar.update()
+        gen = Parallel(n_jobs=int(n_jobs), return_as="generator")(jobs)
+        results = []
+        for res in gen:
+            results.append(res)
+            bar.update()
     bar.close()
 
     table: list[dict[str, Any]] = []
