@@ -14,6 +14,14 @@ from collections.abc import Sequence
 # subcommand -> (module, one-line help); each module has add_arguments(parser) and run(args).
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("scripts.demo", "collect excited rollouts on the simulator, print and plot them"),
+    "reproduce": (
+        "scripts.reproduce_paper",
+        "reproduce the paper's study: data, EDMD, p-q-EDMD, trig sweeps, encoders, figures",
+    ),
+    "lqr": (
+        "scripts.design_lqr",
+        "design LQR balancing controllers on a Koopman model, region of attraction on the plant",
+    ),
 }
 
 
