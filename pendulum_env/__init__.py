@@ -26,6 +26,7 @@ import gymnasium as gym
 
 from pendulum_env.dynamics import CartPendulumParams
 from pendulum_env.env import CartPendulumEnv
+from pendulum_env.tasks import TASKS
 from pendulum_env.vector import CartPendulumVectorEnv
 
 __all__ = [
@@ -40,11 +41,15 @@ __all__ = [
     "SinusoidalExcitation",
 ]
 
-#: Registered ids -> (task, max_episode_steps).
+#: Registered ids -> (task, max_episode_steps); the lengths are the tasks' own (one definition,
+#: shared with the surrogate env, which truncates itself at the same length).
 ENV_IDS: dict[str, tuple[str, int]] = {
-    "pendulum_env/CartPendulum-v0": ("identification", 500),
-    "pendulum_env/CartPendulumBalance-v0": ("balance", 1000),
-    "pendulum_env/CartPendulumSwingUp-v0": ("swingup", 1000),
+    env_id: (task, TASKS[task].default_max_episode_steps)
+    for env_id, task in (
+        ("pendulum_env/CartPendulum-v0", "identification"),
+        ("pendulum_env/CartPendulumBalance-v0", "balance"),
+        ("pendulum_env/CartPendulumSwingUp-v0", "swingup"),
+    )
 }
 
 #: Id of the surrogate env (keywords ``model``, an object or a path, and ``task``).
@@ -63,11 +68,11 @@ def _register() -> None:
             kwargs={"task": task},
         )
     if SURROGATE_ENV_ID not in gym.registry:
-        # A string entry point: koopman_models is imported only when the env is made.
+        # A string entry point: koopman_models is imported only when the env is made. No
+        # TimeLimit: the env truncates at its task's length, which the registry cannot know.
         gym.register(
             id=SURROGATE_ENV_ID,
             entry_point="pendulum_env.surrogate:KoopmanSurrogateEnv",
-            max_episode_steps=1000,
             kwargs={"task": "balance"},
         )
 

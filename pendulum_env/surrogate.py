@@ -15,8 +15,11 @@ Re-lifting (``relift=True``)
     with it, as they do for a controller that re-lifts its measurement.
 
 Episode end
-    As the real env: the task's termination (track, angle band) on ``x̂``; ``TimeLimit``
-    truncation from the registration (``max_episode_steps``). In addition, the *divergence guard*:
+    As the real env: the task's termination (track, angle band) on ``x̂``, and truncation after
+    the task's episode length (``max_episode_steps``, by default
+    ``task.default_max_episode_steps``, the length the real env is registered with; the env
+    truncates itself, since one registered id serves every task). In addition, the *divergence
+    guard*:
     a lifted state that becomes non-finite or exceeds ``max_lifted_norm`` in the max-norm, or an
     observation that leaves the observation box, ends the episode (``terminated=True``) with
     ``info["diverged"] = True`` and ``info["termination"] = "diverged"``; the last valid
@@ -87,6 +90,8 @@ class KoopmanSurrogateEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
         Divergence guard on ``max |z_i|``.
     relift : bool
         Re-lift the observation before each step (module docstring).
+    max_episode_steps : int, optional
+        Truncation length [steps]; default: the task's, as the real env is registered with.
     params : CartPendulumParams, optional
         Only used to draw the pendulum in ``render()``.
     render_mode : {"rgb_array"}, optional
@@ -110,6 +115,7 @@ class KoopmanSurrogateEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
         angle_limit: float | None = None,
         max_lifted_norm: float = DEFAULT_MAX_LIFTED_NORM,
         relift: bool = False,
+        max_episode_steps: int | None = None,
         params: CartPendulumParams | None = None,
         render_mode: str | None = None,
     ) -> None:
@@ -125,6 +131,14 @@ class KoopmanSurrogateEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
             raise ValueError(f"max_lifted_norm must be finite and > 0, got {max_lifted_norm!r}")
         self.max_lifted_norm = float(max_lifted_norm)
         self.relift = bool(relift)
+        steps = (
+            self._task.default_max_episode_steps if max_episode_steps is None else max_episode_steps
+        )
+        if isinstance(steps, bool) or int(steps) != steps or steps < 1:
+            raise ValueError(
+                f"max_episode_steps must be an integer >= 1, got {max_episode_steps!r}"
+            )
+        self.max_episode_steps = int(steps)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be 'rgb_array' or None, got {render_mode!r}")
         self.render_mode = render_mode
@@ -245,7 +259,8 @@ class KoopmanSurrogateEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
                 info["termination"] = REASONS[int(code)]
         reward = float(self._task.reward(prev, u, self._x))
         info["state"] = self._x.copy()
-        return self._x.copy(), reward, terminated, False, info
+        truncated = not terminated and self._steps >= self.max_episode_steps
+        return self._x.copy(), reward, terminated, truncated, info
 
     def render(self) -> NDArray[np.uint8] | None:
         """``"rgb_array"``: a frame of the surrogate's state."""

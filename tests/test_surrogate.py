@@ -94,8 +94,6 @@ def test_registered_env_and_both_checkers(model_path):
     from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
     env = gym.make("pendulum_env/CartPendulumSurrogate-v0", model=model_path)
-    assert isinstance(env, gym.wrappers.TimeLimit)
-    assert env.spec.max_episode_steps == 1000
     assert env.unwrapped.task.name == "balance"
     check_env(env.unwrapped)  # with a spec: the render mode is re-made from the path too
     sb3_check_env(env.unwrapped, warn=True)
@@ -158,3 +156,32 @@ def test_registration_does_not_import_koopman_models():
         "assert pendulum_env.KoopmanSurrogateEnv.__name__ == 'KoopmanSurrogateEnv'\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+class _Still(_Exploding):
+    """A model whose lifted state never moves: episodes can only end by truncation."""
+
+    A = np.eye(5)
+    B = np.zeros((5, 1))
+
+
+@pytest.mark.parametrize(
+    ("task", "real_id", "start"),
+    [
+        ("identification", "pendulum_env/CartPendulum-v0", [0.0, 0.0, np.pi, 0.0]),
+        ("balance", "pendulum_env/CartPendulumBalance-v0", [0.0, 0.0, 0.0, 0.0]),
+    ],
+)
+def test_truncation_length_is_the_real_tasks(task, real_id, start):
+    """One registered surrogate id serves every task: its episodes last as long as the real ones."""
+    env = gym.make("pendulum_env/CartPendulumSurrogate-v0", model=_Still(), task=task)
+    steps = gym.spec(real_id).max_episode_steps
+    assert env.unwrapped.max_episode_steps == steps
+    env.reset(seed=0, options={"state": start})
+    ends = []
+    for _ in range(steps):
+        _, _, terminated, truncated, _ = env.step(np.zeros(1, dtype=np.float32))
+        ends.append((terminated, truncated))
+    assert ends[:-1] == [(False, False)] * (steps - 1) and ends[-1] == (False, True)
+    with pytest.raises(ValueError, match="max_episode_steps"):
+        KoopmanSurrogateEnv(_Still(), max_episode_steps=0)
