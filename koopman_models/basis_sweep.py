@@ -53,6 +53,7 @@ import numpy as np
 
 from koopman_models._blas import single_blas_thread
 from koopman_models.data import as_trajectories
+from koopman_models.polynomials import get_family
 
 __all__ = [
     "CRITERIA",
@@ -433,6 +434,8 @@ def sweep(
     unknown = set(fparams) - set(fams)
     if unknown:
         raise ValueError(f"family_params for families not in the sweep: {sorted(unknown)}")
+    for fam in fams:  # an unknown family or a bad parameter fails the sweep, not a row of it
+        get_family(fam, **fparams.get(fam, {}))
     mkw = dict(model_kw or {})
     if max_observables is not None:
         mkw["max_observables"] = int(max_observables)
@@ -445,6 +448,7 @@ def sweep(
     configs: list[dict[str, Any]] = []
     key_to_id: dict[tuple[Any, ...], int] = {}
     n_emb: dict[str, int] = {}
+    index_keys: dict[tuple[Any, ...], tuple[bytes, int]] = {}  # one index set per (m, p, q)
     for fam, mode, alp, prn, stb in itertools.product(fams, modes, alphas, prunes, stabs):
         if mode not in n_emb:
             emb = embeddings.build_embedding(
@@ -457,10 +461,12 @@ def sweep(
         m = n_emb[mode]
         for pp, qq in itertools.product(ps, qs):
             opts = (fam, _fmt(fparams.get(fam)), mode, float(alp), prn, stb)
-            try:
-                ikey, size = _index_key(m, pp, qq, full_tensor, index_tol)
-            except ValueError as exc:  # invalid p or q: a clear error for the whole sweep
-                raise ValueError(f"invalid grid point p={pp!r}, q={qq!r}: {exc}") from exc
+            if (m, pp, qq) not in index_keys:
+                try:
+                    index_keys[m, pp, qq] = _index_key(m, pp, qq, full_tensor, index_tol)
+                except ValueError as exc:  # invalid p or q: a clear error for the whole sweep
+                    raise ValueError(f"invalid grid point p={pp!r}, q={qq!r}: {exc}") from exc
+            ikey, size = index_keys[m, pp, qq]
             key = (*opts, ikey)
             if key not in key_to_id:
                 key_to_id[key] = len(configs)

@@ -574,13 +574,17 @@ class PQEDMD:
         elif self.full_tensor:
             d0 = (cfg["p"] + 1) ** m
         else:
-            d0 = indices.count_pq_indices(m, cfg["p"], cfg["q"], tol=self.index_tol)
+            # Exact up to 1000x the cap (the message states the size); beyond, counting stops.
+            d0 = indices.count_pq_indices(
+                m, cfg["p"], cfg["q"], tol=self.index_tol, limit=1000 * cap
+            )
         if d0 > cap:
             kind = "full tensor" if self.full_tensor else "p-q"
+            size = str(d0) if self.full_tensor or d0 <= 1000 * cap else f"more than {1000 * cap}"
             raise ValueError(
                 f"the {kind} basis of {m} embedded variables with p={cfg['p']}"
                 + ("" if self.full_tensor else f", q={cfg['q']}")
-                + f" has {d0} observables, more than max_observables={cap}"
+                + f" has {size} observables, more than max_observables={cap}"
             )
         n_pairs = sum(t.n_steps for t in trajs)
         if n_pairs < d0 + r:

@@ -83,10 +83,12 @@ def _check_order(order: str) -> str:
     return order
 
 
-def _check_size(size: int, max_size: int | None, what: str) -> None:
+def _check_size(size: int, max_size: int | None, what: str, limit: int | None = None) -> None:
+    """Refuse a set larger than ``max_size``; ``size > limit`` means counting stopped there."""
     if max_size is not None and size > max_size:
+        count = f"more than {limit}" if limit is not None and size > limit else str(size)
         raise ValueError(
-            f"{what} has {size} multi-indices, more than max_size={max_size}; "
+            f"{what} has {count} multi-indices, more than max_size={max_size}; "
             "refusing to allocate it (lower p or q, or raise max_size)"
         )
 
@@ -121,7 +123,13 @@ def _order_rows(alpha: np.ndarray, order: str) -> np.ndarray:
 # --------------------------------------------------------------------------------------------
 # p-q sets
 # --------------------------------------------------------------------------------------------
-def count_pq_indices(n: int, p: float, q: float, *, tol: float = 1e-9) -> int:
+class _LimitExceeded(Exception):
+    """Unwinds the counting recursion once the count passes ``limit``."""
+
+
+def count_pq_indices(
+    n: int, p: float, q: float, *, tol: float = 1e-9, limit: int | None = None
+) -> int:
     r"""Number of multi-indices of the p-q set, without building it.
 
     Counts :math:`\{\alpha \in \mathbb{N}^n : \sum_j \alpha_j^q < p^q (1 - \mathrm{tol})\}`
@@ -135,11 +143,15 @@ def count_pq_indices(n: int, p: float, q: float, *, tol: float = 1e-9) -> int:
     ----------
     n, p, q, tol
         As in :func:`pq_indices`.
+    limit : int, optional
+        Stop as soon as the count exceeds ``limit``: the result is then some number
+        ``> limit``, not the size (a size guard needs no more, and the exact count of a huge set
+        can take seconds).
 
     Returns
     -------
     int
-        The size ``d`` of the set.
+        The size ``d`` of the set (or, with ``limit``, a number ``> limit`` when it is larger).
 
     Examples
     --------
@@ -160,6 +172,8 @@ def count_pq_indices(n: int, p: float, q: float, *, tol: float = 1e-9) -> int:
         # degree max_deg (the last one placed).
         nonlocal total
         total += math.comb(n, k) * math.factorial(k) // (denom * math.factorial(run))
+        if limit is not None and total > limit:
+            raise _LimitExceeded
         if k == n:
             return
         for a in range(max_deg, 0, -1):
@@ -170,7 +184,10 @@ def count_pq_indices(n: int, p: float, q: float, *, tol: float = 1e-9) -> int:
                 else:
                     rec(a, s, k + 1, denom * math.factorial(run), 1)
 
-    rec(len(weights), 0.0, 0, 1, 0)
+    try:
+        rec(len(weights), 0.0, 0, 1, 0)
+    except _LimitExceeded:
+        pass
     return total
 
 
@@ -230,8 +247,10 @@ def pq_indices(
     n = _check_n(n)
     p, q, tol = _check_pq(p, q, tol)
     order = _check_order(order)
-    size = count_pq_indices(n, p, q, tol=tol)
-    _check_size(size, max_size, f"the p-q set (n={n}, p={p:g}, q={q:g})")
+    # Exact up to 1000x max_size, so that the refusal states the size; beyond, counting stops.
+    limit = None if max_size is None else 1000 * max_size
+    size = count_pq_indices(n, p, q, tol=tol, limit=limit)
+    _check_size(size, max_size, f"the p-q set (n={n}, p={p:g}, q={q:g})", limit)
 
     bound, w = _budget(p, q, tol)
     # Breadth over variables, depth-first in spirit: the admissible prefixes after j variables

@@ -171,10 +171,11 @@ def load_model(path: str | Path) -> PQEDMD:
             with npz:
                 data = {name: npz[name] for name in npz.files}
     except ValueError as exc:
-        # Raised e.g. for object arrays (pickle refused) and for non-numpy files.
+        # Raised e.g. for object arrays (pickle refused) and for non-numpy files; numpy's text
+        # then suggests allow_pickle=True, which must not be followed for a model file.
         if str(exc).startswith(str(path)):
             raise
-        raise _fail(path, f"unreadable ({exc})") from exc
+        raise _fail(path, "not a numpy .npz archive, or it holds pickled objects") from exc
     except (OSError, EOFError, zipfile.BadZipFile, KeyError) as exc:
         raise _fail(path, f"corrupt archive ({type(exc).__name__}: {exc})") from exc
 
@@ -231,6 +232,8 @@ def load_model(path: str | Path) -> PQEDMD:
         for name in ("indices_initial", "dropped_dependent", "dropped_pruned"):
             arr = arrays[name]
             checks.append((arr.ndim == 2 and arr.shape[1] == m, f"{name} has shape {arr.shape}"))
+        for name in ("A", "B", "C", "scale", "offset"):
+            checks.append((bool(np.isfinite(arrays[name]).all()), f"{name} has non-finite values"))
     except (KeyError, TypeError, ValueError, IndexError) as exc:
         raise _fail(path, f"inconsistent attributes ({exc})") from exc
     for ok, problem in checks:

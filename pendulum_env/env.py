@@ -82,6 +82,8 @@ def check_timing(dt: float, substeps: int) -> tuple[float, int]:
 def action_error(action: Any) -> ValueError:
     """The ValueError for an action that is not one finite number of shape (1,) or ()."""
     try:
+        if action is None:  # a float cast would turn it into NaN
+            raise TypeError
         a = np.asarray(action, dtype=np.float64)
     except (TypeError, ValueError):
         return ValueError(f"action must be a number or an array of shape (1,), got {action!r}")
@@ -351,6 +353,8 @@ class CartPendulumEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
             u = float(action[0])
         else:
             try:
+                if action is None:  # a float cast would turn it into NaN
+                    raise TypeError
                 a = np.asarray(action, dtype=np.float64)
             except (TypeError, ValueError):
                 raise action_error(action) from None

@@ -168,6 +168,7 @@ def test_step_matches_rk4_step():
         (np.zeros((1, 1)), r"shape \(1,\)"),
         ([0.1, 0.2], r"shape \(1,\)"),
         ("push", "action must be"),
+        (None, "action must be a number"),
     ],
 )
 def test_bad_actions_raise(action, match):

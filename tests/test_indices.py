@@ -171,3 +171,14 @@ def test_bad_full_tensor_and_order_arguments():
         pq_indices(2, 3, 1.0, order="lex")
     with pytest.raises(ValueError, match="tol"):
         pq_indices(2, 3, 1.0, tol=-1.0)
+
+
+def test_count_with_limit_stops_early_and_the_refusal_says_so():
+    exact = count_pq_indices(50, 5, 1.0)
+    assert count_pq_indices(50, 5, 1.0, limit=exact) == exact
+    assert exact >= count_pq_indices(50, 5, 1.0, limit=10) > 10
+    # A set far too large to count exactly (its count would take tens of seconds) is refused.
+    with pytest.raises(ValueError, match=r"has more than 1000000000 multi-indices"):
+        pq_indices(50, 20, 2.0)
+    with pytest.raises(ValueError, match=r"has 316251 multi-indices, more than max_size=1000"):
+        pq_indices(50, 5, 1.0, max_size=1000)

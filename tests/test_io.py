@@ -151,8 +151,9 @@ def test_corrupt_files_refused(saved, tmp_path):
         PQEDMD.load(truncated)
     garbage = tmp_path / "garbage.npz"
     garbage.write_bytes(b"this is not a model" * 10)
-    with pytest.raises(ValueError, match="not a valid"):
+    with pytest.raises(ValueError, match="not a valid") as excinfo:
         PQEDMD.load(garbage)
+    assert "allow_pickle" not in str(excinfo.value)  # never suggest unpickling a model file
     npy = tmp_path / "plain.npy"
     np.save(npy, np.zeros(3))
     with pytest.raises(ValueError, match="not a valid"):
@@ -162,6 +163,14 @@ def test_corrupt_files_refused(saved, tmp_path):
         PQEDMD.load(bad_json)
     with pytest.raises(FileNotFoundError):
         PQEDMD.load(tmp_path / "missing.npz")
+
+
+def test_non_finite_matrices_refused(saved, tmp_path):
+    with np.load(saved) as npz:
+        a = npz["A"].copy()
+    a[1, 2] = np.nan
+    with pytest.raises(ValueError, match="A has non-finite values"):
+        PQEDMD.load(_rewrite(saved, tmp_path, replace={"A": a}))
 
 
 def test_pickled_member_refused(saved, tmp_path):

@@ -141,5 +141,9 @@ def test_bad_arguments(data) -> None:
         sweep(tr, va, criterion="r2", progress=False)
     with pytest.raises(ValueError, match="family_params"):
         sweep(tr, va, families=["legendre"], family_params={"jacobi": {"a": 1}}, progress=False)
+    with pytest.raises(ValueError, match="unknown polynomial family 'zernike'"):
+        sweep(tr, va, families=["legendre", "zernike"], progress=False)
+    with pytest.raises(ValueError, match="gegenbauer"):
+        sweep(tr, va, families=["gegenbauer"], family_params={"gegenbauer": {"alpha": -1}})
     with pytest.raises(ValueError, match="states"):
         sweep(tr, [(np.zeros((5, 2)), np.zeros((4, 1)), 0.01)], progress=False)
