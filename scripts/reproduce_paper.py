@@ -1635,7 +1635,9 @@ def _ratio(ours: Any, paper: float) -> str:
     return f"{paper / v:.1f}× smaller" if v < paper else f"{v / paper:.1f}× larger"
 
 
-def _md_differences(paper_res: dict[str, Any], enc: dict[str, Any], data: dict[str, Any]) -> str:
+def _md_differences(
+    paper_res: dict[str, Any], enc: dict[str, Any], data: dict[str, Any], quick: bool = False
+) -> str:
     from scripts import paper_reference as ref
 
     e1 = paper_res["edmd"][1]
@@ -1668,9 +1670,10 @@ def _md_differences(paper_res: dict[str, Any], enc: dict[str, Any], data: dict[s
             f"{_num(e1.get('spectral_radius'))}, "
             f"{'diverges' if _diverges(e1) else 'stays bounded'})."
         )
+    grid = "the reduced grid of --quick" if quick else "the paper's grid"
     if pq is not None:
         items.append(
-            f"- **p-q-EDMD**: {len(paper_res['pq'].rows)} distinct bases over the paper's grid "
+            f"- **p-q-EDMD**: {len(paper_res['pq'].rows)} distinct bases over {grid} "
             f"(the paper: 12; the p-q rule `‖α‖_q < p` of DESIGN.md reproduces the paper's sizes). "
             f"Validation selects {_basis(pq)} observables (paper: 33); test ε "
             f"{_num(pq.get('test_mean_abs'))} vs 0.62. Pruning is the robust variant of "
@@ -1830,7 +1833,7 @@ def _build_markdown(ctx, paper_data, res_data, paper_res, enc, res_res, radii) -
         "",
         "## Where our numbers differ from the paper's, and why",
         "",
-        _md_differences(paper_res, enc, paper_data),
+        _md_differences(paper_res, enc, paper_data, quick=ctx.grids.quick),
         "",
         "## Files",
         "",

@@ -10,6 +10,7 @@ import pytest
 
 from koopman_models.data import Trajectory
 from koopman_models.edmd import PQEDMD, NotFittedError, independent_columns
+from pendulum_env.dynamics import rk4_step
 
 FAMILIES = [
     ("hermite", None),
@@ -64,23 +65,10 @@ def invariant_data(n_traj: int = 4, T: int = 30, seed: int = 1) -> list[Trajecto
     return out
 
 
-# Cart-pendulum of DESIGN.md (Table 1), tiny RK4: test data only.
-_M, _m, _g, _L, _MU, _G = 1.12, 0.0905, 9.81, 0.365, 6.65, 7.5
-
-
-def _pend_f(s: np.ndarray, u: float) -> np.ndarray:
-    v, th, om = s[1], s[2], s[3]
-    sn, cs = np.sin(th), np.cos(th)
-    force = _G * u - _MU * v
-    den = _M + _m * sn**2
-    vdot = (force + _m * _L * om**2 * sn - _m * _g * sn * cs) / den
-    omdot = ((_M + _m) * _g * sn - cs * (force + _m * _L * om**2 * sn)) / (_L * den)
-    return np.array([v, vdot, om, omdot])
-
-
 def pendulum_data(n_traj: int = 3, T: int = 220, seed: int = 0) -> list[Trajectory]:
+    """Excited cart-pendulum rollouts from hanging at rest (the project's RK4, 2 sub-steps)."""
     rng = np.random.default_rng(seed)
-    dt, h = 0.01, 0.005
+    dt = 0.01
     out = []
     for _ in range(n_traj):
         amp, w, ph = rng.uniform(0.1, 1.0), rng.uniform(np.pi, 3 * np.pi), rng.uniform(0, 2 * np.pi)
@@ -88,14 +76,7 @@ def pendulum_data(n_traj: int = 3, T: int = 220, seed: int = 0) -> list[Trajecto
         s = np.zeros((T + 1, 4))
         s[0] = [0.0, 0.0, np.pi, 0.0]
         for k in range(T):
-            y = s[k]
-            for _ in range(2):
-                k1 = _pend_f(y, u[k])
-                k2 = _pend_f(y + 0.5 * h * k1, u[k])
-                k3 = _pend_f(y + 0.5 * h * k2, u[k])
-                k4 = _pend_f(y + h * k3, u[k])
-                y = y + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-            s[k + 1] = y
+            s[k + 1] = rk4_step(s[k], u[k], dt, 2)
         out.append(Trajectory(s, u, dt))
     return out
 

@@ -73,6 +73,16 @@ def test_koopman_lqr_on_a_lifted_linear_system_equals_dlqr(design):
     np.testing.assert_allclose(ctrl.command(s), -(s @ K.T)[:, 0], rtol=1e-6, atol=1e-9)
 
 
+def test_model_implied_design_on_a_lifted_linear_system_with_products_equals_dlqr():
+    """Products in the basis (squares, pairs) must not change the floor design's gain."""
+    A, B = _zoh(*linearize_upright())
+    model = PQEDMD(family="hermite", p=3, q=1.0).fit(_linear_data(A, B))
+    assert model.n_observables_ == 15  # constant, 4 order-one, 4 squares, 6 pairs
+    ctrl = KoopmanLQR(model, design="linearization")
+    K, _, _ = control.dlqr(A, B, DEFAULT_Q, DEFAULT_R)
+    np.testing.assert_allclose(ctrl.K_state_, K, rtol=1e-8, atol=1e-10)
+
+
 def test_non_stabilizable_model_gives_a_clear_error():
     # x1 is unstable and not reached by the input: no design can exist.
     A = np.diag([1.1, 0.5, 0.9, 0.8])

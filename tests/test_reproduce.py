@@ -26,6 +26,7 @@ EXPECTED_FIGURES = (
     "resonant_fig2_excitation_rollouts.png",
     "resonant_fig3_4_5_test_predictions.png",
     "resonant_fig9_long_term.png",
+    "resonant_stability_10x.png",
 )
 
 
