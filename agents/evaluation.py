@@ -31,6 +31,13 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pendulum_env.dynamics import CartPendulumParams, rk4_step, wrap_angle
+from pendulum_env.estimation import DEFAULT_JERK_INTENSITY
+from pendulum_env.wrappers import (
+    DEFAULT_NOISE_STD,
+    DEFAULT_RESOLUTION,
+    encoder_error_std,
+    encoder_reading,
+)
 
 __all__ = [
     "ClosedLoopResult",
@@ -59,29 +66,31 @@ class Measurement:
         Kalman process noise per channel (see :mod:`pendulum_env.estimation`).
     """
 
-    position_resolution: float = 1e-4
-    angle_resolution: float = 2.0 * math.pi / 4096.0
-    position_std: float = 5e-4
-    angle_std: float = 1e-3
-    jerk_intensity: tuple[float, float] = (30.0, 400.0)
+    position_resolution: float = DEFAULT_RESOLUTION[0]
+    angle_resolution: float = DEFAULT_RESOLUTION[1]
+    position_std: float = DEFAULT_NOISE_STD[0]
+    angle_std: float = DEFAULT_NOISE_STD[1]
+    jerk_intensity: tuple[float, float] = DEFAULT_JERK_INTENSITY
+
+    @property
+    def _resolution(self) -> NDArray[np.float64]:
+        return np.array([self.position_resolution, self.angle_resolution])
+
+    @property
+    def _std(self) -> NDArray[np.float64]:
+        return np.array([self.position_std, self.angle_std])
 
     def filter(self, dt: float) -> Any:
         """The (steady-state) two-channel filter of the wrapper with these settings."""
         from pendulum_env.estimation import ConstantAccelerationKalman
 
-        res = np.array([self.position_resolution, self.angle_resolution])
-        std = np.maximum(
-            np.sqrt(np.array([self.position_std, self.angle_std]) ** 2 + res**2 / 12.0), 1e-6
-        )
+        # The same floor as KalmanVelocityEstimator: a noiseless encoder still gets a filter.
+        std = np.maximum(encoder_error_std(self._resolution, self._std), 1e-6)
         return ConstantAccelerationKalman(dt, std, self.jerk_intensity, n_channels=2)
 
     def read(self, states: NDArray[np.float64], rng: np.random.Generator) -> NDArray[np.float64]:
-        """Readings ``(N, 2)`` of true states ``(N, 4)`` (quantize, then add the noise)."""
-        p = states[:, [0, 2]]
-        res = np.array([self.position_resolution, self.angle_resolution])
-        safe = np.where(res > 0, res, 1.0)
-        q = np.where(res > 0, np.round(p / safe) * safe, p)
-        return q + np.array([self.position_std, self.angle_std]) * rng.standard_normal(p.shape)
+        """Readings ``(N, 2)`` of true states ``(N, 4)`` (the wrapper's encoder model)."""
+        return encoder_reading(states[:, [0, 2]], self._resolution, self._std, rng)
 
 
 @dataclass

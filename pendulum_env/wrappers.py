@@ -192,6 +192,33 @@ class SinusoidalExcitation(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return obs, reward, terminated, truncated, info
 
 
+#: Encoder defaults (assumptions; the paper gives none): 0.1 mm and 4096 counts per turn,
+#: noise σ 0.5 mm and 1 mrad.
+DEFAULT_RESOLUTION: tuple[float, float] = (1e-4, 2.0 * math.pi / 4096.0)
+DEFAULT_NOISE_STD: tuple[float, float] = (5e-4, 1e-3)
+
+
+def encoder_reading(
+    positions: ArrayLike, resolution: ArrayLike, std: ArrayLike, rng: np.random.Generator
+) -> NDArray[np.float64]:
+    """Encoder readings of true ``[x, θ]`` (shape ``(..., 2)``): quantized, plus Gaussian noise.
+
+    ``round(p / res) · res + σ · N(0, 1)`` per channel (eq. 18 with quantization); a resolution of
+    0 leaves that channel unquantized. Both normals are always drawn, so that the random stream
+    does not depend on which std is zero.
+    """
+    p = np.asarray(positions, dtype=np.float64)
+    res = np.asarray(resolution, dtype=np.float64)
+    quantized = np.where(res > 0.0, np.round(p / np.where(res > 0.0, res, 1.0)) * res, p)
+    return quantized + np.asarray(std, dtype=np.float64) * rng.standard_normal(p.shape)
+
+
+def encoder_error_std(resolution: ArrayLike, std: ArrayLike) -> NDArray[np.float64]:
+    """Std of the reading error per channel, noise and round-off: ``sqrt(σ² + res²/12)``."""
+    res = np.asarray(resolution, dtype=np.float64)
+    return np.sqrt(np.asarray(std, dtype=np.float64) ** 2 + res**2 / 12.0)
+
+
 class EncoderNoise(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Observe what the rig's encoders give: ``y = [x, θ]`` quantized, plus Gaussian noise (eq. 18).
 
@@ -241,10 +268,10 @@ class EncoderNoise(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def __init__(
         self,
         env: gym.Env,
-        position_resolution: float = 1e-4,
-        angle_resolution: float = 2.0 * math.pi / 4096.0,
-        position_std: float = 5e-4,
-        angle_std: float = 1e-3,
+        position_resolution: float = DEFAULT_RESOLUTION[0],
+        angle_resolution: float = DEFAULT_RESOLUTION[1],
+        position_std: float = DEFAULT_NOISE_STD[0],
+        angle_std: float = DEFAULT_NOISE_STD[1],
     ) -> None:
         gym.utils.RecordConstructorArgs.__init__(
             self,
@@ -275,16 +302,12 @@ class EncoderNoise(gym.Wrapper, gym.utils.RecordConstructorArgs):
     @property
     def measurement_std(self) -> NDArray[np.float64]:
         """Std of the reading error per channel, noise and round-off: ``sqrt(σ² + res²/12)``."""
-        return np.sqrt(self.std**2 + self.resolution**2 / 12.0)
+        return encoder_error_std(self.resolution, self.std)
 
     def measure(self, state: ArrayLike) -> NDArray[np.float64]:
         """Encoder reading ``[x, θ]`` of a true state ``[x, v, θ, ω]`` (draws the noise)."""
-        s = np.asarray(state, dtype=np.float64)
-        p = s[[0, 2]]
-        res = self.resolution
-        quantized = np.where(res > 0.0, np.round(p / np.where(res > 0.0, res, 1.0)) * res, p)
-        # Always draw both normals so the random stream does not depend on which std is zero.
-        y = quantized + self.std * self.np_random.standard_normal(2)
+        p = np.asarray(state, dtype=np.float64)[[0, 2]]
+        y = encoder_reading(p, self.resolution, self.std, self.np_random)
         return np.clip(y, self.observation_space.low, self.observation_space.high)
 
     def _true_state(self, info: dict[str, Any]) -> NDArray[np.float64]:
