@@ -18,6 +18,10 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
         "scripts.reproduce_paper",
         "reproduce the paper's study: data, EDMD, p-q-EDMD, trig sweeps, encoders, figures",
     ),
+    "rl": (
+        "scripts.rl_compare",
+        "compare PPO/SAC on the real env and on the Koopman surrogate with LQR baselines",
+    ),
     "lqr": (
         "scripts.design_lqr",
         "design LQR balancing controllers on a Koopman model, region of attraction on the plant",

@@ -1,0 +1,153 @@
+"""SB3 agents, their hyperparameters, and the real-env evaluation shared with the controllers."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+pytest.importorskip("stable_baselines3")
+
+from stable_baselines3.common.evaluation import evaluate_policy  # noqa: E402
+
+from agents.hyperparams import ALGORITHMS, HYPERPARAMS, TASKS, get_hyperparams  # noqa: E402
+from agents.rl import RLAgent, make_agent, observation_features  # noqa: E402
+from agents.rl_evaluation import (  # noqa: E402
+    RealEnvEvalCallback,
+    collect_model_data,
+    evaluate_agent,
+    fit_koopman_model,
+    make_eval_env,
+    open_loop_error,
+)
+
+torch.set_num_threads(1)
+
+
+@pytest.fixture(scope="module")
+def balance_model():
+    """A small Koopman model around the upright (1000 real steps, one basis)."""
+    data = collect_model_data("balance", 1000, seed=0)
+    assert data.real_steps == 1000
+    model, info = fit_koopman_model(data, {"p": (2,), "q": (1.0,)})
+    assert info["status"] == "ok"
+    return model
+
+
+def test_hyperparams_cover_every_task_and_algorithm():
+    assert set(HYPERPARAMS) == {(t, a) for t in TASKS for a in ALGORITHMS}
+    params = get_hyperparams("balance", "PPO", n_envs=2)
+    assert params["n_envs"] == 2 and params["features"] == "wrapped"
+    assert HYPERPARAMS[("balance", "ppo")]["n_envs"] == 4  # overrides do not leak
+
+
+@pytest.mark.parametrize(
+    ("call", "match"),
+    [
+        (lambda: get_hyperparams("cartwheel", "ppo"), "unknown task"),
+        (lambda: get_hyperparams("balance", "dqn"), "unknown algorithm"),
+        (lambda: get_hyperparams("balance", "ppo", features="raw"), "unknown features"),
+        (lambda: make_agent("a2c", "balance"), "unknown algorithm"),
+        (lambda: evaluate_agent(None, "identification"), "unknown task"),
+        (lambda: observation_features(np.zeros(4), "polar"), "unknown features"),
+    ],
+)
+def test_unknown_names_raise_value_error(call, match):
+    with pytest.raises(ValueError, match=match):
+        call()
+
+
+def test_observation_features():
+    s = np.array([[0.1, 0.2, 2 * np.pi + 0.3, -1.0], [0.0, 0.0, np.pi, 0.0]])
+    w = observation_features(s, "wrapped")
+    assert w.shape == (2, 4) and w.dtype == np.float32
+    np.testing.assert_allclose(w[0], [0.1, 0.2, 0.3, -1.0], rtol=1e-6)
+    t = observation_features(s[0], "trig")
+    np.testing.assert_allclose(t, [0.1, 0.2, np.cos(0.3), np.sin(0.3), -1.0], rtol=1e-6)
+
+
+@pytest.fixture(scope="module")
+def trained_agents():
+    agents = {}
+    for algo in ALGORITHMS:
+        for task in TASKS:
+            kw = {"learning_starts": 50} if algo == "sac" else {"n_steps": 64}
+            agent = make_agent(algo, task, seed=0, **kw)
+            agent.learn(256)
+            agents[(algo, task)] = agent
+    return agents
+
+
+def _controllers(model):
+    from agents.lqr import KoopmanLQR, LinearizedLQR
+    from agents.swingup import EnergySwingUp
+
+    return {
+        ("lqr", "balance"): LinearizedLQR(),
+        ("koopman_lqr", "balance"): KoopmanLQR(model),
+        ("energy_swingup", "swingup"): EnergySwingUp(),
+    }
+
+
+def test_every_agent_runs_through_evaluate_policy(trained_agents, balance_model):
+    agents = {**trained_agents, **_controllers(balance_model)}
+    for (name, task), agent in agents.items():
+        env = make_eval_env(task, n_envs=2, seed=3)
+        returns, lengths = evaluate_policy(
+            agent, env, n_eval_episodes=2, return_episode_rewards=True
+        )
+        assert len(returns) == 2 and all(np.isfinite(returns)), name
+        assert all(1 <= n <= 1000 for n in lengths), name
+        env.close()
+
+
+def test_classical_success_rates(balance_model):
+    ctl = _controllers(balance_model)
+    res = evaluate_agent(ctl[("lqr", "balance")], "balance", n_episodes=2)
+    assert res.success_rate == 1.0 and res.returns == [1000.0, 1000.0]
+    res = evaluate_agent(ctl[("energy_swingup", "swingup")], "swingup", n_episodes=2)
+    assert res.success_rate == 1.0 and res.mean_return > 500
+    stressed = evaluate_agent(ctl[("lqr", "balance")], "balance", n_episodes=2, stress=True)
+    assert stressed.success_rate == 1.0
+
+
+def test_save_load_round_trip(trained_agents, tmp_path):
+    obs = np.array([[0.01, -0.02, 0.03, 0.1], [0.0, 0.1, np.pi - 0.2, -0.5]])
+    for (algo, task), agent in trained_agents.items():
+        path = agent.save(tmp_path / f"{algo}_{task}")
+        loaded = RLAgent.load(path)
+        assert (loaded.algorithm, loaded.task, loaded.features) == (algo, task, agent.features)
+        a1, _ = agent.predict(obs)
+        a2, _ = loaded.predict(obs)
+        assert a1.shape == (2, 1)
+        np.testing.assert_allclose(a1, a2, rtol=1e-6, atol=1e-7)
+        single, _ = loaded.predict(obs[0])
+        assert single.shape == (1,)
+    with pytest.raises(ValueError, match="not a saved RLAgent"):
+        RLAgent.load(tmp_path)
+
+
+def test_eval_callback_records_real_steps(balance_model):
+    agent = make_agent("ppo", "balance", seed=1, n_steps=32, n_envs=2)
+    cb = RealEnvEvalCallback(agent, "balance", eval_freq=64, n_episodes=1)
+    agent.learn(128, callback=cb)
+    steps = [r["train_steps"] for r in cb.records]
+    assert steps[0] == 0 and steps[-1] == 128 and steps == sorted(set(steps))
+    assert [r["real_steps"] for r in cb.records] == steps
+
+    surrogate = make_agent(
+        "ppo", "balance", seed=1, n_steps=32, n_envs=2, surrogate_model=balance_model
+    )
+    assert surrogate.trained_on == "surrogate_lifted"
+    cb = RealEnvEvalCallback(surrogate, "balance", 64, n_episodes=1, real_steps=lambda t: 1000)
+    surrogate.learn(64, callback=cb)
+    assert {r["real_steps"] for r in cb.records} == {1000}
+    assert all(0 <= r["success_rate"] <= 1 for r in cb.records)
+
+
+def test_open_loop_error_of_a_good_model_is_small(balance_model):
+    from agents.lqr import LinearizedLQR
+
+    err = open_loop_error(balance_model, LinearizedLQR(), "balance")
+    assert err["episode_length"] == 200
+    assert err["H50"] < 0.1  # 0.5 s open loop around the upright
