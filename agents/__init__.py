@@ -1,4 +1,7 @@
-"""Controllers for the cart-pendulum: LQR baselines, Koopman LQR, energy swing-up, evaluation.
+"""Controllers for the cart-pendulum: LQR baselines, Koopman LQR, energy swing-up, SB3 agents.
+
+Every controller exposes stable-baselines3's ``predict(obs, state, episode_start, deterministic)``,
+so ``stable_baselines3.common.evaluation.evaluate_policy`` serves all of them.
 
 Public names are imported lazily (``agents.KoopmanLQR`` loads :mod:`agents.lqr` on first use), so
 ``import agents`` stays cheap and does not pull in python-control or the models.
@@ -19,6 +22,10 @@ _EXPORTS = {
     "region_of_attraction": "agents.evaluation",
     "evaluate_controller": "agents.evaluation",
     "Measurement": "agents.evaluation",
+    "RLAgent": "agents.rl",
+    "make_agent": "agents.rl",
+    "get_hyperparams": "agents.hyperparams",
+    "evaluate_agent": "agents.rl_evaluation",
 }
 
 __all__ = sorted(_EXPORTS)

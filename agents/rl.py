@@ -31,7 +31,7 @@ Surrogate modes (``surrogate_mode=``)
     cannot reach; in the lifted rollout they grow whatever the agent does and leak into ``x̂``, so
     even the LQR that balances the real plant fails on it (measured: 56-96 of 1000 steps), and
     the agents' training returns there stay near 60 whatever they learn.
-    ``"relift"``: :class:`RelitedSurrogateEnv`, the same env re-lifting the recovered state before
+    ``"relift"``: the same env made with ``relift=True``, re-lifting the recovered state before
     every step, ``x̂⁺ = C (A Ψ(x̂) + B u)``: the one-step predictor used the way
     :class:`agents.lqr.KoopmanLQR` uses the model (re-lifted measurement each step), where those
     modes stay consistent with the state. The LQR then balances the surrogate too.
@@ -57,7 +57,6 @@ from agents.hyperparams import (
     check_task,
     get_hyperparams,
 )
-from pendulum_env.surrogate import KoopmanSurrogateEnv
 
 __all__ = [
     "ALGORITHM_CLASSES",
@@ -65,7 +64,6 @@ __all__ = [
     "SURROGATE_MODES",
     "FeatureObservation",
     "RLAgent",
-    "RelitedSurrogateEnv",
     "algorithm_class",
     "make_agent",
     "make_train_env",
@@ -155,19 +153,6 @@ class FeatureObservation(gym.ObservationWrapper):
         )
 
 
-class RelitedSurrogateEnv(KoopmanSurrogateEnv):
-    """:class:`pendulum_env.surrogate.KoopmanSurrogateEnv` that re-lifts ``x̂`` before each step.
-
-    ``z ← Ψ(x̂)`` then the parent's step ``z⁺ = A z + B u``, ``x̂⁺ = C z⁺`` (reward, termination
-    and divergence guard unchanged). A work-around kept here rather than in the surrogate module,
-    which offers no re-lifting option; it relies on the parent's ``_z`` / ``_x`` attributes.
-    """
-
-    def step(self, action: ArrayLike) -> tuple[Any, Any, bool, bool, dict[str, Any]]:
-        self._z = np.asarray(self.model.lift(self._x), dtype=np.float64)
-        return super().step(action)
-
-
 def make_train_env(
     task: str,
     *,
@@ -195,8 +180,8 @@ def make_train_env(
     surrogate_model : PQEDMD or path, optional
         Train on :data:`pendulum_env.SURROGATE_ENV_ID` stepping this model instead of the real env.
     surrogate_mode : {"lifted", "relift"}
-        How the surrogate steps the model (module docstring); ``"relift"`` uses
-        :class:`RelitedSurrogateEnv` with the registered episode length.
+        How the surrogate steps the model (module docstring); ``"relift"`` makes it with
+        ``relift=True``.
     env_kwargs : dict, optional
         Further keywords of ``gym.make``.
 

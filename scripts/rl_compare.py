@@ -14,7 +14,7 @@ Run as ``koopman-pendulum rl`` or ``python -m scripts.rl_compare``. For the ``ba
     real closed loop.
 ``koopman_relift_ppo``, ``koopman_relift_sac``
     the same with the surrogate re-lifting its state every step
-    (:class:`agents.rl.RelitedSurrogateEnv`, ``x̂⁺ = C (A Ψ(x̂) + B u)``): the lifted surrogate
+    (``KoopmanSurrogateEnv(relift=True)``, ``x̂⁺ = C (A Ψ(x̂) + B u)``): the lifted surrogate
     carries unstable modes the input cannot reach (see :mod:`agents.rl`), on which not even the
     LQR that balances the real plant can balance it.
 classical

@@ -32,3 +32,14 @@ def test_all_names_exist():
         module = importlib.import_module(package)
         for name in getattr(module, "__all__", ()):
             assert getattr(module, name) is not None, (package, name)
+
+
+def test_agents_exports_resolve_lazily():
+    code = (
+        "import sys, agents\n"
+        "assert 'stable_baselines3' not in sys.modules and 'control' not in sys.modules\n"
+        "from agents import KoopmanLQR, LinearizedLQR, EnergySwingUp, RLAgent, make_agent\n"
+        "from agents import get_hyperparams, evaluate_agent, region_of_attraction\n"
+        "assert all(callable(f) for f in (KoopmanLQR, RLAgent, make_agent, get_hyperparams))\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
