@@ -53,7 +53,7 @@ import numpy as np
 
 from koopman_models._blas import single_blas_thread
 from koopman_models.data import as_trajectories
-from koopman_models.polynomials import get_family
+from koopman_models.polynomials import FAMILIES, get_family
 
 __all__ = [
     "CRITERIA",
@@ -65,16 +65,6 @@ __all__ = [
     "sweep",
 ]
 
-#: The paper's families (names of :func:`koopman_models.polynomials.get_family`).
-FAMILIES: tuple[str, ...] = (
-    "hermite",
-    "legendre",
-    "laguerre",
-    "chebyshev_t",
-    "chebyshev_u",
-    "gegenbauer",
-    "jacobi",
-)
 DEFAULT_P: tuple[int, ...] = (2, 3, 4, 5)
 DEFAULT_Q: tuple[float, ...] = (0.3, 0.5, 0.7, 0.9, 1.1, 1.3)
 CRITERIA: tuple[str, ...] = ("mean_abs", "max_abs")
@@ -204,6 +194,14 @@ class SweepResult:
 # ----------------------------------------------------------------------------------------------
 
 
+def _make_model(cfg: dict[str, Any], model_kw: dict[str, Any]) -> Any:
+    """The (unfitted) estimator of one distinct basis of the grid."""
+    from koopman_models.edmd import PQEDMD
+
+    keys = ("family_params", "full_tensor", "trig", "trig_mode", "alpha", "prune", "stabilize")
+    return PQEDMD(cfg["family"], cfg["p"], cfg["q"], **{k: cfg[k] for k in keys}, **model_kw)
+
+
 @single_blas_thread
 def _evaluate(
     cfg: dict[str, Any],
@@ -218,8 +216,6 @@ def _evaluate(
     keep_model: bool,
 ) -> tuple[dict[str, Any], Any]:
     """Fit one distinct basis and judge it on the validation rollouts."""
-    from koopman_models.edmd import PQEDMD
-
     out: dict[str, Any] = {
         "n_initial": cfg["n_initial"],
         "n_independent": None,
@@ -237,19 +233,7 @@ def _evaluate(
     }
     t0 = time.perf_counter()
     try:
-        model = PQEDMD(
-            cfg["family"],
-            cfg["p"],
-            cfg["q"],
-            family_params=cfg["family_params"],
-            full_tensor=cfg["full_tensor"],
-            trig=cfg["trig"],
-            trig_mode=cfg["trig_mode"],
-            alpha=cfg["alpha"],
-            prune=cfg["prune"],
-            stabilize=cfg["stabilize"],
-            **model_kw,
-        ).fit(train)
+        model = _make_model(cfg, model_kw).fit(train)
     except (ValueError, np.linalg.LinAlgError, FloatingPointError) as exc:
         out["fit_time"] = time.perf_counter() - t0
         out["error"] = f"{type(exc).__name__}: {exc}"
@@ -560,22 +544,7 @@ def sweep(
         if cid in models:
             best = models[cid]
         else:
-            from koopman_models.edmd import PQEDMD
-
-            cfg = configs[cid]
-            best = PQEDMD(
-                cfg["family"],
-                cfg["p"],
-                cfg["q"],
-                family_params=cfg["family_params"],
-                full_tensor=cfg["full_tensor"],
-                trig=cfg["trig"],
-                trig_mode=cfg["trig_mode"],
-                alpha=cfg["alpha"],
-                prune=cfg["prune"],
-                stabilize=cfg["stabilize"],
-                **mkw,
-            ).fit(tr)
+            best = _make_model(configs[cid], mkw).fit(tr)
             models[cid] = best
     else:
         n_bad = sum(1 for r in table if r["status"] in ("unstable", "diverged"))

@@ -46,17 +46,10 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from koopman_models.polynomials import FAMILIES
+
 PAPER_Q: tuple[float, ...] = (0.3, 0.5, 0.7, 0.9, 1.1, 1.3)
 ENCODER_Q: tuple[float, ...] = (0.1, *PAPER_Q)
-FAMILIES: tuple[str, ...] = (
-    "hermite",
-    "legendre",
-    "laguerre",
-    "chebyshev_t",
-    "chebyshev_u",
-    "gegenbauer",
-    "jacobi",
-)
 #: The paper's Jacobi parameters (a, b) = (5, 3), used wherever Jacobi appears.
 JACOBI_PARAMS: dict[str, float] = {"a": 5.0, "b": 3.0}
 THETA = 2  # index of θ in [x, v, θ, ω]
