@@ -620,7 +620,7 @@ class KoopmanMPC:
         self.H_ = 0.5 * (H + H.T)
         self.G_z_ = np.einsum("kia,kij,kjd->ad", gam, weights, phi)  # g = G_z z0 − G_s s*
         self.g_ref_ = np.einsum("kia,kij,j->a", gam, weights, self.target_)
-        self.H_inv_ = np.linalg.inv(self.H_)
+        self.H_chol_ = scipy.linalg.cho_factor(self.H_)  # H is symmetric positive definite
         self.step_ = 1.0 / float(np.linalg.eigvalsh(self.H_).max())
         self._wrap = base._wrap
 
@@ -631,7 +631,8 @@ class KoopmanMPC:
             raise ValueError("obs must be finite")
         z0 = np.asarray(self.model.lift(self._wrap(s)), dtype=float)
         g = z0 @ self.G_z_.T - self.g_ref_
-        U = np.clip(-g @ self.H_inv_.T, -1.0, 1.0)
+        # Unconstrained optimum -H⁻¹ g, clipped, as the projected-gradient start.
+        U = np.clip(-scipy.linalg.cho_solve(self.H_chol_, g.T).T, -1.0, 1.0)
         Y, t = U.copy(), 1.0
         for _ in range(self.iterations):
             U_new = np.clip(Y - self.step_ * (Y @ self.H_ + g), -1.0, 1.0)
