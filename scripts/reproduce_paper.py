@@ -458,11 +458,11 @@ def run_sweep(
 
     With ``n_jobs == 1`` one sweep runs here with its own progress bar. With more jobs, the
     families are swept in parallel, one sweep per family in a joblib worker (bar: one tick per
-    family). Why not the sweep's own ``n_jobs``: its fitted models cannot travel back from the
-    workers yet (``PolynomialFamily`` refuses unpickling), and every distinct basis must be scored
-    on the held-out sets. Splitting by family changes nothing else: equal bases are only merged
-    within a family, and the selection (stable models only, smallest validation ε, first in grid
-    order on ties) is the sweep's own rule, applied here over all families.
+    family). Why not the sweep's own ``n_jobs``: every distinct basis must also be scored on the
+    held-out sets, and per-family workers do that scoring in parallel too, returning plain rows
+    instead of every fitted model. Splitting by family changes nothing else: equal bases are only
+    merged within a family, and the selection (stable models only, smallest validation ε, first
+    in grid order on ties) is the sweep's own rule, applied here over all families.
     """
     from joblib import Parallel, delayed
     from tqdm.auto import tqdm
