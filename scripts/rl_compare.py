@@ -223,6 +223,20 @@ class Runner:
         (self.units / f"{name}.json").write_text(json.dumps(unit, indent=1), encoding="utf-8")
         return unit
 
+    def begin(
+        self, name: str, sig: dict[str, Any], key: tuple[str, str, int, int | None], what: str = ""
+    ) -> tuple[dict[str, Any], bool]:
+        """``(cached unit, True)`` when this unit ran with ``sig`` before, else a new unit's
+        header ``({task, method, seed, n_real, signature}, False)``."""
+        hit = self.cached(name, sig)
+        if hit is not None:
+            print(f"[cached] {name}")
+            return hit, True
+        print(f"[run] {name}{what}")
+        task, method, seed, n_real = key
+        unit = {"task": task, "method": method, "seed": seed, "n_real": n_real, "signature": sig}
+        return unit, False
+
     # -- Koopman models -------------------------------------------------------------------------
     def model(self, task: str, seed: int, n_real: int) -> tuple[Any, dict[str, Any]]:
         """The selected model of (task, seed, N), fitted once and cached in ``models/``."""
@@ -280,18 +294,10 @@ class Runner:
             "stress": bool(self.args.stress),
             "sweep_kw": self.b.sweep_kw if n_real is not None else None,
         }
-        hit = self.cached(name, sig)
-        if hit is not None:
-            print(f"[cached] {name}")
-            return hit
-        print(f"[run] {name}: {steps} {'surrogate' if n_real else 'real'} training steps")
-        unit: dict[str, Any] = {
-            "task": task,
-            "method": method,
-            "seed": seed,
-            "n_real": n_real,
-            "signature": sig,
-        }
+        what = f": {steps} {'surrogate' if n_real else 'real'} training steps"
+        unit, done = self.begin(name, sig, (task, method, seed, n_real), what)
+        if done:
+            return unit
         t0 = time.perf_counter()
         model = None
         if n_real is not None:
@@ -358,18 +364,9 @@ class Runner:
             "stress": bool(self.args.stress),
             "sweep_kw": self.b.sweep_kw if n_real is not None else None,
         }
-        hit = self.cached(name, sig)
-        if hit is not None:
-            print(f"[cached] {name}")
-            return hit
-        print(f"[run] {name}")
-        unit: dict[str, Any] = {
-            "task": task,
-            "method": method,
-            "seed": seed,
-            "n_real": n_real,
-            "signature": sig,
-        }
+        unit, done = self.begin(name, sig, (task, method, seed, n_real))
+        if done:
+            return unit
         t0 = time.perf_counter()
         model = None
         try:
