@@ -150,3 +150,31 @@ def test_sweep_tables_written(run_dir):
         rows = list(csv.DictReader(fh))
     assert rows and {"family", "p", "q", "val_mean_abs", "test_mean_abs", "status"} <= set(rows[0])
     assert sum(r["selected"] == "True" for r in rows) <= 1
+
+
+def test_results_csv_equals_the_committed_fixture(run_dir):
+    """Refactors keep the numbers: the quick run (seed 3) equals the fixture written before them.
+
+    Text cells must match exactly; numbers to 1e-9 relative (unstable 10x rollouts amplify
+    last-bit differences between CPUs, nothing else may change them).
+    """
+    from pathlib import Path
+
+    fixture = Path(__file__).parent / "fixtures" / "reproduce_quick_seed3_results.csv"
+    with fixture.open(encoding="utf-8") as fh:
+        expected = list(csv.DictReader(fh))
+    with (run_dir / "results.csv").open(encoding="utf-8") as fh:
+        got = list(csv.DictReader(fh))
+    assert len(got) == len(expected)
+    for i, (g, e) in enumerate(zip(got, expected, strict=True)):
+        assert g.keys() == e.keys(), i
+        for key, want in e.items():
+            try:
+                w, v = float(want), float(g[key])
+            except ValueError:
+                assert g[key] == want, (i, key)
+                continue
+            if np.isnan(w):
+                assert np.isnan(v), (i, key)
+            else:
+                assert v == pytest.approx(w, rel=1e-9, abs=0.0), (i, key, g[key], want)
