@@ -20,8 +20,9 @@ from koopman_models.edmd import PQEDMD, NotFittedError
 from koopman_models.embeddings import FunctionEmbedding, TrigEmbedding, build_embedding
 from koopman_models.indices import count_pq_indices, full_tensor_indices, pq_indices
 from koopman_models.polynomials import FAMILIES, get_family
+from koopman_models.version import VERSION
 
-__version__ = "0.1.0"
+__version__ = VERSION
 
 __all__ = [
     "FAMILIES",

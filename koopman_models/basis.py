@@ -38,12 +38,12 @@ recovery stays exact.  New data may leave the reference interval; nothing is cli
 
 from __future__ import annotations
 
-import numbers
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
+from koopman_models.checks import is_integer, nonnegative_int_rows
 from koopman_models.polynomials import PolynomialFamily, get_family
 
 __all__ = ["DEFAULT_MAX_BYTES", "AffineScaling", "PolynomialBasis", "reference_interval"]
@@ -248,13 +248,7 @@ class PolynomialBasis:
         alpha = np.asarray(indices)
         if alpha.ndim != 2 or alpha.shape[0] < 1 or alpha.shape[1] < 1:
             raise ValueError(f"indices must be a (d, m) array with d, m >= 1, got {alpha.shape}")
-        if alpha.dtype.kind not in "iu" and not np.array_equal(alpha, np.round(alpha)):
-            raise ValueError("indices must be integers")
-        alpha = alpha.astype(np.int64)
-        if (alpha < 0).any():
-            raise ValueError("indices must be non-negative")
-        if np.unique(alpha, axis=0).shape[0] != alpha.shape[0]:
-            raise ValueError("indices contain duplicate rows")
+        alpha = nonnegative_int_rows(alpha)
         alpha.setflags(write=False)
         self._alpha = alpha
         if scaling is not None:
@@ -264,7 +258,7 @@ class PolynomialBasis:
                     f"scaling has {scaling.n_features} variables, indices have {alpha.shape[1]}"
                 )
         self.scaling = scaling
-        if not isinstance(max_bytes, numbers.Integral) or max_bytes <= 0:
+        if not is_integer(max_bytes, strict=True) or max_bytes <= 0:
             raise ValueError(f"max_bytes must be a positive integer, got {max_bytes!r}")
         self.max_bytes = int(max_bytes)
 

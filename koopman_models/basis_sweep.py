@@ -30,7 +30,7 @@ Parallelism and determinism
 ---------------------------
 The distinct fits run through :class:`joblib.Parallel` (``n_jobs``, loky processes), in grid
 order (``return_as="generator"``, ordered), with a ``tqdm`` bar. Every evaluation runs with one
-BLAS thread (:mod:`koopman_models._blas`): the fits are small, extra threads only oversubscribe
+BLAS thread (:mod:`koopman_models.blas_threads`): the fits are small, extra threads only oversubscribe
 the cores, and the ill-conditioned fits would otherwise amplify the rounding of another thread
 count (~1e-5 in ``ρ``); so the table does not depend on ``n_jobs`` (apart from ``fit_time``).
 The winner is refitted in the calling process (one extra fit) unless ``keep_models=True``.
@@ -51,7 +51,7 @@ from typing import Any
 
 import numpy as np
 
-from koopman_models._blas import single_blas_thread
+from koopman_models.blas_threads import single_blas_thread
 from koopman_models.data import as_trajectories
 from koopman_models.polynomials import FAMILIES, get_family
 

@@ -26,11 +26,12 @@ embedded variable and the first bad sample.
 
 from __future__ import annotations
 
-import numbers
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
+
+from koopman_models.checks import is_integer
 
 __all__ = [
     "FUNCTION_REGISTRY",
@@ -80,7 +81,7 @@ _Feature = tuple[str, int, Any]
 
 
 def _check_index(i: object, n: int | None, what: str) -> int:
-    if isinstance(i, bool) or not isinstance(i, numbers.Integral):
+    if not is_integer(i, strict=True):
         raise ValueError(f"{what} must be an integer, got {i!r}")
     i = int(i)
     if i < 0 or (n is not None and i >= n):
@@ -92,7 +93,7 @@ def _check_index(i: object, n: int | None, what: str) -> int:
 def _check_n_states(n: object) -> int | None:
     if n is None:
         return None
-    if isinstance(n, bool) or not isinstance(n, numbers.Integral) or int(n) < 1:
+    if not is_integer(n, strict=True) or int(n) < 1:
         raise ValueError(f"n_states must be an integer >= 1, got {n!r}")
     return int(n)
 

@@ -33,10 +33,11 @@ Both sets are downward closed: if :math:`\alpha` is in the set, so is every
 from __future__ import annotations
 
 import math
-import numbers
 from typing import Literal
 
 import numpy as np
+
+from koopman_models.checks import finite_real, is_integer
 
 __all__ = ["count_full_tensor_indices", "count_pq_indices", "full_tensor_indices", "pq_indices"]
 
@@ -50,18 +51,13 @@ DEFAULT_MAX_SIZE = 1_000_000
 # validation helpers
 # --------------------------------------------------------------------------------------------
 def _check_n(n: object) -> int:
-    if isinstance(n, bool) or not isinstance(n, numbers.Integral) or int(n) < 1:
+    if not is_integer(n, strict=True) or int(n) < 1:
         raise ValueError(f"n (number of variables) must be an integer >= 1, got {n!r}")
     return int(n)
 
 
 def _check_real(name: str, value: object) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ValueError(f"{name} must be a real number, got {value!r}")
-    v = float(value)
-    if not math.isfinite(v):
-        raise ValueError(f"{name} must be finite, got {value!r}")
-    return v
+    return finite_real(value, name)
 
 
 def _check_pq(p: object, q: object, tol: object) -> tuple[float, float, float]:
@@ -287,7 +283,7 @@ def count_full_tensor_indices(n: int, p: int) -> int:
 
 
 def _check_tensor_p(p: object) -> int:
-    if isinstance(p, bool) or not isinstance(p, numbers.Real) or float(p) != int(p) or p < 1:
+    if not is_integer(p) or p < 1:
         raise ValueError(f"p must be an integer >= 1 for the full tensor set, got p={p!r}")
     return int(p)
 

@@ -34,11 +34,12 @@ duplicate other families of a sweep.  Jacobi's default ``a = 5, b = 3`` is the p
 from __future__ import annotations
 
 import math
-import numbers
 from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+
+from koopman_models.checks import finite_real, is_integer
 
 __all__ = ["FAMILIES", "PolynomialFamily", "get_family"]
 
@@ -295,7 +296,7 @@ class PolynomialFamily:
 
 
 def _check_degree(max_degree: object) -> int:
-    if isinstance(max_degree, bool) or not isinstance(max_degree, numbers.Integral):
+    if not is_integer(max_degree, strict=True):
         raise ValueError(f"max_degree must be a non-negative integer, got {max_degree!r}")
     if int(max_degree) < 0:
         raise ValueError(f"max_degree must be >= 0, got {max_degree!r}")
@@ -303,12 +304,7 @@ def _check_degree(max_degree: object) -> int:
 
 
 def _real_param(family: str, key: str, value: object) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ValueError(f"{family}: parameter {key} must be a real number, got {value!r}")
-    v = float(value)
-    if not math.isfinite(v):
-        raise ValueError(f"{family}: parameter {key} must be finite, got {value!r}")
-    return v
+    return finite_real(value, f"{family}: parameter {key}")
 
 
 def get_family(name: str | PolynomialFamily, **params: float) -> PolynomialFamily:

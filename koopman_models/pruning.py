@@ -56,6 +56,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from koopman_models.checks import as_2d
+
 __all__ = [
     "PAPER_EPS",
     "VARIANTS",
@@ -72,15 +74,6 @@ PAPER_EPS: float = 1e-300
 VARIANTS: tuple[str, ...] = ("paper", "robust", "std", "rms", "mean_abs", "absolute")
 
 
-def _as_2d(a: ArrayLike, name: str) -> NDArray[np.float64]:
-    arr = np.asarray(a, dtype=float)
-    if arr.ndim == 1:
-        arr = arr[:, None]
-    if arr.ndim != 2:
-        raise ValueError(f"{name} must be 2-D (samples, features), got shape {arr.shape}")
-    return arr
-
-
 def one_step_residuals(
     psi_x: ArrayLike,
     psi_y: ArrayLike,
@@ -89,8 +82,8 @@ def one_step_residuals(
     B: ArrayLike | None,
 ) -> NDArray[np.float64]:
     r"""One-step residuals :math:`R = Ψ(Y) - Ψ(X) A^\top - U B^\top`, shape ``(N, d)``."""
-    px = _as_2d(psi_x, "psi_x")
-    py = _as_2d(psi_y, "psi_y")
+    px = as_2d(psi_x, "psi_x")
+    py = as_2d(psi_y, "psi_y")
     A = np.asarray(A, dtype=float)
     n, d = px.shape
     if py.shape != (n, d):
@@ -99,7 +92,7 @@ def one_step_residuals(
         raise ValueError(f"A has shape {A.shape}, expected {(d, d)}")
     res = py - px @ A.T
     if u is not None and B is not None:
-        uu = _as_2d(u, "u")
+        uu = as_2d(u, "u")
         B = np.asarray(B, dtype=float)
         if B.ndim == 1:
             B = B[:, None]
@@ -148,7 +141,7 @@ def accuracy_errors(
     if variant not in VARIANTS:
         raise ValueError(f"unknown pruning variant {variant!r}; choose one of {VARIANTS}")
     res = np.abs(one_step_residuals(psi_x, psi_y, u, A, B))
-    py = _as_2d(psi_y, "psi_y")
+    py = as_2d(psi_y, "psi_y")
     if res.shape[0] == 0:
         raise ValueError("no snapshot pairs: cannot compute accuracy errors")
     if variant == "paper":

@@ -96,6 +96,8 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
 
+from koopman_models.checks import as_2d
+
 __all__ = [
     "METHODS",
     "eigenvalues",
@@ -256,17 +258,6 @@ def _norm_constrained(
 # ----------------------------------------------------------------------------------------------
 
 
-def _as_2d(a: ArrayLike, name: str) -> NDArray[np.float64]:
-    arr = np.asarray(a, dtype=float)
-    if arr.ndim == 1:
-        arr = arr[:, None]
-    if arr.ndim != 2:
-        raise ValueError(f"{name} must be 2-D (samples, features), got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} has non-finite entries")
-    return arr
-
-
 def stable_fit(
     psi_x: ArrayLike,
     psi_y: ArrayLike,
@@ -332,12 +323,12 @@ def stable_fit(
         raise ValueError(f"max_radius must be > 0, got {max_radius}")
     if not 0 <= margin < 1:
         raise ValueError(f"margin must be in [0, 1), got {margin}")
-    px = _as_2d(psi_x, "psi_x")
-    py = _as_2d(psi_y, "psi_y")
+    px = as_2d(psi_x, "psi_x", finite=True)
+    py = as_2d(psi_y, "psi_y", finite=True)
     n, d = px.shape
     if py.shape != (n, d):
         raise ValueError(f"psi_y has shape {py.shape}, expected {(n, d)} like psi_x")
-    uu = np.zeros((n, 0)) if u is None else _as_2d(u, "u")
+    uu = np.zeros((n, 0)) if u is None else as_2d(u, "u", finite=True)
     if uu.shape[0] != n:
         raise ValueError(f"u has {uu.shape[0]} rows, psi_x has {n}")
     r = uu.shape[1]

@@ -1,0 +1,118 @@
+"""Checks of the :class:`~koopman_models.edmd.PQEDMD` constructor parameters.
+
+The estimator keeps its parameters as given (sklearn style); :func:`check_params` validates them
+against the state dimension at fit time and returns the converted values the fit uses.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from collections.abc import Mapping
+from types import SimpleNamespace
+from typing import Any
+
+import numpy as np
+
+from koopman_models.checks import is_integer
+from koopman_models.polynomials import get_family
+
+__all__ = [
+    "PRUNE_VARIANTS",
+    "SCALING_MODES",
+    "STABILIZE_METHODS",
+    "STABLE_FIT_METHODS",
+    "TRIG_MODES",
+    "check_params",
+]
+
+PRUNE_VARIANTS: tuple[str, ...] = ("paper", "robust")
+#: ``stabilize=`` values routed to :func:`koopman_models.stability.stable_fit` (data-aware fit).
+STABLE_FIT_METHODS: tuple[str, ...] = ("clip", "norm", "none")
+#: ``stabilize=`` values routed to :func:`koopman_models.stability.stabilize` (data-free, on A).
+STABILIZE_METHODS: tuple[str, ...] = ("schur_clip", "reflect")
+SCALING_MODES: tuple[str, ...] = ("domain", "standard", "none")
+TRIG_MODES: tuple[str, ...] = ("append", "replace")
+
+
+def check_params(params: Mapping[str, Any], n_states: int) -> dict[str, Any]:
+    """Validate the constructor parameters ``params`` (``PQEDMD.get_params()``) for ``n_states``.
+
+    Returns
+    -------
+    dict
+        ``family_obj`` (the :class:`~koopman_models.polynomials.PolynomialFamily`), ``family``
+        (its name), ``family_params``, ``p`` (int when integral, else float), ``q`` (float),
+        ``trig`` (list of int) and ``alpha`` (float).
+
+    Raises
+    ------
+    ValueError
+        Naming the first invalid parameter.
+    """
+    v = SimpleNamespace(**params)  # attribute access, as on the estimator
+    out: dict[str, Any] = {}
+    if not isinstance(v.family, str):
+        raise ValueError(f"family must be a string, got {v.family!r}")
+    if v.family_params is not None and not isinstance(v.family_params, Mapping):
+        raise ValueError(f"family_params must be a dict, got {v.family_params!r}")
+    fp = {} if v.family_params is None else dict(v.family_params)
+    try:
+        out["family_obj"] = get_family(v.family, **fp)
+    except TypeError as exc:
+        raise ValueError(f"invalid family_params {fp!r} for {v.family!r}: {exc}") from exc
+    out["family"] = out["family_obj"].name
+    out["family_params"] = fp
+    if not isinstance(v.p, numbers.Real) or isinstance(v.p, bool):
+        raise ValueError(f"p must be a number >= 1, got {v.p!r}")
+    if not math.isfinite(float(v.p)) or v.p < 1:
+        raise ValueError(f"p must be >= 1, got {v.p!r}")
+    if v.full_tensor and not is_integer(v.p):
+        raise ValueError(f"p must be an integer for the full tensor set, got {v.p!r}")
+    out["p"] = int(v.p) if is_integer(v.p) else float(v.p)
+    if not v.full_tensor:
+        if not isinstance(v.q, numbers.Real) or isinstance(v.q, bool):
+            raise ValueError(f"q must be a positive number, got {v.q!r}")
+        if not (math.isfinite(float(v.q)) and v.q > 0):
+            raise ValueError(f"q must be > 0 and finite, got {v.q!r}")
+    out["q"] = float(v.q)
+    if v.trig_mode not in TRIG_MODES:
+        raise ValueError(f"trig_mode must be one of {TRIG_MODES}, got {v.trig_mode!r}")
+    trig: list[int] = []
+    if v.trig is not None:
+        raw = [v.trig] if np.isscalar(v.trig) else list(v.trig)
+        for i in raw:
+            if not is_integer(i):
+                raise ValueError(f"trig indices must be integers, got {i!r}")
+            if not 0 <= int(i) < n_states:
+                raise ValueError(
+                    f"trig index {int(i)} is outside the state (valid: 0 .. {n_states - 1})"
+                )
+            trig.append(int(i))
+        if len(set(trig)) != len(trig):
+            raise ValueError(f"trig indices repeat: {trig}")
+    out["trig"] = trig
+    if v.functions is not None and not isinstance(v.functions, Mapping):
+        raise ValueError(
+            "functions must be a dict {name: (state_index, function)}, function being a "
+            "registry name of koopman_models.embeddings or a callable"
+        )
+    if v.scaling not in SCALING_MODES:
+        raise ValueError(f"scaling must be one of {SCALING_MODES}, got {v.scaling!r}")
+    alpha = float(v.alpha) if isinstance(v.alpha, numbers.Real) else float("nan")
+    if not (math.isfinite(alpha) and alpha >= 0):
+        raise ValueError(f"alpha must be a finite number >= 0, got {v.alpha!r}")
+    out["alpha"] = alpha
+    if v.prune is not None and v.prune not in PRUNE_VARIANTS:
+        raise ValueError(f"prune must be None or one of {PRUNE_VARIANTS}, got {v.prune!r}")
+    methods = STABLE_FIT_METHODS + STABILIZE_METHODS
+    if v.stabilize is not None and v.stabilize not in methods:
+        raise ValueError(f"stabilize must be None or one of {methods}, got {v.stabilize!r}")
+    if v.stabilize_kw is not None and not isinstance(v.stabilize_kw, Mapping):
+        raise ValueError(f"stabilize_kw must be a dict, got {v.stabilize_kw!r}")
+    tol = v.dependency_tol
+    if not (isinstance(tol, numbers.Real) and 0 <= tol < 1):
+        raise ValueError(f"dependency_tol must be in [0, 1), got {tol!r}")
+    if not (is_integer(v.max_observables) and v.max_observables >= 1):
+        raise ValueError(f"max_observables must be a positive integer, got {v.max_observables!r}")
+    return out

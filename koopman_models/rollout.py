@@ -1,0 +1,74 @@
+r"""Open-loop rollouts of a lifted linear predictor.
+
+:math:`z_{k+1} = A z_k + B u_k`, :math:`\hat x_k = C z_k`:
+
+The input checks of :meth:`koopman_models.edmd.PQEDMD.predict` and the recursion itself (one
+matrix product per step for the whole batch; no loop over trajectories).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from koopman_models.checks import as_float_array
+
+__all__ = ["batched_inputs", "linear_rollout"]
+
+
+def batched_inputs(x0: np.ndarray, inputs: Any, r: int) -> tuple[np.ndarray, np.ndarray, bool]:
+    """``(x0, u, batched)`` with ``x0`` of shape (B, n) and ``u`` of shape (B, T, r).
+
+    ``x0`` is (n,) or (B, n) (already checked); ``inputs`` (T, r) or (T,) for ``r = 1``, batched
+    (B, T, r) or (B, T). ValueError on other shapes and non-finite inputs.
+    """
+    if x0.ndim > 2:
+        raise ValueError(f"x0 must have shape (n,) or (B, n), got {x0.shape}")
+    batched = x0.ndim == 2
+    u = as_float_array(inputs, "inputs")
+    if batched:
+        nb = x0.shape[0]
+        if u.ndim == 2 and r == 1:
+            u = u[..., None]
+        if u.ndim != 3 or u.shape[0] != nb or u.shape[2] != r:
+            raise ValueError(
+                f"with x0 of shape {x0.shape}, inputs must have shape ({nb}, T, {r})"
+                + (f" or ({nb}, T)" if r == 1 else "")
+                + f", got {u.shape}"
+            )
+    else:
+        if u.ndim == 1 and r == 1:
+            u = u[:, None]
+        if u.ndim != 2 or u.shape[1] != r:
+            raise ValueError(
+                f"inputs must have shape (T, {r})"
+                + (" or (T,)" if r == 1 else "")
+                + f" for x0 of shape {x0.shape}, got {u.shape}"
+            )
+        x0 = x0[None]
+        u = u[None]
+    if not np.all(np.isfinite(u)):
+        bad = tuple(int(i) for i in np.argwhere(~np.isfinite(u))[0])
+        raise ValueError(f"inputs have a non-finite value at index {bad}")
+    return x0, u, batched
+
+
+def linear_rollout(
+    z0: np.ndarray, u: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray
+) -> np.ndarray:
+    """``C z_k`` for ``k = 0 … T``, shape (B, T+1, rows of C).
+
+    ``z0`` has shape (B, d), ``u`` (B, T, r).
+
+    Overflow gives inf/nan entries silently (the caller reports divergence).
+    """
+    nb, n_steps, _ = u.shape
+    a_t = a.T
+    bu = u @ b.T  # (B, T, d): input contributions precomputed in one product
+    z = np.empty((nb, n_steps + 1, a_t.shape[0]))
+    z[:, 0] = z0
+    with np.errstate(over="ignore", invalid="ignore"):
+        for k in range(n_steps):
+            np.add(z[:, k] @ a_t, bu[:, k], out=z[:, k + 1])
+        return z @ c.T
