@@ -19,7 +19,10 @@ from koopman_models.data import Trajectory, as_trajectories
 from koopman_models.edmd import PQEDMD, NotFittedError
 from koopman_models.embeddings import FunctionEmbedding, TrigEmbedding, build_embedding
 from koopman_models.indices import count_pq_indices, full_tensor_indices, pq_indices
+from koopman_models.loading import load_model
+from koopman_models.model_factory import make_model
 from koopman_models.polynomials import FAMILIES, get_family
+from koopman_models.selection import select_best
 from koopman_models.version import VERSION
 
 __version__ = VERSION
@@ -39,6 +42,9 @@ __all__ = [
     "count_pq_indices",
     "full_tensor_indices",
     "get_family",
+    "load_model",
+    "make_model",
     "pq_indices",
+    "select_best",
     "sweep",
 ]

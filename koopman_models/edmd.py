@@ -44,6 +44,7 @@ Scaling
 from __future__ import annotations
 
 import inspect
+import math
 import time
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
@@ -55,12 +56,7 @@ from koopman_models.blas_threads import single_blas_thread
 from koopman_models.checks import as_float_array
 from koopman_models.data import as_trajectories
 from koopman_models.embeddings import build_embedding
-from koopman_models.index_set import (
-    build_index_set,
-    check_custom_indices,
-    index_set_size,
-    require_enough_pairs,
-)
+from koopman_models.index_set import IndexSetSpec, check_custom_indices, require_enough_pairs
 from koopman_models.io import invalid_file, read_state, write_state
 from koopman_models.least_squares import (
     DEFAULT_DEPENDENCY_TOL,
@@ -307,16 +303,13 @@ class PQEDMD:
         # Index set: its size is checked before anything is allocated.
         cap = int(self.max_observables)
         custom = None if self.indices is None else check_custom_indices(self.indices, m, cap)
-        where = {
-            "custom": custom,
-            "full_tensor": bool(self.full_tensor),
-            "index_tol": self.index_tol,
-            "cap": cap,
-        }
-        d0 = index_set_size(m, cfg["p"], cfg["q"], **where)
+        spec = IndexSetSpec(
+            m, cfg["p"], cfg["q"], custom, bool(self.full_tensor), self.index_tol, cap
+        )
+        d0 = spec.size()
         n_pairs = sum(t.n_steps for t in trajs)
         require_enough_pairs(n_pairs, d0, r)
-        alpha_set = build_index_set(m, cfg["p"], cfg["q"], **where)
+        alpha_set = spec.build()
 
         data = lift_training_data(trajs, embedding, family, alpha_set, self.scaling)
 
@@ -521,6 +514,10 @@ class PQEDMD:
                 raise ValueError(
                     f"trajectory {i} has {t.n_states} states and {t.n_inputs} inputs; the model "
                     f"has {self.n_states_} and {self.n_inputs_}"
+                )
+            if not math.isclose(t.dt, self.dt_, rel_tol=1e-9, abs_tol=0.0):
+                raise ValueError(
+                    f"trajectory {i} has dt={t.dt} s, the model was fitted with dt={self.dt_} s"
                 )
         angles = list(self.embedding_.angle_indices) if self.replaces_angles_ else []
         preds = [self.predict(t.states[0], t.inputs) for t in trajs]

@@ -6,6 +6,7 @@ A custom set (``indices=``), the full tensor set :math:`\\alpha_j \\le p` or the
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -13,7 +14,7 @@ import numpy as np
 from koopman_models.checks import nonnegative_int_rows
 from koopman_models.indices import count_pq_indices, full_tensor_indices, pq_indices
 
-__all__ = ["build_index_set", "check_custom_indices", "index_set_size", "require_enough_pairs"]
+__all__ = ["IndexSetSpec", "check_custom_indices", "require_enough_pairs"]
 
 
 def check_custom_indices(value: Any, m: int, cap: int) -> np.ndarray:
@@ -33,36 +34,54 @@ def check_custom_indices(value: Any, m: int, cap: int) -> np.ndarray:
     return arr
 
 
-def index_set_size(
-    m: int,
-    p: int | float,
-    q: float,
-    *,
-    custom: np.ndarray | None,
-    full_tensor: bool,
-    index_tol: float,
-    cap: int,
-) -> int:
-    """Number of observables ``d0`` of the set; ValueError when it exceeds ``cap``.
+@dataclass(frozen=True)
+class IndexSetSpec:
+    """The index set of a fit on ``m`` embedded variables.
 
-    Nothing of size ``d0`` is allocated: the p-q count is exact up to 1000x the cap (the message
-    states the size), beyond that counting stops.
+    A custom set (``custom``, already checked), the full tensor set or the p-q set; at most
+    ``cap`` observables.
     """
-    if custom is not None:
-        d0 = custom.shape[0]
-    elif full_tensor:
-        d0 = (p + 1) ** m
-    else:
-        d0 = count_pq_indices(m, p, q, tol=index_tol, limit=1000 * cap)
-    if d0 > cap:
-        kind = "full tensor" if full_tensor else "p-q"
-        size = str(d0) if full_tensor or d0 <= 1000 * cap else f"more than {1000 * cap}"
-        raise ValueError(
-            f"the {kind} basis of {m} embedded variables with p={p}"
-            + ("" if full_tensor else f", q={q}")
-            + f" has {size} observables, more than max_observables={cap}"
-        )
-    return int(d0)
+
+    m: int
+    p: int | float
+    q: float
+    custom: np.ndarray | None
+    full_tensor: bool
+    index_tol: float
+    cap: int
+
+    def size(self) -> int:
+        """Number of observables ``d0``; ValueError when it exceeds ``cap``.
+
+        Nothing of size ``d0`` is allocated: the p-q count is exact up to 1000x the cap (the
+        message states the size), beyond that counting stops.
+        """
+        m, p, q, cap, full_tensor = self.m, self.p, self.q, self.cap, self.full_tensor
+        if self.custom is not None:
+            d0 = self.custom.shape[0]
+        elif full_tensor:
+            d0 = (p + 1) ** m
+        else:
+            d0 = count_pq_indices(m, p, q, tol=self.index_tol, limit=1000 * cap)
+        if d0 > cap:
+            kind = "full tensor" if full_tensor else "p-q"
+            size = str(d0) if full_tensor or d0 <= 1000 * cap else f"more than {1000 * cap}"
+            raise ValueError(
+                f"the {kind} basis of {m} embedded variables with p={p}"
+                + ("" if full_tensor else f", q={q}")
+                + f" has {size} observables, more than max_observables={cap}"
+            )
+        return int(d0)
+
+    def build(self) -> np.ndarray:
+        """The ``(d0, m)`` int64 multi-indices (constant first, graded order when built)."""
+        if self.custom is not None:
+            alpha_set = self.custom
+        elif self.full_tensor:
+            alpha_set = full_tensor_indices(self.m, self.p, max_size=self.cap)
+        else:
+            alpha_set = pq_indices(self.m, self.p, self.q, tol=self.index_tol, max_size=self.cap)
+        return np.asarray(alpha_set, dtype=np.int64)
 
 
 def require_enough_pairs(n_pairs: int, d0: int, r: int) -> None:
@@ -72,23 +91,3 @@ def require_enough_pairs(n_pairs: int, d0: int, r: int) -> None:
             f"too few snapshot pairs for the basis: {n_pairs} pairs, need at least "
             f"d + r = {d0} + {r} = {d0 + r}"
         )
-
-
-def build_index_set(
-    m: int,
-    p: int | float,
-    q: float,
-    *,
-    custom: np.ndarray | None,
-    full_tensor: bool,
-    index_tol: float,
-    cap: int,
-) -> np.ndarray:
-    """The ``(d0, m)`` int64 multi-indices (constant first, graded order for the built sets)."""
-    if custom is not None:
-        alpha_set = custom
-    elif full_tensor:
-        alpha_set = full_tensor_indices(m, p, max_size=cap)
-    else:
-        alpha_set = pq_indices(m, p, q, tol=index_tol, max_size=cap)
-    return np.asarray(alpha_set, dtype=np.int64)

@@ -61,17 +61,17 @@ def test_selection_never_picks_an_unstable_model(jacobi) -> None:
 def test_unstable_model_with_the_smallest_short_horizon_error_loses(data, monkeypatch) -> None:
     import koopman_models.basis_sweep as sweep_mod
 
-    real = sweep_mod._evaluate
+    real = sweep_mod.evaluate_candidate
 
     def fake(cfg, *args):
-        row, model = real(cfg, *args)
+        row, extra, model = real(cfg, *args)
         if cfg["p"] == 3:  # pretend: the best short-horizon error, but unstable
             row.update(val_mean_abs=1e-6, spectral_radius=1.2, status="unstable", stable=False)
         elif cfg["p"] == 4:  # pretend: stable spectrum, diverging extended rollout
             row.update(val_mean_abs=2e-6, long_max_dev=1e9, status="diverged", stable=False)
-        return row, model
+        return row, extra, model
 
-    monkeypatch.setattr(sweep_mod, "_evaluate", fake)
+    monkeypatch.setattr(sweep_mod, "evaluate_candidate", fake)
     res = sweep(
         data["train"],
         data["validation"],

@@ -1,0 +1,157 @@
+"""Expansion of a sweep grid into distinct bases (equal index sets fitted once).
+
+For every family, every option combination (``trig_mode``, ``alpha``, ``prune``, ``stabilize``)
+and every ``(p, q)`` the index set is generated first; grid points that give the same index set
+(the same multi-indices for the same family and options, e.g. several ``q`` for one ``p``) are one
+candidate, as in the paper. Order: families outermost, then the options, then ``(p, q)``.
+"""
+
+from __future__ import annotations
+
+import itertools
+import numbers
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from koopman_models.embeddings import build_embedding
+from koopman_models.indices import full_tensor_indices, pq_indices
+from koopman_models.sweep_result import format_cell
+
+__all__ = ["Candidate", "Grid", "grid_values", "index_key", "table_row"]
+
+
+def grid_values(value: Any) -> tuple[Any, ...]:
+    """A grid dimension: a scalar (or None, or a string) is a single value."""
+    if value is None or isinstance(value, (str, bytes, numbers.Number)):
+        return (value,)
+    return tuple(value)
+
+
+def index_key(m: int, p: Any, q: Any, full_tensor: bool, index_tol: float) -> tuple[bytes, int]:
+    """A hashable key of the index set of ``(m, p, q)``, and its size."""
+    if full_tensor:
+        alpha = full_tensor_indices(m, int(p))
+    else:
+        alpha = pq_indices(m, p, q, tol=index_tol)
+    alpha = np.ascontiguousarray(np.asarray(alpha, dtype=np.int64))
+    return alpha.tobytes() + bytes(str(alpha.shape), "ascii"), int(alpha.shape[0])
+
+
+@dataclass
+class Candidate:
+    """One distinct basis: its model configuration, size and the grid points that give it."""
+
+    config: dict[str, Any]
+    n_initial: int
+    pq: list[tuple[Any, Any]] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class Grid:
+    """The grid of a sweep (every dimension a tuple of values)."""
+
+    families: tuple[str, ...]
+    p: tuple[Any, ...]
+    q: tuple[Any, ...]
+    trig_mode: tuple[str, ...]
+    alpha: tuple[float, ...]
+    prune: tuple[str | None, ...]
+    stabilize: tuple[str | None, ...]
+    trig: list[int] | None
+    family_params: Mapping[str, Mapping[str, float]]
+    full_tensor: bool
+
+    def empty_dimensions(self) -> list[str]:
+        """Names of the dimensions without values."""
+        dims = ("families", "p", "q", "trig_mode", "alpha", "prune", "stabilize")
+        return [name for name in dims if len(getattr(self, name)) == 0]
+
+    def expand(
+        self, n_states: int, functions: Any = None, index_tol: float = 1e-9
+    ) -> tuple[list[Candidate], list[dict[str, Any]]]:
+        """``(candidates, rows)``: the distinct bases in grid order, and one row per grid point
+        (family, options, p, q, ``id`` of its candidate, ``n_initial``).
+
+        Raises
+        ------
+        ValueError
+            For an invalid ``p`` or ``q`` (the grid point is named).
+        """
+        rows: list[dict[str, Any]] = []
+        candidates: list[Candidate] = []
+        key_to_id: dict[tuple[Any, ...], int] = {}
+        n_emb: dict[str, int] = {}
+        index_keys: dict[tuple[Any, ...], tuple[bytes, int]] = {}  # one index set per (m, p, q)
+        dims = (self.families, self.trig_mode, self.alpha, self.prune, self.stabilize)
+        for fam, mode, alp, prn, stb in itertools.product(*dims):
+            if mode not in n_emb:
+                trig = self.trig or None
+                emb = build_embedding(n_states, trig=trig, trig_mode=mode, functions=functions)
+                n_emb[mode] = len(emb.names)
+            m = n_emb[mode]
+            fparams = self.family_params.get(fam)
+            for pp, qq in itertools.product(self.p, self.q):
+                opts = (fam, format_cell(fparams), mode, float(alp), prn, stb)
+                if (m, pp, qq) not in index_keys:
+                    try:
+                        index_keys[m, pp, qq] = index_key(m, pp, qq, self.full_tensor, index_tol)
+                    except ValueError as exc:  # invalid p or q: a clear error for the whole sweep
+                        raise ValueError(f"invalid grid point p={pp!r}, q={qq!r}: {exc}") from exc
+                ikey, size = index_keys[m, pp, qq]
+                key = (*opts, ikey)
+                if key not in key_to_id:
+                    key_to_id[key] = len(candidates)
+                    config = {
+                        "family": fam,
+                        "family_params": fparams,
+                        "trig": self.trig,
+                        "trig_mode": mode,
+                        "alpha": float(alp),
+                        "prune": prn,
+                        "stabilize": stb,
+                        "full_tensor": bool(self.full_tensor),
+                        "p": pp,
+                        "q": qq,
+                    }
+                    candidates.append(Candidate(config, size))
+                cid = key_to_id[key]
+                candidates[cid].pq.append((pp, qq))
+                rows.append(
+                    {
+                        "family": fam,
+                        "trig_mode": mode,
+                        "alpha": float(alp),
+                        "prune": prn,
+                        "stabilize": stb,
+                        "p": pp,
+                        "q": qq,
+                        "id": cid,
+                        "n_initial": size,
+                    }
+                )
+        return candidates, rows
+
+
+def table_row(cid: int, cand: Candidate, result: Mapping[str, Any]) -> dict[str, Any]:
+    """The table row of candidate ``cid`` (the p and q values that give it, then ``result``)."""
+    cfg = cand.config
+    ps_here = sorted({pp for pp, _ in cand.pq})
+    qs_here = sorted({qq for _, qq in cand.pq if qq is not None})
+    return {
+        "id": cid,
+        "family": cfg["family"],
+        "family_params": cfg["family_params"],
+        "trig": cfg["trig"],
+        "trig_mode": cfg["trig_mode"],
+        "alpha": cfg["alpha"],
+        "prune": cfg["prune"],
+        "stabilize": cfg["stabilize"],
+        "p": ps_here[0] if len(ps_here) == 1 else ps_here,
+        "q": (qs_here[0] if len(qs_here) == 1 else qs_here) if qs_here else None,
+        "n_grid_points": len(cand.pq),
+        **result,
+        "selected": False,
+    }
