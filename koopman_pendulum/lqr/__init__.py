@@ -1,0 +1,1 @@
+"""``koopman-pendulum lqr``: LQR controllers on a learned Koopman model (see :mod:`.job`)."""

@@ -1,0 +1,1 @@
+"""``koopman-pendulum reproduce``: the paper's study end to end (see :mod:`.job`)."""

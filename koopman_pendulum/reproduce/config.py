@@ -1,0 +1,161 @@
+"""Configuration of ``koopman-pendulum reproduce``: protocols, sweep grids, ``FULL`` / ``QUICK``.
+
+Imports only the standard library (the CLI builds its parser from here without numpy).
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import dataclass
+from pathlib import Path
+
+from koopman_pendulum.constants import FAMILIES, PAPER_AMPLITUDE, PAPER_OMEGA, PAPER_PHASE, THETA
+
+__all__ = [
+    "CSV_COLUMNS",
+    "ENCODER_Q",
+    "FULL",
+    "HONEST",
+    "JACOBI_PARAMS",
+    "NO_SELECTION",
+    "PAPER",
+    "PAPER_Q",
+    "PAPER_STYLE",
+    "QUICK",
+    "RESONANT",
+    "THETA",
+    "Grids",
+    "Protocol",
+    "TrigGrid",
+    "add_arguments",
+]
+
+PAPER_Q: tuple[float, ...] = (0.3, 0.5, 0.7, 0.9, 1.1, 1.3)
+ENCODER_Q: tuple[float, ...] = (0.1, *PAPER_Q)
+#: The paper's Jacobi parameters (a, b) = (5, 3), used wherever Jacobi appears.
+JACOBI_PARAMS: dict[str, float] = {"a": 5.0, "b": 3.0}
+
+#: Columns of results.csv (one row per model × selection × evaluation set).
+CSV_COLUMNS: tuple[str, ...] = (
+    "protocol",
+    "table",
+    "model",
+    "selection",
+    "family",
+    "p",
+    "q",
+    "basis",
+    "basis_with_input",
+    "eval",
+    "mean_abs",
+    "max_abs",
+    "val_mean_abs",
+    "spectral_radius",
+    "status",
+    "paper_basis",
+    "paper_mean_abs",
+    "paper_max_abs",
+    "note",
+)
+
+HONEST = "validation (honest)"
+PAPER_STYLE = "test (paper-style)"
+NO_SELECTION = "none (fixed basis)"
+
+
+def _n_jobs(text: str) -> int:
+    value = int(text)
+    if value == 0:
+        raise argparse.ArgumentTypeError("must be a positive number of workers or -1 (all cores)")
+    return value
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of the ``reproduce`` subcommand."""
+    parser.add_argument("--out", type=Path, default=Path("results/paper"), help="output folder")
+    parser.add_argument("--seed", type=int, default=0, help="root seed of all the data")
+    parser.add_argument(
+        "--quick",
+        action="store_true",
+        help="smaller grids and fewer families (same code path), for a smoke test",
+    )
+    parser.add_argument(
+        "--n-jobs", type=_n_jobs, default=2, help="joblib workers for the sweeps (-1: all cores)"
+    )
+    parser.add_argument("--no-progress", action="store_true", help="hide the progress bars")
+
+
+@dataclass(frozen=True)
+class Protocol:
+    """A data protocol: excitation ranges and the number and length of the rollouts."""
+
+    name: str
+    title: str
+    n_train: int = 5
+    train_samples: int = 222
+    n_val: int = 3
+    val_samples: int = 245
+    n_test: int = 2
+    test_samples: int = 245
+    long_factor: int = 3
+    stability_factor: int = 10
+    amplitude: tuple[float, float] = PAPER_AMPLITUDE
+    omega: tuple[float, float] = PAPER_OMEGA
+    phase: tuple[float, float] = PAPER_PHASE
+
+
+PAPER = Protocol("paper", "Paper protocol (section 2)")
+RESONANT = Protocol(
+    "resonant",
+    "Resonant protocol (ours): ω near √(g/l), longer rollouts",
+    train_samples=500,
+    val_samples=500,
+    test_samples=500,
+    amplitude=(0.3, 0.8),
+    omega=(4.5, 6.0),
+)
+
+
+@dataclass(frozen=True)
+class TrigGrid:
+    """One trig p-q-EDMD sweep: families × p × q × fit options."""
+
+    families: tuple[str, ...] = FAMILIES
+    p: tuple[int, ...] = (2, 3, 4, 5)
+    q: tuple[float, ...] = PAPER_Q
+    # The paper's plain least squares (None) and koopman_models' stability-constrained fit in
+    # whitened coordinates ("clip"): trig bases are nearly rank-deficient (cos² + sin² = 1, and
+    # sin θ ≈ π − θ near hanging), so the plain fit often has spurious eigenvalues > 1 (DESIGN.md).
+    # The validation set (with the sweep's 10× stability test) chooses between them.
+    stabilize: tuple[str | None, ...] = (None, "clip")
+    prune: tuple[str | None, ...] = (None,)
+    # Optional cap on the basis size (larger bases get an error row, refused before allocation);
+    # None: the model's default. The paper's grid goes up to 903 observables for n = 6.
+    max_observables: int | None = None
+
+
+@dataclass(frozen=True)
+class Grids:
+    """Sweep grids (the paper's by default; ``--quick`` shrinks them, same code path)."""
+
+    pq_p: tuple[int, ...] = (2, 3, 5)
+    pq_q: tuple[float, ...] = PAPER_Q
+    trig: TrigGrid = TrigGrid()
+    encoder: TrigGrid = TrigGrid(p=(2, 3, 4), q=ENCODER_Q)
+    # The resonant protocol has 2.25× more data per fit; p ≤ 4 halves the run (p = 5 added
+    # about 40 s on 2 cores in a trial run).
+    resonant: TrigGrid = TrigGrid(p=(2, 3, 4))
+    quick: bool = False
+
+
+#: The paper's grids.
+FULL = Grids()
+#: ``--quick``: smaller grids and fewer families, same code path.
+QUICK = Grids(
+    pq_p=(2, 3),
+    pq_q=(0.5, 0.9, 1.3),
+    trig=TrigGrid(families=("laguerre", "chebyshev_t"), p=(2, 3), q=(0.5, 0.9, 1.3)),
+    encoder=TrigGrid(families=("chebyshev_t",), p=(2, 3), q=(0.1, 0.7, 1.3)),
+    resonant=TrigGrid(families=("laguerre",), p=(2, 3), q=(0.5, 1.3)),
+    quick=True,
+)

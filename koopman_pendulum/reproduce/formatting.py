@@ -1,0 +1,119 @@
+"""Cell formatting of the reproduction's tables (CSV cells, markdown numbers, model labels)."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from koopman_pendulum.reproduce.config import TrigGrid
+from koopman_pendulum.reproduce.selection import SweepOutcome
+
+__all__ = [
+    "basis_cell",
+    "csv_cell",
+    "fit_options",
+    "grid_text",
+    "md_num",
+    "pq_cells",
+    "selection_cells",
+    "sweep_header",
+]
+
+
+def csv_cell(value: Any) -> str:
+    if value is None:
+        return ""
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    if isinstance(value, (list, tuple)):
+        return ";".join(csv_cell(v) for v in value)
+    return str(value)
+
+
+def md_num(value: Any, digits: int = 4) -> str:
+    if value is None:
+        return "–"
+    if isinstance(value, (int,)) and not isinstance(value, bool):
+        return str(value)
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        return str(value)
+    if math.isnan(v):
+        return "–"
+    if math.isinf(v):
+        return "inf"
+    if v != 0 and (abs(v) >= 1e5 or abs(v) < 1e-3):
+        return f"{v:.2e}"
+    return f"{v:.{digits}f}"
+
+
+def fit_options(r: dict[str, Any] | None) -> str:
+    if r is None:
+        return ""
+    parts = []
+    if r.get("stabilize"):
+        parts.append(f"stabilize={r['stabilize']}")
+    if r.get("prune"):
+        parts.append(f"prune={r['prune']}")
+    return ", ".join(parts) or "plain LS"
+
+
+def pq_cells(r: dict[str, Any] | None) -> tuple[str, str]:
+    if r is None:
+        return "–", "–"
+    return csv_cell(r["p"]), (csv_cell(r.get("q")) or "–")
+
+
+def basis_cell(r: dict[str, Any] | None) -> str:
+    if r is None:
+        return "–"
+    b = r.get("n_observables", r.get("n_final"))
+    if b is None:
+        return "–"
+    n0 = r.get("n_initial")
+    return f"{b} (+1)" if n0 in (None, b) else f"{b} (+1) of {n0}"
+
+
+def selection_cells(r: dict[str, Any] | None, ev: str = "test") -> list[str]:
+    if r is None:
+        return ["–"] * 6
+    p, q = pq_cells(r)
+    return [
+        p,
+        q,
+        basis_cell(r),
+        md_num(r.get(f"{ev}_mean_abs")),
+        md_num(r.get(f"{ev}_max_abs")),
+        f"{r.get('status', '')}; {fit_options(r)}",
+    ]
+
+
+def sweep_header(oc: SweepOutcome) -> str:
+    sizes = sorted({int(r["n_initial"]) for r in oc.rows})
+    n_stable = sum(1 for r in oc.rows if r.get("stable"))
+    n_err = sum(1 for r in oc.rows if r.get("status") == "error")
+    refused = f", {n_err} refused or failed (see `error` in sweeps/)" if n_err else ""
+    return (
+        f"{oc.n_grid_points} grid points, **{len(oc.rows)} distinct bases** "
+        f"(initial sizes {sizes[0]} … {sizes[-1]}){refused}; {n_stable} pass the sweep's "
+        f"stability test; {oc.elapsed:.1f} s (sweep + held-out scoring)."
+    )
+
+
+# ----------------------------------------------------------------------------------------------
+# the run
+# ----------------------------------------------------------------------------------------------
+
+
+def grid_text(grid: TrigGrid) -> str:
+    fits = ", ".join("plain LS" if v is None else f"stabilize={v}" for v in grid.stabilize)
+    return (
+        f"families {', '.join(grid.families)}; p ∈ {list(grid.p)}, q ∈ {list(grid.q)}; fit: "
+        f"{fits}"
+        + (
+            f"; bases above {grid.max_observables} observables refused"
+            if grid.max_observables
+            else ""
+        )
+    )
