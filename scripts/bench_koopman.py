@@ -29,6 +29,7 @@ import numpy as np  # noqa: E402
 from koopman_models import PQEDMD, count_pq_indices, stability  # noqa: E402
 from koopman_models.basis_sweep import DEFAULT_P, DEFAULT_Q, FAMILIES, sweep  # noqa: E402
 from koopman_models.data import as_trajectories, snapshot_pairs  # noqa: E402
+from koopman_pendulum.constants import PAPER_AMPLITUDE, PAPER_OMEGA, PAPER_PHASE  # noqa: E402
 from pendulum_env.dynamics import rk4_step  # noqa: E402
 
 DT = 0.01
@@ -37,9 +38,9 @@ DT = 0.01
 def rollouts(n: int, n_steps: int, seed: int) -> list[tuple[np.ndarray, np.ndarray, float]]:
     """``n`` excited rollouts of ``n_steps`` inputs, integrated together (batched RK4)."""
     rng = np.random.default_rng(seed)
-    amp = rng.uniform(0.1, 1.0, n)
-    omega = rng.uniform(np.pi, 3 * np.pi, n)
-    phase = rng.uniform(0.0, 2 * np.pi, n)
+    amp = rng.uniform(*PAPER_AMPLITUDE, n)
+    omega = rng.uniform(*PAPER_OMEGA, n)
+    phase = rng.uniform(*PAPER_PHASE, n)
     t = np.arange(n_steps) * DT
     u = amp[:, None] * np.sin(omega[:, None] * t + phase[:, None])
     s = np.zeros((n, n_steps + 1, 4))

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from scripts.cli import main
+from koopman_pendulum.cli import main
 
 
 def test_help_lists_subcommands(capsys):

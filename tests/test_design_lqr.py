@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from scripts.cli import main
+from koopman_pendulum.cli import main
 
 CONTROLLERS = ("linearized_lqr", "koopman_lqr_a", "koopman_lqr_b", "koopman_mpc_c")
 

@@ -9,8 +9,8 @@ import struct
 import numpy as np
 import pytest
 
-from scripts.cli import main
-from scripts.reproduce_paper import CSV_COLUMNS, HONEST, PAPER_STYLE
+from koopman_pendulum.cli import main
+from koopman_pendulum.reproduce.config import CSV_COLUMNS, HONEST, PAPER_STYLE
 
 pytestmark = pytest.mark.slow
 

@@ -8,8 +8,8 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
-from scripts.cli import main
-from scripts.rl_compare import SURROGATE_METHODS, TASK_METHODS
+from koopman_pendulum.cli import main
+from koopman_pendulum.rl.config import SURROGATE_METHODS, TASK_METHODS
 
 QUICK = ["--quick", "--no-progress", "--steps-scale", "0.25", "--eval-episodes", "1"]
 QUICK += ["--eval-points", "1", "--stress"]

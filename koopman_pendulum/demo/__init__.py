@@ -1,0 +1,1 @@
+"""``koopman-pendulum demo``: excited rollouts on the simulator (see :mod:`.job`)."""

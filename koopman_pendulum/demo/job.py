@@ -1,0 +1,36 @@
+"""Collect sinusoidally excited rollouts of the cart-pendulum, print a summary and plot them.
+
+Run as ``koopman-pendulum demo`` or ``python scripts/demo.py``. Heavy imports stay inside
+:func:`run` so that the CLI's ``--help`` is instant.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from koopman_pendulum.demo.config import add_arguments
+
+__all__ = ["add_arguments", "run"]
+
+
+def run(args: argparse.Namespace) -> int:
+    """Collect ``args.rollouts`` rollouts, print one line each, save ``excited_rollouts.png``."""
+    from koopman_pendulum.demo.report import HEADER, plot, summary_line
+    from koopman_pendulum.demo.stages import collect
+
+    args.out.mkdir(parents=True, exist_ok=True)
+    print(HEADER)
+    rollouts = []
+    for i in range(args.rollouts):
+        states, inputs, dt = collect(args.seed + i, args.steps)
+        rollouts.append((states, inputs, dt))
+        print(summary_line(i, states, inputs))
+    path = plot(rollouts, args.out / "excited_rollouts.png")
+    print(f"figure: {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser(description=__doc__)
+    add_arguments(parser)
+    raise SystemExit(run(parser.parse_args()))

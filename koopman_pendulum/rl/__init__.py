@@ -1,0 +1,1 @@
+"""``koopman-pendulum rl``: RL against the Koopman route (see :mod:`.job`)."""

@@ -1,0 +1,158 @@
+"""Configuration of ``koopman-pendulum rl``: tasks, methods, budgets ``FULL`` / ``QUICK``.
+
+Imports only the standard library (the CLI builds its parser from here without numpy).
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+__all__ = [
+    "ALGORITHMS",
+    "EVAL_EPISODE_COST",
+    "FULL",
+    "KOOPMAN_METHODS",
+    "METHODS",
+    "QUICK",
+    "RL_METHODS",
+    "SEEDLESS_METHODS",
+    "SURROGATE_METHODS",
+    "TASKS",
+    "TASK_METHODS",
+    "THROUGHPUT",
+    "Budget",
+    "add_arguments",
+    "budget_for",
+]
+
+TASKS = ("balance", "swingup")
+ALGORITHMS = ("ppo", "sac")
+#: Methods per task, in table order.
+RL_METHODS = (
+    "ppo",
+    "sac",
+    "koopman_ppo",
+    "koopman_sac",
+    "koopman_relift_ppo",
+    "koopman_relift_sac",
+)
+TASK_METHODS: dict[str, tuple[str, ...]] = {
+    "balance": (*RL_METHODS, "lqr", "koopman_lqr"),
+    "swingup": (*RL_METHODS, "energy_swingup", "energy_koopman_lqr"),
+}
+METHODS = tuple(dict.fromkeys(m for ms in TASK_METHODS.values() for m in ms))
+#: Methods that use a Koopman model (one result per data budget N).
+KOOPMAN_METHODS = (
+    "koopman_ppo",
+    "koopman_sac",
+    "koopman_relift_ppo",
+    "koopman_relift_sac",
+    "koopman_lqr",
+    "energy_koopman_lqr",
+)
+#: Koopman RL method -> (algorithm, surrogate mode of :func:`agents.rl.make_train_env`).
+SURROGATE_METHODS: dict[str, tuple[str, str]] = {
+    f"koopman_{mode}{algo}": (algo, "relift" if mode else "lifted")
+    for algo in ("ppo", "sac")
+    for mode in ("", "relift_")
+}
+#: Methods whose result does not depend on the seed (deterministic design, seeded eval starts).
+SEEDLESS_METHODS = ("lqr", "energy_swingup")
+
+#: Nominal throughput on the shared 2-core machine, measured (1 torch thread; env steps per
+#: second of training, evaluation excluded), used only for the budget printed at start.
+THROUGHPUT = {"ppo": 2800.0, "sac": 170.0}
+#: Nominal cost of one evaluation episode (1000 steps, batched) [s].
+EVAL_EPISODE_COST = 0.15
+
+
+@dataclass(frozen=True)
+class Budget:
+    """Size of the experiment (see :data:`FULL` and :data:`QUICK`)."""
+
+    seeds: tuple[int, ...]
+    #: training steps per (task, algorithm), the same on the real env and on the surrogate
+    timesteps: dict[str, dict[str, int]]
+    #: Koopman data budgets N per task [real env steps]
+    n_real: dict[str, tuple[int, ...]]
+    eval_points: int = 10
+    eval_episodes: int = 5
+    eval_seed: int = 10_000
+    sweep_kw: dict[str, Any] = field(default_factory=dict)
+
+    def estimate(self, tasks: tuple[str, ...], methods: tuple[str, ...]) -> dict[str, float]:
+        """Nominal wall seconds per task (training + checkpoint evaluations)."""
+        out = {}
+        for task in tasks:
+            total = 0.0
+            n_eval = (self.eval_points + 1) * self.eval_episodes * EVAL_EPISODE_COST
+            for algo in ALGORITHMS:
+                koop = sum(m in methods for m, (a, _) in SURROGATE_METHODS.items() if a == algo)
+                runs = (algo in methods) + len(self.n_real[task]) * koop
+                total += runs * (self.timesteps[task][algo] / THROUGHPUT[algo] + n_eval)
+            out[task] = total * len(self.seeds)
+        return out
+
+
+FULL = Budget(
+    seeds=(0, 1),
+    timesteps={
+        "balance": {"ppo": 100_000, "sac": 10_000},
+        "swingup": {"ppo": 100_000, "sac": 20_000},
+    },
+    n_real={"balance": (1000, 5000), "swingup": (4000, 20000)},
+    eval_points=10,
+)
+QUICK = Budget(
+    seeds=(0,),
+    timesteps={"balance": {"ppo": 2048, "sac": 1000}, "swingup": {"ppo": 4096, "sac": 1000}},
+    n_real={"balance": (1000,), "swingup": (1000,)},
+    eval_points=2,
+    eval_episodes=2,
+    sweep_kw={"p": (2,), "q": (1.0,)},
+)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--out", type=Path, default=Path("results/rl"), help="output folder")
+    parser.add_argument("--quick", action="store_true", help="a few thousand steps, one seed")
+    parser.add_argument("--task", nargs="+", choices=TASKS, default=list(TASKS))
+    parser.add_argument(
+        "--method", nargs="+", choices=METHODS, default=list(METHODS), help="methods to run"
+    )
+    parser.add_argument("--seeds", nargs="+", type=int, help="seeds (default: 0 1; quick: 0)")
+    parser.add_argument("--n-real", nargs="+", type=int, help="Koopman data budgets N (all tasks)")
+    parser.add_argument(
+        "--steps-scale", type=float, default=1.0, help="multiply every training budget"
+    )
+    parser.add_argument("--eval-episodes", type=int, help="episodes per evaluation")
+    parser.add_argument("--eval-points", type=int, help="checkpoint evaluations per training run")
+    parser.add_argument("--stress", action="store_true", help="also evaluate with encoder noise")
+    parser.add_argument("--force", action="store_true", help="recompute cached results")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+    parser.add_argument("--torch-threads", type=int, default=1, help="torch CPU threads")
+
+
+def budget_for(args: argparse.Namespace) -> Budget:
+    """:data:`QUICK` or :data:`FULL` with the command-line overrides applied."""
+    base = QUICK if args.quick else FULL
+    if args.steps_scale <= 0:
+        raise ValueError(f"--steps-scale must be > 0, got {args.steps_scale}")
+    changes: dict[str, Any] = {
+        "timesteps": {
+            t: {a: max(256, round(n * args.steps_scale)) for a, n in d.items()}
+            for t, d in base.timesteps.items()
+        }
+    }
+    if args.seeds:
+        changes["seeds"] = tuple(args.seeds)
+    if args.n_real:
+        changes["n_real"] = {t: tuple(args.n_real) for t in TASKS}
+    if args.eval_episodes:
+        changes["eval_episodes"] = int(args.eval_episodes)
+    if args.eval_points:
+        changes["eval_points"] = int(args.eval_points)
+    return replace(base, **changes)

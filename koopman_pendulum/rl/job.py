@@ -1,0 +1,149 @@
+"""How many real env steps does the Koopman route save, and what does it cost in control quality?
+
+Run as ``koopman-pendulum rl`` or ``python scripts/rl_compare.py``. For the ``balance`` and
+``swingup`` tasks and each seed:
+
+``ppo``, ``sac``
+    model-free, trained on the real env (PPO on 4 env copies), evaluated on the real env at
+    checkpoints: return against real env steps.
+``koopman_ppo``, ``koopman_sac``
+    for each data budget ``N``: ``N`` real steps of excitation data
+    (:func:`agents.rl_evaluation.collect_model_data`), a model selected with ``sweep``, the same
+    agent trained on ``pendulum_env/CartPendulumSurrogate-v0`` for the same number of (surrogate)
+    steps, evaluated on the real env; next to it, the model's open-loop error along the agent's
+    real closed loop.
+``koopman_relift_ppo``, ``koopman_relift_sac``
+    the same with the surrogate re-lifting its state every step
+    (``KoopmanSurrogateEnv(relift=True)``, ``x̂⁺ = C (A Ψ(x̂) + B u)``): the lifted surrogate
+    carries unstable modes the input cannot reach (see :mod:`agents.rl`), on which not even the
+    LQR that balances the real plant can balance it.
+classical
+    ``lqr`` (linearized LQR) and ``koopman_lqr`` (LQR on the model of budget ``N``) for balance;
+    ``energy_swingup`` (energy pumping + linearized LQR catch) and ``energy_koopman_lqr`` (the
+    same pumping, Koopman LQR catch) for swing-up.
+
+Every evaluation runs :func:`agents.rl_evaluation.evaluate_agent` (SB3 ``evaluate_policy``) on the
+same seeded real-env starts. ``--stress`` adds a final evaluation through ``EncoderNoise`` +
+``KalmanVelocityEstimator``.
+
+Outputs in ``--out``: ``<task>.png`` (return vs real env steps, mean ± std over seeds, classical
+controllers as horizontal lines), ``results.md`` (table), ``results.json`` (everything),
+``units/*.json`` (one cached result per (task, method, seed, N): a rerun skips what exists, so
+the run can be resumed or run in parts with ``--task`` / ``--method`` / ``--seeds`` / ``--n-real``;
+``--force`` recomputes), ``policies/`` (saved agents), ``models/`` (the selected Koopman models),
+``tb/`` (TensorBoard logs, only if ``tensorboard`` is installed).
+
+Sizes in :mod:`koopman_pendulum.rl.config` (``FULL`` / ``QUICK``), the cached units of work in
+:mod:`koopman_pendulum.rl.units`, outputs in :mod:`koopman_pendulum.rl.report` and
+:mod:`koopman_pendulum.rl.figures`. Heavy imports stay inside the functions so that the CLI's
+``--help`` is instant.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from dataclasses import asdict
+
+from koopman_pendulum.rl.config import (
+    ALGORITHMS,
+    SEEDLESS_METHODS,
+    SURROGATE_METHODS,
+    TASK_METHODS,
+    TASKS,
+    add_arguments,
+    budget_for,
+)
+from koopman_pendulum.threads import limit_blas_threads
+
+__all__ = ["add_arguments", "run"]
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run (or resume) the comparison with ``args`` of :func:`add_arguments`."""
+    # The sweep's fits are small; extra BLAS threads only oversubscribe the 2 cores (effective
+    # when numpy is not loaded yet; the sweep passes it to its workers in any case).
+    limit_blas_threads(("OPENBLAS_NUM_THREADS",), only_before_numpy=False)
+    import torch
+
+    from koopman_pendulum.reporting import write_json, write_text
+    from koopman_pendulum.rl.figures import plot
+    from koopman_pendulum.rl.report import markdown, summarize
+    from koopman_pendulum.rl.units import Runner
+
+    torch.set_num_threads(max(1, int(args.torch_threads)))
+    budget = budget_for(args)
+    tasks = tuple(t for t in TASKS if t in args.task)
+    methods = tuple(args.method)
+    args.out.mkdir(parents=True, exist_ok=True)
+
+    est = budget.estimate(tasks, methods)
+    print(f"RL comparison ({'quick' if args.quick else 'full'}) -> {args.out}")
+    print(
+        f"seeds: {list(budget.seeds)}; evaluation seed {budget.eval_seed}, "
+        f"{budget.eval_episodes} episodes x {budget.eval_points} checkpoints"
+    )
+    for task in tasks:
+        ts = budget.timesteps[task]
+        print(
+            f"  {task}: PPO {ts['ppo']} / SAC {ts['sac']} training steps per run; Koopman data "
+            f"N = {list(budget.n_real[task])}; methods "
+            f"{[m for m in TASK_METHODS[task] if m in methods]}"
+        )
+    per_task = ", ".join(f"{t} {s / 60:.1f}" for t, s in est.items())
+    print(f"budget: ~{sum(est.values()) / 60:.1f} min nominal ({per_task}); cached units skipped")
+
+    runner = Runner(args, budget)
+    t_start = time.perf_counter()
+    for task in tasks:
+        for method in TASK_METHODS[task]:
+            if method not in methods:
+                continue
+            if method in SEEDLESS_METHODS:
+                runner.classical(task, method, None, None)
+                continue
+            for seed in budget.seeds:
+                if method in ALGORITHMS:
+                    runner.rl(task, method, seed, None)
+                elif method in SURROGATE_METHODS:
+                    for n in budget.n_real[task]:
+                        runner.rl(task, method, seed, n)
+                else:
+                    for n in budget.n_real[task]:
+                        runner.classical(task, method, seed, n)
+
+    # Aggregate everything cached in the folder that matches this budget's seeds and N.
+    units = []
+    for path in sorted(runner.units.glob("*.json")):
+        u = json.loads(path.read_text(encoding="utf-8"))
+        if u["task"] not in tasks or u["method"] not in methods:
+            continue
+        if u["seed"] is not None and u["seed"] not in budget.seeds:
+            continue
+        if u.get("n_real") is not None and u["n_real"] not in budget.n_real[u["task"]]:
+            continue
+        units.append(u)
+    rows = summarize(units)
+    figures = [str(plot(t, units, rows, args.out / f"{t}.png")) for t in tasks]
+    md = markdown(rows, budget)
+    write_text(args.out / "results.md", md)
+    payload = {
+        "budget": asdict(budget),
+        "tasks": list(tasks),
+        "methods": list(methods),
+        "summary": rows,
+        "units": units,
+        "figures": figures,
+        "wall_time": time.perf_counter() - t_start,
+    }
+    write_json(args.out / "results.json", payload, indent=1)
+    print(md)
+    print(f"total wall time {time.perf_counter() - t_start:.0f} s; outputs in {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser(description=__doc__)
+    add_arguments(parser)
+    raise SystemExit(run(parser.parse_args()))

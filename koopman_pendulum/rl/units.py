@@ -1,0 +1,246 @@
+"""The units of work of the RL comparison, each cached as one JSON file in ``units/``.
+
+A unit is one (task, method, seed, N): an RL training run, a classical controller's evaluation,
+or either on the Koopman model of budget N (fitted once per (task, seed, N), cached in
+``models/``). A rerun with the same signature reads the cached unit instead of recomputing it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+from koopman_pendulum.reporting import atomic_path, to_jsonable, write_json
+from koopman_pendulum.rl.config import SURROGATE_METHODS, Budget
+
+__all__ = ["Runner", "classical_policy", "unit_name"]
+
+
+def unit_name(task: str, method: str, seed: int | None, n_real: int | None) -> str:
+    """``<task>__<method>__seed<s>[__N<n>]`` (``seedless`` for seed-independent methods)."""
+    name = f"{task}__{method}__" + ("seedless" if seed is None else f"seed{seed}")
+    return name + (f"__N{n_real}" if n_real is not None else "")
+
+
+class Runner:
+    """Runs and caches the units of the experiment."""
+
+    def __init__(self, args: argparse.Namespace, budget: Budget) -> None:
+        self.args = args
+        self.b = budget
+        self.out: Path = args.out
+        self.units = self.out / "units"
+        self.models = self.out / "models"
+        self.policies = self.out / "policies"
+        for d in (self.units, self.models, self.policies):
+            d.mkdir(parents=True, exist_ok=True)
+        self.progress = not args.no_progress
+
+    # -- cache ----------------------------------------------------------------------------------
+    def cached(self, name: str, signature: dict[str, Any]) -> dict[str, Any] | None:
+        path = self.units / f"{name}.json"
+        if self.args.force or not path.is_file():
+            return None
+        unit = json.loads(path.read_text(encoding="utf-8"))
+        return unit if unit.get("signature") == to_jsonable(signature) else None
+
+    def store(self, name: str, unit: dict[str, Any]) -> dict[str, Any]:
+        """Write ``units/<name>.json`` and return the unit as written (JSON-safe)."""
+        unit = to_jsonable(unit)
+        write_json(self.units / f"{name}.json", unit, indent=1)
+        return unit
+
+    def begin(
+        self, name: str, sig: dict[str, Any], key: tuple[str, str, int, int | None], what: str = ""
+    ) -> tuple[dict[str, Any], bool]:
+        """``(cached unit, True)`` when this unit ran with ``sig`` before, else a new unit's
+        header ``({task, method, seed, n_real, signature}, False)``."""
+        hit = self.cached(name, sig)
+        if hit is not None:
+            print(f"[cached] {name}")
+            return hit, True
+        print(f"[run] {name}{what}")
+        task, method, seed, n_real = key
+        unit = {"task": task, "method": method, "seed": seed, "n_real": n_real, "signature": sig}
+        return unit, False
+
+    # -- Koopman models -------------------------------------------------------------------------
+    def model(self, task: str, seed: int, n_real: int) -> tuple[Any, dict[str, Any]]:
+        """The selected model of (task, seed, N), fitted once and cached in ``models/``."""
+        from agents.rl_evaluation import collect_model_data, fit_koopman_model
+        from koopman_models.edmd import PQEDMD
+
+        stem = self.models / f"{task}_seed{seed}_N{n_real}"
+        meta = stem.with_suffix(".json")
+        sig = to_jsonable({"sweep_kw": self.b.sweep_kw})
+        if meta.is_file() and not self.args.force:
+            info = json.loads(meta.read_text(encoding="utf-8"))
+            if info.get("signature") == sig:
+                if info.get("error"):
+                    raise ValueError(info["error"])
+                return PQEDMD.load(stem.with_suffix(".npz")), info
+        t0 = time.perf_counter()
+        data = collect_model_data(task, n_real, seed)
+        info: dict[str, Any] = {
+            "signature": sig,
+            "real_steps": data.real_steps,
+            "sources": data.sources,
+            "n_train_rollouts": len(data.train),
+            "n_validation_windows": len(data.validation),
+        }
+        try:
+            model, row = fit_koopman_model(data, self.b.sweep_kw)
+        except ValueError as exc:
+            info["error"] = str(exc)
+            write_json(meta, info, indent=1)
+            raise
+        info.update(row)
+        info["fit_wall_time"] = time.perf_counter() - t0
+        with atomic_path(stem.with_suffix(".npz")) as tmp:
+            model.save(tmp)
+        write_json(meta, info, indent=1)
+        return model, info
+
+    # -- units ----------------------------------------------------------------------------------
+    def rl(self, task: str, method: str, seed: int, n_real: int | None) -> dict[str, Any]:
+        """PPO/SAC on the real env (``n_real`` None) or on the surrogate of budget ``n_real``."""
+        from agents.hyperparams import get_hyperparams
+        from agents.rl import make_agent, tensorboard_available
+        from agents.rl_evaluation import RealEnvEvalCallback, evaluate_agent, open_loop_error
+
+        algo, mode = SURROGATE_METHODS.get(method, (method, None))
+        name = unit_name(task, method, seed, n_real)
+        steps = self.b.timesteps[task][algo]
+        overrides: dict[str, Any] = {}
+        if algo == "sac":  # keep some learning in tiny budgets
+            overrides["learning_starts"] = min(1000, steps // 4)
+        sig = {
+            "hyperparams": get_hyperparams(task, algo, **overrides),
+            "timesteps": steps,
+            "eval_points": self.b.eval_points,
+            "eval_episodes": self.b.eval_episodes,
+            "stress": bool(self.args.stress),
+            "sweep_kw": self.b.sweep_kw if n_real is not None else None,
+        }
+        what = f": {steps} {'surrogate' if n_real else 'real'} training steps"
+        unit, done = self.begin(name, sig, (task, method, seed, n_real), what)
+        if done:
+            return unit
+        t0 = time.perf_counter()
+        model = None
+        if n_real is not None:
+            try:
+                model, info = self.model(task, seed, n_real)
+            except ValueError as exc:
+                unit.update(error=f"no model: {exc}", real_steps=n_real, wall_time=0.0)
+                print(f"  {unit['error']}")
+                return self.store(name, unit)
+            unit["model"] = info
+        tb = self.out / "tb" if tensorboard_available() else None
+        agent = make_agent(
+            algo,
+            task,
+            seed=seed,
+            surrogate_model=model,
+            surrogate_mode=mode or "lifted",
+            tensorboard_log=tb,
+            **overrides,
+        )
+        real_cost = None if model is None else int(unit["model"]["real_steps"])
+        callback = RealEnvEvalCallback(
+            agent,
+            task,
+            eval_freq=max(1, steps // self.b.eval_points),
+            n_episodes=self.b.eval_episodes,
+            seed=self.b.eval_seed,
+            real_steps=None if real_cost is None else (lambda t: real_cost),
+        )
+        agent.learn(steps, callback=callback, progress_bar=self.progress, tb_log_name=name)
+        train_time = time.perf_counter() - t0
+        final = callback.records[-1]
+        unit.update(
+            curve=callback.records,
+            final={k: final[k] for k in ("mean_return", "std_return", "success_rate")},
+            train_steps=agent.num_timesteps,
+            real_steps=agent.num_timesteps if real_cost is None else real_cost,
+            wall_time=train_time,
+            eval_time=callback.eval_time,
+            policy=str(agent.save(self.policies / name)),
+        )
+        if model is not None:
+            unit["open_loop"] = open_loop_error(model, agent, task, seed=self.b.eval_seed)
+        if self.args.stress:
+            unit["stress"] = evaluate_agent(
+                agent, task, self.b.eval_episodes, self.b.eval_seed, stress=True
+            ).to_dict()
+        print(
+            f"  final real-env return {final['mean_return']:.1f} ± {final['std_return']:.1f}, "
+            f"success {final['success_rate']:.0%}, {unit['real_steps']} real steps, "
+            f"{train_time:.0f} s"
+        )
+        return self.store(name, unit)
+
+    def classical(
+        self, task: str, method: str, seed: int | None, n_real: int | None
+    ) -> dict[str, Any]:
+        """LQR / energy swing-up (no data) or Koopman LQR on the model of (seed, N)."""
+        from agents.rl_evaluation import evaluate_agent, open_loop_error
+
+        name = unit_name(task, method, seed, n_real)
+        sig = {
+            "eval_episodes": self.b.eval_episodes,
+            "stress": bool(self.args.stress),
+            "sweep_kw": self.b.sweep_kw if n_real is not None else None,
+        }
+        unit, done = self.begin(name, sig, (task, method, seed, n_real))
+        if done:
+            return unit
+        t0 = time.perf_counter()
+        model = None
+        try:
+            if n_real is not None:
+                model, info = self.model(task, seed, n_real)
+                unit["model"] = info
+            policy = classical_policy(method, model)
+        except ValueError as exc:
+            unit.update(error=str(exc), real_steps=n_real or 0, wall_time=time.perf_counter() - t0)
+            print(f"  failed: {exc}")
+            return self.store(name, unit)
+        res = evaluate_agent(policy, task, self.b.eval_episodes, self.b.eval_seed)
+        unit.update(
+            final={
+                "mean_return": res.mean_return,
+                "std_return": res.std_return,
+                "success_rate": res.success_rate,
+            },
+            evaluation=res.to_dict(),
+            real_steps=0 if model is None else int(unit["model"]["real_steps"]),
+            wall_time=time.perf_counter() - t0,
+            controller=repr(policy),
+        )
+        if model is not None:
+            unit["open_loop"] = open_loop_error(model, policy, task, seed=self.b.eval_seed)
+        if self.args.stress:
+            unit["stress"] = evaluate_agent(
+                policy, task, self.b.eval_episodes, self.b.eval_seed, stress=True
+            ).to_dict()
+        print(f"  return {res.mean_return:.1f}, success {res.success_rate:.0%}")
+        return self.store(name, unit)
+
+
+def classical_policy(method: str, model: Any) -> Any:
+    from agents.lqr import KoopmanLQR, LinearizedLQR
+    from agents.swingup import EnergySwingUp
+
+    if method == "lqr":
+        return LinearizedLQR()
+    if method == "koopman_lqr":
+        return KoopmanLQR(model)
+    if method == "energy_swingup":
+        return EnergySwingUp()
+    if method == "energy_koopman_lqr":
+        return EnergySwingUp(balance=KoopmanLQR(model))
+    raise ValueError(f"unknown classical method {method!r}")
