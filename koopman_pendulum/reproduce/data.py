@@ -45,6 +45,7 @@ def collect_protocol(
 
 
 def data_summary(data: dict[str, list[Any]]) -> dict[str, Any]:
+    """Per split: rollouts, samples, rejected draws, largest |x| [m] and |θ − π| [rad]."""
     out: dict[str, Any] = {}
     for split, rolls in data.items():
         states = np.concatenate([r.true_states for r in rolls])

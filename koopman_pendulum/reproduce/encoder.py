@@ -139,5 +139,6 @@ def run_encoder(ctx: Context, sim: dict[str, list[Any]]) -> dict[str, Any]:
 
 
 def rms(parts: list[Any]) -> float:
+    """Root mean square of the concatenated arrays (same unit as they are)."""
     d = np.concatenate(parts)
     return float(np.sqrt(np.mean(d**2)))

@@ -21,6 +21,7 @@ __all__ = [
 
 
 def csv_cell(value: Any) -> str:
+    """A sweep-table cell: 4 significant digits, lists joined by ``;``, None empty."""
     if value is None:
         return ""
     if isinstance(value, float):
@@ -31,6 +32,7 @@ def csv_cell(value: Any) -> str:
 
 
 def md_num(value: Any, digits: int = 4) -> str:
+    """A markdown number: ``digits`` decimals (scientific if tiny or huge), '–' if missing."""
     if value is None:
         return "–"
     if isinstance(value, (int,)) and not isinstance(value, bool):
@@ -49,6 +51,7 @@ def md_num(value: Any, digits: int = 4) -> str:
 
 
 def fit_options(r: dict[str, Any] | None) -> str:
+    """The fit variant of a row: ``stabilize=…``, ``prune=…`` or ``plain LS``."""
     if r is None:
         return ""
     parts = []
@@ -60,12 +63,14 @@ def fit_options(r: dict[str, Any] | None) -> str:
 
 
 def pq_cells(r: dict[str, Any] | None) -> tuple[str, str]:
+    """The (p, q) cells of a row ('–' for a missing row or q)."""
     if r is None:
         return "–", "–"
     return csv_cell(r["p"]), (csv_cell(r.get("q")) or "–")
 
 
 def basis_cell(r: dict[str, Any] | None) -> str:
+    """Basis size with the input, and the initial size if pruning shrank it."""
     if r is None:
         return "–"
     b = r.get("n_observables", r.get("n_final"))
@@ -76,6 +81,7 @@ def basis_cell(r: dict[str, Any] | None) -> str:
 
 
 def selection_cells(r: dict[str, Any] | None, ev: str = "test") -> list[str]:
+    """p, q, basis, ε, ε_M on ``ev`` and status; fit of a selected row."""
     if r is None:
         return ["–"] * 6
     p, q = pq_cells(r)
@@ -90,6 +96,7 @@ def selection_cells(r: dict[str, Any] | None, ev: str = "test") -> list[str]:
 
 
 def sweep_header(oc: SweepOutcome) -> str:
+    """One sentence on a sweep: grid points, distinct bases, stable ones, time."""
     sizes = sorted({int(r["n_initial"]) for r in oc.rows})
     n_stable = sum(1 for r in oc.rows if r.get("stable"))
     n_err = sum(1 for r in oc.rows if r.get("status") == "error")
@@ -107,6 +114,7 @@ def sweep_header(oc: SweepOutcome) -> str:
 
 
 def grid_text(grid: TrigGrid) -> str:
+    """A trig grid in words: families, p, q, fit variants, size cap."""
     fits = ", ".join("plain LS" if v is None else f"stabilize={v}" for v in grid.stabilize)
     return (
         f"families {', '.join(grid.families)}; p ∈ {list(grid.p)}, q ∈ {list(grid.q)}; fit: "

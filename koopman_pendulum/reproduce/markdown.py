@@ -54,6 +54,7 @@ def _ratio(ours: Any, paper: float) -> str:
 def md_differences(
     paper_res: dict[str, Any], enc: dict[str, Any], data: dict[str, Any], quick: bool = False
 ) -> str:
+    """The bullet list explaining where and why our numbers differ from the paper's."""
     from koopman_pendulum.reproduce import paper_reference as ref
 
     e1 = paper_res["edmd"][1]
@@ -137,6 +138,7 @@ def md_differences(
 
 
 def build_markdown(ctx, paper_data, res_data, paper_res, enc, res_res, radii) -> str:
+    """The whole ``results.md``: headline, data, sections 1-7, differences, files, timings."""
     g = ctx.grids
     t = ctx.timings
     parts = [

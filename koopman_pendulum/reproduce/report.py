@@ -72,6 +72,7 @@ def write_outputs(ctx: Context, paper_data, res_data, paper_res, enc, res_res, r
 
 
 def sweep_json(oc: SweepOutcome, evals: tuple[str, ...]) -> dict[str, Any]:
+    """JSON summary of a sweep: sizes, stable count, time and both selections."""
     return {
         "n_grid_points": oc.n_grid_points,
         "n_distinct_bases": len(oc.rows),
@@ -85,6 +86,8 @@ def sweep_json(oc: SweepOutcome, evals: tuple[str, ...]) -> dict[str, Any]:
 
 
 def build_json(ctx, paper_data, res_data, paper_res, enc, res_res, radii, ref) -> dict[str, Any]:
+    """The content of ``results.json`` (non-finite numbers become null on writing)."""
+
     def proto(res: dict[str, Any], data: dict[str, Any], p: Protocol) -> dict[str, Any]:
         evals = ("test", "long", "stability")
         return {
@@ -139,6 +142,8 @@ def build_json(ctx, paper_data, res_data, paper_res, enc, res_res, radii, ref) -
 
 
 def print_summary(ctx: Context, paper_res, enc, res_res) -> None:
+    """Print the headline numbers of every protocol, the warnings and the timing."""
+
     def line(label: str, r: dict[str, Any] | None, ev: str = "test") -> str:
         if r is None:
             return f"  {label:<44} –"

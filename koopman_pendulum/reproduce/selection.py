@@ -58,6 +58,7 @@ def score_rollouts(model: Any, trajs: list[tuple[Any, Any, float]]) -> dict[str,
 
 
 def model_from_config(cfg: dict[str, Any]) -> Any:
+    """An unfitted ``PQEDMD`` from a sweep row's configuration (q None means 1)."""
     from koopman_models import PQEDMD
 
     return PQEDMD(
@@ -240,6 +241,7 @@ def run_sweep(
 
 
 def paper_style_among(rows: list[dict[str, Any]]) -> dict[str, Any] | None:
+    """The row with the smallest finite test ε (the paper's test-set selection)."""
     finite = [r for r in rows if math.isfinite(r.get("test_mean_abs", math.inf))]
     return min(finite, key=lambda r: r["test_mean_abs"]) if finite else None
 

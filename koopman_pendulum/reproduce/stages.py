@@ -63,6 +63,7 @@ def write_sweep_csv(ctx: Context, protocol: str, outcome: SweepOutcome) -> Path:
 
 
 def add_csv_row(ctx: Context, **kw: Any) -> None:
+    """Append one results.csv row (floats written with ``repr``: exact, round-trip)."""
     row = {c: "" for c in CSV_COLUMNS}
     for k, v in kw.items():
         if k not in row:
@@ -178,6 +179,7 @@ def trig_sweep(
     evalsets: dict[str, list[Any]],
     grid: TrigGrid,
 ) -> SweepOutcome:
+    """The trig p-q-EDMD sweep on θ over ``grid`` (Jacobi with the paper's (a, b))."""
     fams = list(grid.families)
     return run_sweep(
         ctx,

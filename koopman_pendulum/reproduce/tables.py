@@ -101,6 +101,7 @@ def md_headline(paper_res: dict[str, Any], enc: dict[str, Any]) -> str:
 
 
 def md_data(data: dict[str, list[Any]]) -> str:
+    """The data table of a protocol: one row per split."""
     s = data_summary(data)
     rows = [
         [
@@ -127,6 +128,7 @@ def md_data(data: dict[str, list[Any]]) -> str:
 
 
 def md_edmd(res: dict[str, Any], paper: bool) -> str:
+    """Traditional EDMD, p = 1 and 2, beside the paper's numbers if ``paper``."""
     from koopman_pendulum.reproduce import paper_reference as ref
 
     rows = []
@@ -166,6 +168,7 @@ def md_edmd(res: dict[str, Any], paper: bool) -> str:
 
 
 def md_pq(oc: SweepOutcome, paper: bool) -> str:
+    """The p-q-EDMD sweep: both selections, beside the paper's numbers if ``paper``."""
     from koopman_pendulum.reproduce import paper_reference as ref
 
     pr = ref.PQ_EDMD
@@ -214,6 +217,7 @@ def md_pq(oc: SweepOutcome, paper: bool) -> str:
 
 
 def md_trig(res: dict[str, Any], paper: bool) -> str:
+    """The Table 3 analogue: per family both selections, and the overall winners."""
     from koopman_pendulum.reproduce import paper_reference as ref
 
     rows = []
@@ -271,6 +275,7 @@ def md_trig(res: dict[str, Any], paper: bool) -> str:
 
 
 def md_long(oc: SweepOutcome, paper: bool, factor_long: int, factor_stab: int) -> str:
+    """Long (3×) and stability (10×) rollouts of the selected trig models."""
     from koopman_pendulum.reproduce import paper_reference as ref
 
     pr = ref.LONG_TERM["simulation"]
@@ -313,6 +318,7 @@ def md_long(oc: SweepOutcome, paper: bool, factor_long: int, factor_stab: int) -
 
 
 def md_encoder(enc: dict[str, Any]) -> str:
+    """Section 4 on the simulated rig: Kalman errors, EDMD and trig selections."""
     from koopman_pendulum.reproduce import paper_reference as ref
 
     oc = enc["sweep"]

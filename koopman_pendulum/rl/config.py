@@ -117,6 +117,7 @@ QUICK = Budget(
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of the ``rl`` subcommand."""
     parser.add_argument("--out", type=Path, default=Path("results/rl"), help="output folder")
     parser.add_argument("--quick", action="store_true", help="a few thousand steps, one seed")
     parser.add_argument("--task", nargs="+", choices=TASKS, default=list(TASKS))

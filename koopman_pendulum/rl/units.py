@@ -232,6 +232,7 @@ class Runner:
 
 
 def classical_policy(method: str, model: Any) -> Any:
+    """The controller of a classical method (``model``: the Koopman model, if any)."""
     from agents.lqr import KoopmanLQR, LinearizedLQR
     from agents.swingup import EnergySwingUp
 
