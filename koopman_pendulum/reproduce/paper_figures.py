@@ -12,6 +12,8 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike
 
+from koopman_pendulum.reporting import atomic_path
+
 __all__ = [
     "INPUT_LABEL",
     "STATE_LABELS",
@@ -38,10 +40,11 @@ def _pyplot():
 
 
 def _save(fig, path: str | Path) -> Path:
+    """Lay out, write ``path`` atomically (PNG at :data:`DPI`), close the figure."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=DPI)
     _pyplot().close(fig)
     return path
 
