@@ -1,7 +1,9 @@
 """Controllers for the cart-pendulum: LQR baselines, Koopman LQR, energy swing-up, SB3 agents.
 
-Every controller exposes stable-baselines3's ``predict(obs, state, episode_start, deterministic)``,
-so ``stable_baselines3.common.evaluation.evaluate_policy`` serves all of them.
+Every controller is an :class:`agents.policy.Policy` (stable-baselines3's
+``predict(obs, state, episode_start, deterministic)``), so one closed-loop evaluation serves all of
+them: batched on the plant (:mod:`agents.evaluation`) or through SB3 envs
+(:mod:`agents.rl_evaluation`), each run judged by an :class:`agents.success.SuccessCriterion`.
 
 Public names are imported lazily (``agents.KoopmanLQR`` loads :mod:`agents.lqr` on first use), so
 ``import agents`` stays cheap and does not pull in python-control or the models.
@@ -22,6 +24,12 @@ _EXPORTS = {
     "region_of_attraction": "agents.evaluation",
     "evaluate_controller": "agents.evaluation",
     "Measurement": "agents.evaluation",
+    "Policy": "agents.policy",
+    "StatePolicy": "agents.policy",
+    "SuccessCriterion": "agents.success",
+    "BALANCE_SETTLED": "agents.success",
+    "BALANCE_HELD": "agents.success",
+    "SWINGUP_CAUGHT": "agents.success",
     "RLAgent": "agents.rl",
     "make_agent": "agents.rl",
     "get_hyperparams": "agents.hyperparams",

@@ -1,15 +1,18 @@
-"""Closed-loop evaluation of balancing controllers on the nonlinear cart-pendulum, batched.
+"""Closed-loop evaluation of controllers on the nonlinear cart-pendulum, batched over starts.
 
 Every function here simulates ``N`` closed loops at once with the batched RK4 of
 :func:`pendulum_env.dynamics.rk4_step` (no Python loop over starts, one call of the controller's
 batched ``predict`` per step), so a region-of-attraction grid of a few hundred starts over 10 s
-takes about a second.
+takes about a second. The env path of the same evaluation (SB3 envs, for the RL agents) is
+:func:`agents.rl_evaluation.evaluate_agent`; both judge a run with a
+:class:`agents.success.SuccessCriterion`.
 
-Success criterion (:func:`simulate`)
-    A start is *balanced* when, over the whole horizon (default 10 s), the cart stays within the
-    track (``|x| ≤ track_limit``), the rod never falls below the horizontal
-    (``|wrap(θ)| < π/2``), every state stays finite, and over the last ``settle_time`` (1 s) the
-    rod is upright within ``settle_angle`` (0.1 rad).
+Success criterion (:func:`simulate`, ``criterion=``)
+    Default :data:`agents.success.BALANCE_SETTLED`: a start is *balanced* when, over the whole
+    horizon (default 10 s), the cart stays within the track (``|x| ≤ 0.5 m``), the rod never falls
+    below the horizontal (``|wrap(θ)| < π/2``), every state stays finite, and over the last 1 s
+    the rod is upright within 0.1 rad. :data:`agents.success.SWINGUP_CAUGHT` judges a swing-up
+    from hanging.
 
 Measurement in the loop (``noise=True`` or a :class:`Measurement`)
     The controller then sees, instead of the true state, the estimate of two steady-state
@@ -18,11 +21,12 @@ Measurement in the loop (``noise=True`` or a :class:`Measurement`)
     :class:`pendulum_env.wrappers.KalmanVelocityEstimator`) fed with encoder readings
     ``y = res · round([x, θ] / res) + w`` (the model of
     :class:`pendulum_env.wrappers.EncoderNoise`, same defaults), batched over the starts.
+
+The plots of these results are in :mod:`agents.plots` (this module imports no matplotlib).
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -30,6 +34,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from agents.policy import Policy
+from agents.success import BALANCE_SETTLED, FAILURE_REASONS, SuccessCriterion
 from pendulum_env.dynamics import CartPendulumParams, rk4_step, wrap_angle
 from pendulum_env.estimation import DEFAULT_JERK_INTENSITY
 from pendulum_env.wrappers import (
@@ -44,8 +50,6 @@ __all__ = [
     "Measurement",
     "RegionOfAttraction",
     "evaluate_controller",
-    "plot_success_map",
-    "plot_trajectories",
     "region_of_attraction",
     "simulate",
     "small_angle_success",
@@ -124,6 +128,11 @@ class ClosedLoopResult:
     dt: float = 0.01
     reason: NDArray[np.str_] | None = None
 
+    @property
+    def success_rate(self) -> float:
+        """Share of the starts that succeeded."""
+        return float(np.mean(self.success))
+
 
 _EVAL_Q = np.array([1.0, 0.1, 10.0, 0.1])
 
@@ -135,7 +144,7 @@ def _as_starts(starts: ArrayLike) -> NDArray[np.float64]:
     return s
 
 
-def _actions(controller: Any, obs: NDArray[np.float64], state: Any, first: bool) -> Any:
+def _actions(controller: Policy, obs: NDArray[np.float64], state: Any, first: bool) -> Any:
     episode_start = np.full(obs.shape[0], first)
     action, state = controller.predict(obs, state=state, episode_start=episode_start)
     u = np.asarray(action, dtype=float).reshape(obs.shape[0], -1)[:, 0]
@@ -143,29 +152,29 @@ def _actions(controller: Any, obs: NDArray[np.float64], state: Any, first: bool)
 
 
 def simulate(
-    controller: Any,
+    controller: Policy,
     starts: ArrayLike,
     *,
+    criterion: SuccessCriterion = BALANCE_SETTLED,
     params: CartPendulumParams | None = None,
     duration: float = 10.0,
     dt: float = 0.01,
     substeps: int = 1,
-    track_limit: float = 0.5,
-    settle_time: float = 1.0,
-    settle_angle: float = 0.1,
     noise: bool | Measurement = False,
     seed: int | None = 0,
     record: bool = False,
 ) -> ClosedLoopResult:
-    """Run ``N`` closed loops of a controller on the nonlinear plant (criterion in module doc).
+    """Run ``N`` closed loops of a controller on the nonlinear plant, judged by ``criterion``.
 
     Parameters
     ----------
-    controller : object
-        Anything with ``predict(obs (N, 4), state=None, episode_start=None) -> (actions, state)``
-        (SB3 policies, :mod:`agents.lqr`, :mod:`agents.swingup`).
+    controller : Policy
+        Batched ``predict(obs (N, 4), state=None, episode_start=None) -> (actions, state)``
+        (SB3 policies, :mod:`agents.lqr`, :mod:`agents.swingup`, :mod:`agents.rl`).
     starts : array_like, shape (N, 4)
         Start states ``[x [m], v [m/s], θ [rad], ω [rad/s]]``.
+    criterion : SuccessCriterion
+        Success rule (default :data:`agents.success.BALANCE_SETTLED`; module docstring).
     params : CartPendulumParams, optional
         Test plant (a mismatch study passes other parameters than the design's).
     duration : float
@@ -174,10 +183,6 @@ def simulate(
         Control period [s] (zero-order hold).
     substeps : int
         RK4 sub-steps per ``dt``.
-    track_limit : float
-        [m].
-    settle_time, settle_angle : float
-        Final window [s] and angle band [rad] of the success criterion.
     noise : bool or Measurement
         Put encoder readings and Kalman estimates in the loop.
     seed : int or None
@@ -191,10 +196,10 @@ def simulate(
     """
     s = _as_starts(starts)
     params = CartPendulumParams() if params is None else params
-    if not (duration > 0 and dt > 0 and settle_time >= 0 and settle_angle > 0):
-        raise ValueError("duration, dt, settle_angle must be > 0 and settle_time >= 0")
+    if not (duration > 0 and dt > 0):
+        raise ValueError("duration and dt must be > 0")
     steps = round(duration / dt)
-    settle_from = steps - round(settle_time / dt)
+    settle_from = steps - criterion.window_steps(dt)
     n = s.shape[0]
     meas = Measurement() if noise is True else (noise or None)
     rng = np.random.default_rng(seed)
@@ -212,25 +217,20 @@ def simulate(
     if states is not None:
         states[0] = s
     ctrl_state: Any = None
-    reason = np.full(n, "", dtype="<U9")
+    code = np.zeros(n, dtype=np.int8)
+    unsettled_code = FAILURE_REASONS.index("unsettled")
     for k in range(steps):
         obs = s if z is None else z[:, :, :2].reshape(n, 4)
         u, ctrl_state = _actions(controller, obs, ctrl_state, k == 0)
         u = np.where(alive, u, 0.0)
         with np.errstate(all="ignore"):
             s_new = rk4_step(s, u, dt, substeps, params)
-            th = np.abs(wrap_angle(s_new[:, 2]))
-            finite = np.isfinite(s_new).all(axis=1)
-            track = np.abs(s_new[:, 0]) > track_limit
-            fell = th >= 0.5 * math.pi
-            unsettled = th > settle_angle if k + 1 > settle_from else np.zeros(n, dtype=bool)
-        ok = finite & ~track & ~fell & ~unsettled
+        why = criterion.failures(s_new)
+        if k + 1 > settle_from:
+            why = np.where((why == 0) & ~criterion.upright(s_new), unsettled_code, why)
+        ok = why == 0
         newly = alive & ~ok
-        if newly.any():
-            why = np.where(
-                ~finite, "nonfinite", np.where(track, "track", np.where(fell, "fell", "unsettled"))
-            )
-            reason[newly] = why[newly]
+        code[newly] = why[newly]
         failed[newly] = k + 1
         dev = np.column_stack([s[:, 0], s[:, 1], wrap_angle(s[:, 2]), s[:, 3]])
         cost += np.where(alive, (dev**2 @ _EVAL_Q + u**2) * dt, 0.0)
@@ -244,6 +244,7 @@ def simulate(
         if states is not None:
             states[k + 1] = s
             inputs[k] = u
+    reason = np.asarray(FAILURE_REASONS, dtype="<U9")[code]
     return ClosedLoopResult(alive.copy(), failed, s.copy(), cost, states, inputs, dt, reason)
 
 
@@ -294,6 +295,16 @@ class RegionOfAttraction:
             "fixed": self.fixed,
         }
 
+    def extent(self) -> tuple[float, float, float, float]:
+        """Edges ``(θ_min, θ_max, second_min, second_max)`` of the grid's cells (for a map)."""
+        dth, dse = _cell(self.theta) / 2, _cell(self.second) / 2
+        return (
+            self.theta[0] - dth,
+            self.theta[-1] + dth,
+            self.second[0] - dse,
+            self.second[-1] + dse,
+        )
+
 
 def _cell(values: NDArray[np.float64]) -> float:
     return float(np.mean(np.diff(values))) if values.size > 1 else 1.0
@@ -343,7 +354,7 @@ def _roa(
 
 
 def region_of_attraction(
-    controller: Any,
+    controller: Policy,
     theta: Sequence[float] | NDArray[np.float64],
     second: Sequence[float] | NDArray[np.float64],
     *,
@@ -381,7 +392,7 @@ def region_of_attraction(
 
 
 def evaluate_controller(
-    controller: Any,
+    controller: Policy,
     theta: Sequence[float] | NDArray[np.float64],
     x_values: Sequence[float] | NDArray[np.float64],
     omega_values: Sequence[float] | NDArray[np.float64],
@@ -416,7 +427,7 @@ def evaluate_controller(
 
 
 def small_angle_success(
-    controller: Any, max_angle: float = 0.2, n: int = 21, **simulate_kw: Any
+    controller: Policy, max_angle: float = 0.2, n: int = 21, **simulate_kw: Any
 ) -> float:
     """Success rate from rest at the track centre, ``n`` angles in ``[−max_angle, max_angle]``."""
     starts = np.zeros((n, 4))
@@ -424,64 +435,15 @@ def small_angle_success(
     return float(simulate(controller, starts, **simulate_kw).success.mean())
 
 
-def plot_success_map(roa: RegionOfAttraction, path: Any, title: str = "") -> Any:
-    """Save the success map as a PNG heat map; returns the path."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6, 4.2))
-    dth, dse = _cell(roa.theta) / 2, _cell(roa.second) / 2
-    extent = (roa.theta[0] - dth, roa.theta[-1] + dth, roa.second[0] - dse, roa.second[-1] + dse)
-    ax.imshow(
-        roa.success.astype(float),
-        origin="lower",
-        aspect="auto",
-        extent=extent,
-        cmap="RdYlGn",
-        vmin=0,
-        vmax=1,
-        interpolation="nearest",
-    )
-    unit = "m" if roa.axis == "x" else "rad/s"
-    ax.set_xlabel("θ0 [rad]")
-    ax.set_ylabel(("x0" if roa.axis == "x" else "ω0") + f" [{unit}]")
-    ax.set_title(f"{title}\narea {roa.area:.3g}, success {100 * roa.fraction:.0f} %", fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+#: Plotting names that moved to :mod:`agents.plots`, served lazily from here (no matplotlib at
+#: import). TODO(integration): ``scripts/design_lqr.py`` imports them from here; import them from
+#: the experiments' plotting module once the plots move there, then remove this.
+_MOVED_TO_PLOTS = ("plot_success_map", "plot_trajectories")
 
 
-def plot_trajectories(results: dict[str, ClosedLoopResult], path: Any, title: str = "") -> Any:
-    """Plot recorded closed loops of several controllers (same starts) state by state."""
-    import matplotlib
+def __getattr__(name: str) -> Any:  # TODO(integration): old path of the plotting functions
+    if name in _MOVED_TO_PLOTS:
+        import importlib
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    labels = ["x [m]", "v [m/s]", "θ [rad]", "ω [rad/s]", "u [-]"]
-    fig, axes = plt.subplots(5, 1, figsize=(8, 9), sharex=True)
-    styles = ["-", "--", ":", "-."]
-    for c, (name, res) in enumerate(results.items()):
-        if res.states is None or res.inputs is None:
-            raise ValueError(f"result {name!r} was not recorded (simulate(..., record=True))")
-        t = res.dt * np.arange(res.states.shape[0])
-        for i in range(res.states.shape[1]):
-            color = f"C{i % 10}"
-            lab = name if i == 0 else None
-            for j in range(4):
-                y = res.states[:, i, j] if j != 2 else wrap_angle(res.states[:, i, j])
-                axes[j].plot(t, y, styles[c % 4], color=color, lw=1, label=lab)
-            axes[4].plot(t[:-1], res.inputs[:, i], styles[c % 4], color=color, lw=1)
-    for ax, lab in zip(axes, labels, strict=True):
-        ax.set_ylabel(lab)
-        ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8)
-    axes[-1].set_xlabel("t [s]")
-    fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+        return getattr(importlib.import_module("agents.plots"), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -1,9 +1,10 @@
 r"""LQR balancing controllers: the classical baseline and designs on a learned Koopman model.
 
 Both controllers act on the measured state ``s = [x [m], v [m/s], θ [rad], ω [rad/s]]`` and return
-the normalized command ``u ∈ [−1, 1]``. They expose the stable-baselines3 policy interface
-``predict(obs, state=None, episode_start=None, deterministic=True) -> (action, state)`` (single
-``(4,)`` or batched ``(N, 4)`` observations), so
+the normalized command ``u ∈ [−1, 1]``. They are :class:`agents.policy.StatePolicy` objects:
+stable-baselines3's ``predict(obs, state=None, episode_start=None, deterministic=True) ->
+(action, state)`` (single ``(4,)`` or batched ``(N, 4)`` observations, the
+:class:`agents.policy.Policy` contract), so
 :func:`stable_baselines3.common.evaluation.evaluate_policy` runs on them.
 
 :class:`LinearizedLQR`
@@ -67,6 +68,8 @@ from typing import Any
 import numpy as np
 import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
+
+from agents.policy import StatePolicy
 
 __all__ = [
     "DEFAULT_DESIGN_ORDER",
@@ -157,8 +160,8 @@ def lqr_gain(
     return K, E
 
 
-class LinearFeedbackPolicy:
-    """Base: ``u = clip(−K (φ(s) − φ(s*)) + u*, −1, 1)`` with an SB3-like :meth:`predict`.
+class LinearFeedbackPolicy(StatePolicy):
+    """Base: ``u = clip(−K (φ(s) − φ(s*)) + u*, −1, 1)``, a :class:`agents.policy.StatePolicy`.
 
     Subclasses define :meth:`features` (``φ``) and set ``K_``, ``target_``, ``u_ref_``.
 
@@ -172,24 +175,15 @@ class LinearFeedbackPolicy:
     K_: NDArray[np.float64]
     target_: NDArray[np.float64]
     angle_states: tuple[int, ...] = (2,)
-    n_states: int = 4
     u_ref_: float = 0.0
 
     def features(self, s: NDArray[np.float64]) -> NDArray[np.float64]:
         """Feature map ``φ`` of states ``(N, n)``."""
         raise NotImplementedError
 
-    def _check_obs(self, obs: ArrayLike) -> tuple[NDArray[np.float64], bool]:
-        s = np.asarray(obs, dtype=float)
-        single = s.ndim == 1
-        s2 = np.atleast_2d(s)
-        if s2.ndim != 2 or s2.shape[1] != self.n_states:
-            raise ValueError(
-                f"obs must have shape ({self.n_states},) or (N, {self.n_states}), got {s.shape}"
-            )
-        return s2, single
-
-    def _wrap(self, s: NDArray[np.float64]) -> NDArray[np.float64]:
+    def wrap_to_target(self, s: NDArray[np.float64]) -> NDArray[np.float64]:
+        """States ``(N, n)`` with the :attr:`angle_states` moved to the branch nearest the target
+        (``θ* + wrap(θ − θ*)``, a copy)."""
         if not self.angle_states:
             return s
         s = s.copy()
@@ -200,27 +194,17 @@ class LinearFeedbackPolicy:
 
     def command(self, obs: ArrayLike) -> NDArray[np.float64]:
         """Unclipped command ``−K (φ(s) − φ(s*)) + u*`` for states ``(N, n)`` -> ``(N,)``."""
-        s, _ = self._check_obs(obs)
+        s, _ = self.check_observation(obs)
         if not np.all(np.isfinite(s)):
             raise ValueError("obs must be finite")
-        dev = self.features(self._wrap(s)) - self._feature_ref
+        dev = self.features(self.wrap_to_target(s)) - self._feature_ref
         return self.u_ref_ - dev @ self.K_[0]
 
-    def predict(
-        self,
-        observation: ArrayLike,
-        state: Any = None,
-        episode_start: Any = None,
-        deterministic: bool = True,
-    ) -> tuple[NDArray[np.float32], Any]:
-        """SB3-style policy call: action ``(1,)`` for an observation ``(n,)``, ``(N, 1)`` for
-        ``(N, n)``; the recurrent ``state`` is passed through (these policies have none)."""
-        _, single = self._check_obs(observation)
-        u = np.clip(self.command(observation), -1.0, 1.0).astype(np.float32)[:, None]
-        return (u[0] if single else u), state
-
-    def __call__(self, observation: ArrayLike) -> NDArray[np.float32]:
-        return self.predict(observation)[0]
+    def act(
+        self, states: NDArray[np.float64], state: Any, episode_start: Any, deterministic: bool
+    ) -> tuple[NDArray[np.float64], Any]:
+        """:meth:`command` (memoryless: the recurrent ``state`` is passed through)."""
+        return self.command(states), state
 
     @property
     def _feature_ref(self) -> NDArray[np.float64]:
@@ -525,7 +509,7 @@ def _load_model(model: Any) -> Any:
     return model
 
 
-class KoopmanMPC:
+class KoopmanMPC(StatePolicy):
     r"""Design (c): Koopman model predictive control with the input bound as a constraint.
 
     At every step the lifted predictor is rolled out from the re-lifted measured state,
@@ -622,14 +606,13 @@ class KoopmanMPC:
         self.g_ref_ = np.einsum("kia,kij,j->a", gam, weights, self.target_)
         self.H_chol_ = scipy.linalg.cho_factor(self.H_)  # H is symmetric positive definite
         self.step_ = 1.0 / float(np.linalg.eigvalsh(self.H_).max())
-        self._wrap = base._wrap
 
     def plan(self, obs: ArrayLike) -> NDArray[np.float64]:
         """Optimal blocked input sequences ``(N, horizon/block)`` for observations ``(N, n)``."""
-        s, _ = self.base._check_obs(obs)
+        s, _ = self.check_observation(obs)
         if not np.all(np.isfinite(s)):
             raise ValueError("obs must be finite")
-        z0 = np.asarray(self.model.lift(self._wrap(s)), dtype=float)
+        z0 = np.asarray(self.model.lift(self.base.wrap_to_target(s)), dtype=float)
         g = z0 @ self.G_z_.T - self.g_ref_
         # Unconstrained optimum -H⁻¹ g, clipped, as the projected-gradient start.
         U = np.clip(-scipy.linalg.cho_solve(self.H_chol_, g.T).T, -1.0, 1.0)
@@ -641,17 +624,14 @@ class KoopmanMPC:
             U, t = U_new, t_new
         return U
 
-    def predict(
-        self,
-        observation: ArrayLike,
-        state: Any = None,
-        episode_start: Any = None,
-        deterministic: bool = True,
-    ) -> tuple[NDArray[np.float32], Any]:
-        """SB3-style call (see :meth:`LinearFeedbackPolicy.predict`)."""
-        _, single = self.base._check_obs(observation)
-        u = self.plan(observation)[:, :1].astype(np.float32)
-        return (u[0] if single else u), state
+    def act(
+        self, states: NDArray[np.float64], state: Any, episode_start: Any, deterministic: bool
+    ) -> tuple[NDArray[np.float64], Any]:
+        """The first input of :meth:`plan` (receding horizon; no recurrent state)."""
+        return self.plan(states)[:, 0], state
 
     def __repr__(self) -> str:
-        return f"KoopmanMPC(horizon={self.horizon}, block={self.block}, d={self.H_.shape[0]})"
+        return (
+            f"KoopmanMPC(horizon={self.horizon}, block={self.block}, "
+            f"blocks={self.H_.shape[0]}, d={self.G_z_.shape[1]})"
+        )

@@ -9,7 +9,8 @@ state observation of the real env, ``s = [x, v, θ, ω]``:
    normalization.
 
 So ``agent.predict(obs, state=None, episode_start=None, deterministic=True) -> (action, state)``
-takes the same observations as :class:`agents.lqr.LinearizedLQR` and friends, and one evaluation
+(:class:`agents.policy.StatePolicy`, the :class:`agents.policy.Policy` contract) takes the same
+observations as :class:`agents.lqr.LinearizedLQR` and friends, and one evaluation
 routine (:func:`stable_baselines3.common.evaluation.evaluate_policy` on the real env) serves every
 agent, whatever env it was trained in (real, or :data:`pendulum_env.SURROGATE_ENV_ID`).
 
@@ -57,6 +58,7 @@ from agents.hyperparams import (
     check_task,
     get_hyperparams,
 )
+from agents.policy import StatePolicy
 
 __all__ = [
     "ALGORITHM_CLASSES",
@@ -70,6 +72,7 @@ __all__ = [
     "observation_features",
     "real_env_id",
     "tensorboard_available",
+    "wrapped_angle",
 ]
 
 #: Registered real-env id of each task.
@@ -106,6 +109,16 @@ def tensorboard_available() -> bool:
     return importlib.util.find_spec("tensorboard") is not None
 
 
+def wrapped_angle(theta: ArrayLike) -> NDArray[np.float64]:
+    """Angles [rad] wrapped to [−π, π) as ``mod(θ + π, 2π) − π``, the agents' formula.
+
+    :func:`pendulum_env.dynamics.wrap_angle` differs from it in the last bits (and at ±π);
+    the networks were trained on this one, and the open-loop errors of the rl job are measured
+    with it, so it stays (one definition) to keep those numbers.
+    """
+    return np.mod(np.asarray(theta, dtype=np.float64) + np.pi, 2.0 * np.pi) - np.pi
+
+
 def observation_features(obs: ArrayLike, kind: str) -> NDArray[np.float32]:
     """Map raw states ``(..., 4)`` to the network input of ``kind`` (see the module docstring).
 
@@ -120,7 +133,7 @@ def observation_features(obs: ArrayLike, kind: str) -> NDArray[np.float32]:
     th = s[..., 2]
     if kind == "wrapped":
         out = s.copy()
-        out[..., 2] = np.mod(th + np.pi, 2.0 * np.pi) - np.pi
+        out[..., 2] = wrapped_angle(th)
     elif kind == "trig":
         out = np.stack([s[..., 0], s[..., 1], np.cos(th), np.sin(th), s[..., 3]], axis=-1)
     else:
@@ -225,7 +238,7 @@ def make_train_env(
     return venv
 
 
-class RLAgent:
+class RLAgent(StatePolicy):
     """A trained (or training) SB3 model that acts on raw cart-pendulum states.
 
     Parameters
@@ -301,25 +314,18 @@ class RLAgent:
         z = (feats - stats["mean"]) / np.sqrt(stats["var"] + stats["epsilon"])
         return np.clip(z, -stats["clip_obs"], stats["clip_obs"]).astype(np.float32)
 
-    def predict(
-        self,
-        observation: ArrayLike,
-        state: Any = None,
-        episode_start: Any = None,
-        deterministic: bool = True,
-    ) -> tuple[NDArray[np.float32], Any]:
-        """SB3-style policy call on raw states: action ``(1,)`` for ``(4,)``, ``(N, 1)`` for
-        ``(N, 4)``; ``state`` is the (unused) recurrent state, passed through."""
+    def act(
+        self, states: NDArray[np.float64], state: Any, episode_start: Any, deterministic: bool
+    ) -> tuple[NDArray[np.float64], Any]:
+        """The SB3 model's action ``(N,)`` on the mapped states (:meth:`transform`); ``state`` is
+        its recurrent state (``None`` for the MLP policies here), passed on."""
         action, state = self.model.predict(
-            self.transform(observation),
+            self.transform(states),
             state=state,
             episode_start=episode_start,
             deterministic=deterministic,
         )
-        return np.asarray(action, dtype=np.float32), state
-
-    def __call__(self, observation: ArrayLike) -> NDArray[np.float32]:
-        return self.predict(observation)[0]
+        return np.asarray(action).reshape(len(states), -1)[:, 0], state
 
     # -- training -------------------------------------------------------------------------------
     @property

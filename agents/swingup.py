@@ -22,7 +22,8 @@ Hand-over
     :class:`agents.lqr.LinearizedLQR`) takes over and keeps control while
     ``|wrap(θ)| < release_angle`` (hysteresis); it sees θ wrapped to (−π, π], so a rod that went
     over the top is caught as well. The mode is the recurrent ``state`` of :meth:`predict`, reset
-    by ``episode_start``, as in a stable-baselines3 recurrent policy.
+    by ``episode_start``, as in a stable-baselines3 recurrent policy
+    (:class:`agents.policy.Policy`).
 """
 
 from __future__ import annotations
@@ -31,14 +32,15 @@ import math
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 
+from agents.policy import StatePolicy
 from pendulum_env.dynamics import CartPendulumParams, wrap_angle
 
 __all__ = ["EnergySwingUp"]
 
 
-class EnergySwingUp:
+class EnergySwingUp(StatePolicy):
     """Energy-pumping swing-up with hand-over to a balancing controller.
 
     Parameters
@@ -119,22 +121,12 @@ class EnergySwingUp:
         still = (np.abs(w) < 1e-3) & (np.abs(e + 2.0) < 1e-3)
         return np.where(still, self.kick, u)
 
-    def predict(
-        self,
-        observation: ArrayLike,
-        state: Any = None,
-        episode_start: Any = None,
-        deterministic: bool = True,
-    ) -> tuple[NDArray[np.float32], NDArray[np.bool_]]:
-        """SB3-style call: actions ``(1,)`` / ``(N, 1)``; ``state`` is the per-env mode
-        (True = balancing), reset where ``episode_start`` is True."""
-        s = np.asarray(observation, dtype=float)
-        single = s.ndim == 1
-        s = np.atleast_2d(s)
-        if s.ndim != 2 or s.shape[1] != 4:
-            raise ValueError(
-                f"observation must have shape (4,) or (N, 4), got {np.shape(observation)}"
-            )
+    def act(
+        self, states: NDArray[np.float64], state: Any, episode_start: Any, deterministic: bool
+    ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+        """Commands ``(N,)`` (unclipped) and the per-env mode (True = balancing), the recurrent
+        ``state`` of :meth:`predict`, reset where ``episode_start`` is True."""
+        s = states
         n = s.shape[0]
         mode = np.zeros(n, dtype=bool) if state is None else np.asarray(state, bool).reshape(-1)
         if mode.shape != (n,):
@@ -147,8 +139,7 @@ class EnergySwingUp:
         if mode.any():
             ub, _ = self.balance.predict(s[mode])
             u[mode] = np.asarray(ub, dtype=float).reshape(-1)
-        act = np.clip(u, -1.0, 1.0).astype(np.float32)[:, None]
-        return (act[0] if single else act), mode
+        return u, mode
 
     def __repr__(self) -> str:
         return (

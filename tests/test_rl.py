@@ -11,15 +11,13 @@ pytest.importorskip("stable_baselines3")
 from stable_baselines3.common.evaluation import evaluate_policy  # noqa: E402
 
 from agents.hyperparams import ALGORITHMS, HYPERPARAMS, TASKS, get_hyperparams  # noqa: E402
-from agents.rl import RLAgent, make_agent, observation_features  # noqa: E402
-from agents.rl_evaluation import (  # noqa: E402
-    RealEnvEvalCallback,
+from agents.model_data import (  # noqa: E402
     collect_model_data,
-    evaluate_agent,
     fit_koopman_model,
-    make_eval_env,
     open_loop_error,
 )
+from agents.rl import RLAgent, make_agent, observation_features  # noqa: E402
+from agents.rl_evaluation import RealEnvEvalCallback, evaluate_agent, make_eval_env  # noqa: E402
 
 torch.set_num_threads(1)
 
