@@ -75,6 +75,26 @@ ALGORITHMS: tuple[str, ...] = ("ppo", "sac")
 #: Observation maps (see the module docstring and :func:`agents.rl.observation_features`).
 FEATURES: tuple[str, ...] = ("wrapped", "trig")
 
+#: SAC, both tasks (the zoo's ``InvertedPendulumSwingupBulletEnv-v0`` entry, changes in the module
+#: docstring); the swing-up entry differs in two keys.
+_SAC: dict[str, Any] = {
+    "n_envs": 1,
+    "normalize": None,
+    "features": "wrapped",
+    "policy": "MlpPolicy",
+    "learning_rate": 7.3e-4,
+    "buffer_size": 200_000,
+    "batch_size": 128,
+    "learning_starts": 1000,
+    "gamma": 0.98,
+    "tau": 0.02,
+    "train_freq": 8,
+    "gradient_steps": 8,
+    "ent_coef": "auto",
+    "use_sde": True,
+    "policy_kwargs": {"net_arch": [64, 64], "log_std_init": -3.0},
+}
+
 HYPERPARAMS: dict[tuple[str, str], dict[str, Any]] = {
     ("balance", "ppo"): {
         "n_envs": 4,
@@ -108,40 +128,9 @@ HYPERPARAMS: dict[tuple[str, str], dict[str, Any]] = {
         "use_sde": True,
         "sde_sample_freq": 20,
     },
-    ("balance", "sac"): {
-        "n_envs": 1,
-        "normalize": None,
-        "features": "wrapped",
-        "policy": "MlpPolicy",
-        "learning_rate": 7.3e-4,
-        "buffer_size": 200_000,
-        "batch_size": 128,
-        "learning_starts": 1000,
-        "gamma": 0.98,
-        "tau": 0.02,
-        "train_freq": 8,
-        "gradient_steps": 8,
-        "ent_coef": "auto",
-        "use_sde": True,
-        "policy_kwargs": {"net_arch": [64, 64], "log_std_init": -3.0},
-    },
-    ("swingup", "sac"): {
-        "n_envs": 1,
-        "normalize": None,
-        "features": "trig",
-        "policy": "MlpPolicy",
-        "learning_rate": 7.3e-4,
-        "buffer_size": 200_000,
-        "batch_size": 128,
-        "learning_starts": 1000,
-        "gamma": 0.99,
-        "tau": 0.02,
-        "train_freq": 8,
-        "gradient_steps": 8,
-        "ent_coef": "auto",
-        "use_sde": True,
-        "policy_kwargs": {"net_arch": [64, 64], "log_std_init": -3.0},
-    },
+    ("balance", "sac"): _SAC,
+    # Swing-up: the trig observation map and a 1 s horizon (module docstring).
+    ("swingup", "sac"): {**copy.deepcopy(_SAC), "features": "trig", "gamma": 0.99},
 }
 
 #: Keys of a :data:`HYPERPARAMS` entry that are not SB3 constructor keywords.
