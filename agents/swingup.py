@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from agents.policy import StatePolicy
+from agents.policy import Policy, StatePolicy
 from pendulum_env.dynamics import CartPendulumParams, wrap_angle
 
 __all__ = ["EnergySwingUp"]
@@ -47,7 +47,7 @@ class EnergySwingUp(StatePolicy):
     ----------
     params : CartPendulumParams, optional
         Plant parameters the controller assumes (Table 1 by default).
-    balance : object, optional
+    balance : Policy, optional
         Balancing controller with a batched ``predict`` (default ``LinearizedLQR(params)``).
     energy_gain : float
         ``k_E`` [m/s² per rad/s].
@@ -67,7 +67,7 @@ class EnergySwingUp(StatePolicy):
     def __init__(
         self,
         params: CartPendulumParams | None = None,
-        balance: Any = None,
+        balance: Policy | None = None,
         *,
         energy_gain: float = 4.0,
         position_gain: float = 4.0,
