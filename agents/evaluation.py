@@ -22,7 +22,8 @@ Measurement in the loop (``noise=True`` or a :class:`Measurement`)
     ``y = res · round([x, θ] / res) + w`` (the model of
     :class:`pendulum_env.wrappers.EncoderNoise`, same defaults), batched over the starts.
 
-The plots of these results are in :mod:`agents.plots` (this module imports no matplotlib).
+The plots of these results are the lqr job's (:mod:`koopman_pendulum.lqr.figures`); the library
+imports no matplotlib.
 """
 
 from __future__ import annotations
@@ -433,17 +434,3 @@ def small_angle_success(
     starts = np.zeros((n, 4))
     starts[:, 2] = np.linspace(-max_angle, max_angle, n)
     return float(simulate(controller, starts, **simulate_kw).success.mean())
-
-
-#: Plotting names that moved to :mod:`agents.plots`, served lazily from here (no matplotlib at
-#: import). TODO(integration): ``scripts/design_lqr.py`` imports them from here; import them from
-#: the experiments' plotting module once the plots move there, then remove this.
-_MOVED_TO_PLOTS = ("plot_success_map", "plot_trajectories")
-
-
-def __getattr__(name: str) -> Any:  # TODO(integration): old path of the plotting functions
-    if name in _MOVED_TO_PLOTS:
-        import importlib
-
-        return getattr(importlib.import_module("agents.plots"), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -70,6 +70,7 @@ import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
 
 from agents.policy import StatePolicy
+from koopman_models.loading import load_model
 
 __all__ = [
     "DEFAULT_DESIGN_ORDER",
@@ -334,7 +335,7 @@ class KoopmanLQR(LinearFeedbackPolicy):
         angle_states: Sequence[int] | None = None,
         keep: str = "matched",
     ) -> None:
-        model = _load_model(model)
+        model = load_model(model)
         A = np.asarray(model.A, dtype=float)
         B = np.asarray(model.B, dtype=float)
         if B.ndim != 2 or B.shape[1] < 1 or not np.any(B):
@@ -489,24 +490,6 @@ class KoopmanLQR(LinearFeedbackPolicy):
             f"KoopmanLQR(design={self.design_!r}, d={self.K_.shape[1]}, "
             f"K_state={np.array2string(self.K_state_[0], precision=3)})"
         )
-
-
-def _load_model(model: Any) -> Any:
-    """A fitted PQEDMD from an object or a path saved by ``PQEDMD.save``."""
-    from pathlib import Path
-
-    if isinstance(model, (str, Path)):
-        from koopman_models.edmd import PQEDMD
-
-        model = PQEDMD.load(model)
-    for attr in ("A", "B", "C", "lift", "lift_jacobian", "n_states_"):
-        try:
-            getattr(model, attr)
-        except (AttributeError, ValueError) as exc:
-            raise ValueError(
-                f"model must be a fitted PQEDMD (or a path saved by PQEDMD.save): {exc}"
-            ) from exc
-    return model
 
 
 class KoopmanMPC(StatePolicy):

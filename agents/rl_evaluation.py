@@ -35,18 +35,6 @@ from typing import Any
 import numpy as np
 
 from agents.hyperparams import check_task
-
-# TODO(integration): the Koopman route moved to agents.model_data; scripts/rl_compare.py imports
-# collect_model_data, fit_koopman_model and open_loop_error from here. Import them from
-# agents.model_data there, then drop this re-export.
-from agents.model_data import (  # noqa: F401
-    CONTROL_SWEEP,
-    VALIDATION_WINDOW,
-    ModelData,
-    collect_model_data,
-    fit_koopman_model,
-    open_loop_error,
-)
 from agents.policy import Policy
 from agents.success import TASK_CRITERIA, SuccessCriterion
 

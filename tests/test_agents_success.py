@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import math
-import subprocess
-import sys
 from pathlib import Path
 
 import gymnasium as gym
@@ -112,20 +110,28 @@ def test_plant_and_env_paths_agree_on_the_same_starts(task, env_id, policy):
     assert plant.success.tolist() == episodes.successes
 
 
-def test_the_evaluation_imports_no_matplotlib_and_keeps_the_old_plot_path():
-    code = (
-        "import sys, agents.evaluation, agents.success, agents.policy\n"
-        "assert 'agents.plots' not in sys.modules, 'plots imported'\n"
-        "from agents.evaluation import plot_success_map\n"
-        "import agents.plots\n"
-        "assert plot_success_map is agents.plots.plot_success_map\n"
-    )
-    subprocess.run([sys.executable, "-c", code], check=True)
+def test_the_agents_package_has_no_plotting():
     # (gymnasium / SB3 may load matplotlib themselves: the agents' own modules do not)
-    for module in ("evaluation", "rl_evaluation", "model_data", "success", "policy"):
-        source = (ROOT / "agents" / f"{module}.py").read_text(encoding="utf-8")
-        assert "import matplotlib" not in source, module
-    import agents.evaluation
+    for path in sorted((ROOT / "agents").glob("*.py")):
+        assert "import matplotlib" not in path.read_text(encoding="utf-8"), path.name
 
-    with pytest.raises(AttributeError):
-        agents.evaluation.no_such_name  # noqa: B018
+
+def test_the_lqr_figures_are_pngs(tmp_path):
+    from agents.evaluation import region_of_attraction, simulate
+    from agents.lqr import LinearizedLQR
+    from koopman_pendulum.lqr.figures import plot_success_map, plot_trajectories
+
+    lqr = LinearizedLQR()
+    roa = region_of_attraction(
+        lqr, np.linspace(-0.2, 0.2, 3), np.linspace(-0.1, 0.1, 3), duration=2.0
+    )
+    starts = np.array([[0.0, 0.0, 0.1, 0.0], [0.0, 0.0, -0.1, 0.0]])
+    rec = simulate(lqr, starts, duration=1.0, record=True)
+    for path in (
+        plot_success_map(roa, tmp_path / "roa.png", "LQR"),
+        plot_trajectories({"LQR": rec}, tmp_path / "traj.png"),
+    ):
+        assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["roa.png", "traj.png"]  # no temporaries
+    with pytest.raises(ValueError, match="not recorded"):
+        plot_trajectories({"LQR": simulate(lqr, starts, duration=0.1)}, tmp_path / "x.png")

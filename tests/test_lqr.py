@@ -111,15 +111,17 @@ def test_bad_arguments(pendulum_model):
     with pytest.raises(ValueError, match="fitted PQEDMD"):
         KoopmanLQR(PQEDMD())
 
-    class NoInput:
+    class LooksLikeAModel:  # duck-typed objects are refused: one loader for every package
         n_states_ = 4
         A = np.eye(5)
         B = np.zeros((5, 1))
         C = np.eye(5)[1:]
         lift = lift_jacobian = staticmethod(lambda x: x)
 
-    with pytest.raises(ValueError, match="needs a model with inputs"):
-        KoopmanLQR(NoInput())
+    with pytest.raises(ValueError, match="fitted PQEDMD or the path"):
+        KoopmanLQR(LooksLikeAModel())
+    with pytest.raises(FileNotFoundError, match="no such model file"):
+        KoopmanLQR("no/such/model.npz")
     ctrl = KoopmanLQR(pendulum_model)
     with pytest.raises(ValueError, match="obs must have shape"):
         ctrl.predict(np.zeros(3))

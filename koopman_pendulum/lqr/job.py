@@ -41,8 +41,9 @@ def run(args: argparse.Namespace) -> int:
     """Run the LQR job with ``args`` of :func:`add_arguments`; returns the exit code."""
     import numpy as np
 
-    from agents.evaluation import plot_trajectories, simulate
+    from agents.evaluation import simulate
     from koopman_pendulum.lqr import stages
+    from koopman_pendulum.lqr.figures import plot_trajectories
     from koopman_pendulum.lqr.report import write_outputs
     from koopman_pendulum.reporting import atomic_path
     from pendulum_env.control_data import collect_upright_rollouts, split_rollouts

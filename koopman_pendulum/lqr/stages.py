@@ -129,7 +129,8 @@ def evaluate(
 
     Prints one line per controller (``t0``: the job's start, for the elapsed time).
     """
-    from agents.evaluation import evaluate_controller, plot_success_map
+    from agents.evaluation import evaluate_controller
+    from koopman_pendulum.lqr.figures import plot_success_map
 
     theta, xs, om = grids
     figures: dict[str, dict[str, Any]] = {}

@@ -70,7 +70,7 @@ class Runner:
     # -- Koopman models -------------------------------------------------------------------------
     def model(self, task: str, seed: int, n_real: int) -> tuple[Any, dict[str, Any]]:
         """The selected model of (task, seed, N), fitted once and cached in ``models/``."""
-        from agents.rl_evaluation import collect_model_data, fit_koopman_model
+        from agents.model_data import collect_model_data, fit_koopman_model
         from koopman_models.edmd import PQEDMD
 
         stem = self.models / f"{task}_seed{seed}_N{n_real}"
@@ -108,8 +108,9 @@ class Runner:
     def rl(self, task: str, method: str, seed: int, n_real: int | None) -> dict[str, Any]:
         """PPO/SAC on the real env (``n_real`` None) or on the surrogate of budget ``n_real``."""
         from agents.hyperparams import get_hyperparams
+        from agents.model_data import open_loop_error
         from agents.rl import make_agent, tensorboard_available
-        from agents.rl_evaluation import RealEnvEvalCallback, evaluate_agent, open_loop_error
+        from agents.rl_evaluation import RealEnvEvalCallback, evaluate_agent
 
         algo, mode = SURROGATE_METHODS.get(method, (method, None))
         name = unit_name(task, method, seed, n_real)
@@ -187,7 +188,8 @@ class Runner:
         self, task: str, method: str, seed: int | None, n_real: int | None
     ) -> dict[str, Any]:
         """LQR / energy swing-up (no data) or Koopman LQR on the model of (seed, N)."""
-        from agents.rl_evaluation import evaluate_agent, open_loop_error
+        from agents.model_data import open_loop_error
+        from agents.rl_evaluation import evaluate_agent
 
         name = unit_name(task, method, seed, n_real)
         sig = {

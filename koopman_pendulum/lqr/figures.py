@@ -1,8 +1,9 @@
-"""PNG figures of closed-loop evaluations (matplotlib, imported on use, ``Agg`` backend).
+"""PNG figures of the lqr job's closed-loop evaluations (matplotlib, imported on use, ``Agg``).
 
-Kept apart from :mod:`agents.evaluation` so that the evaluation imports no matplotlib; the
-experiments package is their future home. The functions read the results' public attributes only
-(:class:`agents.evaluation.RegionOfAttraction`, :class:`agents.evaluation.ClosedLoopResult`).
+Plotting lives with the experiments, not in :mod:`agents`, so that the library imports no
+matplotlib. The functions read the results' public attributes only
+(:class:`agents.evaluation.RegionOfAttraction`, :class:`agents.evaluation.ClosedLoopResult`) and
+save through :func:`koopman_pendulum.reporting.atomic_path`.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from koopman_pendulum.reporting import atomic_path
 from pendulum_env.dynamics import wrap_angle
 
 __all__ = ["plot_success_map", "plot_trajectories"]
@@ -44,7 +46,8 @@ def plot_success_map(roa: Any, path: Any, title: str = "") -> Any:
     ax.set_ylabel(("x0" if roa.axis == "x" else "ω0") + f" [{unit}]")
     ax.set_title(f"{title}\narea {roa.area:.3g}, success {100 * roa.fraction:.0f} %", fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110)
     plt.close(fig)
     return path
 
@@ -80,6 +83,7 @@ def plot_trajectories(results: dict[str, Any], path: Any, title: str = "") -> An
     axes[-1].set_xlabel("t [s]")
     fig.suptitle(title)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110)
     plt.close(fig)
     return path
