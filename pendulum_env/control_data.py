@@ -30,25 +30,35 @@ Protocol
    ``min_steps`` are dropped (they carry too little information per start; documented count in
    the returned order: kept rollouts only).
 
-The physics is :func:`pendulum_env.dynamics.rk4_step`, batched over all rollouts at once. Each
-rollout is returned as a ``(states (T+1, 4), inputs (T, 1), dt)`` tuple, which
-:class:`koopman_models.data.Trajectory` and :func:`koopman_models.data.as_trajectories` accept (this
-module does not import :mod:`koopman_models`).
+The physics is :func:`pendulum_env.dynamics.rk4_step`, batched over all rollouts at once.
+:func:`upright_rollouts` returns :class:`pendulum_env.rollouts.Rollout` objects (the rollout type
+of both data modules); :func:`collect_upright_rollouts` returns the same rollouts in their tuple
+form ``(states (T+1, 4), inputs (T, 1), dt)``, which :class:`koopman_models.data.Trajectory` and
+:func:`koopman_models.data.as_trajectories` accept (this module does not import
+:mod:`koopman_models`).
 """
 
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from pendulum_env.constants import DT, PAPER_AMPLITUDE, PAPER_OMEGA, PAPER_PHASE, TRACK_LIMIT
 from pendulum_env.dynamics import CartPendulumParams, rk4_step, wrap_angle
+from pendulum_env.rollouts import Rollout, RolloutTuple, as_tuples, split_rollouts
+from pendulum_env.validation import check_integer
 
-__all__ = ["DEFAULT_START_BOX", "Rollout", "collect_upright_rollouts", "split_rollouts"]
-
-#: ``(states (T+1, 4), inputs (T, 1), dt [s])``, the Trajectory-compatible tuple.
-Rollout = tuple[NDArray[np.float64], NDArray[np.float64], float]
+__all__ = [
+    "DEFAULT_START_BOX",
+    "Rollout",
+    "RolloutTuple",
+    "collect_upright_rollouts",
+    "split_rollouts",
+    "upright_rollouts",
+]
 
 #: Half-widths ``(x [m], v [m/s], θ [rad], ω [rad/s])`` of the uniform start box around upright.
 DEFAULT_START_BOX: tuple[float, float, float, float] = (0.2, 0.2, 0.25, 0.5)
@@ -69,9 +79,9 @@ def _inputs(
     n_hold = -(-steps // hold_steps)
     rand = rng.uniform(-amplitude, amplitude, size=(n, n_hold))
     rand = np.repeat(rand, hold_steps, axis=1)[:, :steps]
-    amp = rng.uniform(min(0.1, amplitude), amplitude, size=(n, 1))
-    omega = rng.uniform(math.pi, 3.0 * math.pi, size=(n, 1))
-    phase = rng.uniform(0.0, 2.0 * math.pi, size=(n, 1))
+    amp = rng.uniform(min(PAPER_AMPLITUDE[0], amplitude), amplitude, size=(n, 1))
+    omega = rng.uniform(*PAPER_OMEGA, size=(n, 1))
+    phase = rng.uniform(*PAPER_PHASE, size=(n, 1))
     sine = amp * np.sin(omega * (np.arange(steps) * dt) + phase)
     if excitation == "random":
         return rand
@@ -80,12 +90,20 @@ def _inputs(
     return np.where((np.arange(n) % 2 == 0)[:, None], rand, sine)
 
 
-def collect_upright_rollouts(
+def collect_upright_rollouts(n_rollouts: int = 100, **kwargs: Any) -> list[RolloutTuple]:
+    """:func:`upright_rollouts` in the tuple form: ``[(states, inputs, dt), ...]``.
+
+    The same keywords and the same rollouts, as the tuples ``koopman_models`` accepts.
+    """
+    return as_tuples(upright_rollouts(n_rollouts, **kwargs))
+
+
+def upright_rollouts(
     n_rollouts: int = 100,
     *,
     seed: int | None = 0,
     params: CartPendulumParams | None = None,
-    dt: float = 0.01,
+    dt: float = DT,
     substeps: int = 1,
     max_steps: int = 150,
     min_steps: int = 10,
@@ -93,7 +111,7 @@ def collect_upright_rollouts(
     excitation: str = "random",
     amplitude: float = 0.5,
     hold_steps: int = 5,
-    track_limit: float = 0.5,
+    track_limit: float = TRACK_LIMIT,
     angle_band: float = 0.8,
     feedback_gain: ArrayLike | None = None,
 ) -> list[Rollout]:
@@ -129,22 +147,22 @@ def collect_upright_rollouts(
 
     Returns
     -------
-    list of (states (T+1, 4), inputs (T, 1), dt)
+    list of Rollout
+        ``states (T+1, 4)``, ``inputs (T, 1)``, ``dt`` (the true states: no measurement).
 
     Raises
     ------
     ValueError
         On invalid sizes, box, amplitude, limits, excitation name or gain shape.
     """
-    for name, value, low in (
-        ("n_rollouts", n_rollouts, 1),
-        ("max_steps", max_steps, 1),
-        ("min_steps", min_steps, 1),
-        ("hold_steps", hold_steps, 1),
-        ("substeps", substeps, 1),
+    for name, value in (
+        ("n_rollouts", n_rollouts),
+        ("max_steps", max_steps),
+        ("min_steps", min_steps),
+        ("hold_steps", hold_steps),
+        ("substeps", substeps),
     ):
-        if isinstance(value, bool) or int(value) != value or value < low:
-            raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
+        check_integer(name, value)
     if min_steps > max_steps:
         raise ValueError(f"min_steps ({min_steps}) must be <= max_steps ({max_steps})")
     if excitation not in _EXCITATIONS:
@@ -189,34 +207,7 @@ def collect_upright_rollouts(
         if not alive.any():
             break
     return [
-        (states[: length[i] + 1, i].copy(), inputs[: length[i], i, None].copy(), float(dt))
+        Rollout(states[: length[i] + 1, i].copy(), inputs[: length[i], i, None].copy(), float(dt))
         for i in range(n)
         if length[i] >= min_steps
     ]
-
-
-def split_rollouts(
-    rollouts: list[Rollout], fractions: tuple[float, ...] = (0.6, 0.2, 0.2)
-) -> tuple[list[Rollout], ...]:
-    """Split rollouts (in order) into consecutive groups, e.g. train / validation / test.
-
-    Parameters
-    ----------
-    rollouts : list
-    fractions : tuple of float
-        Positive fractions summing to 1; each group gets at least one rollout.
-
-    Returns
-    -------
-    tuple of lists
-    """
-    fr = np.asarray(fractions, dtype=float)
-    if fr.ndim != 1 or fr.size < 1 or np.any(fr <= 0) or not math.isclose(fr.sum(), 1.0):
-        raise ValueError(f"fractions must be positive and sum to 1, got {fractions!r}")
-    if len(rollouts) < fr.size:
-        raise ValueError(f"need at least {fr.size} rollouts to split, got {len(rollouts)}")
-    edges = np.round(np.cumsum(fr) * len(rollouts)).astype(int)
-    edges = np.maximum(edges, np.arange(1, fr.size + 1))
-    edges[-1] = len(rollouts)
-    starts = np.concatenate([[0], edges[:-1]])
-    return tuple(rollouts[a:b] for a, b in zip(starts, edges, strict=True))

@@ -20,95 +20,37 @@ The paper says its ranges keep the cart inside the track; with our track (±0.5 
 a few draws do not. A rollout that terminates early (the cart leaves the track) is discarded and
 redrawn from the same random stream; the number of discarded draws is reported on each rollout.
 
-This module does not import :mod:`koopman_models`; each rollout gives ``(states, inputs, dt)``
-with :meth:`ExcitationRollout.as_tuple`, which ``koopman_models.Trajectory`` accepts.
+Each rollout is a :class:`pendulum_env.rollouts.Rollout` (``ExcitationRollout`` is its old name,
+kept); :func:`as_tuples` gives the ``(states, inputs, dt)`` form ``koopman_models.Trajectory``
+accepts (this module does not import :mod:`koopman_models`). The excitation ranges default to the
+paper's, :data:`pendulum_env.constants.PAPER_AMPLITUDE`, ``PAPER_OMEGA`` and ``PAPER_PHASE``.
 """
 
 from __future__ import annotations
 
-import math
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Mapping
 from typing import Any, Literal
 
 import gymnasium as gym
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["ExcitationRollout", "as_tuples", "collect_excitation_rollouts"]
+from pendulum_env.constants import PAPER_AMPLITUDE, PAPER_OMEGA, PAPER_PHASE
+from pendulum_env.rollouts import Rollout, as_tuples
+from pendulum_env.validation import Range, check_integer, check_range
 
-Range = float | tuple[float, float]
+__all__ = [
+    "PAPER_AMPLITUDE",
+    "PAPER_OMEGA",
+    "PAPER_PHASE",
+    "ExcitationRollout",
+    "Rollout",
+    "as_tuples",
+    "collect_excitation_rollouts",
+]
 
-#: Excitation ranges of the paper (eq. 21): A (normalized command), ω [rad/s], φ [rad].
-PAPER_AMPLITUDE: tuple[float, float] = (0.1, 1.0)
-PAPER_OMEGA: tuple[float, float] = (math.pi, 3.0 * math.pi)
-PAPER_PHASE: tuple[float, float] = (0.0, 2.0 * math.pi)
-
-
-@dataclass(frozen=True, eq=False)
-class ExcitationRollout:
-    """One excited rollout.
-
-    Attributes
-    ----------
-    states : ndarray, shape (T+1, 4)
-        What a model is fitted on: the true states (``measurement=None``) or the Kalman
-        estimates of ``[x, v, θ, ω]`` (``measurement="encoder"``).
-    inputs : ndarray, shape (T, 1)
-        Applied commands ``u_0 … u_{T-1}`` (``u_k`` acts between ``states[k]`` and
-        ``states[k+1]``).
-    dt : float
-        Sampling period [s].
-    true_states : ndarray, shape (T+1, 4)
-        The simulator's true states (equal to ``states`` without measurement).
-    measurements : ndarray, shape (T+1, 2) or None
-        Encoder readings ``[x, θ]`` (``None`` without measurement).
-    excitation : dict
-        ``{"amplitude", "omega", "phase"}`` of this rollout.
-    seed : int
-        Seed of the env reset that produced it (replays it exactly).
-    rejected : int
-        Draws discarded before this one because the cart left the track.
-    """
-
-    states: NDArray[np.float64]
-    inputs: NDArray[np.float64]
-    dt: float
-    true_states: NDArray[np.float64]
-    measurements: NDArray[np.float64] | None = None
-    excitation: dict[str, float] = field(default_factory=dict)
-    seed: int = 0
-    rejected: int = 0
-
-    @property
-    def n_samples(self) -> int:
-        """Number of steps ``T`` (= snapshot pairs, = inputs)."""
-        return int(self.inputs.shape[0])
-
-    def as_tuple(self) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
-        """``(states, inputs, dt)``, the form ``koopman_models.Trajectory`` accepts."""
-        return self.states, self.inputs, self.dt
-
-    def true_tuple(self) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
-        """``(true_states, inputs, dt)``: the same rollout with the simulator's true states."""
-        return self.true_states, self.inputs, self.dt
-
-
-def as_tuples(
-    rollouts: Sequence[ExcitationRollout], *, true: bool = False
-) -> list[tuple[NDArray[np.float64], NDArray[np.float64], float]]:
-    """``(states, inputs, dt)`` of each rollout (``true=True``: with the true states)."""
-    return [r.true_tuple() if true else r.as_tuple() for r in rollouts]
-
-
-def _pair(name: str, value: Range) -> tuple[float, float]:
-    if np.ndim(value) == 0:
-        low = high = float(value)  # type: ignore[arg-type]
-    else:
-        low, high = (float(v) for v in value)  # type: ignore[union-attr]
-    if not (math.isfinite(low) and math.isfinite(high) and low <= high):
-        raise ValueError(f"{name} must be a finite float or (low, high) with low <= high")
-    return low, high
+#: The old name of :class:`~pendulum_env.rollouts.Rollout` (same class).
+ExcitationRollout = Rollout
 
 
 def _make_env(
@@ -119,7 +61,7 @@ def _make_env(
     encoder_kwargs: Mapping[str, Any],
     kalman_kwargs: Mapping[str, Any],
 ) -> gym.Env:
-    import pendulum_env  # noqa: F401  (registers the ids)
+    # The ids are registered: importing this module imported the package first.
     from pendulum_env.wrappers import EncoderNoise, KalmanVelocityEstimator, SinusoidalExcitation
 
     env: gym.Env = gym.make(env_id, max_episode_steps=n_samples, **dict(env_kwargs))
@@ -143,7 +85,7 @@ def collect_excitation_rollouts(
     encoder_kwargs: Mapping[str, Any] | None = None,
     kalman_kwargs: Mapping[str, Any] | None = None,
     max_rejections: int = 1000,
-) -> list[ExcitationRollout]:
+) -> list[Rollout]:
     """Collect rollouts from hanging at rest under ``u = A sin(ω t + φ)`` (paper eq. 21).
 
     Parameters
@@ -174,7 +116,9 @@ def collect_excitation_rollouts(
 
     Returns
     -------
-    list of ExcitationRollout
+    list of Rollout
+        With ``true_states``, ``measurements`` (encoder mode), ``excitation``, ``seed`` and
+        ``rejected`` filled in.
 
     Raises
     ------
@@ -198,16 +142,14 @@ def collect_excitation_rollouts(
     >>> bool(np.allclose(r.states[0], [0.0, 0.0, np.pi, 0.0]))
     True
     """
-    if isinstance(n_rollouts, bool) or int(n_rollouts) != n_rollouts or n_rollouts < 1:
-        raise ValueError(f"n_rollouts must be an integer >= 1, got {n_rollouts!r}")
-    if isinstance(n_samples, bool) or int(n_samples) != n_samples or n_samples < 1:
-        raise ValueError(f"n_samples must be an integer >= 1, got {n_samples!r}")
+    check_integer("n_rollouts", n_rollouts)
+    check_integer("n_samples", n_samples)
     if measurement not in (None, "encoder"):
         raise ValueError(f"measurement must be None or 'encoder', got {measurement!r}")
     ranges = {
-        "amplitude": _pair("amplitude", amplitude),
-        "omega": _pair("omega", omega),
-        "phase": _pair("phase", phase),
+        "amplitude": check_range("amplitude", amplitude),
+        "omega": check_range("omega", omega),
+        "phase": check_range("phase", phase),
     }
     env = _make_env(
         int(n_samples),
@@ -218,7 +160,7 @@ def collect_excitation_rollouts(
         kalman_kwargs or {},
     )
     rng = np.random.default_rng(seed)
-    rollouts: list[ExcitationRollout] = []
+    rollouts: list[Rollout] = []
     rejected_total = 0
     rejected_here = 0
     try:
@@ -240,7 +182,7 @@ def collect_excitation_rollouts(
                 continue
             states, inputs, true_states, measurements = out
             rollouts.append(
-                ExcitationRollout(
+                Rollout(
                     states=states,
                     inputs=inputs,
                     dt=dt,

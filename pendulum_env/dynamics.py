@@ -9,11 +9,20 @@ length ``l`` on a cart of mass ``M``), with ``D = M + m sin²θ``::
     v̇ = (F + m l ω² sin θ − m g sin θ cos θ) / D
     ω̇ = ((M + m) g sin θ − cos θ (F + m l ω² sin θ)) / (l D)
 
-The formulas are written once, in :func:`_accelerations` and :func:`_rk4_components`, using only
+The formulas are written once, in :func:`_accelerations` and :func:`rk4_components`, using only
 arithmetic on their arguments and the ``sin``/``cos`` callables they are given. The same code
 therefore runs on Python floats with :mod:`math` (the single env's fast path, where numpy's
 per-call overhead would dominate) and on numpy arrays of any shape (the batched API below and the
 vector env).
+
+The fast-path kernel
+--------------------
+:func:`motion_constants` and :func:`rk4_components` are the kernel the envs step with; the
+batched :func:`rk4_step` and :func:`derivatives` are thin wrappers of it. Why a kernel on
+components: one step of the single env on Python floats with :mod:`math` costs a few µs, while
+the same step through :func:`rk4_step` on a ``(4,)`` array costs several times more (numpy's
+per-call overhead on tiny arrays: ``np.stack``, ``np.sin``, broadcasting checks), which would make
+the env several times slower than CartPole-class envs. ``scripts/bench_env.py`` measures it.
 """
 
 from __future__ import annotations
@@ -21,16 +30,21 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, fields
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from pendulum_env.validation import check_integer
+
 __all__ = [
     "CartPendulumParams",
+    "MotionConstants",
     "derivatives",
     "energy",
     "linearize_upright",
+    "motion_constants",
+    "rk4_components",
     "rk4_step",
     "wrap_angle",
 ]
@@ -93,11 +107,40 @@ class CartPendulumParams:
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
 
-def _constants(params: CartPendulumParams) -> tuple[float, ...]:
-    """Products of parameters used by the equations: (M, m, l, m l, −m g, (M+m) g, G, μx)."""
+class MotionConstants(NamedTuple):
+    """The parameter products the equations of motion use, computed once per env.
+
+    A plain tuple (indexing and unpacking cost what a tuple's do, which matters in the single
+    env's hot path); the fields name what each entry is.
+    """
+
+    cart_mass: float  #: M [kg]
+    pole_mass: float  #: m [kg]
+    pole_length: float  #: l [m]
+    pole_mass_length: float  #: m l [kg·m]
+    neg_pole_weight: float  #: −m g [N]
+    total_weight: float  #: (M + m) g [N]
+    force_gain: float  #: G [N per unit of command]
+    cart_friction: float  #: μx [N·s/m]
+
+
+def motion_constants(params: CartPendulumParams) -> MotionConstants:
+    """The constants of :func:`rk4_components`: ``(M, m, l, m l, −m g, (M+m) g, G, μx)``.
+
+    Parameters
+    ----------
+    params : CartPendulumParams
+
+    Returns
+    -------
+    MotionConstants
+        SI units as listed on :class:`MotionConstants`.
+    """
     M, m, l = params.cart_mass, params.pole_mass, params.pole_length
     g = params.gravity
-    return (M, m, l, m * l, -m * g, (M + m) * g, params.force_gain, params.cart_friction)
+    return MotionConstants(
+        M, m, l, m * l, -m * g, (M + m) * g, params.force_gain, params.cart_friction
+    )
 
 
 # The two functions below are the only place the equations of motion are written. They use
@@ -107,9 +150,7 @@ def _constants(params: CartPendulumParams) -> tuple[float, ...]:
 # dominate) and on equally shaped numpy arrays with np.sin/np.cos. They never modify an argument.
 
 
-def _accelerations(
-    s: Any, c: Any, v: Any, w: Any, gu: Any, k: tuple[float, ...]
-) -> tuple[Any, Any]:
+def _accelerations(s: Any, c: Any, v: Any, w: Any, gu: Any, k: MotionConstants) -> tuple[Any, Any]:
     """Cart and angular accelerations (v̇, ω̇) from sin θ, cos θ, v, ω and the motor force G·u."""
     M, _, l, ml, neg_mg, Mmg, _, mu = k
     d = k[1] * s
@@ -131,7 +172,7 @@ def _accelerations(
     return vdot, wdot
 
 
-def _rk4_components(
+def rk4_components(
     x: Any,
     v: Any,
     th: Any,
@@ -139,12 +180,40 @@ def _rk4_components(
     gu: Any,
     h: float,
     substeps: int,
-    k: tuple[float, ...],
+    k: MotionConstants,
     sin: Callable[[Any], Any],
     cos: Callable[[Any], Any],
 ) -> tuple[Any, Any, Any, Any]:
-    """Advance (x, v, θ, ω) by ``substeps`` classical RK4 steps of length ``h`` with G·u held.
+    """Advance ``(x, v, θ, ω)`` by ``substeps`` classical RK4 steps of ``h`` with ``G·u`` held.
 
+    The kernel of every simulation in the package (module docstring): the single env calls it
+    on Python floats with ``math.sin``/``math.cos`` (its float fast path), the vector env and
+    :func:`rk4_step` on numpy arrays with ``np.sin``/``np.cos``. Only arithmetic is used, so
+    both give the same floating-point operations.
+
+    Parameters
+    ----------
+    x, v, th, w : float or ndarray (all of one shape)
+        Cart position [m], cart velocity [m/s], rod angle [rad], angular velocity [rad/s].
+    gu : float or ndarray
+        Motor force ``G·u`` [N] (``k.force_gain * u``), held over the interval; the friction
+        ``μx·v`` is added inside.
+    h : float
+        Length of one RK4 step [s] (``dt / substeps``).
+    substeps : int
+        Number of RK4 steps, >= 1 (not checked here: the callers validate once).
+    k : MotionConstants
+        From :func:`motion_constants`.
+    sin, cos : callable
+        ``math.sin``/``math.cos`` for floats, ``np.sin``/``np.cos`` for arrays.
+
+    Returns
+    -------
+    tuple
+        The new ``(x, v, θ, ω)``; the arguments are not modified (arrays are fresh).
+
+    Notes
+    -----
     sin/cos are evaluated once per stage (two calls), the only transcendental work.
     """
     h2 = 0.5 * h
@@ -248,7 +317,7 @@ def derivatives(
     params = CartPendulumParams() if params is None else params
     state = _as_state(state)
     u = _as_input(u, state.shape[:-1])
-    k = _constants(params)
+    k = motion_constants(params)
     v, th, w = state[..., 1], state[..., 2], state[..., 3]
     vdot, wdot = _accelerations(np.sin(th), np.cos(th), v, w, k[6] * u, k)
     return np.stack(np.broadcast_arrays(v, vdot, w, wdot), axis=-1)
@@ -284,19 +353,18 @@ def rk4_step(
     params = CartPendulumParams() if params is None else params
     if not (dt > 0.0 and math.isfinite(dt)):
         raise ValueError(f"dt must be a finite positive number of seconds, got {dt!r}")
-    if int(substeps) != substeps or substeps < 1:
-        raise ValueError(f"substeps must be an integer >= 1, got {substeps!r}")
+    substeps = check_integer("substeps", substeps)
     state = _as_state(state)
     u = _as_input(u, state.shape[:-1])
-    k = _constants(params)
-    out = _rk4_components(
+    k = motion_constants(params)
+    out = rk4_components(
         state[..., 0],
         state[..., 1],
         state[..., 2],
         state[..., 3],
         k[6] * u,
-        dt / int(substeps),
-        int(substeps),
+        dt / substeps,
+        substeps,
         k,
         np.sin,
         np.cos,

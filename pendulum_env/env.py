@@ -10,8 +10,20 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import ArrayLike, NDArray
 
-from pendulum_env.dynamics import CartPendulumParams, _constants, _rk4_components
-from pendulum_env.tasks import Task, make_task
+from pendulum_env.constants import DT
+from pendulum_env.dynamics import CartPendulumParams, motion_constants, rk4_components
+from pendulum_env.env_setup import (
+    ActionBox,
+    check_render_mode,
+    check_start_state,
+    check_timing,
+    command_from_action,
+    metadata_for_dt,
+    resolve_params,
+    resolve_task,
+    start_option,
+)
+from pendulum_env.tasks import Task
 
 __all__ = ["DEFAULT_SUBSTEPS", "CartPendulumEnv"]
 
@@ -29,86 +41,6 @@ __all__ = ["DEFAULT_SUBSTEPS", "CartPendulumEnv"]
 # So one sub-step meets 1e-6 (by 1.3-2x) for everything up to ~13 rad/s, i.e. all the motion the
 # tasks produce at Table 1 parameters, and costs half of two; pass substeps=2 for a 20x margin.
 DEFAULT_SUBSTEPS = 1
-
-
-def resolve_params(
-    params: CartPendulumParams | None, **individual: float | None
-) -> CartPendulumParams:
-    """Combine a ``params`` object with individual keywords (``None`` = not given).
-
-    Raises ``ValueError`` if an individual keyword contradicts ``params``.
-    """
-    given = {k: v for k, v in individual.items() if v is not None}
-    if params is None:
-        return CartPendulumParams(**given)
-    if not isinstance(params, CartPendulumParams):
-        raise TypeError(f"params must be a CartPendulumParams, got {type(params).__name__}")
-    clash = {k: v for k, v in given.items() if float(v) != getattr(params, k)}
-    if clash:
-        raise ValueError(
-            f"individual parameters {clash} contradict params={params}; give one or the other"
-        )
-    return params
-
-
-def resolve_task(task: str | Task, track_limit: float | None, angle_limit: float | None) -> Task:
-    """Build the task from a name or check a given Task object against the limit keywords."""
-    if isinstance(task, Task):
-        if track_limit is not None and float(track_limit) != task.track_limit:
-            raise ValueError(
-                f"track_limit={track_limit} contradicts task.track_limit={task.track_limit}"
-            )
-        if angle_limit is not None and float(angle_limit) != getattr(task, "angle_limit", None):
-            raise ValueError(f"angle_limit={angle_limit} does not apply to {task!r}")
-        return task
-    kwargs: dict[str, float] = {}
-    if track_limit is not None:
-        kwargs["track_limit"] = track_limit
-    if angle_limit is not None:
-        kwargs["angle_limit"] = angle_limit
-    return make_task(task, **kwargs)
-
-
-def check_timing(dt: float, substeps: int) -> tuple[float, int]:
-    """Validate ``dt`` [s] and ``substeps``; return them as (float, int)."""
-    dt = float(dt)
-    if not (math.isfinite(dt) and dt > 0.0):
-        raise ValueError(f"dt must be a finite positive number of seconds, got {dt!r}")
-    if isinstance(substeps, bool) or int(substeps) != substeps or substeps < 1:
-        raise ValueError(f"substeps must be an integer >= 1, got {substeps!r}")
-    return dt, int(substeps)
-
-
-def action_error(action: Any) -> ValueError:
-    """The ValueError for an action that is not one finite number of shape (1,) or ()."""
-    try:
-        if action is None:  # a float cast would turn it into NaN
-            raise TypeError
-        a = np.asarray(action, dtype=np.float64)
-    except (TypeError, ValueError):
-        return ValueError(f"action must be a number or an array of shape (1,), got {action!r}")
-    if a.shape not in ((1,), ()):
-        return ValueError(f"action must have shape (1,) (or be a scalar), got shape {a.shape}")
-    if np.isnan(a).any():
-        return ValueError(f"action contains NaN: {action!r}")
-    return ValueError(f"action contains inf: {action!r}")
-
-
-class _ActionBox(spaces.Box):
-    """``Box(-1, 1, (1,), float32)`` whose ``sample()`` skips Box's general-case bookkeeping.
-
-    ``Box.sample`` costs ~18 µs, more than a whole env step; this one draws the same numbers from
-    the same generator (``uniform(low, high)`` then a float32 cast, as Box does for a bounded float
-    box) in ~2 µs.
-    """
-
-    def __init__(self) -> None:
-        super().__init__(-1.0, 1.0, shape=(1,), dtype=np.float32)
-
-    def sample(self, mask: None = None, probability: None = None) -> NDArray[np.float32]:
-        if mask is not None or probability is not None:
-            return super().sample(mask, probability)
-        return self.np_random.uniform(-1.0, 1.0, size=(1,)).astype(np.float32)
 
 
 class CartPendulumEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
@@ -235,7 +167,7 @@ class CartPendulumEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
         pole_length: float | None = None,
         cart_friction: float | None = None,
         force_gain: float | None = None,
-        dt: float = 0.01,
+        dt: float = DT,
         track_limit: float | None = None,
         substeps: int = DEFAULT_SUBSTEPS,
         angle_limit: float | None = None,
@@ -252,22 +184,17 @@ class CartPendulumEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
         )
         self._task = resolve_task(task, track_limit, angle_limit)
         self._dt, self._substeps = check_timing(dt, substeps)
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(
-                f"render_mode must be one of {self.metadata['render_modes']} or None, "
-                f"got {render_mode!r}"
-            )
-        self.render_mode = render_mode
-        if self._dt != 0.01:
-            self.metadata = {**self.metadata, "render_fps": round(1.0 / self._dt)}
+        self.render_mode = check_render_mode(render_mode, self.metadata["render_modes"])
+        self.metadata = metadata_for_dt(self.metadata, self._dt)
 
         high = self._task.observation_high()
+        self._high_box = high
         self._high = tuple(float(h) for h in high)
         self.observation_space = spaces.Box(-high, high, shape=(4,), dtype=np.float64)
-        self.action_space = _ActionBox()
+        self.action_space = ActionBox()
 
         # Hot-path constants (see step()).
-        self._k = _constants(self._params)
+        self._k = motion_constants(self._params)
         self._h = self._dt / self._substeps
         self._s: tuple[float, float, float, float] = tuple(
             float(c) for c in self._task.start_center
@@ -317,8 +244,9 @@ class CartPendulumEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
     ) -> tuple[NDArray[np.float64], dict[str, Any]]:
         """Start an episode; ``options={"state": [x, v, θ, ω]}`` sets the start state."""
         super().reset(seed=seed)
-        if options is not None and options.get("state") is not None:
-            start = self._check_start(options["state"])
+        requested = start_option(options)
+        if requested is not None:
+            start = check_start_state(requested, self._high_box)
         else:
             start = self._task.initial_state(self.np_random)
         self._s = (float(start[0]), float(start[1]), float(start[2]), float(start[3]))
@@ -328,49 +256,18 @@ class CartPendulumEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
             self.render()
         return obs, {"state": obs.copy()}
 
-    def _check_start(self, state: ArrayLike) -> NDArray[np.float64]:
-        try:
-            s = np.asarray(state, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise ValueError(f"options['state'] must be 4 numbers, got {state!r}") from None
-        if s.shape != (4,):
-            raise ValueError(f"options['state'] must have shape (4,), got shape {s.shape}")
-        if not np.isfinite(s).all():
-            raise ValueError(f"options['state'] must be finite, got {s}")
-        if not self.observation_space.contains(s):
-            raise ValueError(
-                f"options['state'] {s} is outside the observation space "
-                f"[{self.observation_space.low}, {self.observation_space.high}]"
-            )
-        return s
-
     def step(
         self, action: ArrayLike | SupportsFloat
     ) -> tuple[NDArray[np.float64], float, bool, bool, dict[str, Any]]:
         """Apply the motor command for ``dt``; see the class docstring for reward and ends."""
-        # Fast path: an ndarray of shape (1,), as action_space.sample() and agents give.
-        if type(action) is np.ndarray and action.shape == (1,):
-            u = float(action[0])
-        else:
-            try:
-                if action is None:  # a float cast would turn it into NaN
-                    raise TypeError
-                a = np.asarray(action, dtype=np.float64)
-            except (TypeError, ValueError):
-                raise action_error(action) from None
-            if a.shape not in ((1,), ()):
-                raise action_error(action)
-            u = float(a.reshape(()))
-        if not -1.0 <= u <= 1.0:  # also catches NaN
-            if not math.isfinite(u):
-                raise action_error(action)
-            u = 1.0 if u > 1.0 else -1.0  # documented clipping
+        u = command_from_action(action)
 
         x, v, th, w = self._s
         task = self._task
         reason = ""
         try:
-            nx, nv, nth, nw = _rk4_components(
+            # The float fast path: the kernel on Python floats with math.sin/math.cos.
+            nx, nv, nth, nw = rk4_components(
                 x, v, th, w, self._k[6] * u, self._h, self._substeps, self._k, math.sin, math.cos
             )
             finite = math.isfinite(nx + nv + nth + nw)
@@ -385,7 +282,7 @@ class CartPendulumEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
             else:
                 self._s = (nx, nv, nth, nw)
                 self._steps += 1
-                track, angle = task._violations(nx, nth)
+                track, angle = task.violations(nx, nth)
                 if track:
                     reason = "track"
                 elif angle:
@@ -393,7 +290,7 @@ class CartPendulumEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
         # On "nonfinite"/"bounds" the step is not taken and the reward is that of the last
         # valid state, so everything returned is finite and inside the spaces.
         s = self._s
-        reward = float(task._reward(s[0], s[1], s[2], s[3], u, math))
+        reward = float(task.reward_at(s[0], s[1], s[2], s[3], u, math))
         obs = np.array(s)
         info: dict[str, Any] = {"state": obs.copy()}
         if reason:
@@ -409,13 +306,13 @@ class CartPendulumEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
                 "render() called without a render_mode; pass render_mode='rgb_array' or 'human'"
             )
             return None
-        from pendulum_env import rendering
+        from pendulum_env.rendering import HumanRenderer, render_frame
 
-        frame = rendering.render_frame(np.array(self._s), self._params, self.track_limit)
+        frame = render_frame(np.array(self._s), self._params, self.track_limit)
         if self.render_mode == "rgb_array":
             return frame
         if self._renderer is None:
-            self._renderer = rendering.HumanRenderer(fps=self.metadata["render_fps"])
+            self._renderer = HumanRenderer(fps=self.metadata["render_fps"])
         self._renderer.show(frame)
         return None
 

@@ -37,9 +37,18 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import ArrayLike, NDArray
 
-from pendulum_env.dynamics import CartPendulumParams
-from pendulum_env.env import _ActionBox, action_error, resolve_task
+from pendulum_env.dynamics import CartPendulumParams, wrap_angle
+from pendulum_env.env_setup import (
+    ActionBox,
+    check_render_mode,
+    check_start_state,
+    command_from_action,
+    metadata_for_dt,
+    resolve_task,
+    start_option,
+)
 from pendulum_env.tasks import REASONS, Task
+from pendulum_env.validation import check_integer
 
 __all__ = ["DEFAULT_MAX_LIFTED_NORM", "KoopmanSurrogateEnv", "load_model"]
 
@@ -134,18 +143,11 @@ class KoopmanSurrogateEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
         steps = (
             self._task.default_max_episode_steps if max_episode_steps is None else max_episode_steps
         )
-        if isinstance(steps, bool) or int(steps) != steps or steps < 1:
-            raise ValueError(
-                f"max_episode_steps must be an integer >= 1, got {max_episode_steps!r}"
-            )
-        self.max_episode_steps = int(steps)
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be 'rgb_array' or None, got {render_mode!r}")
-        self.render_mode = render_mode
+        self.max_episode_steps = check_integer("max_episode_steps", steps)
+        self.render_mode = check_render_mode(render_mode, self.metadata["render_modes"])
         self.params = CartPendulumParams() if params is None else params
         self._dt = float(self.model.dt_)
-        if self._dt != 0.01:
-            self.metadata = {**self.metadata, "render_fps": round(1.0 / self._dt)}
+        self.metadata = metadata_for_dt(self.metadata, self._dt)
         self._A = np.asarray(self.model.A, dtype=np.float64)
         self._b = np.asarray(self.model.B, dtype=np.float64)[:, 0]
         self._C = np.asarray(self.model.C, dtype=np.float64)
@@ -156,7 +158,7 @@ class KoopmanSurrogateEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
         high = self._task.observation_high()
         self._high = high
         self.observation_space = spaces.Box(-high, high, shape=(4,), dtype=np.float64)
-        self.action_space = _ActionBox()
+        self.action_space = ActionBox()
         self._z = np.zeros(self._A.shape[0])
         self._x = np.asarray(self._task.start_center, dtype=np.float64).copy()
         self._steps = 0
@@ -197,8 +199,7 @@ class KoopmanSurrogateEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
             return y
         x = np.asarray(self.model.embedding_.inverse(y, unwrap=False), dtype=np.float64)
         for i in self._angles:  # continuous angle, as np.unwrap does along a trajectory
-            d = x[i] - previous[i]
-            x[i] = previous[i] + (d - 2.0 * math.pi * round(d / (2.0 * math.pi)))
+            x[i] = previous[i] + wrap_angle(float(x[i] - previous[i]))
         return x
 
     # --- gymnasium API --------------------------------------------------------------------------
@@ -207,12 +208,9 @@ class KoopmanSurrogateEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
     ) -> tuple[NDArray[np.float64], dict[str, Any]]:
         """Draw the start as the real task does (or take ``options["state"]``) and lift it."""
         super().reset(seed=seed)
-        if options is not None and options.get("state") is not None:
-            start = np.asarray(options["state"], dtype=np.float64)
-            if start.shape != (4,) or not np.all(np.isfinite(start)):
-                raise ValueError(f"options['state'] must be 4 finite numbers, got {start!r}")
-            if np.any(np.abs(start) > self._high):
-                raise ValueError("options['state'] is outside the observation space")
+        requested = start_option(options)
+        if requested is not None:
+            start = check_start_state(requested, self._high)
         else:
             start = self._task.initial_state(self.np_random)
         self._z = np.asarray(self.model.lift(start), dtype=np.float64)
@@ -225,13 +223,7 @@ class KoopmanSurrogateEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
         self, action: ArrayLike
     ) -> tuple[NDArray[np.float64], SupportsFloat, bool, bool, dict[str, Any]]:
         """``z ← A z + B u``; reward and termination of the task at ``x̂ = C z``."""
-        try:
-            a = np.asarray(action, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise action_error(action) from None
-        if a.shape not in ((1,), ()) or not np.all(np.isfinite(a)):
-            raise action_error(action)
-        u = min(max(float(a.reshape(())), -1.0), 1.0)
+        u = command_from_action(action)
         if self.relift:
             self._z = np.asarray(self.model.lift(self._x), dtype=np.float64)
         with np.errstate(all="ignore"):
@@ -267,6 +259,6 @@ class KoopmanSurrogateEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
         if self.render_mode is None:
             gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array'")
             return None
-        from pendulum_env import rendering
+        from pendulum_env.rendering import render_frame
 
-        return rendering.render_frame(self._x.copy(), self.params, self._task.track_limit)
+        return render_frame(self._x.copy(), self.params, self._task.track_limit)

@@ -1,10 +1,17 @@
 """Tasks of the cart-pendulum: start distribution, reward and termination, written once.
 
 A task works on state arrays, never on env objects, so that the single env, the vector env and a
-surrogate env that steps a learned model share the same definitions. The batched public methods
-take ``(..., 4)`` states; the underscored ``_reward``/``_violations`` hold the actual formulas and
-use only arithmetic, comparisons and ``xp.cos`` (``xp`` is :mod:`math` or :mod:`numpy`), so the
-single env can call them on Python floats without numpy's per-call overhead.
+surrogate env that steps a learned model share the same definitions (written once, here).
+
+Two layers:
+
+hooks (:meth:`Task.reward_at`, :meth:`Task.violations`)
+    hold the actual formulas, on the state's components ``x, v, θ, ω`` (floats or equally
+    shaped arrays), using only arithmetic, comparisons and ``xp.cos`` (``xp`` is :mod:`math` or
+    :mod:`numpy`). The single env calls them on Python floats (its fast path, without numpy's
+    per-call overhead), the vector env on arrays over envs. A new task overrides these two.
+batched methods (:meth:`Task.reward`, :meth:`Task.termination`, :meth:`Task.initial_state`)
+    take ``(..., 4)`` state arrays; the surrogate env and analysis code use them.
 
 Termination codes (``int8`` arrays) and the strings the envs put in ``info["termination"]``:
 
@@ -28,7 +35,9 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from pendulum_env.constants import HANGING_STATE, TRACK_LIMIT
 from pendulum_env.dynamics import wrap_angle
+from pendulum_env.validation import check_positive
 
 __all__ = [
     "MAX_ANGLE",
@@ -58,14 +67,7 @@ MAX_ANGULAR_SPEED = 100.0
 #: checkers accept the box; the float spacing of θ there (2e-12 rad) is still negligible.
 MAX_ANGLE = 1.0e4
 
-_HANGING = (0.0, 0.0, math.pi, 0.0)
-
-
-def _positive(name: str, value: float) -> float:
-    value = float(value)
-    if not (math.isfinite(value) and value > 0.0):
-        raise ValueError(f"{name} must be a finite positive number, got {value!r}")
-    return value
+_HANGING = HANGING_STATE
 
 
 class Task:
@@ -84,15 +86,37 @@ class Task:
     start_center: ClassVar[tuple[float, float, float, float]] = _HANGING
     start_noise: ClassVar[tuple[float, float, float, float]] = (0.0, 0.0, 0.0, 0.0)
 
-    def __init__(self, track_limit: float = 0.5) -> None:
-        self.track_limit = _positive("track_limit", track_limit)
+    def __init__(self, track_limit: float = TRACK_LIMIT) -> None:
+        self.track_limit = check_positive("track_limit", track_limit)
 
-    # --- the formulas (generic over floats/arrays; xp is math or numpy) -------------------
-    def _reward(self, x: Any, v: Any, th: Any, w: Any, u: Any, xp: ModuleType) -> Any:
+    # --- the hooks: the formulas, generic over floats/arrays (xp is math or numpy) -----------
+    def reward_at(self, x: Any, v: Any, th: Any, w: Any, u: Any, xp: ModuleType) -> Any:
+        """Reward of a step that ends at the state ``(x, v, θ, ω)`` with the command ``u``.
+
+        Parameters
+        ----------
+        x, v, th, w : float or ndarray
+            Components of the state after the step: [m], [m/s], [rad] (continuous), [rad/s].
+        u : float or ndarray
+            The (clipped) normalized command of the step.
+        xp : module
+            :mod:`math` for floats (the single env), :mod:`numpy` for arrays; only ``xp.cos``
+            may be used, besides arithmetic.
+
+        Returns
+        -------
+        float or ndarray
+            A float for floats; for arrays, an array broadcastable to the batch shape.
+        """
         raise NotImplementedError
 
-    def _violations(self, x: Any, th: Any) -> tuple[Any, Any]:
-        """(track, angle) violation flags of a (finite) state."""
+    def violations(self, x: Any, th: Any) -> tuple[Any, Any]:
+        """``(track, angle)`` violation flags of a finite state, from ``x`` [m] and ``θ`` [rad].
+
+        Booleans for floats, boolean arrays for arrays; ``angle`` may be a plain ``False`` for a
+        task without an angle limit. The single env terminates with reason ``"track"`` before
+        ``"angle"``.
+        """
         return abs(x) > self.track_limit, False
 
     # --- batched public API ----------------------------------------------------------------
@@ -126,7 +150,7 @@ class Task:
         u = np.asarray(action, dtype=np.float64)
         if u.ndim == s.ndim and u.shape[-1:] == (1,):
             u = u[..., 0]
-        r = self._reward(s[..., 0], s[..., 1], s[..., 2], s[..., 3], u, np)
+        r = self.reward_at(s[..., 0], s[..., 1], s[..., 2], s[..., 3], u, np)
         return np.broadcast_to(r, np.broadcast_shapes(s.shape[:-1], u.shape)).astype(np.float64)
 
     def termination(self, state: ArrayLike) -> tuple[NDArray[np.bool_], NDArray[np.int8]]:
@@ -137,7 +161,7 @@ class Task:
         s = np.asarray(state, dtype=np.float64)
         finite = np.isfinite(s).all(axis=-1)
         with np.errstate(invalid="ignore"):
-            track, angle = self._violations(s[..., 0], s[..., 2])
+            track, angle = self.violations(s[..., 0], s[..., 2])
         code = np.where(
             ~finite, NONFINITE, np.where(track, TRACK, np.where(angle, ANGLE, NONE))
         ).astype(np.int8)
@@ -161,7 +185,7 @@ class IdentificationTask(Task):
 
     def __init__(
         self,
-        track_limit: float = 0.5,
+        track_limit: float = TRACK_LIMIT,
         state_weights: tuple[float, float, float, float] = (1.0, 0.1, 1.0, 0.1),
         action_weight: float = 0.01,
     ) -> None:
@@ -172,7 +196,7 @@ class IdentificationTask(Task):
         self.state_weights = q
         self.action_weight = float(action_weight)
 
-    def _reward(self, x: Any, v: Any, th: Any, w: Any, u: Any, xp: ModuleType) -> Any:
+    def reward_at(self, x: Any, v: Any, th: Any, w: Any, u: Any, xp: ModuleType) -> Any:
         qx, qv, qt, qw = self.state_weights
         t = wrap_angle(th)
         return -(qx * x * x + qv * v * v + qt * t * t + qw * w * w + self.action_weight * u * u)
@@ -197,16 +221,16 @@ class BalanceTask(Task):
     start_center = (0.0, 0.0, 0.0, 0.0)
     start_noise = (0.05, 0.05, 0.05, 0.05)
 
-    def __init__(self, track_limit: float = 0.5, angle_limit: float = 0.5) -> None:
+    def __init__(self, track_limit: float = TRACK_LIMIT, angle_limit: float = 0.5) -> None:
         super().__init__(track_limit)
-        self.angle_limit = _positive("angle_limit", angle_limit)
+        self.angle_limit = check_positive("angle_limit", angle_limit)
         if self.angle_limit > math.pi:
             raise ValueError(f"angle_limit must be <= π rad, got {angle_limit!r}")
 
-    def _reward(self, x: Any, v: Any, th: Any, w: Any, u: Any, xp: ModuleType) -> Any:
+    def reward_at(self, x: Any, v: Any, th: Any, w: Any, u: Any, xp: ModuleType) -> Any:
         return 1.0 + 0.0 * x  # keeps the batch shape for arrays, a float for floats
 
-    def _violations(self, x: Any, th: Any) -> tuple[Any, Any]:
+    def violations(self, x: Any, th: Any) -> tuple[Any, Any]:
         return abs(x) > self.track_limit, abs(wrap_angle(th)) > self.angle_limit
 
     def __repr__(self) -> str:
@@ -227,7 +251,7 @@ class SwingUpTask(Task):
     start_center = _HANGING
     start_noise = (0.01, 0.01, 0.05, 0.05)
 
-    def _reward(self, x: Any, v: Any, th: Any, w: Any, u: Any, xp: ModuleType) -> Any:
+    def reward_at(self, x: Any, v: Any, th: Any, w: Any, u: Any, xp: ModuleType) -> Any:
         xn = x / self.track_limit
         return 0.5 * (1.0 + xp.cos(th)) - 0.25 * xn * xn
 

@@ -10,14 +10,24 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from numpy.typing import ArrayLike, NDArray
 
-from pendulum_env import tasks as _tasks
-from pendulum_env.dynamics import CartPendulumParams, _constants, _rk4_components
-from pendulum_env.env import DEFAULT_SUBSTEPS, check_timing, resolve_params, resolve_task
-from pendulum_env.tasks import Task
+from pendulum_env.constants import DT
+from pendulum_env.dynamics import CartPendulumParams, motion_constants, rk4_components
+from pendulum_env.env import DEFAULT_SUBSTEPS
+from pendulum_env.env_setup import (
+    check_render_mode,
+    check_start_state,
+    check_timing,
+    metadata_for_dt,
+    resolve_params,
+    resolve_task,
+    start_option,
+)
+from pendulum_env.tasks import ANGLE, BOUNDS, NONE, NONFINITE, REASONS, TRACK, Task
+from pendulum_env.validation import check_integer
 
 __all__ = ["CartPendulumVectorEnv"]
 
-_REASON_STRINGS = np.array(_tasks.REASONS)
+_REASON_STRINGS = np.array(REASONS)
 
 
 class CartPendulumVectorEnv(VectorEnv):
@@ -74,16 +84,14 @@ track_limit, substeps, angle_limit
         pole_length: float | None = None,
         cart_friction: float | None = None,
         force_gain: float | None = None,
-        dt: float = 0.01,
+        dt: float = DT,
         track_limit: float | None = None,
         substeps: int = DEFAULT_SUBSTEPS,
         angle_limit: float | None = None,
         max_episode_steps: int | None = None,
         render_mode: str | None = None,
     ) -> None:
-        if isinstance(num_envs, bool) or int(num_envs) != num_envs or num_envs < 1:
-            raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
-        self.num_envs = int(num_envs)
+        self.num_envs = check_integer("num_envs", num_envs)
         self._params = resolve_params(
             params,
             cart_mass=cart_mass,
@@ -97,16 +105,9 @@ track_limit, substeps, angle_limit
         self._dt, self._substeps = check_timing(dt, substeps)
         if max_episode_steps is None:
             max_episode_steps = self._task.default_max_episode_steps
-        if int(max_episode_steps) != max_episode_steps or max_episode_steps < 1:
-            raise ValueError(
-                f"max_episode_steps must be an integer >= 1, got {max_episode_steps!r}"
-            )
-        self.max_episode_steps = int(max_episode_steps)
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be 'rgb_array' or None, got {render_mode!r}")
-        self.render_mode = render_mode
-        if self._dt != 0.01:
-            self.metadata = {**self.metadata, "render_fps": round(1.0 / self._dt)}
+        self.max_episode_steps = check_integer("max_episode_steps", max_episode_steps)
+        self.render_mode = check_render_mode(render_mode, self.metadata["render_modes"])
+        self.metadata = metadata_for_dt(self.metadata, self._dt)
 
         high = self._task.observation_high()
         self._high = high
@@ -116,7 +117,7 @@ track_limit, substeps, angle_limit
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
 
-        self._k = _constants(self._params)
+        self._k = motion_constants(self._params)
         self._h = self._dt / self._substeps
         n = self.num_envs
         # State rows [x, v, θ, ω], each contiguous over envs (faster than strided columns).
@@ -163,31 +164,15 @@ track_limit, substeps, angle_limit
     ) -> tuple[NDArray[np.float64], dict[str, Any]]:
         """Reset all envs; ``options={"state": ...}`` of shape (4,) or (num_envs, 4) sets starts."""
         super().reset(seed=seed)
-        if options is not None and options.get("state") is not None:
-            start = self._check_start(options["state"])
+        requested = start_option(options)
+        if requested is not None:
+            start = check_start_state(requested, self._high, self.num_envs)
         else:
             start = self._task.initial_state(self.np_random, self.num_envs)
         self._state = np.array(start.T, order="C")  # always a copy, never the caller's array
         self._steps[:] = 0
         self._prev_done[:] = False
         return self._state.T.copy(), {}
-
-    def _check_start(self, state: ArrayLike) -> NDArray[np.float64]:
-        try:
-            s = np.asarray(state, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise ValueError("options['state'] must be numeric") from None
-        if s.shape == (4,):
-            s = np.broadcast_to(s, (self.num_envs, 4))
-        if s.shape != (self.num_envs, 4):
-            raise ValueError(
-                f"options['state'] must have shape (4,) or ({self.num_envs}, 4), got {s.shape}"
-            )
-        if not np.isfinite(s).all():
-            raise ValueError("options['state'] must be finite")
-        if (np.abs(s) > self._high).any():
-            raise ValueError("options['state'] is outside the observation space")
-        return s
 
     def _actions(self, actions: ArrayLike) -> NDArray[np.float64]:
         n = self.num_envs
@@ -221,7 +206,7 @@ track_limit, substeps, angle_limit
         k = self._k
         with np.errstate(all="ignore"):  # overflow is detected below, not warned about
             new = np.stack(
-                _rk4_components(
+                rk4_components(
                     s[0], s[1], s[2], s[3], k[6] * u, self._h, self._substeps, k, np.sin, np.cos
                 )
             )
@@ -231,20 +216,18 @@ track_limit, substeps, angle_limit
         if not all_valid:  # keep the last valid state of the envs whose step failed
             finite = np.isfinite(new).all(axis=0)
             new = np.where(valid, new, s)
-        track, angle = self._task._violations(new[0], new[2])
+        track, angle = self._task.violations(new[0], new[2])
         terminated = track | angle
         if not all_valid:
             terminated |= ~valid
         code: NDArray[np.int8] | None = None
         if terminated.any():
-            code = np.where(track, _tasks.TRACK, np.where(angle, _tasks.ANGLE, _tasks.NONE)).astype(
-                np.int8
-            )
+            code = np.where(track, TRACK, np.where(angle, ANGLE, NONE)).astype(np.int8)
             if not all_valid:
-                code[~valid & finite] = _tasks.BOUNDS
-                code[~finite] = _tasks.NONFINITE
+                code[~valid & finite] = BOUNDS
+                code[~finite] = NONFINITE
         reward = np.asarray(
-            self._task._reward(new[0], new[1], new[2], new[3], u, np), dtype=np.float64
+            self._task.reward_at(new[0], new[1], new[2], new[3], u, np), dtype=np.float64
         )
         if reward.shape != (self.num_envs,):
             reward = np.broadcast_to(reward, (self.num_envs,)).copy()
@@ -264,7 +247,7 @@ track_limit, substeps, angle_limit
             terminated[done] = False
             truncated[done] = False
             if code is not None:
-                code[done] = _tasks.NONE
+                code[done] = NONE
         self._state = new
         self._prev_done = terminated | truncated
         reasons = (

@@ -1,0 +1,208 @@
+"""What the single, vector and surrogate envs share: argument resolution, action and start checks.
+
+One definition each, so that the three envs accept and refuse the same things with the same
+messages:
+
+- :func:`resolve_params`, :func:`resolve_task`, :func:`check_timing`, :func:`check_render_mode`,
+  :func:`metadata_for_dt`: constructor arguments;
+- :class:`ActionBox`, :func:`command_from_action`, :func:`action_error`: the action
+  ``u ∈ [−1, 1]`` of one env;
+- :func:`start_option`, :func:`check_start_state`: ``reset(options={"state": ...})``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from numpy.typing import ArrayLike, NDArray
+
+from pendulum_env.constants import DT
+from pendulum_env.dynamics import CartPendulumParams
+from pendulum_env.tasks import Task, make_task
+from pendulum_env.validation import check_integer
+
+__all__ = [
+    "ActionBox",
+    "action_error",
+    "check_render_mode",
+    "check_start_state",
+    "check_timing",
+    "command_from_action",
+    "metadata_for_dt",
+    "resolve_params",
+    "resolve_task",
+    "start_option",
+]
+
+
+def resolve_params(
+    params: CartPendulumParams | None, **individual: float | None
+) -> CartPendulumParams:
+    """Combine a ``params`` object with individual keywords (``None`` = not given).
+
+    Raises ``ValueError`` if an individual keyword contradicts ``params``.
+    """
+    given = {k: v for k, v in individual.items() if v is not None}
+    if params is None:
+        return CartPendulumParams(**given)
+    if not isinstance(params, CartPendulumParams):
+        raise TypeError(f"params must be a CartPendulumParams, got {type(params).__name__}")
+    clash = {k: v for k, v in given.items() if float(v) != getattr(params, k)}
+    if clash:
+        raise ValueError(
+            f"individual parameters {clash} contradict params={params}; give one or the other"
+        )
+    return params
+
+
+def resolve_task(task: str | Task, track_limit: float | None, angle_limit: float | None) -> Task:
+    """Build the task from a name or check a given Task object against the limit keywords."""
+    if isinstance(task, Task):
+        if track_limit is not None and float(track_limit) != task.track_limit:
+            raise ValueError(
+                f"track_limit={track_limit} contradicts task.track_limit={task.track_limit}"
+            )
+        if angle_limit is not None and float(angle_limit) != getattr(task, "angle_limit", None):
+            raise ValueError(f"angle_limit={angle_limit} does not apply to {task!r}")
+        return task
+    kwargs: dict[str, float] = {}
+    if track_limit is not None:
+        kwargs["track_limit"] = track_limit
+    if angle_limit is not None:
+        kwargs["angle_limit"] = angle_limit
+    return make_task(task, **kwargs)
+
+
+def check_timing(dt: float, substeps: int) -> tuple[float, int]:
+    """Validate ``dt`` [s] and ``substeps``; return them as (float, int)."""
+    dt = float(dt)
+    if not (math.isfinite(dt) and dt > 0.0):
+        raise ValueError(f"dt must be a finite positive number of seconds, got {dt!r}")
+    return dt, check_integer("substeps", substeps)
+
+
+def check_render_mode(render_mode: str | None, modes: list[str]) -> str | None:
+    """``render_mode`` if it is ``None`` or one of ``modes``, else ``ValueError``."""
+    if render_mode is not None and render_mode not in modes:
+        raise ValueError(f"render_mode must be one of {modes} or None, got {render_mode!r}")
+    return render_mode
+
+
+def metadata_for_dt(metadata: dict[str, Any], dt: float) -> dict[str, Any]:
+    """The class ``metadata``, with ``render_fps`` = 1/dt when ``dt`` is not the default."""
+    if dt != DT:
+        return {**metadata, "render_fps": round(1.0 / dt)}
+    return metadata
+
+
+def action_error(action: Any) -> ValueError:
+    """The ValueError for an action that is not one finite number of shape (1,) or ()."""
+    try:
+        if action is None:  # a float cast would turn it into NaN
+            raise TypeError
+        a = np.asarray(action, dtype=np.float64)
+    except (TypeError, ValueError):
+        return ValueError(f"action must be a number or an array of shape (1,), got {action!r}")
+    if a.shape not in ((1,), ()):
+        return ValueError(f"action must have shape (1,) (or be a scalar), got shape {a.shape}")
+    if np.isnan(a).any():
+        return ValueError(f"action contains NaN: {action!r}")
+    return ValueError(f"action contains inf: {action!r}")
+
+
+def command_from_action(action: Any) -> float:
+    """The motor command ``u`` of one env's action: a finite number, clipped to [−1, 1].
+
+    Shape ``(1,)`` (the action space's) or a scalar; NaN, inf or another shape raise the
+    :func:`action_error`. An ndarray of shape (1,), as ``action_space.sample()`` and agents
+    give, takes a fast path (a float read, no array conversion).
+    """
+    if type(action) is np.ndarray and action.shape == (1,):
+        u = float(action[0])
+    else:
+        try:
+            if action is None:  # a float cast would turn it into NaN
+                raise TypeError
+            a = np.asarray(action, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise action_error(action) from None
+        if a.shape not in ((1,), ()):
+            raise action_error(action)
+        u = float(a.reshape(()))
+    if not -1.0 <= u <= 1.0:  # also catches NaN
+        if not math.isfinite(u):
+            raise action_error(action)
+        u = 1.0 if u > 1.0 else -1.0  # documented clipping
+    return u
+
+
+class ActionBox(spaces.Box):
+    """``Box(-1, 1, (1,), float32)`` whose ``sample()`` skips Box's general-case bookkeeping.
+
+    ``Box.sample`` costs ~18 µs, more than a whole env step; this one draws the same numbers from
+    the same generator (``uniform(low, high)`` then a float32 cast, as Box does for a bounded float
+    box) in ~2 µs.
+    """
+
+    def __init__(self) -> None:
+        super().__init__(-1.0, 1.0, shape=(1,), dtype=np.float32)
+
+    def sample(self, mask: None = None, probability: None = None) -> NDArray[np.float32]:
+        if mask is not None or probability is not None:
+            return super().sample(mask, probability)
+        return self.np_random.uniform(-1.0, 1.0, size=(1,)).astype(np.float32)
+
+
+def start_option(options: Mapping[str, Any] | None) -> Any:
+    """``options["state"]`` of a ``reset`` call, or ``None`` (other keys are ignored).
+
+    Raises ``ValueError`` when ``options`` is neither ``None`` nor a mapping.
+    """
+    if options is None:
+        return None
+    if not isinstance(options, Mapping):
+        raise ValueError(
+            f"options must be a dict (e.g. {{'state': [x, v, theta, omega]}}) or None, "
+            f"got {type(options).__name__} {options!r}"
+        )
+    return options.get("state")
+
+
+def check_start_state(
+    state: ArrayLike, high: NDArray[np.float64], num_envs: int | None = None
+) -> NDArray[np.float64]:
+    """A start state from ``reset(options={"state": ...})``, checked; a new array.
+
+    Parameters
+    ----------
+    state : array_like, shape (4,) or (num_envs, 4)
+        ``[x, v, θ, ω]`` (one state for all envs, or one per env of a vector env).
+    high : ndarray, shape (4,)
+        Upper bounds of the (symmetric) observation box.
+    num_envs : int, optional
+        For a vector env: the result then has shape ``(num_envs, 4)``.
+
+    Raises
+    ------
+    ValueError
+        When the state is not numeric, of another shape, not finite or outside the box.
+    """
+    try:
+        s = np.array(state, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"options['state'] must be 4 numbers, got {state!r}") from None
+    shapes = [(4,)] if num_envs is None else [(4,), (num_envs, 4)]
+    if s.shape not in shapes:
+        want = " or ".join(str(shape) for shape in shapes)
+        raise ValueError(f"options['state'] must have shape {want}, got shape {s.shape}")
+    if not np.isfinite(s).all():
+        raise ValueError(f"options['state'] must be finite, got {s}")
+    if (np.abs(s) > high).any():
+        raise ValueError(f"options['state'] {s} is outside the observation space [{-high}, {high}]")
+    if num_envs is not None and s.shape == (4,):
+        s = np.broadcast_to(s, (num_envs, 4)).copy()
+    return s
