@@ -56,6 +56,8 @@ import numpy as np
 import scipy.signal
 from numpy.typing import ArrayLike, NDArray
 
+from pendulum_env.constants import DEFAULT_ENCODER_NOISE_STD, DEFAULT_ENCODER_RESOLUTION
+
 __all__ = [
     "DEFAULT_INITIAL_STD",
     "DEFAULT_JERK_INTENSITY",
@@ -64,6 +66,7 @@ __all__ = [
     "ProcessModel",
     "constant_acceleration_model",
     "kalman_velocity",
+    "state_estimate",
     "steady_state_gain",
 ]
 
@@ -71,8 +74,8 @@ ProcessModel = Literal["white", "piecewise"]
 
 #: Measurement noise std of [x, θ] (m, rad) for the default encoder: noise σ and quantization.
 DEFAULT_MEASUREMENT_STD: tuple[float, float] = (
-    float(np.sqrt(5e-4**2 + 1e-4**2 / 12.0)),
-    float(np.sqrt(1e-3**2 + (2.0 * np.pi / 4096.0) ** 2 / 12.0)),
+    float(np.sqrt(DEFAULT_ENCODER_NOISE_STD[0] ** 2 + DEFAULT_ENCODER_RESOLUTION[0] ** 2 / 12.0)),
+    float(np.sqrt(DEFAULT_ENCODER_NOISE_STD[1] ** 2 + DEFAULT_ENCODER_RESOLUTION[1] ** 2 / 12.0)),
 )
 #: White-jerk spectral density of [x, θ] (m²/s⁵, rad²/s⁵), tuned on the paper's excitation.
 DEFAULT_JERK_INTENSITY: tuple[float, float] = (30.0, 400.0)
@@ -229,6 +232,17 @@ class ConstantAccelerationKalman:
         Current posterior covariance (the steady-state posterior for ``steady_state=True``).
     steady_gain : ndarray, shape (c, 3)
         Steady-state gain per channel.
+    transition : ndarray, shape (3, 3)
+        The constant-acceleration transition ``F`` of ``[p, v, a]`` over ``dt`` (eq. 19), shared
+        by all channels (read-only by convention).
+
+    Notes
+    -----
+    Two ways to run it: online, one reading at a time (:meth:`reset`, :meth:`update`, what
+    :class:`~pendulum_env.wrappers.KalmanVelocityEstimator` does), or batched over many
+    independent loops with the steady-state gain (:meth:`start`, :meth:`step`, where the caller
+    holds the estimates ``z`` of shape ``(N, c, 3)``, e.g. a closed-loop evaluation of ``N``
+    starts). Both do the same floating-point operations.
 
     Examples
     --------
@@ -270,7 +284,9 @@ class ConstantAccelerationKalman:
         self.process_model = process_model
         self.steady_state = bool(steady_state)
 
-        self._F, _, _ = constant_acceleration_model(self.dt, 1.0, process_model)
+        self.transition, _, _ = constant_acceleration_model(self.dt, 1.0, process_model)
+        # Old private name, still read by agents/evaluation.py until it uses `transition`.
+        self._F = self.transition
         self._Q = np.empty((c, 3, 3))
         self.steady_gain = np.empty((c, 3))
         self._steady_post = np.empty((c, 3, 3))
@@ -361,17 +377,60 @@ class ConstantAccelerationKalman:
         if not self._started:
             raise RuntimeError("call reset(first_measurement) before update()")
         y = self._measurement(measurement, "update")
-        z_prior = self._z @ self._F.T
+        F = self.transition
+        z_prior = self._z @ F.T
         if self.steady_state:
             K = self.steady_gain
         else:
-            P_prior = self._F @ self._P @ self._F.T + self._Q
+            P_prior = F @ self._P @ F.T + self._Q
             S = P_prior[:, 0, 0] + self._r
             K = P_prior[:, :, 0] / S[:, None]
             # K S Kᵀ form keeps P exactly symmetric.
             self._P = P_prior - K[:, :, None] * K[:, None, :] * S[:, None, None]
-        self._z = z_prior + K * (y - z_prior[:, 0])[:, None]
+        self._z = _correct(z_prior, K, y)
         return self._z.copy()
+
+    # --- batched steady-state filtering (the caller holds the estimates) ---------------------
+    def start(self, first_measurements: ArrayLike) -> NDArray[np.float64]:
+        """Initial estimates ``[y₀, 0, 0]`` of a batch, as :meth:`reset` does for one loop.
+
+        Parameters
+        ----------
+        first_measurements : array_like, shape (..., c)
+            First readings [m or rad], e.g. ``(N, c)`` for ``N`` loops.
+
+        Returns
+        -------
+        ndarray, shape (..., c, 3)
+        """
+        y = np.asarray(first_measurements, dtype=float)
+        if y.shape[-1:] != (self.n_channels,):
+            raise ValueError(
+                f"measurements must have shape (..., {self.n_channels}), got {y.shape}"
+            )
+        z = np.zeros((*y.shape, 3))
+        z[..., 0] = y
+        return z
+
+    def step(self, estimates: ArrayLike, measurements: ArrayLike) -> NDArray[np.float64]:
+        """One predict-correct step of a batch with the steady-state gain (a new array).
+
+        ``z⁻ = z Fᵀ``, ``z ← z⁻ + K (y − p⁻)``: for a single loop, exactly :meth:`update` of the
+        steady-state filter. No checks (it runs in simulation loops): readings must be finite.
+
+        Parameters
+        ----------
+        estimates : ndarray, shape (..., c, 3)
+            ``[p, v, a]`` per loop and channel (from :meth:`start` or a previous step).
+        measurements : ndarray, shape (..., c)
+            New readings [m or rad].
+
+        Returns
+        -------
+        ndarray, shape (..., c, 3)
+        """
+        prior = np.asarray(estimates) @ self.transition.T
+        return _correct(prior, self.steady_gain, np.asarray(measurements))
 
     def gains(self, n_steps: int) -> NDArray[np.float64]:
         """Gains of the first ``n_steps`` updates after a reset, shape (n_steps, c, 3).
@@ -383,7 +442,7 @@ class ConstantAccelerationKalman:
             return np.broadcast_to(self.steady_gain, (n_steps, self.n_channels, 3)).copy()
         out = np.empty((n_steps, self.n_channels, 3))
         P = self._P0.copy()
-        F, Q, r = self._F, self._Q, self._r
+        F, Q, r = self.transition, self._Q, self._r
         for k in range(n_steps):
             P_prior = F @ P @ F.T + Q
             S = P_prior[:, 0, 0] + r
@@ -430,10 +489,10 @@ class ConstantAccelerationKalman:
         z = np.zeros((c, 3))
         z[:, 0] = y[0]
         out[0] = z
-        Ft = self._F.T
+        Ft = self.transition.T
         for k in range(1, T):
             zp = z @ Ft
-            z = zp + K[k - 1] * (y[k] - zp[:, 0])[:, None]
+            z = _correct(zp, K[k - 1], y[k])
             out[k] = z
         return out
 
@@ -450,7 +509,7 @@ class ConstantAccelerationKalman:
         impulse[0] = 1.0
         for i in range(c):
             K = self.steady_gain[i]
-            Ac = (np.eye(3) - np.outer(K, _H)) @ self._F
+            Ac = (np.eye(3) - np.outer(K, _H)) @ self.transition
             # State s_k = ẑ_{k-1}, input y_k, output ẑ_k = A_c s_k + K y_k.
             num, den = scipy.signal.ss2tf(Ac, K[:, None], Ac, K[:, None])
             free = np.empty((3, 3))
@@ -463,6 +522,27 @@ class ConstantAccelerationKalman:
                 b_free = np.convolve(den, free[:, m])[:3]
                 out[:, i, m] = forced + y[0, i] * scipy.signal.lfilter(b_free, den, impulse)
         return out
+
+
+def _correct(
+    prior: NDArray[np.float64], gain: NDArray[np.float64], y: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """Correction ``z⁻ + K (y − p⁻)`` of priors ``(..., c, 3)`` with readings ``(..., c)``."""
+    return prior + gain * (y - prior[..., 0])[..., None]
+
+
+def state_estimate(estimates: ArrayLike) -> NDArray[np.float64]:
+    """``[x, v, θ, ω]`` from the two channels' ``[p, v, a]`` estimates, shape (..., 2, 3).
+
+    Returns
+    -------
+    ndarray, shape (..., 4)
+        The positions and velocities of the cart and rod channels, in state order.
+    """
+    z = np.asarray(estimates)
+    if z.shape[-2:] != (2, 3):
+        raise ValueError(f"estimates must have shape (..., 2, 3), got {z.shape}")
+    return z[..., :2].reshape(*z.shape[:-2], 4)
 
 
 def _check_finite_rows(y: NDArray[np.float64]) -> None:
@@ -540,5 +620,4 @@ def kalman_velocity(
         initial_covariance=initial_covariance,
         n_channels=2,
     )
-    z = kf.filter(y, method=method)
-    return z[:, :, :2].reshape(y.shape[0], 4)
+    return state_estimate(kf.filter(y, method=method))

@@ -23,41 +23,41 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import ArrayLike, NDArray
 
+from pendulum_env.constants import (
+    DEFAULT_ENCODER_NOISE_STD,
+    DEFAULT_ENCODER_RESOLUTION,
+    PAPER_AMPLITUDE,
+    PAPER_OMEGA,
+    PAPER_PHASE,
+)
 from pendulum_env.estimation import (
     DEFAULT_JERK_INTENSITY,
     DEFAULT_MEASUREMENT_STD,
     ConstantAccelerationKalman,
     ProcessModel,
 )
+from pendulum_env.measurement import (
+    MeasurementModel,
+    encoder_error_std,
+    encoder_reading,
+    state_estimate,
+)
+from pendulum_env.validation import Range, check_range
 
-__all__ = ["EncoderNoise", "KalmanVelocityEstimator", "SinusoidalExcitation"]
+__all__ = [
+    "DEFAULT_NOISE_STD",
+    "DEFAULT_RESOLUTION",
+    "EncoderNoise",
+    "KalmanVelocityEstimator",
+    "SinusoidalExcitation",
+    "encoder_error_std",
+    "encoder_reading",
+]
 
-Range = float | tuple[float, float]
-
-
-def _range(name: str, value: Range, lower: float | None) -> tuple[float, float]:
-    """``(low, high)`` from a float (fixed value) or a pair, checked."""
-    if np.ndim(value) == 0:
-        low = high = float(value)  # type: ignore[arg-type]
-    else:
-        pair = np.asarray(value, dtype=float)
-        if pair.shape != (2,):
-            raise ValueError(f"{name} must be a float or a (low, high) pair, got {value!r}")
-        low, high = float(pair[0]), float(pair[1])
-    if not (math.isfinite(low) and math.isfinite(high)):
-        raise ValueError(f"{name} must be finite, got {value!r}")
-    if low > high:
-        raise ValueError(f"{name} range must satisfy low <= high, got {value!r}")
-    if lower is not None and low < lower:
-        raise ValueError(f"{name} must be >= {lower}, got {value!r}")
-    return low, high
-
-
-def _nonnegative(name: str, value: float) -> float:
-    value = float(value)
-    if not (math.isfinite(value) and value >= 0.0):
-        raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
-    return value
+#: Encoder defaults, :data:`pendulum_env.constants.DEFAULT_ENCODER_RESOLUTION` and
+#: ``DEFAULT_ENCODER_NOISE_STD`` under their older names.
+DEFAULT_RESOLUTION = DEFAULT_ENCODER_RESOLUTION
+DEFAULT_NOISE_STD = DEFAULT_ENCODER_NOISE_STD
 
 
 class SinusoidalExcitation(gym.Wrapper, gym.utils.RecordConstructorArgs):
@@ -106,9 +106,9 @@ class SinusoidalExcitation(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def __init__(
         self,
         env: gym.Env,
-        amplitude: Range = (0.1, 1.0),
-        omega: Range = (math.pi, 3.0 * math.pi),
-        phase: Range = (0.0, 2.0 * math.pi),
+        amplitude: Range = PAPER_AMPLITUDE,
+        omega: Range = PAPER_OMEGA,
+        phase: Range = PAPER_PHASE,
         additive: bool = False,
     ) -> None:
         gym.utils.RecordConstructorArgs.__init__(
@@ -120,9 +120,9 @@ class SinusoidalExcitation(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 f"SinusoidalExcitation needs a Box action space of shape (1,), got "
                 f"{env.action_space}"
             )
-        self.amplitude_range = _range("amplitude", amplitude, 0.0)
-        self.omega_range = _range("omega", omega, 0.0)
-        self.phase_range = _range("phase", phase, None)
+        self.amplitude_range = check_range("amplitude", amplitude, 0.0)
+        self.omega_range = check_range("omega", omega, 0.0)
+        self.phase_range = check_range("phase", phase)
         self.additive = bool(additive)
         self.dt = float(env.unwrapped.dt)
         self._low = float(env.action_space.low[0])
@@ -192,33 +192,6 @@ class SinusoidalExcitation(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return obs, reward, terminated, truncated, info
 
 
-#: Encoder defaults (assumptions; the paper gives none): 0.1 mm and 4096 counts per turn,
-#: noise σ 0.5 mm and 1 mrad.
-DEFAULT_RESOLUTION: tuple[float, float] = (1e-4, 2.0 * math.pi / 4096.0)
-DEFAULT_NOISE_STD: tuple[float, float] = (5e-4, 1e-3)
-
-
-def encoder_reading(
-    positions: ArrayLike, resolution: ArrayLike, std: ArrayLike, rng: np.random.Generator
-) -> NDArray[np.float64]:
-    """Encoder readings of true ``[x, θ]`` (shape ``(..., 2)``): quantized, plus Gaussian noise.
-
-    ``round(p / res) · res + σ · N(0, 1)`` per channel (eq. 18 with quantization); a resolution of
-    0 leaves that channel unquantized. Both normals are always drawn, so that the random stream
-    does not depend on which std is zero.
-    """
-    p = np.asarray(positions, dtype=np.float64)
-    res = np.asarray(resolution, dtype=np.float64)
-    quantized = np.where(res > 0.0, np.round(p / np.where(res > 0.0, res, 1.0)) * res, p)
-    return quantized + np.asarray(std, dtype=np.float64) * rng.standard_normal(p.shape)
-
-
-def encoder_error_std(resolution: ArrayLike, std: ArrayLike) -> NDArray[np.float64]:
-    """Std of the reading error per channel, noise and round-off: ``sqrt(σ² + res²/12)``."""
-    res = np.asarray(resolution, dtype=np.float64)
-    return np.sqrt(np.asarray(std, dtype=np.float64) ** 2 + res**2 / 12.0)
-
-
 class EncoderNoise(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Observe what the rig's encoders give: ``y = [x, θ]`` quantized, plus Gaussian noise (eq. 18).
 
@@ -281,15 +254,12 @@ class EncoderNoise(gym.Wrapper, gym.utils.RecordConstructorArgs):
             angle_std=angle_std,
         )
         gym.Wrapper.__init__(self, env)
-        self.resolution = np.array(
-            [
-                _nonnegative("position_resolution", position_resolution),
-                _nonnegative("angle_resolution", angle_resolution),
-            ]
+        #: The encoder part of the shared measurement model (its ``jerk_intensity`` is unused here).
+        self.model = MeasurementModel(
+            position_resolution, angle_resolution, position_std, angle_std
         )
-        self.std = np.array(
-            [_nonnegative("position_std", position_std), _nonnegative("angle_std", angle_std)]
-        )
+        self.resolution = self.model.resolution
+        self.std = self.model.std
         base = env.unwrapped.observation_space
         if isinstance(base, spaces.Box) and base.shape == (4,):
             low = base.low[[0, 2]].astype(np.float64)
@@ -302,12 +272,11 @@ class EncoderNoise(gym.Wrapper, gym.utils.RecordConstructorArgs):
     @property
     def measurement_std(self) -> NDArray[np.float64]:
         """Std of the reading error per channel, noise and round-off: ``sqrt(σ² + res²/12)``."""
-        return encoder_error_std(self.resolution, self.std)
+        return self.model.error_std
 
     def measure(self, state: ArrayLike) -> NDArray[np.float64]:
         """Encoder reading ``[x, θ]`` of a true state ``[x, v, θ, ω]`` (draws the noise)."""
-        p = np.asarray(state, dtype=np.float64)[[0, 2]]
-        y = encoder_reading(p, self.resolution, self.std, self.np_random)
+        y = self.model.read(state, self.np_random)
         return np.clip(y, self.observation_space.low, self.observation_space.high)
 
     def _true_state(self, info: dict[str, Any]) -> NDArray[np.float64]:
@@ -415,8 +384,7 @@ class KalmanVelocityEstimator(gym.Wrapper, gym.utils.RecordConstructorArgs):
             if encoder is None:
                 measurement_std = DEFAULT_MEASUREMENT_STD
             else:
-                # With no encoder error at all, a tiny r keeps the Riccati equation regular.
-                measurement_std = np.maximum(encoder.measurement_std, 1e-6)
+                measurement_std = encoder.model.filter_std  # error std, floored
         self.kalman = ConstantAccelerationKalman(
             float(env.unwrapped.dt),
             measurement_std,
@@ -436,7 +404,7 @@ class KalmanVelocityEstimator(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def _observe(
         self, z: NDArray[np.float64], y: NDArray[np.float64], info: dict[str, Any]
     ) -> tuple[NDArray[np.float64], dict[str, Any]]:
-        estimate = z[:, :2].reshape(4)
+        estimate = state_estimate(z)
         info = dict(info)
         info["measurement"] = np.array(y, dtype=np.float64)
         info["estimate"] = estimate.copy()
