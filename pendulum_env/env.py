@@ -14,6 +14,7 @@ from pendulum_env.constants import DT
 from pendulum_env.dynamics import CartPendulumParams, motion_constants, rk4_components
 from pendulum_env.env_setup import (
     ActionBox,
+    SimulatorViews,
     check_render_mode,
     check_start_state,
     check_timing,
@@ -43,7 +44,7 @@ __all__ = ["DEFAULT_SUBSTEPS", "CartPendulumEnv"]
 DEFAULT_SUBSTEPS = 1
 
 
-class CartPendulumEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
+class CartPendulumEnv(SimulatorViews, gym.Env[NDArray[np.float64], NDArray[np.float32]]):
     r"""Cart-pendulum: a point mass on a rod, hinged on a cart driven by a motor along a track.
 
     ## Description
@@ -203,31 +204,6 @@ class CartPendulumEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
         self._renderer: Any = None
 
     # --- read-only views ------------------------------------------------------------------
-    @property
-    def params(self) -> CartPendulumParams:
-        """Physical parameters (frozen)."""
-        return self._params
-
-    @property
-    def task(self) -> Task:
-        """The task: start distribution, reward, termination."""
-        return self._task
-
-    @property
-    def dt(self) -> float:
-        """Time step [s]."""
-        return self._dt
-
-    @property
-    def substeps(self) -> int:
-        """RK4 sub-steps per ``dt``."""
-        return self._substeps
-
-    @property
-    def track_limit(self) -> float:
-        """Half travel of the track [m]."""
-        return self._task.track_limit
-
     @property
     def time(self) -> float:
         """Simulated time since the last reset [s] (steps taken × dt)."""

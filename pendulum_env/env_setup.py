@@ -7,7 +7,8 @@ messages:
   :func:`metadata_for_dt`: constructor arguments;
 - :class:`ActionBox`, :func:`command_from_action`, :func:`action_error`: the action
   ``u ∈ [−1, 1]`` of one env;
-- :func:`start_option`, :func:`check_start_state`: ``reset(options={"state": ...})``.
+- :func:`start_option`, :func:`check_start_state`: ``reset(options={"state": ...})``;
+- :class:`SimulatorViews`: the read-only properties of the two physics envs.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ from pendulum_env.validation import check_integer
 
 __all__ = [
     "ActionBox",
+    "SimulatorViews",
     "action_error",
     "check_render_mode",
     "check_start_state",
@@ -155,6 +157,41 @@ class ActionBox(spaces.Box):
         if mask is not None or probability is not None:
             return super().sample(mask, probability)
         return self.np_random.uniform(-1.0, 1.0, size=(1,)).astype(np.float32)
+
+
+class SimulatorViews:
+    """Read-only views of a physics env (single or vector) that sets ``_params``, ``_task``,
+    ``_dt`` and ``_substeps`` in its constructor."""
+
+    _params: CartPendulumParams
+    _task: Task
+    _dt: float
+    _substeps: int
+
+    @property
+    def params(self) -> CartPendulumParams:
+        """Physical parameters (frozen)."""
+        return self._params
+
+    @property
+    def task(self) -> Task:
+        """The task: start distribution, reward, termination (shared by all envs of a batch)."""
+        return self._task
+
+    @property
+    def dt(self) -> float:
+        """Time step [s]."""
+        return self._dt
+
+    @property
+    def substeps(self) -> int:
+        """RK4 sub-steps per ``dt``."""
+        return self._substeps
+
+    @property
+    def track_limit(self) -> float:
+        """Half travel of the track [m]."""
+        return self._task.track_limit
 
 
 def start_option(options: Mapping[str, Any] | None) -> Any:

@@ -14,6 +14,7 @@ from pendulum_env.constants import DT
 from pendulum_env.dynamics import CartPendulumParams, motion_constants, rk4_components
 from pendulum_env.env import DEFAULT_SUBSTEPS
 from pendulum_env.env_setup import (
+    SimulatorViews,
     check_render_mode,
     check_start_state,
     check_timing,
@@ -30,7 +31,7 @@ __all__ = ["CartPendulumVectorEnv"]
 _REASON_STRINGS = np.array(REASONS)
 
 
-class CartPendulumVectorEnv(VectorEnv):
+class CartPendulumVectorEnv(SimulatorViews, VectorEnv):
     """``num_envs`` independent cart-pendulums with the physics and tasks of CartPendulumEnv.
 
     Every env follows :class:`pendulum_env.env.CartPendulumEnv` exactly (same equations, same RK4
@@ -128,26 +129,6 @@ track_limit, substeps, angle_limit
         self._prev_done = np.zeros(n, dtype=np.bool_)
 
     # --- read-only views ----------------------------------------------------------------------
-    @property
-    def params(self) -> CartPendulumParams:
-        """Physical parameters (frozen)."""
-        return self._params
-
-    @property
-    def task(self) -> Task:
-        """The task shared by all envs."""
-        return self._task
-
-    @property
-    def dt(self) -> float:
-        """Time step [s]."""
-        return self._dt
-
-    @property
-    def substeps(self) -> int:
-        """RK4 sub-steps per ``dt``."""
-        return self._substeps
-
     @property
     def state(self) -> NDArray[np.float64]:
         """A copy of the true states, shape (num_envs, 4)."""
