@@ -23,6 +23,7 @@ from pendulum_env.env_setup import (
     resolve_params,
     resolve_task,
     start_option,
+    warn_step_after_termination,
 )
 from pendulum_env.tasks import Task
 
@@ -201,6 +202,7 @@ class CartPendulumEnv(SimulatorViews, gym.Env[NDArray[np.float64], NDArray[np.fl
             float(c) for c in self._task.start_center
         )
         self._steps = 0
+        self._terminated = False  # for the warning on a step after termination
         self._renderer: Any = None
 
     # --- read-only views ------------------------------------------------------------------
@@ -227,6 +229,7 @@ class CartPendulumEnv(SimulatorViews, gym.Env[NDArray[np.float64], NDArray[np.fl
             start = self._task.initial_state(self.np_random)
         self._s = (float(start[0]), float(start[1]), float(start[2]), float(start[3]))
         self._steps = 0
+        self._terminated = False
         obs = np.array(self._s)
         if self.render_mode == "human":
             self.render()
@@ -237,6 +240,8 @@ class CartPendulumEnv(SimulatorViews, gym.Env[NDArray[np.float64], NDArray[np.fl
     ) -> tuple[NDArray[np.float64], float, bool, bool, dict[str, Any]]:
         """Apply the motor command for ``dt``; see the class docstring for reward and ends."""
         u = command_from_action(action)
+        if self._terminated:
+            warn_step_after_termination()
 
         x, v, th, w = self._s
         task = self._task
@@ -273,6 +278,8 @@ class CartPendulumEnv(SimulatorViews, gym.Env[NDArray[np.float64], NDArray[np.fl
             info["termination"] = reason
         if self.render_mode == "human":
             self.render()
+        if reason:
+            self._terminated = True
         return obs, reward, bool(reason), False, info
 
     def render(self) -> NDArray[np.uint8] | None:

@@ -8,6 +8,7 @@ messages:
 - :class:`ActionBox`, :func:`command_from_action`, :func:`action_error`: the action
   ``u ∈ [−1, 1]`` of one env;
 - :func:`start_option`, :func:`check_start_state`: ``reset(options={"state": ...})``;
+- :func:`warn_step_after_termination`: gymnasium's warning for a step after the end;
 - :class:`SimulatorViews`: the read-only properties of the two physics envs.
 """
 
@@ -17,6 +18,7 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 from numpy.typing import ArrayLike, NDArray
@@ -38,6 +40,7 @@ __all__ = [
     "resolve_params",
     "resolve_task",
     "start_option",
+    "warn_step_after_termination",
 ]
 
 
@@ -157,6 +160,19 @@ class ActionBox(spaces.Box):
         if mask is not None or probability is not None:
             return super().sample(mask, probability)
         return self.np_random.uniform(-1.0, 1.0, size=(1,)).astype(np.float32)
+
+
+def warn_step_after_termination() -> None:
+    """Warn, as gymnasium's env checker does, that ``step()`` follows ``terminated=True``.
+
+    The step is still taken (what it returns is undefined by gymnasium's API); the envs only
+    warn, once per call, until the next ``reset()``.
+    """
+    gym.logger.warn(
+        "You are calling 'step()' even though this environment has already returned "
+        "terminated = True. You should always call 'reset()' once you receive "
+        "'terminated = True' -- any further steps are undefined behavior."
+    )
 
 
 class SimulatorViews:

@@ -46,6 +46,7 @@ from pendulum_env.env_setup import (
     metadata_for_dt,
     resolve_task,
     start_option,
+    warn_step_after_termination,
 )
 from pendulum_env.tasks import REASONS, Task
 from pendulum_env.validation import check_integer
@@ -162,6 +163,7 @@ class KoopmanSurrogateEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
         self._z = np.zeros(self._A.shape[0])
         self._x = np.asarray(self._task.start_center, dtype=np.float64).copy()
         self._steps = 0
+        self._terminated = False  # for the warning on a step after termination
 
     # --- views ----------------------------------------------------------------------------------
     @property
@@ -217,6 +219,7 @@ class KoopmanSurrogateEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
         x = self._recover(self._z, start)
         self._x = np.clip(x, -self._high, self._high) if np.all(np.isfinite(x)) else start
         self._steps = 0
+        self._terminated = False
         return self._x.copy(), {"state": self._x.copy()}
 
     def step(
@@ -224,6 +227,8 @@ class KoopmanSurrogateEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
     ) -> tuple[NDArray[np.float64], SupportsFloat, bool, bool, dict[str, Any]]:
         """``z ← A z + B u``; reward and termination of the task at ``x̂ = C z``."""
         u = command_from_action(action)
+        if self._terminated:
+            warn_step_after_termination()
         if self.relift:
             self._z = np.asarray(self.model.lift(self._x), dtype=np.float64)
         with np.errstate(all="ignore"):
@@ -252,6 +257,7 @@ class KoopmanSurrogateEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
         reward = float(self._task.reward(prev, u, self._x))
         info["state"] = self._x.copy()
         truncated = not terminated and self._steps >= self.max_episode_steps
+        self._terminated = terminated
         return self._x.copy(), reward, terminated, truncated, info
 
     def render(self) -> NDArray[np.uint8] | None:

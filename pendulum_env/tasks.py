@@ -70,6 +70,13 @@ MAX_ANGLE = 1.0e4
 _HANGING = HANGING_STATE
 
 
+def _check_angle_limit(value: Any) -> float:
+    limit = check_positive("angle_limit", value)
+    if limit > math.pi:
+        raise ValueError(f"angle_limit must be <= π rad, got {value!r}")
+    return limit
+
+
 class Task:
     """Base class: the cart leaving the track terminates; subclasses set start and reward.
 
@@ -223,9 +230,7 @@ class BalanceTask(Task):
 
     def __init__(self, track_limit: float = TRACK_LIMIT, angle_limit: float = 0.5) -> None:
         super().__init__(track_limit)
-        self.angle_limit = check_positive("angle_limit", angle_limit)
-        if self.angle_limit > math.pi:
-            raise ValueError(f"angle_limit must be <= π rad, got {angle_limit!r}")
+        self.angle_limit = _check_angle_limit(angle_limit)
 
     def reward_at(self, x: Any, v: Any, th: Any, w: Any, u: Any, xp: ModuleType) -> Any:
         return 1.0 + 0.0 * x  # keeps the batch shape for arrays, a float for floats
@@ -266,7 +271,8 @@ def make_task(name: str | Task, **kwargs: Any) -> Task:
 
     A :class:`Task` instance is returned unchanged (``kwargs`` must then be empty). Keywords are
     passed to the task's constructor; ``angle_limit`` is accepted (and ignored) for tasks
-    without an angle limit, so envs can forward it uniformly.
+    without an angle limit, so envs can forward it uniformly, but it must still be a valid
+    limit (finite, in (0, π]).
     """
     if isinstance(name, Task):
         if kwargs:
@@ -276,6 +282,10 @@ def make_task(name: str | Task, **kwargs: Any) -> Task:
         cls = TASKS[name]
     except (KeyError, TypeError):
         raise ValueError(f"unknown task {name!r}; expected one of {sorted(TASKS)}") from None
-    if cls is not BalanceTask:
-        kwargs.pop("angle_limit", None)
+    if cls is not BalanceTask and "angle_limit" in kwargs:
+        limit = kwargs.pop("angle_limit")
+        try:  # ignored by this task, but a value no task could take is an error
+            _check_angle_limit(limit)
+        except ValueError as exc:
+            raise ValueError(f"{exc} (the {name} task has no angle limit)") from None
     return cls(**kwargs)

@@ -51,8 +51,10 @@ def check_nonnegative(name: str, value: Any) -> float:
     return number
 
 
-def check_range(name: str, value: Range, lower: float | None = None) -> tuple[float, float]:
-    """``(low, high)`` from a float (a fixed value) or a pair, finite, ordered, >= ``lower``."""
+def check_range(
+    name: str, value: Range, lower: float | None = None, upper: float | None = None
+) -> tuple[float, float]:
+    """``(low, high)`` of a float (fixed value) or a pair; finite, ordered, in [lower, upper]."""
     try:
         if np.ndim(value) == 0:
             low = high = float(value)  # type: ignore[arg-type]
@@ -69,4 +71,6 @@ def check_range(name: str, value: Range, lower: float | None = None) -> tuple[fl
         raise ValueError(f"{name} range must satisfy low <= high, got {value!r}")
     if lower is not None and low < lower:
         raise ValueError(f"{name} must be >= {lower}, got {value!r}")
+    if upper is not None and high > upper:
+        raise ValueError(f"{name} must be <= {upper}, got {value!r}")
     return low, high

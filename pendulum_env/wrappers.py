@@ -16,6 +16,7 @@ reproducible and gymnasium's ``check_env`` determinism checks pass. The true sta
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from typing import Any, SupportsFloat
 
 import gymnasium as gym
@@ -120,13 +121,20 @@ class SinusoidalExcitation(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 f"SinusoidalExcitation needs a Box action space of shape (1,), got "
                 f"{env.action_space}"
             )
-        self.amplitude_range = check_range("amplitude", amplitude, 0.0)
-        self.omega_range = check_range("omega", omega, 0.0)
-        self.phase_range = check_range("phase", phase)
-        self.additive = bool(additive)
-        self.dt = float(env.unwrapped.dt)
         self._low = float(env.action_space.low[0])
         self._high = float(env.action_space.high[0])
+        # (lower, upper) of A, ω, φ, for the constructor and reset(options=...) alike: a larger
+        # amplitude than the action bound would only saturate the command.
+        self._bounds: dict[str, tuple[float | None, float | None]] = {
+            "amplitude": (0.0, max(abs(self._low), abs(self._high))),
+            "omega": (0.0, None),
+            "phase": (None, None),
+        }
+        self.amplitude_range = check_range("amplitude", amplitude, *self._bounds["amplitude"])
+        self.omega_range = check_range("omega", omega, *self._bounds["omega"])
+        self.phase_range = check_range("phase", phase, *self._bounds["phase"])
+        self.additive = bool(additive)
+        self.dt = float(env.unwrapped.dt)
         self._excitation: dict[str, float] | None = None
         self._k = 0
 
@@ -145,11 +153,16 @@ class SinusoidalExcitation(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[Any, dict[str, Any]]:
+        if options is not None and not isinstance(options, Mapping):
+            raise ValueError(f"options must be a dict or None, got {type(options).__name__}")
         options = dict(options) if options is not None else {}
         given = options.pop("excitation", None) or {}
-        unknown = set(given) - {"amplitude", "omega", "phase"}
+        if not isinstance(given, Mapping):
+            raise ValueError(f"options['excitation'] must be a dict, got {given!r}")
+        unknown = set(given) - set(self._bounds)
         if unknown:
             raise ValueError(f"options['excitation'] has unknown keys {sorted(unknown)}")
+        replay = {key: self._replayed(key, value) for key, value in given.items()}
         obs, info = self.env.reset(seed=seed, options=options or None)
         rng = self.np_random
         # Always draw all three, so a given value does not shift the others' random stream.
@@ -158,15 +171,19 @@ class SinusoidalExcitation(gym.Wrapper, gym.utils.RecordConstructorArgs):
             "omega": float(rng.uniform(*self.omega_range)),
             "phase": float(rng.uniform(*self.phase_range)),
         }
-        for key, value in given.items():
-            drawn[key] = float(value)
-            if not math.isfinite(drawn[key]):
-                raise ValueError(f"options['excitation'][{key!r}] must be finite, got {value!r}")
+        drawn.update(replay)
         self._excitation = drawn
         self._k = 0
         info = dict(info)
         info["excitation"] = dict(drawn)
         return obs, info
+
+    def _replayed(self, key: str, value: Any) -> float:
+        """A value of ``options["excitation"]``, checked as the constructor checks its ranges."""
+        name = f"options['excitation'][{key!r}]"
+        if np.ndim(value) != 0:
+            raise ValueError(f"{name} must be a number, got {value!r}")
+        return check_range(name, value, *self._bounds[key])[0]
 
     def step(self, action: ArrayLike) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         if self._excitation is None:
