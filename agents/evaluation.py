@@ -38,13 +38,8 @@ from numpy.typing import ArrayLike, NDArray
 from agents.policy import Policy
 from agents.success import BALANCE_SETTLED, FAILURE_REASONS, SuccessCriterion
 from pendulum_env.dynamics import CartPendulumParams, rk4_step, wrap_angle
-from pendulum_env.estimation import DEFAULT_JERK_INTENSITY
-from pendulum_env.wrappers import (
-    DEFAULT_NOISE_STD,
-    DEFAULT_RESOLUTION,
-    encoder_error_std,
-    encoder_reading,
-)
+from pendulum_env.estimation import state_estimate
+from pendulum_env.measurement import MeasurementModel
 
 __all__ = [
     "ClosedLoopResult",
@@ -57,45 +52,9 @@ __all__ = [
 ]
 
 
-@dataclass(frozen=True)
-class Measurement:
-    """Encoder readings + Kalman velocity estimates in the loop (defaults of the wrappers).
-
-    Parameters
-    ----------
-    position_resolution, angle_resolution : float
-        Encoder resolutions [m], [rad] (0 disables quantization).
-    position_std, angle_std : float
-        Gaussian reading noise std [m], [rad].
-    jerk_intensity : (float, float)
-        Kalman process noise per channel (see :mod:`pendulum_env.estimation`).
-    """
-
-    position_resolution: float = DEFAULT_RESOLUTION[0]
-    angle_resolution: float = DEFAULT_RESOLUTION[1]
-    position_std: float = DEFAULT_NOISE_STD[0]
-    angle_std: float = DEFAULT_NOISE_STD[1]
-    jerk_intensity: tuple[float, float] = DEFAULT_JERK_INTENSITY
-
-    @property
-    def _resolution(self) -> NDArray[np.float64]:
-        return np.array([self.position_resolution, self.angle_resolution])
-
-    @property
-    def _std(self) -> NDArray[np.float64]:
-        return np.array([self.position_std, self.angle_std])
-
-    def filter(self, dt: float) -> Any:
-        """The (steady-state) two-channel filter of the wrapper with these settings."""
-        from pendulum_env.estimation import ConstantAccelerationKalman
-
-        # The same floor as KalmanVelocityEstimator: a noiseless encoder still gets a filter.
-        std = np.maximum(encoder_error_std(self._resolution, self._std), 1e-6)
-        return ConstantAccelerationKalman(dt, std, self.jerk_intensity, n_channels=2)
-
-    def read(self, states: NDArray[np.float64], rng: np.random.Generator) -> NDArray[np.float64]:
-        """Readings ``(N, 2)`` of true states ``(N, 4)`` (the wrapper's encoder model)."""
-        return encoder_reading(states[:, [0, 2]], self._resolution, self._std, rng)
+#: The encoder + Kalman measurement model of the wrappers, batched (one definition, in
+#: :mod:`pendulum_env.measurement`); kept under this name for the evaluation's callers.
+Measurement = MeasurementModel
 
 
 @dataclass
@@ -206,10 +165,8 @@ def simulate(
     rng = np.random.default_rng(seed)
     kf = z = None
     if meas is not None:
-        kf = meas.filter(dt)
-        gain, F = kf.steady_gain, kf._F  # (2, 3), (3, 3): the wrapper's filter, batched below
-        z = np.zeros((n, 2, 3))
-        z[:, :, 0] = meas.read(s, rng)
+        kf = meas.kalman_filter(dt)  # the wrapper's filter, run batched over the N loops
+        z = kf.start(meas.read(s, rng))
     alive = np.ones(n, dtype=bool)
     failed = np.full(n, steps, dtype=np.int64)
     cost = np.zeros(n)
@@ -221,7 +178,7 @@ def simulate(
     code = np.zeros(n, dtype=np.int8)
     unsettled_code = FAILURE_REASONS.index("unsettled")
     for k in range(steps):
-        obs = s if z is None else z[:, :, :2].reshape(n, 4)
+        obs = s if z is None else state_estimate(z)
         u, ctrl_state = _actions(controller, obs, ctrl_state, k == 0)
         u = np.where(alive, u, 0.0)
         with np.errstate(all="ignore"):
@@ -239,9 +196,7 @@ def simulate(
         # Failed loops are frozen at their last valid state (no overflow, no wasted work).
         s = np.where(alive[:, None], s_new, s)
         if z is not None:
-            prior = z @ F.T
-            y = meas.read(s, rng)
-            z = prior + gain[None] * (y - prior[:, :, 0])[:, :, None]
+            z = kf.step(z, meas.read(s, rng))
         if states is not None:
             states[k + 1] = s
             inputs[k] = u

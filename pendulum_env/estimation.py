@@ -286,7 +286,6 @@ class ConstantAccelerationKalman:
 
         self.transition, _, _ = constant_acceleration_model(self.dt, 1.0, process_model)
         # Old private name, still read by agents/evaluation.py until it uses `transition`.
-        self._F = self.transition
         self._Q = np.empty((c, 3, 3))
         self.steady_gain = np.empty((c, 3))
         self._steady_post = np.empty((c, 3, 3))

@@ -29,7 +29,6 @@ Episode end
 from __future__ import annotations
 
 import math
-from pathlib import Path
 from typing import Any, ClassVar, SupportsFloat
 
 import gymnasium as gym
@@ -37,6 +36,7 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import ArrayLike, NDArray
 
+from koopman_models.loading import load_model
 from pendulum_env.dynamics import CartPendulumParams, wrap_angle
 from pendulum_env.env_setup import (
     ActionBox,
@@ -51,38 +51,12 @@ from pendulum_env.env_setup import (
 from pendulum_env.tasks import REASONS, Task
 from pendulum_env.validation import check_integer
 
-__all__ = ["DEFAULT_MAX_LIFTED_NORM", "KoopmanSurrogateEnv", "load_model"]
+__all__ = ["DEFAULT_MAX_LIFTED_NORM", "KoopmanSurrogateEnv"]
 
 #: Max-norm of the lifted state beyond which the rollout counts as diverged. The observables are
 #: scaled to O(1) on the training data (``|ψ| ≲ 10`` there for degrees up to 5), so 1e6 is far
 #: outside anything meaningful while still far below float overflow.
 DEFAULT_MAX_LIFTED_NORM = 1.0e6
-
-
-def load_model(model: Any) -> Any:
-    """A fitted :class:`koopman_models.edmd.PQEDMD` from an object or a path of ``PQEDMD.save``.
-
-    Raises
-    ------
-    ValueError
-        When the object is not a fitted model with inputs.
-    """
-    if isinstance(model, (str, Path)):
-        from koopman_models.edmd import PQEDMD
-
-        model = PQEDMD.load(model)
-    try:
-        a, b, c = model.A, model.B, model.C
-        model.lift  # noqa: B018 (attribute check)
-    except (AttributeError, ValueError) as exc:
-        raise ValueError(
-            f"model must be a fitted PQEDMD or the path of one saved by PQEDMD.save ({exc})"
-        ) from exc
-    if np.ndim(b) != 2 or np.shape(b)[1] < 1:
-        raise ValueError(f"the model has no inputs (B of shape {np.shape(b)})")
-    if np.shape(a)[0] != np.shape(b)[0] or np.shape(c)[1] != np.shape(a)[0]:
-        raise ValueError("inconsistent model matrices A, B, C")
-    return model
 
 
 class KoopmanSurrogateEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):

@@ -75,7 +75,7 @@ def test_time_varying_gain_converges_to_steady_state(model: str) -> None:
     kf.reset([0.0, np.pi])
     for _ in range(2000):
         kf.update([0.0, np.pi])
-    P_prior = kf._F @ kf.covariance @ kf._F.T + kf._Q
+    P_prior = kf.transition @ kf.covariance @ kf.transition.T + kf._Q
     K_next = P_prior[:, :, 0] / (P_prior[:, 0, 0] + kf.measurement_std**2)[:, None]
     np.testing.assert_allclose(K_next, kf.steady_gain, rtol=1e-8)
 

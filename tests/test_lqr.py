@@ -195,7 +195,9 @@ def test_region_of_attraction_and_batched_noise(controllers):
     assert ev["small_angle_rate"] == 1.0 and ev["x_map"].success.all()
     # the batched filter is the wrapper's default filter
     wrapper = KalmanVelocityEstimator(EncoderNoise(gym.make("pendulum_env/CartPendulumBalance-v0")))
-    np.testing.assert_allclose(Measurement().filter(DT).steady_gain, wrapper.kalman.steady_gain)
+    np.testing.assert_allclose(
+        Measurement().kalman_filter(DT).steady_gain, wrapper.kalman.steady_gain
+    )
     res = simulate(ctrl, [[0.0, 0.0, 0.1, 0.0]], duration=1.0, record=True)
     assert res.states.shape == (101, 1, 4) and res.inputs.shape == (100, 1)
     # θ0 = 0.3 rad at rest: saturated from the start, the cart reaches the track end

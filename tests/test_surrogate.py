@@ -108,22 +108,28 @@ def test_registered_env_and_both_checkers(model_path):
     assert frame.render().ndim == 3
 
 
-class _Exploding:
-    """A minimal model object whose lifted state grows by 10x per step."""
-
-    n_states_ = 4
-    dt_ = 0.01
-    A = 10.0 * np.eye(5)
-    B = np.ones((5, 1))
-    C = np.eye(5)[1:]
-
-    def lift(self, x):
-        x = np.asarray(x, dtype=float)
-        return np.concatenate([np.ones((*x.shape[:-1], 1)), x], axis=-1)
+def _with_matrices(data, A, B):
+    """A real fitted model (constant + the four states, d = 5) with its A and B replaced."""
+    model = PQEDMD(family="legendre", p=2, q=1.0).fit(data)
+    assert model.A.shape == (5, 5)
+    model.A_, model.B_ = np.asarray(A, dtype=float), np.asarray(B, dtype=float)
+    return model
 
 
-def test_divergence_guard():
-    env = KoopmanSurrogateEnv(_Exploding(), task="identification", max_lifted_norm=1e3)
+@pytest.fixture
+def exploding(data):
+    """The lifted state grows by 10x per step."""
+    return _with_matrices(data, 10.0 * np.eye(5), np.ones((5, 1)))
+
+
+@pytest.fixture
+def still(data):
+    """The lifted state never moves: episodes can only end by truncation."""
+    return _with_matrices(data, np.eye(5), np.zeros((5, 1)))
+
+
+def test_divergence_guard(exploding):
+    env = KoopmanSurrogateEnv(exploding, task="identification", max_lifted_norm=1e3)
     obs, _ = env.reset(seed=0)
     for _ in range(50):
         new, reward, terminated, _, info = env.step(np.array([0.0], dtype=np.float32))
@@ -158,13 +164,6 @@ def test_registration_does_not_import_koopman_models():
     subprocess.run([sys.executable, "-c", code], check=True)
 
 
-class _Still(_Exploding):
-    """A model whose lifted state never moves: episodes can only end by truncation."""
-
-    A = np.eye(5)
-    B = np.zeros((5, 1))
-
-
 @pytest.mark.parametrize(
     ("task", "real_id", "start"),
     [
@@ -172,9 +171,9 @@ class _Still(_Exploding):
         ("balance", "pendulum_env/CartPendulumBalance-v0", [0.0, 0.0, 0.0, 0.0]),
     ],
 )
-def test_truncation_length_is_the_real_tasks(task, real_id, start):
+def test_truncation_length_is_the_real_tasks(task, real_id, start, still):
     """One registered surrogate id serves every task: its episodes last as long as the real ones."""
-    env = gym.make("pendulum_env/CartPendulumSurrogate-v0", model=_Still(), task=task)
+    env = gym.make("pendulum_env/CartPendulumSurrogate-v0", model=still, task=task)
     steps = gym.spec(real_id).max_episode_steps
     assert env.unwrapped.max_episode_steps == steps
     env.reset(seed=0, options={"state": start})
@@ -184,4 +183,4 @@ def test_truncation_length_is_the_real_tasks(task, real_id, start):
         ends.append((terminated, truncated))
     assert ends[:-1] == [(False, False)] * (steps - 1) and ends[-1] == (False, True)
     with pytest.raises(ValueError, match="max_episode_steps"):
-        KoopmanSurrogateEnv(_Still(), max_episode_steps=0)
+        KoopmanSurrogateEnv(still, max_episode_steps=0)
