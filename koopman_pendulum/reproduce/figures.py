@@ -9,15 +9,16 @@ import numpy as np
 from koopman_pendulum.reporting import atomic_path
 from koopman_pendulum.reproduce.config import Protocol
 from koopman_pendulum.reproduce.context import Context
-from koopman_pendulum.reproduce.selection import model_from_config
 
 __all__ = ["figures_protocol", "predict_all", "save_model"]
 
 
 def save_model(ctx: Context, name: str, cfg: dict[str, Any], train: list[Any]) -> Any:
     """Refit a configuration on ``train`` and save it in models/ (returns the model)."""
+    from koopman_models.model_factory import make_model
+
     with np.errstate(all="ignore"):
-        model = model_from_config(cfg).fit(train)
+        model = make_model(cfg).fit(train)
     path = ctx.out / "models" / f"{name}.npz"
     with atomic_path(path) as tmp:
         model.save(tmp)

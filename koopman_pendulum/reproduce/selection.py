@@ -1,18 +1,21 @@
-"""Model factory, held-out scoring, the per-family sweeps and both selections of the reproduction.
+"""Held-out scoring and the sweeps of the reproduction, on koopman_models' selection engine.
 
-This is the reproduction's copy of the selection engine, kept in one module on purpose:
-``model_from_config`` mirrors ``koopman_models.basis_sweep``'s estimator factory, ``run_sweep``
-runs one sweep per family (so that the held-out scoring is parallel too) and ``honest_among``
-restates the sweep's rule (stable only, smallest validation ε) over all families. A later step
-replaces it with koopman_models' ``make_model`` and ``sweep(extra_scores=...)``; nothing else of
-the job depends on how it works inside.
+:func:`heldout_sweep` runs one :func:`koopman_models.basis_sweep.sweep` per grid with
+:func:`heldout_scores` as its ``extra_scores`` hook (the test / long / stability scores computed in
+the sweep's workers) and takes both selections of the reproduction: the honest one, the sweep's
+rule (:func:`koopman_models.selection.select_best`, falling back to the unstable rows when no
+candidate is stable), and the paper's test-set selection (:func:`paper_style_among`). The fixed
+EDMD models are fitted and scored by :func:`fit_and_score`
+(:func:`koopman_models.model_factory.make_model`).
 """
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 import warnings
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -24,13 +27,11 @@ __all__ = [
     "SweepOutcome",
     "fit_and_score",
     "flatten_scores",
-    "honest_among",
-    "model_from_config",
+    "heldout_scores",
+    "heldout_sweep",
     "paper_style_among",
-    "run_sweep",
     "score_model",
     "score_rollouts",
-    "sweep_chunk",
 ]
 
 
@@ -57,32 +58,16 @@ def score_rollouts(model: Any, trajs: list[tuple[Any, Any, float]]) -> dict[str,
     }
 
 
-def model_from_config(cfg: dict[str, Any]) -> Any:
-    """An unfitted ``PQEDMD`` from a sweep row's configuration (q None means 1)."""
-    from koopman_models import PQEDMD
-
-    return PQEDMD(
-        cfg["family"],
-        cfg["p"],
-        1.0 if cfg.get("q") is None else cfg["q"],
-        family_params=cfg.get("family_params"),
-        full_tensor=bool(cfg.get("full_tensor", False)),
-        trig=cfg.get("trig"),
-        trig_mode=cfg.get("trig_mode", "append"),
-        alpha=float(cfg.get("alpha", 0.0)),
-        prune=cfg.get("prune"),
-        stabilize=cfg.get("stabilize"),
-    )
-
-
 def fit_and_score(
     cfg: dict[str, Any], train: list[Any], evalsets: dict[str, list[Any]]
 ) -> dict[str, Any]:
-    """Fit one configuration and score it on every evaluation set (picklable, for joblib)."""
+    """Fit ``make_model(cfg)`` on ``train`` and score it on every evaluation set."""
+    from koopman_models.model_factory import make_model
+
     out: dict[str, Any] = {"error": ""}
     try:
         with np.errstate(all="ignore"):
-            model = model_from_config(cfg).fit(train)
+            model = make_model(cfg).fit(train)
     except (ValueError, np.linalg.LinAlgError, FloatingPointError) as exc:
         out["error"] = f"{type(exc).__name__}: {exc}"
         return out
@@ -123,107 +108,51 @@ class SweepOutcome:
     warning: str = ""
 
 
-def sweep_chunk(
-    train: list[Any],
-    val: list[Any],
-    evalsets: dict[str, list[Any]],
-    sweep_kw: dict[str, Any],
-    progress: bool = False,
+def heldout_scores(
+    model: Any, row: Mapping[str, Any], *, evalsets: dict[str, list[Any]]
 ) -> dict[str, Any]:
-    """One ``koopman_models.basis_sweep`` (in this process), every distinct basis scored held-out.
+    """The sweep's ``extra_scores`` hook: basis size and ``"<set>_<metric>"`` held-out scores.
 
-    Returns plain data (picklable): one row per distinct basis (the sweep's table row, the
-    configuration to refit it, and the held-out scores), the number of grid points and the
-    sweep's warnings. The held-out scores never enter the sweep's selection.
+    Runs in the sweep's workers on every fitted candidate (``row`` is unused: the scores depend
+    on the model only). The spectral radius is the sweep's own column already.
     """
-    from koopman_models.basis_sweep import sweep
-
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", UserWarning)
-        res = sweep(train, val, n_jobs=1, progress=progress, keep_models=True, **sweep_kw)
-    first: dict[int, dict[str, Any]] = {}
-    for r in res.rows:
-        first.setdefault(r["id"], r)
-    rows = []
-    for row in res.table:
-        g = first[row["id"]]
-        merged = dict(row)
-        merged["config"] = {
-            "family": row["family"],
-            "p": g["p"],
-            "q": g["q"],
-            "family_params": row["family_params"],
-            "full_tensor": bool(sweep_kw.get("full_tensor", False)),
-            "trig": row["trig"],
-            "trig_mode": row["trig_mode"],
-            "alpha": row["alpha"],
-            "prune": row["prune"],
-            "stabilize": row["stabilize"],
-        }
-        model = res.models.get(row["id"])
-        if row["status"] != "error" and model is not None:
-            for key, val_ in score_model(model, evalsets).items():
-                if isinstance(val_, dict):
-                    for k2, v2 in val_.items():
-                        merged[f"{key}_{k2}"] = v2
-                else:
-                    merged[key] = val_
-        rows.append(merged)
-    return {
-        "rows": rows,
-        "n_grid_points": len(res.rows),
-        "warnings": [str(w.message) for w in caught if issubclass(w.category, UserWarning)],
-    }
+    out: dict[str, Any] = {"n_observables": int(model.n_observables_)}
+    for name, trajs in evalsets.items():
+        for key, value in score_rollouts(model, trajs).items():
+            out[f"{name}_{key}"] = value
+    return out
 
 
-def run_sweep(
+def heldout_sweep(
     ctx: Context,
     name: str,
     train: list[Any],
     val: list[Any],
     evalsets: dict[str, list[Any]],
-    **sweep_kw: Any,
+    **grid: Any,
 ) -> SweepOutcome:
-    """``koopman_models.basis_sweep`` on (train, val) with held-out scores and both selections.
+    """One ``koopman_models.basis_sweep.sweep`` over ``grid``, held-out scores, both selections.
 
-    With ``n_jobs == 1`` one sweep runs here with its own progress bar. With more jobs, the
-    families are swept in parallel, one sweep per family in a joblib worker (bar: one tick per
-    family). Why not the sweep's own ``n_jobs``: every distinct basis must also be scored on the
-    held-out sets, and per-family workers do that scoring in parallel too, returning plain rows
-    instead of every fitted model. Splitting by family changes nothing else: equal bases are only
-    merged within a family, and the selection (stable models only, smallest validation ε, first
-    in grid order on ties) is the sweep's own rule, applied here over all families.
+    The held-out scores are the sweep's ``extra_scores`` (computed in its workers, never part of
+    its selection); every row gets ``"config"``, the sweep's configuration to refit it. The
+    honest row is the sweep's rule (stable only, smallest validation ε, first in grid order on
+    ties), falling back to the smallest validation ε among the unstable rows when no candidate is
+    stable (then recorded in ``ctx.warnings``; the sweep's own warning is dropped).
     """
-    from joblib import Parallel, delayed
-    from tqdm.auto import tqdm
+    from koopman_models.basis_sweep import sweep
+    from koopman_models.selection import select_best
 
     t0 = time.perf_counter()
-    families = list(sweep_kw.pop("families"))
-    fparams = sweep_kw.pop("family_params", None) or {}
-    if ctx.n_jobs == 1 or len(families) == 1:
-        kw = {**sweep_kw, "families": families, "family_params": fparams or None}
-        chunks = [sweep_chunk(train, val, evalsets, kw, progress=ctx.progress)]
-    else:
-        jobs = []
-        for fam in families:
-            fp = {fam: fparams[fam]} if fam in fparams else None
-            kw = {**sweep_kw, "families": [fam], "family_params": fp}
-            jobs.append(delayed(sweep_chunk)(train, val, evalsets, kw))
-        gen = Parallel(n_jobs=ctx.n_jobs, return_as="generator")(jobs)
-        chunks = list(
-            tqdm(gen, total=len(jobs), disable=not ctx.progress, desc=name, unit="family")
-        )
-    rows = []
-    for chunk in chunks:
-        for r in chunk["rows"]:
-            r["id"] = len(rows)
-            r["selected"] = False
-            rows.append(r)
-    honest = honest_among(rows)
+    hook = functools.partial(heldout_scores, evalsets=evalsets)
+    with warnings.catch_warnings(record=True):
+        warnings.simplefilter("always", UserWarning)
+        res = sweep(train, val, n_jobs=ctx.n_jobs, progress=ctx.progress, extra_scores=hook, **grid)
+    rows = res.table
+    for row in rows:
+        row["config"] = dict(res.configs[row["id"]])
+    honest = select_best(rows, fallback_unstable=True)
     msg = ""
-    if honest is not None and honest.get("stable"):
-        honest["selected"] = True
-    else:
+    if res.best_row is None:
         msg = (
             f"no stable candidate among {len(rows)} bases; the honest row is the smallest "
             "validation error among the unstable ones"
@@ -235,7 +164,7 @@ def run_sweep(
         honest=honest,
         paper_style=paper_style_among(rows),
         elapsed=time.perf_counter() - t0,
-        n_grid_points=sum(c["n_grid_points"] for c in chunks),
+        n_grid_points=len(res.rows),
         warning=msg,
     )
 
@@ -244,12 +173,3 @@ def paper_style_among(rows: list[dict[str, Any]]) -> dict[str, Any] | None:
     """The row with the smallest finite test ε (the paper's test-set selection)."""
     finite = [r for r in rows if math.isfinite(r.get("test_mean_abs", math.inf))]
     return min(finite, key=lambda r: r["test_mean_abs"]) if finite else None
-
-
-def honest_among(rows: list[dict[str, Any]]) -> dict[str, Any] | None:
-    """The sweep's rule restricted to ``rows``: stable only, smallest validation ε."""
-    stable = [r for r in rows if r.get("stable") and math.isfinite(r["val_mean_abs"])]
-    if stable:
-        return min(stable, key=lambda r: r["val_mean_abs"])
-    finite = [r for r in rows if math.isfinite(r.get("val_mean_abs", math.inf))]
-    return min(finite, key=lambda r: r["val_mean_abs"]) if finite else None

@@ -27,9 +27,8 @@ from koopman_pendulum.reproduce.selection import (
     SweepOutcome,
     fit_and_score,
     flatten_scores,
-    honest_among,
+    heldout_sweep,
     paper_style_among,
-    run_sweep,
 )
 
 __all__ = [
@@ -149,7 +148,7 @@ def stage_pq(
     from koopman_pendulum.reproduce import paper_reference as ref
 
     g = ctx.grids
-    oc = run_sweep(
+    oc = heldout_sweep(
         ctx,
         "pq_jacobi",
         train,
@@ -181,7 +180,7 @@ def trig_sweep(
 ) -> SweepOutcome:
     """The trig p-q-EDMD sweep on θ over ``grid`` (Jacobi with the paper's (a, b))."""
     fams = list(grid.families)
-    return run_sweep(
+    return heldout_sweep(
         ctx,
         name,
         train,
@@ -210,6 +209,7 @@ def stage_trig(
     table: str = "trig_table3",
 ) -> tuple[SweepOutcome, dict[str, dict[str, Any]]]:
     """Trig p-q-EDMD on θ over families × p × q × fit options; the Table 3 analogue."""
+    from koopman_models.selection import select_best
     from koopman_pendulum.reproduce import paper_reference as ref
 
     fams = list(grid.families)
@@ -218,7 +218,8 @@ def stage_trig(
     per_family: dict[str, dict[str, Any]] = {}
     for fam in fams:
         rows = [r for r in oc.rows if r["family"] == fam]
-        honest, paper_style = honest_among(rows), paper_style_among(rows)
+        honest = select_best(rows, fallback_unstable=True)
+        paper_style = paper_style_among(rows)
         per_family[fam] = {"honest": honest, "paper_style": paper_style}
         pref = None
         if protocol == "paper" and table == "trig_table3":
