@@ -174,6 +174,24 @@ def _accelerations(s: Any, c: Any, v: Any, w: Any, gu: Any, k: MotionConstants) 
     return vdot, wdot
 
 
+def _euler(h: float, slope: Any, y: Any) -> Any:
+    """``y + h·slope`` as a fresh value (the stage states of RK4)."""
+    out = h * slope
+    out += y
+    return out
+
+
+def _rk4_sum(k1: Any, k2: Any, k3: Any, k4: Any, h6: float, y: Any) -> Any:
+    """``y + h/6 (k1 + 2 k2 + 2 k3 + k4)``, accumulated in ``k2`` (a stage temporary)."""
+    k2 += k3
+    k2 *= 2.0
+    k2 += k1
+    k2 += k4
+    k2 *= h6
+    k2 += y
+    return k2
+
+
 def rk4_components(
     x: Any,
     v: Any,
@@ -223,53 +241,18 @@ def rk4_components(
     for _ in range(substeps):
         # Stage k evaluates the accelerations at (θ_k, v_k, ω_k); ẋ = v and θ̇ = ω directly.
         a1, b1 = _accelerations(sin(th), cos(th), v, w, gu, k)
-        v2 = h2 * a1
-        v2 += v
-        w2 = h2 * b1
-        w2 += w
-        t2 = h2 * w
-        t2 += th
+        v2, w2, t2 = _euler(h2, a1, v), _euler(h2, b1, w), _euler(h2, w, th)
         a2, b2 = _accelerations(sin(t2), cos(t2), v2, w2, gu, k)
-        v3 = h2 * a2
-        v3 += v
-        w3 = h2 * b2
-        w3 += w
-        t3 = h2 * w2
-        t3 += th
+        v3, w3, t3 = _euler(h2, a2, v), _euler(h2, b2, w), _euler(h2, w2, th)
         a3, b3 = _accelerations(sin(t3), cos(t3), v3, w3, gu, k)
-        v4 = h * a3
-        v4 += v
-        w4 = h * b3
-        w4 += w
-        t4 = h * w3
-        t4 += th
+        v4, w4, t4 = _euler(h, a3, v), _euler(h, b3, w), _euler(h, w3, th)
         a4, b4 = _accelerations(sin(t4), cos(t4), v4, w4, gu, k)
-        # y + h/6 (k1 + 2 k2 + 2 k3 + k4) per component, reusing the stage temporaries.
-        v2 += v3
-        v2 *= 2.0
-        v2 += v
-        v2 += v4
-        v2 *= h6
-        v2 += x
-        w2 += w3
-        w2 *= 2.0
-        w2 += w
-        w2 += w4
-        w2 *= h6
-        w2 += th
-        a2 += a3
-        a2 *= 2.0
-        a2 += a1
-        a2 += a4
-        a2 *= h6
-        a2 += v
-        b2 += b3
-        b2 *= 2.0
-        b2 += b1
-        b2 += b4
-        b2 *= h6
-        b2 += w
-        x, th, v, w = v2, w2, a2, b2
+        x, th, v, w = (
+            _rk4_sum(v, v2, v3, v4, h6, x),
+            _rk4_sum(w, w2, w3, w4, h6, th),
+            _rk4_sum(a1, a2, a3, a4, h6, v),
+            _rk4_sum(b1, b2, b3, b4, h6, w),
+        )
     return x, v, th, w
 
 

@@ -16,13 +16,12 @@ from pendulum_env.env_setup import (
     ActionBox,
     SimulatorViews,
     check_render_mode,
-    check_start_state,
     check_timing,
     command_from_action,
+    draw_start,
     metadata_for_dt,
     resolve_params,
     resolve_task,
-    start_option,
     warn_step_after_termination,
 )
 from pendulum_env.tasks import Task
@@ -222,11 +221,7 @@ class CartPendulumEnv(SimulatorViews, gym.Env[NDArray[np.float64], NDArray[np.fl
     ) -> tuple[NDArray[np.float64], dict[str, Any]]:
         """Start an episode; ``options={"state": [x, v, θ, ω]}`` sets the start state."""
         super().reset(seed=seed)
-        requested = start_option(options)
-        if requested is not None:
-            start = check_start_state(requested, self._high_box)
-        else:
-            start = self._task.initial_state(self.np_random)
+        start = draw_start(self._task, options, self._high_box, self.np_random)
         self._s = (float(start[0]), float(start[1]), float(start[2]), float(start[3]))
         self._steps = 0
         self._terminated = False

@@ -9,7 +9,8 @@ messages:
   ``u ∈ [−1, 1]`` of one env;
 - :func:`start_option`, :func:`check_start_state`: ``reset(options={"state": ...})``;
 - :func:`warn_step_after_termination`: gymnasium's warning for a step after the end;
-- :class:`SimulatorViews`: the read-only properties of the two physics envs.
+- :class:`TaskViews` / :class:`SimulatorViews`: the read-only properties of every env / of
+  the two physics envs; :func:`draw_start`: the start state of a ``reset``.
 """
 
 from __future__ import annotations
@@ -31,11 +32,13 @@ from pendulum_env.validation import check_integer
 __all__ = [
     "ActionBox",
     "SimulatorViews",
+    "TaskViews",
     "action_error",
     "check_render_mode",
     "check_start_state",
     "check_timing",
     "command_from_action",
+    "draw_start",
     "metadata_for_dt",
     "resolve_params",
     "resolve_task",
@@ -175,19 +178,12 @@ def warn_step_after_termination() -> None:
     )
 
 
-class SimulatorViews:
-    """Read-only views of a physics env (single or vector) that sets ``_params``, ``_task``,
-    ``_dt`` and ``_substeps`` in its constructor."""
+class TaskViews:
+    """Read-only views of every env of the package (single, vector, surrogate): each sets
+    ``_task`` and ``_dt`` in its constructor."""
 
-    _params: CartPendulumParams
     _task: Task
     _dt: float
-    _substeps: int
-
-    @property
-    def params(self) -> CartPendulumParams:
-        """Physical parameters (frozen)."""
-        return self._params
 
     @property
     def task(self) -> Task:
@@ -200,14 +196,27 @@ class SimulatorViews:
         return self._dt
 
     @property
-    def substeps(self) -> int:
-        """RK4 sub-steps per ``dt``."""
-        return self._substeps
-
-    @property
     def track_limit(self) -> float:
         """Half travel of the track [m]."""
         return self._task.track_limit
+
+
+class SimulatorViews(TaskViews):
+    """The views of a physics env (single or vector), which also sets ``_params`` and
+    ``_substeps``."""
+
+    _params: CartPendulumParams
+    _substeps: int
+
+    @property
+    def params(self) -> CartPendulumParams:
+        """Physical parameters (frozen)."""
+        return self._params
+
+    @property
+    def substeps(self) -> int:
+        """RK4 sub-steps per ``dt``."""
+        return self._substeps
 
 
 def start_option(options: Mapping[str, Any] | None) -> Any:
@@ -259,3 +268,20 @@ def check_start_state(
     if num_envs is not None and s.shape == (4,):
         s = np.broadcast_to(s, (num_envs, 4)).copy()
     return s
+
+
+def draw_start(
+    task: Task,
+    options: Mapping[str, Any] | None,
+    high: NDArray[np.float64],
+    rng: np.random.Generator,
+    num_envs: int | None = None,
+) -> NDArray[np.float64]:
+    """The start of a ``reset``: ``options["state"]`` checked, else drawn from the task.
+
+    Shape ``(4,)``, or ``(num_envs, 4)`` for a vector env.
+    """
+    requested = start_option(options)
+    if requested is not None:
+        return check_start_state(requested, high, num_envs)
+    return task.initial_state(rng, num_envs)

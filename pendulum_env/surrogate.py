@@ -40,12 +40,12 @@ from koopman_models.loading import load_model
 from pendulum_env.dynamics import CartPendulumParams, wrap_angle
 from pendulum_env.env_setup import (
     ActionBox,
+    TaskViews,
     check_render_mode,
-    check_start_state,
     command_from_action,
+    draw_start,
     metadata_for_dt,
     resolve_task,
-    start_option,
     warn_step_after_termination,
 )
 from pendulum_env.tasks import REASONS, Task
@@ -59,7 +59,7 @@ __all__ = ["DEFAULT_MAX_LIFTED_NORM", "KoopmanSurrogateEnv"]
 DEFAULT_MAX_LIFTED_NORM = 1.0e6
 
 
-class KoopmanSurrogateEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
+class KoopmanSurrogateEnv(TaskViews, gym.Env[NDArray[np.float64], NDArray[np.float32]]):
     """Cart-pendulum task on a learned linear predictor ``z⁺ = A z + B u``, ``x̂ = C z``.
 
     Parameters
@@ -141,16 +141,6 @@ class KoopmanSurrogateEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
 
     # --- views ----------------------------------------------------------------------------------
     @property
-    def task(self) -> Task:
-        """The task shared with the real env (start, reward, termination)."""
-        return self._task
-
-    @property
-    def dt(self) -> float:
-        """Time step [s] (the model's)."""
-        return self._dt
-
-    @property
     def state(self) -> NDArray[np.float64]:
         """A copy of the recovered state ``x̂``."""
         return self._x.copy()
@@ -184,11 +174,7 @@ class KoopmanSurrogateEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
     ) -> tuple[NDArray[np.float64], dict[str, Any]]:
         """Draw the start as the real task does (or take ``options["state"]``) and lift it."""
         super().reset(seed=seed)
-        requested = start_option(options)
-        if requested is not None:
-            start = check_start_state(requested, self._high)
-        else:
-            start = self._task.initial_state(self.np_random)
+        start = draw_start(self._task, options, self._high, self.np_random)
         self._z = np.asarray(self.model.lift(start), dtype=np.float64)
         x = self._recover(self._z, start)
         self._x = np.clip(x, -self._high, self._high) if np.all(np.isfinite(x)) else start

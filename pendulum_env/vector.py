@@ -16,12 +16,11 @@ from pendulum_env.env import DEFAULT_SUBSTEPS
 from pendulum_env.env_setup import (
     SimulatorViews,
     check_render_mode,
-    check_start_state,
     check_timing,
+    draw_start,
     metadata_for_dt,
     resolve_params,
     resolve_task,
-    start_option,
 )
 from pendulum_env.tasks import ANGLE, BOUNDS, NONE, NONFINITE, REASONS, TRACK, Task
 from pendulum_env.validation import check_integer
@@ -145,11 +144,7 @@ track_limit, substeps, angle_limit
     ) -> tuple[NDArray[np.float64], dict[str, Any]]:
         """Reset all envs; ``options={"state": ...}`` of shape (4,) or (num_envs, 4) sets starts."""
         super().reset(seed=seed)
-        requested = start_option(options)
-        if requested is not None:
-            start = check_start_state(requested, self._high, self.num_envs)
-        else:
-            start = self._task.initial_state(self.np_random, self.num_envs)
+        start = draw_start(self._task, options, self._high, self.np_random, self.num_envs)
         self._state = np.array(start.T, order="C")  # always a copy, never the caller's array
         self._steps[:] = 0
         self._prev_done[:] = False
