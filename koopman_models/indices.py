@@ -89,16 +89,45 @@ def _check_size(size: int, max_size: int | None, what: str, limit: int | None = 
         )
 
 
-def _budget(p: float, q: float, tol: float) -> tuple[float, np.ndarray]:
-    """Budget ``B = p**q * (1 - tol)`` and weights ``w[a] = a**q`` of the admissible degrees.
+def _budget_bound(p: float, q: float, tol: float) -> float:
+    """Budget ``B = p**q * (1 - tol)``: a multi-index is admissible iff its q-sum is ``< B``."""
+    return p**q * (1.0 - tol)
 
-    A degree ``a`` can appear at all iff ``a**q < B``; ``a < p`` always bounds it.
+
+def _largest_degree(used: float, bound: float, q: float, top: int) -> int:
+    """Largest degree ``a`` in ``[0, top]`` with ``used + a**q < bound`` (0 if none).
+
+    O(1): a float estimate ``(bound - used)**(1/q)`` corrected by the exact predicate (which is
+    increasing in ``a``), so no array of candidate degrees is ever formed, whatever ``p``.
     """
-    bound = p**q * (1.0 - tol)
-    amax = max(math.ceil(p) - 1, 0)
-    w = np.arange(amax + 1, dtype=np.float64) ** q
-    w = w[w < bound]  # drops degrees that reach the boundary within the tolerance
-    return bound, w
+    left = bound - used
+    if left <= 0.0 or top <= 0:
+        return 0
+    try:
+        est = left ** (1.0 / q)
+    except OverflowError:
+        est = math.inf
+    a = top if not est < top else max(int(est), 0)
+
+    def ok(deg: int) -> bool:
+        return used + float(deg) ** q < bound
+
+    while a > 0 and not ok(a):
+        a -= 1
+    while a < top and ok(a + 1):
+        a += 1
+    return a
+
+
+def _budget(p: float, q: float, tol: float) -> tuple[float, np.ndarray]:
+    """Budget ``B`` and weights ``w[a] = a**q`` of the admissible degrees ``a = 0 .. amax``.
+
+    Allocates ``amax + 1`` numbers: call it only once the set's size is known to be acceptable
+    (every admissible degree gives a row of its own, so ``amax < size``).
+    """
+    bound = _budget_bound(p, q, tol)
+    amax = _largest_degree(0.0, bound, q, max(math.ceil(p) - 1, 0))
+    return bound, np.arange(amax + 1, dtype=np.float64) ** q
 
 
 def _order_rows(alpha: np.ndarray, order: str) -> np.ndarray:
@@ -119,8 +148,73 @@ def _order_rows(alpha: np.ndarray, order: str) -> np.ndarray:
 # --------------------------------------------------------------------------------------------
 # p-q sets
 # --------------------------------------------------------------------------------------------
-class _LimitExceeded(Exception):
-    """Unwinds the counting recursion once the count passes ``limit``."""
+#: Most partition nodes :func:`count_pq_indices` visits (about 0.3 s here) before it refuses to
+#: count a set exactly; each node is at least one multi-index, so the set is larger than this.
+MAX_COUNT_NODES = 100_000
+
+
+class _Stop(Exception):
+    """Unwinds the counting recursion (count past ``limit``, or the node budget spent)."""
+
+
+def _count(n: int, p: float, q: float, tol: float, limit: int | None, max_nodes: int | None):
+    """``(count, status)``: status ``"exact"``, ``"limit"`` (count > limit) or ``"nodes"``.
+
+    With ``"nodes"`` the count so far is a lower bound of the size (larger than ``max_nodes``).
+    """
+    bound = _budget_bound(p, q, tol)
+    amax = _largest_degree(0.0, bound, q, max(math.ceil(p) - 1, 0))
+    if q == 1.0:
+        # Integer degrees: |alpha| <= amax exactly (float sums of integers are exact), so the
+        # set is the total-degree simplex, C(amax + n, n) elements.
+        return math.comb(amax + n, n), "exact"
+    # Lower bound without counting: the constant and the n * amax single-variable indices.
+    lower = 1 + n * amax
+    if limit is not None and lower > limit:
+        return lower, "limit"
+    total = 0
+    nodes = 0
+
+    def placements(k: int, denom: int) -> int:
+        return math.comb(n, k) * math.factorial(k) // denom
+
+    # Depth-first over non-increasing sequences of non-zero degrees a_1 >= a_2 >= ... (the
+    # multisets); a multiset with k entries and multiplicities m_a is comb(n, k) k! / prod m_a!
+    # multi-indices. ``denom`` is prod(m_a!) of the closed runs, ``run`` the length of the open
+    # run of degree ``max_deg`` (the last one placed). The last level is summed in closed form.
+    def rec(max_deg: int, used: float, k: int, denom: int, run: int) -> None:
+        nonlocal total, nodes
+        nodes += 1
+        total += placements(k, denom * math.factorial(run))
+        if limit is not None and total > limit:
+            raise _Stop("limit")
+        if max_nodes is not None and nodes > max_nodes:
+            raise _Stop("nodes")
+        if k == n:
+            return
+        top = _largest_degree(used, bound, q, max_deg)
+        if top == 0:
+            return
+        if k + 1 == n:  # children are leaves: one with the open run extended, the rest alike
+            same = top == max_deg
+            if same:
+                total += placements(k + 1, denom * math.factorial(run + 1))
+            total += (top - same) * placements(k + 1, denom * math.factorial(run))
+            if limit is not None and total > limit:
+                raise _Stop("limit")
+            return
+        for a in range(top, 0, -1):
+            s = used + float(a) ** q
+            if a == max_deg:
+                rec(a, s, k + 1, denom, run + 1)
+            else:
+                rec(a, s, k + 1, denom * math.factorial(run), 1)
+
+    try:
+        rec(amax, 0.0, 0, 1, 0)
+    except _Stop as stop:
+        return total, str(stop)
+    return total, "exact"
 
 
 def count_pq_indices(
@@ -129,11 +223,14 @@ def count_pq_indices(
     r"""Number of multi-indices of the p-q set, without building it.
 
     Counts :math:`\{\alpha \in \mathbb{N}^n : \sum_j \alpha_j^q < p^q (1 - \mathrm{tol})\}`
-    (the rule of :func:`pq_indices`).  The rule is symmetric in the variables, so the count is a
-    sum over the *multisets* of non-zero degrees (integer partitions with a q-budget), each
-    weighted by its number of placements :math:`\binom{n}{k} k! / \prod_a m_a!` (``k`` non-zero
-    entries, ``m_a`` of them equal to ``a``).  The partitions are few even when the set is huge,
-    so the count is cheap and exact (Python integers).
+    (the rule of :func:`pq_indices`).  ``q = 1`` has the closed form
+    :math:`\binom{D + n}{n}` (``D`` the largest admissible total degree).  Otherwise the rule is
+    symmetric in the variables, so the count is a sum over the *multisets* of non-zero degrees
+    (integer partitions with a q-budget), each weighted by its number of placements
+    :math:`\binom{n}{k} k! / \prod_a m_a!` (``k`` non-zero entries, ``m_a`` of them equal to
+    ``a``); the last entry of each multiset is summed in closed form.  Nothing of size ``p`` is
+    allocated (the largest admissible degree is found in O(1)), and the work is bounded: at most
+    :data:`MAX_COUNT_NODES` multisets, each at least one multi-index.
 
     Parameters
     ----------
@@ -141,13 +238,22 @@ def count_pq_indices(
         As in :func:`pq_indices`.
     limit : int, optional
         Stop as soon as the count exceeds ``limit``: the result is then some number
-        ``> limit``, not the size (a size guard needs no more, and the exact count of a huge set
-        can take seconds).
+        ``> limit``, not the size (a size guard needs no more). The constant and the
+        ``n * amax`` single-variable indices are a lower bound checked first, so a huge ``p``
+        is answered at once.
 
     Returns
     -------
     int
         The size ``d`` of the set (or, with ``limit``, a number ``> limit`` when it is larger).
+
+    Raises
+    ------
+    ValueError
+        On bad arguments, or when the exact count would visit more than
+        :data:`MAX_COUNT_NODES` multisets (the set then has more than that many elements; the
+        message states the lower bound reached; pass a smaller ``limit``). Refused in well under
+        a second.
 
     Examples
     --------
@@ -155,35 +261,22 @@ def count_pq_indices(
     32
     >>> count_pq_indices(50, 5, 1.0)  # would be 51**50 candidates to enumerate
     316251
+    >>> count_pq_indices(6, 10**6, 1.0) == math.comb(10**6 - 1 + 6, 6)  # closed form, instant
+    True
+    >>> count_pq_indices(4, 10**9, 0.1, limit=5000) > 5000  # answered by the lower bound
+    True
     """
     n = _check_n(n)
     p, q, tol = _check_pq(p, q, tol)
-    bound, w = _budget(p, q, tol)
-    weights = [float(x) for x in w[1:]]  # degree a = i + 1
-    total = 0
-
-    # Depth-first over non-increasing sequences of non-zero degrees a_1 >= a_2 >= ... .
-    def rec(max_deg: int, used: float, k: int, denom: int, run: int) -> None:
-        # ``denom`` is prod(m_a!) for the closed runs; ``run`` the length of the open run of
-        # degree max_deg (the last one placed).
-        nonlocal total
-        total += math.comb(n, k) * math.factorial(k) // (denom * math.factorial(run))
-        if limit is not None and total > limit:
-            raise _LimitExceeded
-        if k == n:
-            return
-        for a in range(max_deg, 0, -1):
-            s = used + weights[a - 1]
-            if s < bound:
-                if a == max_deg:
-                    rec(a, s, k + 1, denom, run + 1)
-                else:
-                    rec(a, s, k + 1, denom * math.factorial(run), 1)
-
-    try:
-        rec(len(weights), 0.0, 0, 1, 0)
-    except _LimitExceeded:
-        pass
+    if limit is not None and (not is_integer(limit) or limit < 0):
+        raise ValueError(f"limit must be an integer >= 0 or None, got {limit!r}")
+    total, status = _count(n, p, q, tol, None if limit is None else int(limit), MAX_COUNT_NODES)
+    if status == "nodes":
+        raise ValueError(
+            f"the p-q set (n={n}, p={p:g}, q={q:g}) has more than {total} multi-indices; "
+            f"refusing to count it exactly (more than {MAX_COUNT_NODES} degree multisets): "
+            "pass limit= to bound the count, or lower p or q"
+        )
     return total
 
 
@@ -245,8 +338,14 @@ def pq_indices(
     order = _check_order(order)
     # Exact up to 1000x max_size, so that the refusal states the size; beyond, counting stops.
     limit = None if max_size is None else 1000 * max_size
-    size = count_pq_indices(n, p, q, tol=tol, limit=limit)
-    _check_size(size, max_size, f"the p-q set (n={n}, p={p:g}, q={q:g})", limit)
+    # The node budget only needs to decide "larger than max_size"; a set up to max_size is counted
+    # exactly whatever its number of multisets (building it costs more than counting it).
+    nodes = None if max_size is None else max(MAX_COUNT_NODES, max_size)
+    size, status = _count(n, p, q, tol, limit, nodes)
+    what = f"the p-q set (n={n}, p={p:g}, q={q:g})"
+    if status == "nodes":
+        _check_size(size, max_size, what, limit=size - 1)
+    _check_size(size, max_size, what, limit)
 
     bound, w = _budget(p, q, tol)
     # Breadth over variables, depth-first in spirit: the admissible prefixes after j variables

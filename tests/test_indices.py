@@ -182,3 +182,121 @@ def test_count_with_limit_stops_early_and_the_refusal_says_so():
         pq_indices(50, 20, 2.0)
     with pytest.raises(ValueError, match=r"has 316251 multi-indices, more than max_size=1000"):
         pq_indices(50, 5, 1.0, max_size=1000)
+
+
+# --------------------------------------------------------------------------------------------
+# issue 13, item 1: huge p is bounded and refused without materialising p numbers
+# --------------------------------------------------------------------------------------------
+def _run_isolated(code: str, timeout: float = 20.0) -> dict:
+    """Run ``code`` (which prints one JSON line) in a fresh interpreter of this worktree.
+
+    A subprocess so that today's behaviour (minutes of counting, gigabytes of memory) makes the
+    test fail on its timeout instead of hanging or killing the suite; the address space is
+    capped at 2 GB.
+    """
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    prelude = (
+        "import resource, json, time, tracemalloc\n"
+        "resource.setrlimit(resource.RLIMIT_AS, (2 * 1024**3, 2 * 1024**3))\n"
+    )
+    root = Path(__file__).resolve().parents[1]
+    try:
+        out = subprocess.run(
+            [sys.executable, "-c", prelude + code],
+            cwd=root,
+            capture_output=True,
+            text=True,
+            timeout=timeout,
+            check=True,
+        )
+    except subprocess.TimeoutExpired:
+        pytest.fail(f"did not finish in {timeout} s")
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def test_huge_p_count_is_instant_and_exact_for_q_one():
+    res = _run_isolated(
+        "from koopman_models.indices import count_pq_indices\n"
+        "t0 = time.perf_counter(); c = count_pq_indices(6, 10**6, 1.0)\n"
+        "print(json.dumps({'c': str(c), 't': time.perf_counter() - t0}))\n"
+    )
+    assert int(res["c"]) == math.comb(10**6 - 1 + 6, 6)
+    assert res["t"] < 1.0
+
+
+def test_huge_p_count_without_limit_is_refused_quickly():
+    res = _run_isolated(
+        "from koopman_models.indices import count_pq_indices\n"
+        "out = {}\n"
+        "for args in [(6, 10**6, 0.7), (5, 10**9, 0.1)]:\n"
+        "    t0 = time.perf_counter()\n"
+        "    try:\n"
+        "        count_pq_indices(*args); msg = None\n"
+        "    except ValueError as exc:\n"
+        "        msg = str(exc)\n"
+        "    out[str(args)] = [msg, time.perf_counter() - t0]\n"
+        "print(json.dumps(out))\n"
+    )
+    for msg, elapsed in res.values():
+        assert msg is not None and "refusing to count it exactly" in msg
+        assert "pass limit=" in msg
+        assert elapsed < 1.0
+
+
+def test_huge_p_with_a_limit_is_answered_by_the_lower_bound_without_memory():
+    res = _run_isolated(
+        "from koopman_models.indices import count_pq_indices, pq_indices\n"
+        "tracemalloc.start(); t0 = time.perf_counter()\n"
+        "c = count_pq_indices(5, 10**9, 0.1, limit=5 * 10**6)\n"
+        "try:\n"
+        "    pq_indices(5, 10**9, 0.1); msg = None\n"
+        "except ValueError as exc:\n"
+        "    msg = str(exc)\n"
+        "peak = tracemalloc.get_traced_memory()[1]\n"
+        "print(json.dumps({'c': c, 'msg': msg, 't': time.perf_counter() - t0, 'peak': peak}))\n"
+    )
+    assert res["c"] > 5 * 10**6
+    assert "more than max_size=1000000" in res["msg"]
+    assert res["t"] < 1.0
+    assert res["peak"] < 10 * 1024**2  # bytes: no array of p numbers
+
+
+def test_pqedmd_with_huge_p_is_refused_in_well_under_a_second():
+    res = _run_isolated(
+        "import numpy as np\n"
+        "from koopman_models import PQEDMD\n"
+        "rng = np.random.default_rng(0)\n"
+        "data = [(rng.normal(size=(60, 4)), rng.normal(size=(59, 1)), 0.01) for _ in range(2)]\n"
+        "tracemalloc.start(); t0 = time.perf_counter()\n"
+        "try:\n"
+        "    PQEDMD(p=10**9, q=0.1, trig=[2]).fit(data); msg = None\n"
+        "except ValueError as exc:\n"
+        "    msg = str(exc)\n"
+        "peak = tracemalloc.get_traced_memory()[1]\n"
+        "print(json.dumps({'msg': msg, 't': time.perf_counter() - t0, 'peak': peak}))\n"
+    )
+    assert res["msg"] is not None and "max_observables=5000" in res["msg"]
+    assert res["t"] < 1.0
+    assert res["peak"] < 10 * 1024**2
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_count_agrees_with_brute_force_in_more_variables(seed):
+    # Exercises the closed-form last level (runs of equal degrees, n up to 6).
+    rng = np.random.default_rng(100 + seed)
+    for _ in range(6):
+        n = int(rng.integers(2, 7))
+        p = float(rng.choice([2, 3, 4, rng.uniform(1.5, 4.5)]))
+        q = float(rng.choice([0.4, 0.8, 1.0, 1.7, rng.uniform(0.3, 2.5)]))
+        assert count_pq_indices(n, p, q) == len(brute_force(n, p, q)), (n, p, q)
+
+
+def test_bad_limit():
+    with pytest.raises(ValueError, match="limit"):
+        count_pq_indices(3, 3, 0.5, limit=-1)
+    with pytest.raises(ValueError, match="limit"):
+        count_pq_indices(3, 3, 0.5, limit=2.5)
