@@ -15,7 +15,7 @@ Cost
     .. math::
 
         J(\theta) = \frac{E(\theta)}{E(\theta_1)}
-                    + \lambda\,\frac{\|\theta - \theta_1\|_F^2}{\|\theta_1\|_F^2},
+                    + \lambda\,\|\theta - \theta_1\|_F^2,
         \qquad
         E(\theta) = \frac{1}{W H}\sum_{w=1}^{W}\sum_{j=1}^{H}
                     \big\| s \odot \operatorname{wrap}(C z_j^{(w)} - y_{k_0+j}^{(w)})\big\|^2,
@@ -23,8 +23,10 @@ Cost
     with :math:`\theta = [A\ B\ N]` (the free entries), :math:`\theta_1` the one-step solution,
     ``s`` per-output scales (default ``1 / std`` of the training outputs), ``wrap`` to
     :math:`(-\pi, \pi]` on the angle outputs and ``W`` the number of windows. Dividing by
-    :math:`E(\theta_1)` makes ``J(θ₁) = 1`` and ``λ`` dimensionless. The row of the constant
-    observable (``A[c] = e_c``, ``B[c] = 0``, ``N[:, c, :] = 0``) and the constant column of ``N``
+    :math:`E(\theta_1)` makes ``J(θ₁) = 1``; the entries of θ are dimensionless (the
+    observables are scaled polynomials), so ``λ = 1`` prices a change of 0.1 in one entry at
+    1 % of the cost. The row of the constant observable (``A[c] = e_c``, ``B[c] = 0``,
+    ``N[:, c, :] = 0``) and the constant column of ``N``
     (``u_i · 1`` duplicates ``B``) stay pinned at their one-step values.
 
 Gradient
@@ -45,10 +47,11 @@ Acceptance
     cost or the criterion becomes non-finite (a diverging refinement), the one-step solution is
     returned with a ``RuntimeWarning`` and ``info["accepted"] = False``, ``info["reason"]``.
 
-Measured (``scripts``-free study, project data ``collect_excitation_rollouts(11, 245,
-seed=S)``, 5 train rollouts of 222 steps, 3 validation rollouts of 245 steps; ``ε`` = mean
-``|x̂ - x|`` of the 245-step validation rollouts, θ wrapped; linear inputs, lifted rollouts,
-``trig=[2]`` append): see :data:`MEASURED` below for the table the defaults come from.
+Measured on the project's data (``collect_excitation_rollouts(11, 245, seed=S)``, S = 7, 8;
+5 train rollouts of 222 steps, 3 validation rollouts of 245 steps; ``ε`` = mean ``|x̂ - x|``,
+θ wrapped): see :data:`MEASURED` for the table. In short: without the acceptance test the
+refinement made the 245-step validation ε worse in 4 of 6 (seed, basis) cases (e.g. 0.040 ->
+0.24 at H = 10), whatever λ; with it, no accepted refinement made validation worse.
 
 Wiring in ``PQEDMD.fit`` (after the one-step solve, pruning and before stabilisation)::
 
@@ -92,14 +95,36 @@ __all__ = [
 ]
 
 #: Tikhonov weight λ of the pull towards the one-step solution (dimensionless, see the cost).
-DEFAULT_REG: float = 1e-2
+DEFAULT_REG: float = 1.0
 #: L-BFGS-B iteration cap.
 DEFAULT_MAX_ITER: int = 50
 #: L-BFGS-B projected-gradient tolerance on the normalised cost ``J``.
 DEFAULT_GTOL: float = 1e-6
 
-#: Measured effect on the 245-step validation ε (filled in from the study, see module docstring).
-MEASURED: str = ""
+#: Measured effect on the 245-step validation ε (2026-12-15, see the module docstring).
+MEASURED: str = """
+Lifted open-loop rollouts, linear inputs, trig=[2] append, 50 L-BFGS-B iterations (the cap was
+hit in every run), validation ε (mean |x̂ - x|, 245 steps) one-step -> refined:
+
+seed  basis              d   ρ(A)   one-step   H=10 (stride 5)      H=50 (stride 25)
+7     legendre p3 q1     27  1.008  0.0395     0.237-0.259 worse    0.185-0.211 worse
+7     chebyshev_t p4 .7  51  1.019  0.0421     18.4 worse           2.2-2.3 worse
+7     legendre p2 q1      7  1.001  0.0390     0.046-0.047 worse    0.0419 worse
+8     legendre p3 q1     27  1.117  2.6e6      3.7e6 worse          5.2e6 worse
+8     chebyshev_t p4 .7  53  1.112  8.9e5      3.0e5 better         7.0e3 better (diverges)
+8     legendre p2 q1      7  1.008  0.149      0.129 better         0.122 better
+
+λ in {0.1, 1, 10} changes ε by < 10 % (the data term dominates); H >= 200 (a full
+rollout) stops at iteration 1 (line search; ρ^H curvature). Under the acceptance rule with
+the default criterion (full-length open-loop error of the training rollouts) every refinement
+that made validation worse was rejected in these runs (its training full-length error rose,
+e.g. 0.021 -> 0.65), and the accepted ones improved validation (seed 8 legendre p2 H=10:
+0.149 -> 0.129; seed 8 chebyshev_t H=10/50, still diverging). So: in the lifted recursion the
+refinement rarely helps; it helps where the one-step model drifts (ρ ≈ 1, poor long-horizon
+fit) and only the acceptance test makes it safe. Defaults: H given by the caller, stride
+H // 2, λ = 1 (insensitive), 50 iterations. Not measured: the re-lifted predictor and bilinear
+N on pendulum data (the other branch), more seeds.
+"""
 
 Criterion = Callable[[np.ndarray, np.ndarray, np.ndarray], float]
 
@@ -425,7 +450,6 @@ def refine_multistep(
         if bilinear:
             free[:, d + r + constant_index :: d] = False
     theta1 = k0[free]
-    norm1 = max(float(theta1 @ theta1), 1e-300)
 
     def split(kmat):
         nf = kmat[:, d + r :] if bilinear else np.zeros((d, 0))
@@ -442,8 +466,8 @@ def refine_multistep(
         if grad is None or not np.all(np.isfinite(grad)):
             return 1e30, np.zeros_like(theta)
         diff = theta - theta1
-        j_val = e_val / e1 + reg * float(diff @ diff) / norm1
-        j_grad = grad[free] / e1 + (2.0 * reg / norm1) * diff
+        j_val = e_val / e1 + reg * float(diff @ diff)
+        j_grad = grad[free] / e1 + (2.0 * reg) * diff
         return j_val, j_grad
 
     res = so.minimize(
