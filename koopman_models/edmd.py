@@ -11,11 +11,15 @@ Pipeline (every step fitted on the training data and stored in the model):
 with :math:`E` the (trigonometric / function) embedding, :math:`S` the affine scaling into the
 family's domain and :math:`\mathcal A` the p-q index set
 :math:`\{\alpha : \|\alpha\|_q < p\}` (or the
-full tensor set :math:`\alpha_j \le p`) of the ``m`` embedded variables. The linear predictor is
+full tensor set :math:`\alpha_j \le p`) of the ``m`` embedded variables. The lifted predictor is
 
 .. math::
 
-    z_{k+1} = A z_k + B u_k, \qquad z_0 = \Psi(x_0), \qquad \hat x_k = C z_k .
+    z_{k+1} = A z_k + B u_k + \sum_i u_{k,i} N_i z_k, \qquad z_0 = \Psi(x_0), \qquad
+    \hat x_k = C z_k
+
+(``N = 0`` for ``inputs="linear"``); the re-lifted predictor (``predictor="relifted"``,
+:mod:`koopman_models.relift`) retracts to the state and re-lifts every step.
 
 
 Each step of :meth:`PQEDMD.fit` lives in a module of its own, which documents it:
@@ -29,7 +33,8 @@ dependent columns dropped
 pruning (eqs. 11-13)           :mod:`koopman_models.prune_step`
 stabilisation                  :mod:`koopman_models.stabilize_step`
 state recovery ``C``           :mod:`koopman_models.recovery`
-rollouts                       :mod:`koopman_models.rollout`
+rollouts                       :mod:`koopman_models.rollout`, :mod:`koopman_models.relift`
+operating-point linearisation  :mod:`koopman_models.statespace`
 state dict / files             :mod:`koopman_models.model_state`, :mod:`koopman_models.io`
 =============================  ===============================================================
 
@@ -64,15 +69,17 @@ from koopman_models.least_squares import (
     independent_columns,
     solve_on,
 )
-from koopman_models.lifting import lift_training_data
+from koopman_models.lifting import lift_training_data, scaled_range
 from koopman_models.metrics import trajectory_errors
 from koopman_models.model_state import model_state, restore_state
-from koopman_models.params import check_params
+from koopman_models.params import check_params, check_predictor, check_relift_margin
 from koopman_models.prune_step import prune_and_refit
 from koopman_models.recovery import recovery_matrix, state_rows
+from koopman_models.relift import StepLifter, relifted_rollout
 from koopman_models.rollout import batched_inputs, linear_rollout
 from koopman_models.stability import eigenvalues, spectral_radius
 from koopman_models.stabilize_step import stabilized
+from koopman_models.statespace import operating_point_matrices
 
 __all__ = [
     "DEFAULT_DEPENDENCY_TOL",
@@ -122,7 +129,18 @@ class PQEDMD:
     scaling : {"domain", "standard", "none"}, default "domain"
         Affine scaling of the embedded variables, fitted on the training data.
     alpha : float, default 0.0
-        Tikhonov regularisation of ``[A B]`` (augmented least squares).
+        Tikhonov regularisation of ``[A B N]`` (augmented least squares).
+    inputs : {"linear", "bilinear"}, default "linear"
+        ``"bilinear"``: :math:`z^+ = A z + B u + \sum_i u_i N_i z`, fitted in the same least
+        squares (regressors :math:`[\Psi(x), u, u_i\Psi_{\ne0}(x)]`; Bruder et al., RA-L 2021).
+        The cart-pendulum's force enters :math:`\dot\omega` through :math:`\cos\theta\,F`,
+        which a constant ``B`` cannot represent at large swings.
+    predictor : {"lifted", "relifted"}, default "lifted"
+        Default predictor of :meth:`predict` and :meth:`score`: the lifted recursion, or
+        re-lifting the recovered state every step (:mod:`koopman_models.relift`).
+    relift_margin : float or None, default 0.25
+        Re-lifting clips the scaled variables to the scaling's interval widened by this fraction
+        of its width on each side (None: no clipping); bounded rollouts by construction.
     prune : {None, "robust", "paper"}, default None
         Polynomial-accuracy pruning (eqs. 11-13) with the given error variant, then one refit.
     stabilize : {None, "clip", "norm", "none", "schur_clip", "reflect"}, default None
@@ -145,9 +163,11 @@ class PQEDMD:
 
     Attributes
     ----------
-    A_, B_, C_ : ndarray
-        The predictor (also the properties ``A``, ``B``, ``C``); shapes ``(d, d)``, ``(d, r)``,
-        ``(n, d)`` (``(m, d)`` with ``trig_mode="replace"``).
+    A_, B_, C_, N_ : ndarray
+        The predictor (also the properties ``A``, ``B``, ``C``, ``N``); shapes ``(d, d)``,
+        ``(d, r)``, ``(n, d)`` (``(m, d)`` with ``trig_mode="replace"``), ``(r, d, d)``.
+    t_range_ : ndarray, shape (2, m)
+        Interval of the scaled variables (the clipping box of re-lifting before the margin).
     indices_ : ndarray of int, shape (d, m)
         Multi-indices of the final observables (constant first).
     indices_initial_ : ndarray of int, shape (d0, m)
@@ -208,6 +228,9 @@ class PQEDMD:
         functions: Mapping[str, tuple[int, str | Callable[[np.ndarray], np.ndarray]]] | None = None,
         scaling: str = "domain",
         alpha: float = 0.0,
+        inputs: str = "linear",
+        predictor: str = "lifted",
+        relift_margin: float | None = 0.25,
         prune: str | None = None,
         stabilize: str | None = None,
         stabilize_kw: Mapping[str, Any] | None = None,
@@ -226,6 +249,9 @@ class PQEDMD:
         self.functions = functions
         self.scaling = scaling
         self.alpha = alpha
+        self.inputs = inputs
+        self.predictor = predictor
+        self.relift_margin = relift_margin
         self.prune = prune
         self.stabilize = stabilize
         self.stabilize_kw = stabilize_kw
@@ -308,7 +334,8 @@ class PQEDMD:
         )
         d0 = spec.size()
         n_pairs = sum(t.n_steps for t in trajs)
-        require_enough_pairs(n_pairs, d0, r)
+        bilinear = cfg["bilinear"]
+        require_enough_pairs(n_pairs, d0, r, bilinear)
         alpha_set = spec.build()
 
         data = lift_training_data(trajs, embedding, family, alpha_set, self.scaling)
@@ -317,7 +344,10 @@ class PQEDMD:
         const0 = int(data.basis.constant_index)
         protected = np.abs(alpha_set).sum(axis=1) == 1
         protected[const0] = True
-        fac = QRFactorization(data.psi_x, data.inputs, protected, float(self.dependency_tol))
+        fac = QRFactorization(
+            data.psi_x, data.inputs, protected, float(self.dependency_tol),
+            bilinear_constant=const0 if bilinear else None,
+        )  # fmt: skip
         independent = np.flatnonzero(fac.keep)
         fac.project_targets(data.psi_y, independent)
         lin = solve_on(fac, independent, const0, cfg["alpha"])
@@ -337,7 +367,7 @@ class PQEDMD:
         if self.stabilize is not None:
             lin = stabilized(
                 lin, data.psi_x, data.psi_y, data.inputs, self.stabilize, self.stabilize_kw,
-                cfg["alpha"], fit_info,
+                cfg["alpha"], fit_info, bilinear,
             )  # fmt: skip
 
         final_mask = np.zeros(alpha_set.shape[0], dtype=bool)
@@ -369,7 +399,9 @@ class PQEDMD:
         self.constant_index_ = lin.constant
         self.A_ = lin.a
         self.B_ = lin.b
+        self.N_ = np.ascontiguousarray(lin.n, dtype=float)
         self.C_ = c_mat
+        self.t_range_ = scaled_range(data.scaler, data.emb)
         self.recovery_ = recovery
         self.n_states_ = n
         self.n_inputs_ = r
@@ -399,6 +431,12 @@ class PQEDMD:
         """Input matrix of the lifted model, ``(d, r)``."""
         self._check_fitted()
         return self.B_
+
+    @property
+    def N(self) -> np.ndarray:
+        """Bilinear input matrices ``(r, d, d)`` (zeros for ``inputs="linear"``)."""
+        self._check_fitted()
+        return self.N_
 
     @property
     def C(self) -> np.ndarray:
@@ -451,17 +489,34 @@ class PQEDMD:
 
     # -- prediction ----------------------------------------------------------------------------
 
-    @single_blas_thread
-    def predict(self, x0: Any, inputs: Any) -> np.ndarray:
-        r"""Open-loop rollout of the lifted model.
+    def relift_box(self, margin: Any = "model") -> np.ndarray | None:
+        """Clipping box ``(2, m)`` of the re-lifted predictor: :attr:`t_range_` widened by
+        ``margin`` (default: the model's ``relift_margin``) × its width on each side; None for
+        ``margin=None`` (no clipping)."""
+        self._check_fitted()
+        mu = check_relift_margin(self.relift_margin if margin == "model" else margin)
+        if mu is None or not np.all(np.isfinite(self.t_range_)):
+            return None  # (non-finite: an old file in a non-domain scaling, range unknown)
+        lo, hi = self.t_range_
+        w = hi - lo
+        return np.array([lo - mu * w, hi + mu * w])
 
-        :math:`z_0 = \Psi(x_0)`, :math:`z_{k+1} = A z_k + B u_k`, :math:`\hat x_k = C z_k`
-        (then the embedding inverse in replace mode).
+    @single_blas_thread
+    def predict(self, x0: Any, inputs: Any, predictor: str | None = None) -> np.ndarray:
+        r"""Open-loop rollout, by the lifted or the re-lifted predictor.
+
+        ``"lifted"``: :math:`z_0 = \Psi(x_0)`, :math:`z_{k+1} = A z_k + B u_k + \sum_i u_{k,i}
+        N_i z_k`, :math:`\hat x_k = C z_k` (then the embedding inverse in replace mode).
+        ``"relifted"``: :math:`\hat x_{k+1} = \operatorname{rec}(C[(A + \sum_i u_{k,i} N_i)
+        \Psi(\hat x_k) + B u_k])` with the scaled variables clipped (:mod:`koopman_models.relift`;
+        bounded by construction when ``relift_margin`` is not None).
 
         Parameters
         ----------
         x0 : array_like, shape (n,) or (B, n)
         inputs : array_like, shape (T, r) or (T,) for ``r = 1``; batched (B, T, r) or (B, T)
+        predictor : {"lifted", "relifted"} or None
+            None: the model's ``predictor``.
 
         Returns
         -------
@@ -473,11 +528,16 @@ class PQEDMD:
         Raises
         ------
         ValueError
-            On wrong shapes or non-finite ``x0`` / ``inputs``.
+            On wrong shapes or non-finite ``x0`` / ``inputs``, or an unknown ``predictor``.
         """
         self._check_fitted()
+        how = check_predictor(self.predictor if predictor is None else predictor)
         x0a, u, batched = batched_inputs(self._check_states(x0, "x0"), inputs, self.n_inputs_)
-        xh = linear_rollout(self.lift(x0a), u, self.A_, self.B_, self.C_)
+        if how == "relifted":
+            lifter = StepLifter(self.embedding_, self.scaling_, self.basis_, self.relift_box())
+            xh = relifted_rollout(lifter, x0a, u, self.A_, self.B_, self.N_, self.C_)
+            return xh if batched else xh[0]
+        xh = linear_rollout(self.lift(x0a), u, self.A_, self.B_, self.C_, self.N_)
         if self.replaces_angles_:
             with np.errstate(over="ignore", invalid="ignore"):
                 xh = np.asarray(self.embedding_.inverse(xh, unwrap=True), dtype=float)
@@ -542,17 +602,29 @@ class PQEDMD:
         self._check_fitted()
         return float(spectral_radius(self.A_, constant_index=self.constant_index_))
 
-    def to_statespace(self) -> Any:
-        """The predictor as ``control.StateSpace(A, B, C, 0, dt)`` (discrete time).
+    def to_statespace(self, x_op: Any = None, u_op: Any = None) -> Any:
+        r"""The lifted model at an operating point as ``control.StateSpace(A, B, C, 0, dt)``.
 
+        Linear model: ``A`` and ``B``. Bilinear model (see
+        :func:`koopman_models.statespace.operating_point_matrices`): state matrix
+        :math:`A + \sum_i u_{op,i} N_i` (``u_op`` default 0) and input matrix
+        :math:`B + \sum_i N_i z_{op}`, :math:`z_{op} = \Psi(x_{op})` (``x_op`` default: the
+        input matrix is ``B``): the exact derivative of one lifted step
+        :math:`z^+ = A z + B u + \sum_i u_i N_i z` in ``u`` at ``z_op``, and in ``z`` at ``u_op``.
         The state is ``z``; the output is ``C z`` (the states, or the embedded variables in
         replace mode). Simulate from ``x0`` with initial state ``model.lift(x0)``.
         """
         import control
 
-        self._check_fitted()
+        a_op, b_op = self.operating_point(x_op, u_op)
         d_mat = np.zeros((self.C_.shape[0], self.n_inputs_))
-        return control.ss(self.A_, self.B_, self.C_, d_mat, self.dt_)
+        return control.ss(a_op, b_op, self.C_, d_mat, self.dt_)
+
+    def operating_point(self, x_op: Any = None, u_op: Any = None) -> tuple[np.ndarray, np.ndarray]:
+        """``(A + Σ u_op,i N_i, B + Σ_i N_i Ψ(x_op))`` as arrays (see :meth:`to_statespace`)."""
+        self._check_fitted()
+        z_op = None if x_op is None else self.lift(self._check_states(x_op, "x_op"))
+        return operating_point_matrices(self.A_, self.B_, self.N_, z_op, u_op)
 
     # -- state and persistence ------------------------------------------------------------------
 

@@ -227,6 +227,18 @@ class Embedding:
         return tuple(sorted(out))
 
     @property
+    def layout(self) -> tuple[np.ndarray, tuple[tuple[str, int, Any], ...]]:
+        """``(kept, features)``: the states copied to ``e[:, :len(kept)]``, then the features
+        ``(name, state_index, kind)`` (kind "cos", "sin", a registry name or a callable)."""
+        kept, feats, _ = self._layout(self._require_n())
+        return kept, feats
+
+    @staticmethod
+    def feature_values(kind: Any, v: np.ndarray) -> np.ndarray:
+        """Values of one feature ``kind`` (see :attr:`layout`) at the state values ``v``."""
+        return Embedding._apply(kind, v)
+
+    @property
     def state_output_indices(self) -> tuple[int, ...]:
         """For each state, its column in ``e`` (``-1`` for an angle removed by ``"replace"``)."""
         kept, _, _ = self._layout(self._require_n())

@@ -84,10 +84,12 @@ class IndexSetSpec:
         return np.asarray(alpha_set, dtype=np.int64)
 
 
-def require_enough_pairs(n_pairs: int, d0: int, r: int) -> None:
-    """The least squares needs at least ``d0 + r`` snapshot pairs."""
-    if n_pairs < d0 + r:
+def require_enough_pairs(n_pairs: int, d0: int, r: int, bilinear: bool = False) -> None:
+    """The least squares needs at least ``d0 + r`` snapshot pairs (``d0 + r + r (d0 - 1)`` for a
+    bilinear fit: the products ``u_i ψ_j`` are regressors too)."""
+    need = d0 + r + (r * (d0 - 1) if bilinear else 0)
+    if n_pairs < need:
+        what = f"d + r + r (d - 1) = {need}" if bilinear else f"d + r = {d0} + {r} = {need}"
         raise ValueError(
-            f"too few snapshot pairs for the basis: {n_pairs} pairs, need at least "
-            f"d + r = {d0} + {r} = {d0 + r}"
+            f"too few snapshot pairs for the basis: {n_pairs} pairs, need at least {what}"
         )

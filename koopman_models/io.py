@@ -9,11 +9,16 @@ File layout (``numpy.savez``, every member a plain numeric or string array):
 
 ``__config__``
     0-d unicode array holding a JSON document: ``{"format": "koopman_models.PQEDMD",
-    "version": 1, "package_version": ..., "params": {...}, "embedding": {...}, "family": {...},
+    "version": 2, "package_version": ..., "params": {...}, "embedding": {...}, "family": {...},
     "scaling": {"mode", "interval"}, "attributes": {...}, "arrays": {name: shape}}``.
-``A``, ``B``, ``C``, ``indices``, ``indices_initial``, ``dropped_dependent``, ``dropped_pruned``,
-``scale``, ``offset``
-    The fitted arrays (float64 / int64), stored bit for bit.
+``A``, ``B``, ``C``, ``N``, ``t_range``, ``indices``, ``indices_initial``, ``dropped_dependent``,
+``dropped_pruned``, ``scale``, ``offset``
+    The fitted arrays (float64 / int64), stored bit for bit: ``N`` ``(r, d, d)`` holds the
+    bilinear input matrices, ``t_range`` ``(2, m)`` the interval of the scaled variables.
+
+Versions: 2 (this one) added ``N`` and ``t_range``. Version-1 files (no bilinear terms) still
+load: ``N`` is read as zeros of shape ``(r, d, d)`` and ``t_range`` is left out of the state
+(the model derives it from the scaling, see :func:`koopman_models.model_state.restore_state`).
 
 :func:`read_state` opens the file with ``allow_pickle=False``, checks the format name, the version,
 the presence, dtype kind and shapes of every array (against each other and against the shapes
@@ -56,16 +61,20 @@ __all__ = [
     "FORMAT_NAME",
     "FORMAT_VERSION",
     "INT_ARRAYS",
+    "READABLE_VERSIONS",
     "invalid_file",
     "read_state",
     "write_state",
 ]
 
 FORMAT_NAME = "koopman_models.PQEDMD"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+#: File versions :func:`read_state` reads.
+READABLE_VERSIONS: tuple[int, ...] = (1, 2)
 
-#: Arrays of a state dict, by dtype kind.
-FLOAT_ARRAYS: tuple[str, ...] = ("A", "B", "C", "scale", "offset")
+#: Arrays of a state dict, by dtype kind (version 1 had no ``N`` and ``t_range``).
+FLOAT_ARRAYS: tuple[str, ...] = ("A", "B", "C", "N", "t_range", "scale", "offset")
+FLOAT_ARRAYS_V1: tuple[str, ...] = ("A", "B", "C", "scale", "offset")
 INT_ARRAYS: tuple[str, ...] = ("indices", "indices_initial", "dropped_dependent", "dropped_pruned")
 #: Fitted scalar attributes stored in ``config["attributes"]``.
 ATTRIBUTES: tuple[str, ...] = (
@@ -169,10 +178,10 @@ def _read_config(path: Path, data: Mapping[str, np.ndarray]) -> dict[str, Any]:
     if not isinstance(config, dict) or config.get("format") != FORMAT_NAME:
         fmt = config.get("format") if isinstance(config, dict) else None
         raise invalid_file(path, f"format is {fmt!r}, expected {FORMAT_NAME!r}")
-    if config.get("version") != FORMAT_VERSION:
+    if config.get("version") not in READABLE_VERSIONS:
         raise ValueError(
             f"{path}: {FORMAT_NAME} file version {config.get('version')!r} is not supported "
-            f"(this package reads version {FORMAT_VERSION})"
+            f"(this package reads versions {READABLE_VERSIONS})"
         )
     for key in (*_SECTIONS, "arrays"):
         if not isinstance(config.get(key), dict):
@@ -181,14 +190,15 @@ def _read_config(path: Path, data: Mapping[str, np.ndarray]) -> dict[str, Any]:
 
 
 def _read_arrays(
-    path: Path, data: Mapping[str, np.ndarray], recorded: Mapping[str, Any]
+    path: Path, data: Mapping[str, np.ndarray], recorded: Mapping[str, Any], version: int
 ) -> dict[str, np.ndarray]:
     arrays: dict[str, np.ndarray] = {}
-    for name in FLOAT_ARRAYS + INT_ARRAYS:
+    floats = FLOAT_ARRAYS if version >= 2 else FLOAT_ARRAYS_V1
+    for name in floats + INT_ARRAYS:
         if name not in data:
             raise invalid_file(path, f"array {name!r} is missing")
         arr = data[name]
-        kinds = "f" if name in FLOAT_ARRAYS else "iu"
+        kinds = "f" if name in floats else "iu"
         if arr.dtype.kind not in kinds:
             raise invalid_file(path, f"array {name!r} has dtype {arr.dtype}")
         shape = recorded.get(name)
@@ -199,7 +209,7 @@ def _read_arrays(
 
 
 def _check_consistency(path: Path, arrays: Mapping[str, np.ndarray], attrs: Any) -> None:
-    a_mat, b_mat, c_mat = arrays["A"], arrays["B"], arrays["C"]
+    a_mat, b_mat, c_mat, n_mat = arrays["A"], arrays["B"], arrays["C"], arrays["N"]
     alpha = arrays["indices"]
     try:
         d = alpha.shape[0]
@@ -209,17 +219,28 @@ def _check_consistency(path: Path, arrays: Mapping[str, np.ndarray], attrs: Any)
             (alpha.ndim == 2, "indices must be 2-D"),
             (a_mat.shape == (d, d), f"A has shape {a_mat.shape}, expected {(d, d)}"),
             (b_mat.shape == (d, r), f"B has shape {b_mat.shape}, expected {(d, r)}"),
+            (
+                n_mat.shape == (r, d, d),
+                f"N (bilinear input matrices) has shape {n_mat.shape}, expected (r, d, d) = "
+                f"{(r, d, d)}",
+            ),
             (c_mat.ndim == 2 and c_mat.shape[1] == d, f"C has shape {c_mat.shape}"),
             (c_mat.shape[0] in (n, m), f"C has {c_mat.shape[0]} rows, expected {n} or {m}"),
             (arrays["scale"].shape == (m,), f"scale has shape {arrays['scale'].shape}"),
             (arrays["offset"].shape == (m,), f"offset has shape {arrays['offset'].shape}"),
+            (
+                "t_range" not in arrays or arrays["t_range"].shape == (2, m),
+                f"t_range has shape {arrays.get('t_range', np.zeros(0)).shape}, expected (2, {m})",
+            ),
             (arrays["indices_initial"].ndim == 2, "indices_initial must be 2-D"),
         ]
         for name in ("indices_initial", "dropped_dependent", "dropped_pruned"):
             arr = arrays[name]
             checks.append((arr.ndim == 2 and arr.shape[1] == m, f"{name} has shape {arr.shape}"))
         for name in FLOAT_ARRAYS:
-            checks.append((bool(np.isfinite(arrays[name]).all()), f"{name} has non-finite values"))
+            if name in arrays:
+                finite = bool(np.isfinite(arrays[name]).all())
+                checks.append((finite, f"{name} has non-finite values"))
     except (KeyError, TypeError, ValueError, IndexError) as exc:
         raise invalid_file(path, f"inconsistent attributes ({exc})") from exc
     for ok, problem in checks:
@@ -255,8 +276,14 @@ def read_state(path: str | Path) -> dict[str, Any]:
         raise FileNotFoundError(f"no such model file: {path}")
     data = _read_members(path)
     config = _read_config(path, data)
-    arrays = _read_arrays(path, data, config["arrays"])
+    arrays = _read_arrays(path, data, config["arrays"], int(config["version"]))
     attrs = config["attributes"]
+    if "N" not in arrays:  # version 1: a linear-in-u model
+        try:
+            d, r = arrays["indices"].shape[0], int(attrs["n_inputs_"])
+        except (KeyError, TypeError, ValueError, IndexError) as exc:
+            raise invalid_file(path, f"inconsistent attributes ({exc})") from exc
+        arrays["N"] = np.zeros((r, d, d))
     _check_consistency(path, arrays, attrs)
     for key in ATTRIBUTES:
         if key not in attrs:

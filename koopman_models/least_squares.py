@@ -12,6 +12,14 @@ Fit (eq. 6, solved stably; one QR per fit)
     dependent on the observables. Never the normal equations. The constant's row is then set to
     exactly :math:`e_0^\top` (``ψ_0(y) = ψ_0(x)`` identically).
 
+Bilinear inputs (``inputs="bilinear"``)
+    :math:`z^+ = A z + B u + \sum_i u_i N_i z`: the regressors are
+    :math:`M = [\Psi(X)\;U\;u_1\Psi_{\ne 0}(X)\;\dots\;u_r\Psi_{\ne 0}(X)]` (the constant's
+    product column is left out: :math:`u_i \cdot 1` is :math:`u_i`, already in ``U``), in the same
+    QR; a subset of observables keeps its own product columns, so dropping, pruning and the
+    Tikhonov rows work as for the linear fit. ``N[:, :, 0] = 0`` (no product with the constant)
+    and the constant's row of ``N`` is pinned to zero.
+
 Dependent observables (see :func:`independent_columns`)
     Trigonometric embeddings make columns of :math:`\Psi(X)` exactly dependent
     (:math:`\cos^2 + \sin^2 = 1` times anything). In the QR above, :math:`|R_{kk}|` is the
@@ -39,9 +47,12 @@ __all__ = [
     "RANK_EPS",
     "LinearFit",
     "QRFactorization",
+    "bilinear_regressors",
     "independent_columns",
     "pin_constant",
     "solve_on",
+    "split_input_matrix",
+    "stack_input_matrix",
 ]
 
 #: Relative tolerance of the dependency test: an observable is dropped when its distance to the
@@ -79,7 +90,14 @@ class QRFactorization:
     dependency test, and the refit after pruning, cost no further pass over the samples.
     """
 
-    def __init__(self, psi_x: np.ndarray, u: np.ndarray, protected: np.ndarray, tol: float) -> None:
+    def __init__(
+        self,
+        psi_x: np.ndarray,
+        u: np.ndarray,
+        protected: np.ndarray,
+        tol: float,
+        bilinear_constant: int | None = None,
+    ) -> None:
         d = psi_x.shape[1]
         r = u.shape[1]
         prot = np.flatnonzero(protected)
@@ -88,7 +106,18 @@ class QRFactorization:
         self.order = np.concatenate([prot, rest])  # column of M -> observable
         self.pos = np.empty(d, dtype=np.int64)  # observable -> column of M
         self.pos[self.order] = np.arange(d)
-        m_mat = np.concatenate([psi_x[:, self.order], u], axis=1)
+        blocks = [psi_x[:, self.order], u]
+        # Bilinear products u_i ψ_j (j != constant), after the inputs: the dependency test of
+        # the observables (the leading columns) is the same as for the linear fit.
+        self.bilinear = bilinear_constant is not None
+        self.constant_full = bilinear_constant
+        self.bil_obs = np.zeros(0, dtype=np.int64)
+        self.bil_pos = np.full(d, -1, dtype=np.int64)  # observable -> column in a product block
+        if self.bilinear:
+            self.bil_obs = np.array([j for j in self.order if j != bilinear_constant], dtype=int)
+            self.bil_pos[self.bil_obs] = np.arange(self.bil_obs.size)
+            blocks += [u[:, i : i + 1] * psi_x[:, self.bil_obs] for i in range(r)]
+        m_mat = np.concatenate(blocks, axis=1)
         norms = np.linalg.norm(m_mat, axis=0)
         self.norms = np.where(norms > 0, norms, 1.0)
         m_mat /= self.norms
@@ -112,11 +141,26 @@ class QRFactorization:
         """Drop the ``(N, d)`` factor Q once the targets are projected (R and QᵀY remain)."""
         del self.q
 
-    def solve(self, subset: np.ndarray, alpha: float) -> tuple[np.ndarray, np.ndarray]:
-        """``(A, B)`` of the least squares on the observables ``subset`` (sorted positions)."""
+    def solve(self, subset: np.ndarray, alpha: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(A, B, N)`` of the least squares on the observables ``subset`` (sorted positions).
+
+        ``N`` has shape ``(r, k, k)`` (zeros for a linear-in-u fit).
+        """
         assert self._qty is not None and self._targets is not None
         k = subset.size
-        cols = np.concatenate([np.sort(self.pos[subset]), self.d + np.arange(self.r)])
+        r = self.r
+        col_list = [np.sort(self.pos[subset]), self.d + np.arange(r)]
+        # Positions in subset of the non-constant observables, in the columns' order of M (so
+        # that R_S stays triangular when every column is kept).
+        nc = np.zeros(0, dtype=np.int64)
+        if self.bilinear:
+            nc = np.flatnonzero(subset != self.constant_full)
+            cb = self.bil_pos[subset[nc]]
+            nc = nc[np.argsort(cb)]
+            nb = self.bil_obs.size
+            for i in range(r):
+                col_list.append(self.d + r + i * nb + np.sort(cb))
+        cols = np.concatenate(col_list)
         r_s = self.r_fac[:, cols] * self.norms[cols]  # back to the unnormalised coefficients
         rhs = self._qty[:, np.searchsorted(self._targets, subset)]
         if alpha > 0:
@@ -138,8 +182,12 @@ class QRFactorization:
         # Rows of w follow the columns of M; reorder the observables to the subset's order.
         rows = np.searchsorted(cols[:k], self.pos[subset])
         a = np.ascontiguousarray(w[rows].T)
-        b = np.ascontiguousarray(w[k:].T)
-        return a, b
+        b = np.ascontiguousarray(w[k : k + r].T)
+        n_mat = np.zeros((r, k, k))
+        for i in range(r):
+            start = k + r + i * nc.size
+            n_mat[i][:, nc] = w[start : start + nc.size].T
+        return a, b, n_mat
 
 
 def independent_columns(
@@ -177,13 +225,42 @@ def independent_columns(
     return fac.keep, {"protected_rank": fac.protected_rank, "residuals": fac.residuals}
 
 
-def pin_constant(a: np.ndarray, b: np.ndarray, constant_index: int | None) -> None:
+def pin_constant(
+    a: np.ndarray, b: np.ndarray, constant_index: int | None, n: np.ndarray | None = None
+) -> None:
     """ψ_0(y) = ψ_0(x) identically: set the constant's row (LS gives e_0 up to rounding, or a
     row shrunk by the Tikhonov term, which must not leak into the constant's dynamics)."""
     if constant_index is not None:
         a[constant_index] = 0.0
         a[constant_index, constant_index] = 1.0
         b[constant_index] = 0.0
+        if n is not None:
+            n[:, constant_index] = 0.0
+
+
+def bilinear_regressors(psi_x: np.ndarray, u: np.ndarray, constant_index: int) -> np.ndarray:
+    """``[U, u_1 Ψ_{≠0}(X), …, u_r Ψ_{≠0}(X)]``, shape ``(N, r + r (d - 1))``: the input
+    regressors of a bilinear fit (observables in their order, the constant left out)."""
+    nc = np.flatnonzero(np.arange(psi_x.shape[1]) != constant_index)
+    return np.concatenate([u] + [u[:, i : i + 1] * psi_x[:, nc] for i in range(u.shape[1])], 1)
+
+
+def split_input_matrix(
+    b_aug: np.ndarray, r: int, constant_index: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(B, N)`` from the coefficients ``(k, r + r (k - 1))`` of :func:`bilinear_regressors`."""
+    k = b_aug.shape[0]
+    nc = np.flatnonzero(np.arange(k) != constant_index)
+    n_mat = np.zeros((r, k, k))
+    for i in range(r):
+        n_mat[i][:, nc] = b_aug[:, r + i * nc.size : r + (i + 1) * nc.size]
+    return np.ascontiguousarray(b_aug[:, :r]), n_mat
+
+
+def stack_input_matrix(b: np.ndarray, n: np.ndarray, constant_index: int) -> np.ndarray:
+    """Inverse of :func:`split_input_matrix`: ``[B, N_1[:, ≠0], …]``."""
+    nc = np.flatnonzero(np.arange(b.shape[0]) != constant_index)
+    return np.concatenate([b] + [n[i][:, nc] for i in range(n.shape[0])], axis=1)
 
 
 @dataclass
@@ -193,6 +270,8 @@ class LinearFit:
     Attributes
     ----------
     a, b : ndarray, shapes (k, k) and (k, r)
+    n : ndarray, shape (r, k, k)
+        Bilinear input matrices (zeros for a linear-in-u fit; None -> zeros).
     kept : ndarray of int, shape (k,)
         Sorted positions of the kept observables in the full index set.
     constant : int
@@ -203,6 +282,12 @@ class LinearFit:
     b: np.ndarray
     kept: np.ndarray
     constant: int
+    n: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.n is None:
+            k = self.a.shape[0]
+            self.n = np.zeros((self.b.shape[1], k, k))
 
 
 def solve_on(fac: QRFactorization, kept: np.ndarray, constant_full: int, alpha: float) -> LinearFit:
@@ -211,6 +296,6 @@ def solve_on(fac: QRFactorization, kept: np.ndarray, constant_full: int, alpha: 
     ``constant_full`` is the constant's position in the full index set.
     """
     const = int(np.searchsorted(kept, constant_full))
-    a_mat, b_mat = fac.solve(kept, alpha)
-    pin_constant(a_mat, b_mat, const)
-    return LinearFit(a_mat, b_mat, kept, const)
+    a_mat, b_mat, n_mat = fac.solve(kept, alpha)
+    pin_constant(a_mat, b_mat, const, n_mat)
+    return LinearFit(a_mat, b_mat, kept, const, n_mat)

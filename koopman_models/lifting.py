@@ -16,7 +16,7 @@ from koopman_models.data import Trajectory
 from koopman_models.embeddings import Embedding
 from koopman_models.polynomials import PolynomialFamily
 
-__all__ = ["LiftedData", "lift_training_data"]
+__all__ = ["LiftedData", "lift_training_data", "scaled_range"]
 
 
 @dataclass
@@ -85,3 +85,14 @@ def lift_training_data(
         psi_x=psi_all[x_rows],
         psi_y=psi_all[x_rows + 1],
     )
+
+
+def scaled_range(scaler: AffineScaling, emb: np.ndarray) -> np.ndarray:
+    """``(2, m)`` interval of the scaled variables: the scaling's target interval in ``"domain"``
+    mode (every training value lies in it), the training range of ``t`` in the other modes."""
+    m = emb.shape[1]
+    if scaler.mode == "domain":
+        lo, hi = scaler.interval
+        return np.array([np.full(m, lo), np.full(m, hi)])
+    t = scaler.transform(emb)
+    return np.array([t.min(axis=0), t.max(axis=0)])

@@ -1,8 +1,9 @@
 """The state dict of a fitted :class:`~koopman_models.edmd.PQEDMD`: arrays + a JSON-able config.
 
 :func:`model_state` reads it from a fitted model, :func:`restore_state` sets it on an unfitted one
-(built from ``state["config"]["params"]``), without refitting. :mod:`koopman_models.io` writes and
-reads such dicts to and from files. Not part of the state: the training data and the fit
+(built from ``state["config"]["params"]``), without refitting. States without ``N`` /
+``t_range`` (file version 1) give ``N = 0`` and the scaling's interval. :mod:`koopman_models.io`
+writes and reads such dicts to and from files. Not part of the state: the training data and the fit
 diagnostics ``fit_info_``. A model with a user-callable function embedding has no JSON-able state
 (use the named functions of :data:`koopman_models.embeddings.FUNCTION_REGISTRY`).
 """
@@ -43,6 +44,8 @@ def model_state(model: Any) -> dict[str, Any]:
         "A": np.asarray(model.A_, dtype=np.float64),
         "B": np.asarray(model.B_, dtype=np.float64),
         "C": np.asarray(model.C_, dtype=np.float64),
+        "N": np.asarray(model.N_, dtype=np.float64),
+        "t_range": np.asarray(model.t_range_, dtype=np.float64),
         "scale": np.asarray(model.scaling_.scale_, dtype=np.float64),
         "offset": np.asarray(model.scaling_.offset_, dtype=np.float64),
         "indices": np.asarray(model.indices_, dtype=np.int64),
@@ -102,3 +105,14 @@ def restore_state(model: Any, state: dict[str, Any]) -> None:
     model.A_ = np.ascontiguousarray(arrays["A"], dtype=np.float64)
     model.B_ = np.ascontiguousarray(arrays["B"], dtype=np.float64)
     model.C_ = np.ascontiguousarray(arrays["C"], dtype=np.float64)
+    r, d = model.B_.shape[1], model.A_.shape[0]
+    n_mat = np.ascontiguousarray(arrays.get("N", np.zeros((r, d, d))), dtype=np.float64)
+    if n_mat.shape != (r, d, d):
+        raise ValueError(f"N has shape {n_mat.shape}, expected (r, d, d) = {(r, d, d)}")
+    model.N_ = n_mat
+    if "t_range" in arrays:
+        model.t_range_ = np.ascontiguousarray(arrays["t_range"], dtype=np.float64)
+    elif scaler.mode == "domain":  # older states: every training value lies in the interval
+        model.t_range_ = np.array([np.full(m, scaler.interval[0]), np.full(m, scaler.interval[1])])
+    else:  # unknown training range: re-lifting of such a model does not clip
+        model.t_range_ = np.full((2, m), np.nan)

@@ -18,12 +18,16 @@ from koopman_models.checks import is_integer
 from koopman_models.polynomials import get_family
 
 __all__ = [
+    "INPUT_MODELS",
+    "PREDICTORS",
     "PRUNE_VARIANTS",
     "SCALING_MODES",
     "STABILIZE_METHODS",
     "STABLE_FIT_METHODS",
     "TRIG_MODES",
     "check_params",
+    "check_predictor",
+    "check_relift_margin",
 ]
 
 PRUNE_VARIANTS: tuple[str, ...] = ("paper", "robust")
@@ -33,6 +37,30 @@ STABLE_FIT_METHODS: tuple[str, ...] = ("clip", "norm", "none")
 STABILIZE_METHODS: tuple[str, ...] = ("schur_clip", "reflect")
 SCALING_MODES: tuple[str, ...] = ("domain", "standard", "none")
 TRIG_MODES: tuple[str, ...] = ("append", "replace")
+#: ``inputs=``: ``z+ = A z + B u`` or ``z+ = A z + B u + Σ_i u_i N_i z``.
+INPUT_MODELS: tuple[str, ...] = ("linear", "bilinear")
+#: ``predictor=``: rollouts in the lifted space, or retracted and re-lifted every step.
+PREDICTORS: tuple[str, ...] = ("lifted", "relifted")
+
+
+def check_relift_margin(value: Any) -> float | None:
+    """``relift_margin``: None (no clipping) or a finite number >= 0; ValueError otherwise."""
+    if value is None:
+        return None
+    ok = isinstance(value, numbers.Real) and not isinstance(value, bool)
+    if not (ok and math.isfinite(float(value)) and value >= 0):
+        raise ValueError(
+            f"relift_margin must be None or a finite number >= 0 (a fraction of the scaled "
+            f"variables' interval width), got {value!r}"
+        )
+    return float(value)
+
+
+def check_predictor(value: Any) -> str:
+    """``predictor`` must be one of :data:`PREDICTORS`."""
+    if not isinstance(value, str) or value not in PREDICTORS:
+        raise ValueError(f"predictor must be one of {PREDICTORS}, got {value!r}")
+    return value
 
 
 def check_params(params: Mapping[str, Any], n_states: int) -> dict[str, Any]:
@@ -43,7 +71,8 @@ def check_params(params: Mapping[str, Any], n_states: int) -> dict[str, Any]:
     dict
         ``family_obj`` (the :class:`~koopman_models.polynomials.PolynomialFamily`), ``family``
         (its name), ``family_params``, ``p`` (int when integral, else float), ``q`` (float),
-        ``trig`` (list of int) and ``alpha`` (float).
+        ``trig`` (list of int), ``alpha`` (float), ``bilinear`` (bool), ``predictor`` and
+        ``relift_margin`` (float or None).
 
     Raises
     ------
@@ -103,6 +132,11 @@ def check_params(params: Mapping[str, Any], n_states: int) -> dict[str, Any]:
     if not (math.isfinite(alpha) and alpha >= 0):
         raise ValueError(f"alpha must be a finite number >= 0, got {v.alpha!r}")
     out["alpha"] = alpha
+    if not isinstance(v.inputs, str) or v.inputs not in INPUT_MODELS:
+        raise ValueError(f"inputs must be one of {INPUT_MODELS}, got {v.inputs!r}")
+    out["bilinear"] = v.inputs == "bilinear"
+    out["predictor"] = check_predictor(v.predictor)
+    out["relift_margin"] = check_relift_margin(v.relift_margin)
     if v.prune is not None and v.prune not in PRUNE_VARIANTS:
         raise ValueError(f"prune must be None or one of {PRUNE_VARIANTS}, got {v.prune!r}")
     methods = STABLE_FIT_METHODS + STABILIZE_METHODS

@@ -1,7 +1,8 @@
 """The pruning step of a fit (``prune="robust" | "paper"``).
 
 After the fit, the per-observable one-step errors of :mod:`koopman_models.pruning` (eq. 11 or
-its robust variant), the threshold of eq. (12) and the mask of eq. (13); the dropped indices go
+its robust variant; for bilinear fits the residual includes the ``u_i N_i ψ`` terms), the
+threshold of eq. (12) and the mask of eq. (13); the dropped indices go
 to ``dropped_["pruned"]`` and the model is refitted once on the kept observables (no iteration:
 the paper prunes once, and a second pass would move the threshold again).
 """
@@ -12,7 +13,13 @@ from typing import Any
 
 import numpy as np
 
-from koopman_models.least_squares import LinearFit, QRFactorization, solve_on
+from koopman_models.least_squares import (
+    LinearFit,
+    QRFactorization,
+    bilinear_regressors,
+    solve_on,
+    stack_input_matrix,
+)
 from koopman_models.pruning import accuracy_errors, prune_mask, pruning_threshold
 
 __all__ = ["prune_and_refit"]
@@ -39,7 +46,12 @@ def prune_and_refit(
     kept = fit.kept
     order1 = np.abs(alpha_set).sum(axis=1) == 1
     px, py = psi_x[:, kept], psi_y[:, kept]
-    errors = accuracy_errors(px, py, inputs, fit.a, fit.b, variant=variant)
+    u_reg, b_reg = inputs, fit.b
+    if fac.bilinear:  # the products u_i ψ_j are inputs of the one-step residual
+        assert fit.n is not None
+        u_reg = bilinear_regressors(px, inputs, fit.constant)
+        b_reg = stack_input_matrix(fit.b, fit.n, fit.constant)
+    errors = accuracy_errors(px, py, u_reg, fit.a, b_reg, variant=variant)
     prot_k = order1[kept]
     mask = prune_mask(errors, prot_k, constant_index=fit.constant)
     fit_info["pruning_errors"] = errors

@@ -1,6 +1,6 @@
-r"""Open-loop rollouts of a lifted linear predictor.
+r"""Open-loop rollouts of a lifted (bi)linear predictor.
 
-:math:`z_{k+1} = A z_k + B u_k`, :math:`\hat x_k = C z_k`:
+:math:`z_{k+1} = A z_k + B u_k + \sum_i u_{k,i} N_i z_k`, :math:`\hat x_k = C z_k`:
 
 The input checks of :meth:`koopman_models.edmd.PQEDMD.predict` and the recursion itself (one
 matrix product per step for the whole batch; no loop over trajectories).
@@ -55,11 +55,17 @@ def batched_inputs(x0: np.ndarray, inputs: Any, r: int) -> tuple[np.ndarray, np.
 
 
 def linear_rollout(
-    z0: np.ndarray, u: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray
+    z0: np.ndarray,
+    u: np.ndarray,
+    a: np.ndarray,
+    b: np.ndarray,
+    c: np.ndarray,
+    n: np.ndarray | None = None,
 ) -> np.ndarray:
     """``C z_k`` for ``k = 0 … T``, shape (B, T+1, rows of C).
 
-    ``z0`` has shape (B, d), ``u`` (B, T, r).
+    ``z0`` has shape (B, d), ``u`` (B, T, r); ``n`` (r, d, d) adds the bilinear terms
+    ``Σ_i u_i N_i z_k`` (None or all zeros: the linear recursion).
 
     Overflow gives inf/nan entries silently (the caller reports divergence).
     """
@@ -68,7 +74,20 @@ def linear_rollout(
     bu = u @ b.T  # (B, T, d): input contributions precomputed in one product
     z = np.empty((nb, n_steps + 1, a_t.shape[0]))
     z[:, 0] = z0
+    bilinear = n is not None and bool(np.any(n))
+    if bilinear:
+        assert n is not None
+        r = u.shape[2]
+        d = a.shape[0]
+        g = np.concatenate([a_t] + [n[i].T for i in range(r)], axis=1)  # (d, (1 + r) d)
     with np.errstate(over="ignore", invalid="ignore"):
         for k in range(n_steps):
-            np.add(z[:, k] @ a_t, bu[:, k], out=z[:, k + 1])
+            if bilinear:
+                w = z[:, k] @ g
+                zn = w[:, :d] + bu[:, k]
+                for i in range(r):
+                    zn += u[:, k, i : i + 1] * w[:, (i + 1) * d : (i + 2) * d]
+                z[:, k + 1] = zn
+            else:
+                np.add(z[:, k] @ a_t, bu[:, k], out=z[:, k + 1])
         return z @ c.T

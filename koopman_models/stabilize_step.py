@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from koopman_models.least_squares import LinearFit
+from koopman_models.least_squares import LinearFit, bilinear_regressors, split_input_matrix
 from koopman_models.params import STABLE_FIT_METHODS
 from koopman_models.stability import stabilize, stable_fit
 
@@ -32,14 +32,19 @@ def stabilized(
     method_kw: Mapping[str, Any] | None,
     alpha: float,
     fit_info: dict[str, Any],
+    bilinear: bool = False,
 ) -> LinearFit:
     """``fit`` stabilised by ``method``; ``psi_x`` / ``psi_y`` hold the full basis.
 
     The diagnostics of ``stable_fit`` go to ``fit_info["stability"]``. A bad ``method_kw``
-    raises ValueError.
+    raises ValueError. A ``bilinear`` fit passes the products ``u_i ψ_j`` to ``stable_fit`` as
+    further inputs (``ρ(A)`` is constrained; ``N`` is refitted with ``B``); the data-free methods
+    change ``A`` only.
     """
     kept, const = fit.kept, fit.constant
-    a_mat, b_mat = fit.a, fit.b
+    a_mat, b_mat, n_mat = fit.a, fit.b, fit.n
+    r = inputs.shape[1]
+    u_reg = bilinear_regressors(psi_x[:, kept], inputs, const) if bilinear else inputs
     kw = dict(method_kw or {})
     kw.pop("return_info", None)
     try:
@@ -48,7 +53,7 @@ def stabilized(
             a_mat, b_mat, st_info = stable_fit(
                 psi_x[:, kept],
                 psi_y[:, kept],
-                inputs,
+                u_reg,
                 method=method,
                 alpha=alpha,
                 constant_index=const,
@@ -56,6 +61,8 @@ def stabilized(
                 **kw,
             )
             fit_info["stability"] = st_info
+            if bilinear:
+                b_mat, n_mat = split_input_matrix(np.asarray(b_mat, dtype=float), r, const)
         else:  # data-free Schur clipping / reflection of the fitted A
             data_free = "clip" if method == "schur_clip" else "reflect"
             a_mat = stabilize(a_mat, b_mat, method=data_free, constant_index=const, **kw)
@@ -63,4 +70,4 @@ def stabilized(
         raise ValueError(f"invalid stabilize_kw {kw!r}: {exc}") from exc
     a_mat = np.ascontiguousarray(a_mat, dtype=float)
     b_mat = np.ascontiguousarray(b_mat, dtype=float)
-    return LinearFit(a_mat, b_mat, kept, const)
+    return LinearFit(a_mat, b_mat, kept, const, n_mat)

@@ -1,0 +1,205 @@
+r"""The re-lifted predictor (``predictor="relifted"``): retract to the state, re-lift, every step.
+
+.. math::
+
+    \hat x_{k+1} = \operatorname{rec}\!\Big(C\big[(A + \textstyle\sum_i u_{k,i} N_i)\,
+    \Psi(\hat x_k) + B u_k\big]\Big), \qquad \hat x_0 = x_0,
+
+with :math:`\Psi(x) = \text{basis}(\operatorname{clip}(S(E(x))))`: before lifting, the scaled
+embedded variables ``t`` are clipped to the box ``[lo - μ w, hi + μ w]`` (``lo, hi``: the
+scaling's target interval in ``"domain"`` mode, the training range of ``t`` otherwise; ``w = hi -
+lo``; ``μ = relift_margin``; ``None`` = no clipping). A polynomial on a bounded box is bounded,
+so :math:`\Psi`, and with it every re-lifted rollout, is bounded by construction, whatever
+:math:`\rho(A)` is (the recovered states lie in the image of a bounded set under a fixed affine
+map; a non-finite ``t`` is clipped too). ``rec`` is the identity in ``trig_mode="append"`` (``C``
+gives the states); in ``"replace"`` mode it reads the kept states and
+:math:`\theta = \operatorname{atan2}(s, c)`, unwrapped against the previous step (continuous,
+on the branch of ``θ_0``). Re-lifting needs only :math:`(\cos\theta, \sin\theta)` of that
+angle, i.e. ``(c, s) / |(c, s)|``; the angles themselves are formed once after the loop.
+
+This is pykoop's default prediction (``relift_state=True``) and the "local" predictor of
+Mamakoukas et al.; the lifted predictor :math:`z_{k+1} = A z_k + \dots` instead lets the
+observables drift off the image of :math:`\Psi`.
+
+Cost: every step is batched over the rollouts (the loop over time steps is inherent), in a
+layout with the rollouts on the last axis: the embedding from the previous output, the
+univariate recurrence on an ``(m, K+1, B)`` table, one row gather for the products of the
+multi-indices, and one product ``[C A; C N_1; …] Ψ`` (``C`` precomposed). Measured: a 10×
+validation rollout (3 × 2450 steps, d = 50, replace mode) takes about 0.04 s.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+__all__ = ["StepLifter", "monomial_coefficients", "relifted_rollout", "wrap_angle"]
+
+
+def wrap_angle(a: np.ndarray) -> np.ndarray:
+    """Angles in ``[-π, π)``."""
+    return (a + np.pi) % (2 * np.pi) - np.pi
+
+
+class StepLifter:
+    """``Ψ(clip(S(e)))`` for a batch of embedded variables ``e`` of shape ``(m, B)``.
+
+    Parameters
+    ----------
+    embedding, scaling, basis : the fitted pipeline of a model.
+    box : ndarray, shape (2, m), or None
+        Clipping box of the scaled variables ``t`` (None: no clipping).
+    """
+
+    def __init__(self, embedding: Any, scaling: Any, basis: Any, box: np.ndarray | None) -> None:
+        self.embedding = embedding
+        self.kept, self.features = embedding.layout
+        self.m = self.kept.size + len(self.features)
+        self.scale = np.asarray(scaling.scale_, dtype=float)[:, None]
+        self.offset = np.asarray(scaling.offset_, dtype=float)[:, None]
+        self.lo = None if box is None else np.asarray(box[0], dtype=float)[:, None]
+        self.hi = None if box is None else np.asarray(box[1], dtype=float)[:, None]
+        alpha = np.asarray(basis.indices, dtype=np.int64)
+        self.d = alpha.shape[0]
+        self.kmax = int(alpha.max())
+        self.power_coefs = monomial_coefficients(basis.family, self.kmax)  # (K+1, K+1)
+        # Observable l is the product over the variables j used by the basis of
+        # table[alpha[l, j], j]: one gather of the rows alpha[l, j] m' + j of the (K+1, m')
+        # table (m' variables used).
+        self.cols = np.flatnonzero(alpha.any(axis=0))
+        mu = self.cols.size
+        self.rows = (alpha[:, self.cols] * mu + np.arange(mu)).T.ravel()  # (m' d,)
+        self._batch: dict[int, tuple[np.ndarray, ...]] = {}
+        self.replace = embedding.trig_mode == "replace" and bool(embedding.angle_indices)
+        self.functions = any(kind not in ("cos", "sin") for _, _, kind in self.features)
+
+    def embedded(self, x: np.ndarray) -> np.ndarray:
+        """``E(x)`` for states ``x`` of shape ``(n, B)``, shape ``(m, B)`` (no checks)."""
+        nk = self.kept.size
+        e = np.empty((self.m, x.shape[1]))
+        e[:nk] = x[self.kept]
+        for p, (_, i, kind) in enumerate(self.features, start=nk):
+            e[p] = self.embedding.feature_values(kind, x[i])
+        return e
+
+    def embedded_from_output(self, y: np.ndarray) -> np.ndarray:
+        """``E(rec(y))`` for outputs ``y = C z`` of shape ``(rows, B)`` (states, or the
+        embedded variables in replace mode, whose cos/sin pairs are normalised)."""
+        if not self.replace:
+            return self.embedded(y)
+        nk = self.kept.size
+        e = np.array(y, dtype=float)
+        for q in range(len(self.embedding.angle_indices)):
+            c, s = nk + 2 * q, nk + 2 * q + 1
+            radius = np.hypot(y[c], y[s])
+            np.divide(y[c], radius, out=e[c])
+            np.divide(y[s], radius, out=e[s])
+        if self.functions:  # features of the recovered state itself
+            x = self.states_from_output(y)
+            for p, (_, i, kind) in enumerate(self.features, start=nk):
+                if kind not in ("cos", "sin"):
+                    e[p] = self.embedding.feature_values(kind, x[i])
+        return e
+
+    def states_from_output(self, y: np.ndarray) -> np.ndarray:
+        """States of outputs ``y (rows, ...)`` (angles in ``(-π, π]`` in replace mode)."""
+        if not self.replace:
+            return y
+        nk = self.kept.size
+        x = np.empty((self.embedding.n_states, *y.shape[1:]))
+        x[self.kept] = y[:nk]
+        for q, i in enumerate(self.embedding.angle_indices):
+            x[i] = np.arctan2(y[nk + 2 * q + 1], y[nk + 2 * q])
+        return x
+
+    def _for_batch(self, nb: int) -> tuple[np.ndarray, ...]:
+        """Scale, offset and box broadcast to ``(m', B)`` (same-shape operations are faster)."""
+        if nb not in self._batch:
+            full = (self.cols.size, nb)
+            cols = self.cols
+            arrs = [self.scale[cols], self.offset[cols]]
+            if self.lo is not None:
+                arrs += [self.lo[cols], self.hi[cols]]
+            self._batch[nb] = tuple(np.ascontiguousarray(np.broadcast_to(a, full)) for a in arrs)
+        return self._batch[nb]
+
+    def __call__(self, e: np.ndarray) -> np.ndarray:
+        """``Ψ`` of embedded variables ``e (m, B)``, shape ``(d, B)``."""
+        nb = e.shape[1]
+        consts = self._for_batch(nb)
+        t = e[self.cols] if self.cols.size < self.m else np.array(e)
+        t *= consts[0]
+        t += consts[1]
+        if self.lo is not None:  # fmax/fmin: a NaN is clipped too (to the lower bound)
+            np.fmax(t, consts[2], out=t)
+            np.fmin(t, consts[3], out=t)
+        # Powers t^0 .. t^K, then the univariate values as one product with the coefficients.
+        k1 = self.kmax + 1
+        powers = np.empty((k1, *t.shape))
+        powers[0] = 1.0
+        if self.kmax >= 1:
+            powers[1] = t
+        for k in range(2, k1):
+            np.multiply(powers[k - 1], t, out=powers[k])
+        tab = self.power_coefs @ powers.reshape(k1, -1)  # (K+1, m' B)
+        g = tab.reshape(-1, nb).take(self.rows, axis=0).reshape(-1, self.d, nb)
+        return np.multiply.reduce(g, axis=0)
+
+
+def monomial_coefficients(family: Any, kmax: int) -> np.ndarray:
+    r"""``P`` with :math:`\pi_k(t) = \sum_l P_{kl} t^l` for ``k, l = 0 … kmax``, from the
+    three-term recurrence (exact polynomial arithmetic; degrees of the sweeps are <= 6, where the
+    power form loses nothing measurable on the clipped box)."""
+    p = np.zeros((kmax + 1, kmax + 1))
+    p[0, 0] = 1.0
+    if kmax >= 1:
+        c0, c1 = family.order_one()
+        p[1, 0], p[1, 1] = c0, c1
+    if kmax >= 2:
+        a, b, c = family.recurrence(kmax)
+        for k in range(1, kmax):
+            p[k + 1, 1:] = a[k] * p[k, :-1]
+            p[k + 1] += b[k] * p[k] - c[k] * p[k - 1]
+    return p
+
+
+def relifted_rollout(
+    lifter: StepLifter,
+    x0: np.ndarray,
+    u: np.ndarray,
+    a: np.ndarray,
+    b: np.ndarray,
+    n: np.ndarray,
+    c: np.ndarray,
+) -> np.ndarray:
+    """States ``x̂_0 … x̂_T``, shape ``(B, T+1, n)``, of the re-lifted predictor (module doc).
+
+    ``x0`` (B, n), ``u`` (B, T, r); ``a`` (d, d), ``b`` (d, r), ``n`` (r, d, d), ``c`` (rows, d)
+    with rows = n (append mode) or m (replace mode). Overflow (only possible without clipping)
+    gives inf/nan silently.
+    """
+    nb, n_steps, r = u.shape
+    rows = c.shape[0]
+    # One product per step: [C A; C N_1; ...; C N_r] Ψ  -> ((1 + r) rows, B).
+    g = np.concatenate([c @ a] + [c @ n[i] for i in range(r)], axis=0)
+    cbu = np.ascontiguousarray((u @ (c @ b).T).transpose(1, 2, 0))  # (T, rows, B)
+    ut = np.ascontiguousarray(u.transpose(1, 2, 0))  # (T, r, B)
+    y_all = np.empty((n_steps + 1, rows, nb))
+    e = lifter.embedded(x0.T)
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        for k in range(n_steps):
+            w = g @ lifter(e)
+            y = w[:rows] + cbu[k]
+            for i in range(r):
+                y += ut[k, i] * w[(i + 1) * rows : (i + 2) * rows]
+            y_all[k + 1] = y
+            e = lifter.embedded_from_output(y)
+        x = lifter.states_from_output(y_all[1:].transpose(1, 0, 2))  # (n, T, B)
+    out = np.empty((nb, n_steps + 1, x0.shape[1]))
+    out[:, 0] = x0
+    out[:, 1:] = x.transpose(2, 1, 0)
+    if lifter.replace:  # continuous angles, from θ_0 on (unwrap keeps the first sample)
+        for i in lifter.embedding.angle_indices:
+            out[:, :, i] = np.unwrap(out[:, :, i], axis=1)
+    return out
