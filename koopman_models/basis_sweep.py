@@ -8,8 +8,8 @@ The one selection engine of the project, in small modules:
   errors, the instability criterion, the optional ``extra_scores`` hook);
 - :mod:`koopman_models.selection`: the rule "smallest validation ``criterion`` among the stable
   candidates, first in grid order on ties" (:func:`~koopman_models.selection.select_best`, usable
-  on any table rows); if no model is stable ``best`` is ``None`` (with a warning suggesting
-  ``stabilize="clip"``);
+  on any table rows); if no model is stable, the least diverging one
+  (:func:`~koopman_models.selection.select_least_diverging`) with a warning;
 - :mod:`koopman_models.model_factory`: :func:`~koopman_models.model_factory.make_model`, the
   estimator of a grid configuration;
 - :mod:`koopman_models.sweep_result`: :class:`SweepResult` and its CSV / markdown export.
@@ -30,6 +30,7 @@ another thread count (~1e-5 in ``ρ``); so the table does not depend on ``n_jobs
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 import warnings
@@ -40,8 +41,14 @@ from koopman_models.candidate import ExtraScores, StabilityRule, evaluate_candid
 from koopman_models.checks import is_integer
 from koopman_models.data import as_trajectories
 from koopman_models.model_factory import make_model
+from koopman_models.params import (
+    INPUT_MODELS,
+    TRIG_MODES,
+    check_predictor,
+    check_relift_margin,
+)
 from koopman_models.polynomials import FAMILIES, get_family
-from koopman_models.selection import CRITERIA, select_best
+from koopman_models.selection import CRITERIA, select_best, select_least_diverging
 from koopman_models.sweep_grid import Grid, grid_values, table_row
 from koopman_models.sweep_result import TABLE_COLUMNS, SweepResult
 
@@ -49,6 +56,7 @@ __all__ = [
     "CRITERIA",
     "DEFAULT_P",
     "DEFAULT_Q",
+    "DEFAULT_VARIANTS",
     "FAMILIES",
     "TABLE_COLUMNS",
     "SweepResult",
@@ -59,6 +67,14 @@ __all__ = [
 
 DEFAULT_P: tuple[int, ...] = (2, 3, 4, 5)
 DEFAULT_Q: tuple[float, ...] = (0.3, 0.5, 0.7, 0.9, 1.1, 1.3)
+#: ``(trig_mode, inputs, predictor)`` of the default grid (``trig_mode``, ``inputs`` and
+#: ``predictor`` all left None): today's plain fit, and the bilinear re-lifted fits in both trig
+#: modes (measurements in the :func:`sweep` docstring).
+DEFAULT_VARIANTS: tuple[tuple[str, str, str], ...] = (
+    ("append", "linear", "lifted"),
+    ("append", "bilinear", "relifted"),
+    ("replace", "bilinear", "relifted"),
+)
 
 
 def sweep(
@@ -69,7 +85,10 @@ def sweep(
     q: Sequence[float] | float = DEFAULT_Q,
     trig: Sequence[int] | None = None,
     *,
-    trig_mode: Sequence[str] | str = ("append",),
+    trig_mode: Sequence[str] | str | None = None,
+    inputs: Sequence[str] | str | None = None,
+    predictor: Sequence[str] | str | None = None,
+    relift_margin: Sequence[float | None] | float | None = (0.25,),
     alpha: Sequence[float] | float = (0.0,),
     prune: Sequence[str | None] | str | None = (None,),
     stabilize: Sequence[str | None] | str | None = (None,),
@@ -99,7 +118,16 @@ def sweep(
         Ignored with ``full_tensor=True``.
     trig : sequence of int, optional
         Angle states for the trigonometric embedding (e.g. ``[2]``), one option for the whole grid.
-    trig_mode, alpha, prune, stabilize : value or sequence of values
+    trig_mode, inputs, predictor : value or sequence of values, optional
+        Grid dimensions of :class:`koopman_models.edmd.PQEDMD` (``"append"`` / ``"replace"``,
+        ``"linear"`` / ``"bilinear"``, ``"lifted"`` / ``"relifted"``). All three None (default):
+        the :data:`DEFAULT_VARIANTS` (plain append-mode fits, and bilinear re-lifted fits in
+        append and replace mode); otherwise their product, a None dimension taking
+        ``"append"``, ``"linear"`` or ``"lifted"``.
+    relift_margin : value or sequence of values, default (0.25,)
+        Clipping margins of the re-lifted candidates (None: no clipping); lifted candidates do
+        not depend on it (fitted once).
+    alpha, prune, stabilize : value or sequence of values
         Further grid dimensions passed to :class:`koopman_models.edmd.PQEDMD` (``prune``: None,
         "robust", "paper"; ``stabilize``: None or a method of
         :mod:`koopman_models.stability`).
@@ -137,12 +165,17 @@ def sweep(
     Returns
     -------
     SweepResult
+        ``best`` is never None: without a stable candidate it is the least diverging one
+        (smallest 10× deviation, then validation error; ``best_row["selected_as"] ==
+        "least_diverging"``, ``best_row["status"]`` its own status), with a warning.
 
     Raises
     ------
     ValueError
         Missing or invalid ``train``/``validation`` (or different ``n``/``r``/``dt``), an empty
-        grid, an unknown criterion, invalid ``long_horizon``/``n_jobs``.
+        grid, an unknown criterion, ``inputs``, ``predictor`` or ``trig_mode``, a negative or
+        non-finite ``relift_margin``, invalid ``long_horizon``/``n_jobs``; when every fit failed
+        (the message lists the errors).
 
     Examples
     --------
@@ -165,11 +198,12 @@ def sweep(
         )
 
     fams = grid_values(families)
+    variants = _variants(trig_mode, inputs, predictor, relift_margin)
     grid = Grid(
         families=fams,
         p=grid_values(p),
         q=(None,) if full_tensor else grid_values(q),
-        trig_mode=grid_values(trig_mode),
+        variants=variants,
         alpha=grid_values(alpha),
         prune=grid_values(prune),
         stabilize=grid_values(stabilize),
@@ -212,29 +246,36 @@ def sweep(
         if model is not None:
             models[cid] = model
 
-    best = None
     best_row = select_best(table, criterion)
     if best_row is not None:
-        best_row["selected"] = True
-        cid = best_row["id"]
-        if cid not in models:
-            models[cid] = make_model(configs[cid]).fit(tr)
-        best = models[cid]
+        best_row["selected_as"] = "stable"
     else:
+        best_row = select_least_diverging(table, criterion)
+        if best_row is None:
+            errors = sorted({r["error"] for r in table})
+            raise ValueError(f"every fit of the sweep ({len(table)} bases) failed: {errors}")
+        best_row["selected_as"] = "least_diverging"
         n_bad = sum(1 for r in table if r["status"] in ("unstable", "diverged"))
         warnings.warn(
             f"no stable candidate among {len(table)} bases ({n_bad} unstable or diverged, "
-            f"{len(table) - n_bad} failed); best is None. Try stabilize='clip' or alpha > 0.",
+            f"{len(table) - n_bad} failed); best is the least diverging one (id "
+            f"{best_row['id']}, status {best_row['status']!r}, 10x deviation "
+            f"{best_row['long_max_dev']:.3g} state widths): use it with care",
             UserWarning,
             stacklevel=2,
         )
+    best_row["selected"] = True
+    cid = best_row["id"]
+    if cid not in models:
+        models[cid] = make_model(configs[cid]).fit(tr)
+    best = models[cid]
 
     settings = {
         "families": fams,
         "p": grid.p,
         "q": grid.q,
         "trig": grid.trig,
-        "trig_mode": grid.trig_mode,
+        "variants": grid.variants,
         "alpha": grid.alpha,
         "prune": grid.prune,
         "stabilize": grid.stabilize,
@@ -258,6 +299,37 @@ def sweep(
         settings=settings,
         elapsed=time.perf_counter() - t_start,
         configs=configs,
+    )
+
+
+def _variants(
+    trig_mode: Any, inputs: Any, predictor: Any, relift_margin: Any
+) -> tuple[dict[str, Any], ...]:
+    """The variants of the grid: :data:`DEFAULT_VARIANTS` when ``trig_mode``, ``inputs`` and
+    ``predictor`` are all None, else their product (None: ``"append"``, ``"linear"``,
+    ``"lifted"``); each times every ``relift_margin``. ValueError on an unknown value."""
+    margins = grid_values(relift_margin)
+    for mu in margins:
+        check_relift_margin(mu)
+    if trig_mode is None and inputs is None and predictor is None:
+        combos = list(DEFAULT_VARIANTS)
+    else:
+        modes = grid_values("append" if trig_mode is None else trig_mode)
+        ins = grid_values("linear" if inputs is None else inputs)
+        preds = grid_values("lifted" if predictor is None else predictor)
+        for v in modes:
+            if v not in TRIG_MODES:
+                raise ValueError(f"trig_mode must be one of {TRIG_MODES}, got {v!r}")
+        for v in ins:
+            if v not in INPUT_MODELS:
+                raise ValueError(f"inputs must be one of {INPUT_MODELS}, got {v!r}")
+        for v in preds:
+            check_predictor(v)
+        combos = list(itertools.product(modes, ins, preds))
+    return tuple(
+        {"trig_mode": m, "inputs": i, "predictor": p, "relift_margin": mu}
+        for m, i, p in combos
+        for mu in (margins if p == "relifted" else margins[:1])
     )
 
 

@@ -15,6 +15,11 @@ A fitted model is *unstable* and can never be selected when either
    over the training and validation states; default ``divergence_factor = 10``).
 
 The rollout test is skipped (``long_max_dev`` NaN) for models already unstable by 1.
+
+A model with ``predictor="relifted"`` is judged by rule 2 only: re-lifting retracts to the state
+every step, so :math:`\rho(A)` does not bound its rollouts (it is still reported); with
+clipping (``relift_margin`` not None) they are bounded by construction, but the bound may lie
+outside the box.
 """
 
 from __future__ import annotations
@@ -75,7 +80,8 @@ class StabilityRule:
         """
         radius = float(model.spectral_radius())
         out["spectral_radius"] = radius
-        if radius > 1.0 + self.radius_tol:
+        relifted = getattr(model, "predictor", "lifted") == "relifted"
+        if radius > 1.0 + self.radius_tol and not relifted:
             # Unstable by its spectrum already: the extended rollout is not needed (NaN = not run).
             out["long_max_dev"] = math.nan
             out["status"] = "unstable"

@@ -1,9 +1,9 @@
 """The estimator of a grid configuration: :func:`make_model`.
 
 A configuration is a mapping with the keys of a sweep's grid point (``family``, ``p``, ``q``,
-``family_params``, ``full_tensor``, ``trig``, ``trig_mode``, ``alpha``, ``prune``,
-``stabilize``) and, optionally, further keyword arguments of
-:class:`~koopman_models.edmd.PQEDMD` (``scaling``, ``max_observables``, ...). The sweep builds
+``family_params``, ``full_tensor``, ``trig``, ``trig_mode``, ``inputs``, ``predictor``,
+``relift_margin``, ``alpha``, ``prune``, ``stabilize``) and, optionally, further keyword arguments
+of :class:`~koopman_models.edmd.PQEDMD` (``scaling``, ``max_observables``, ...). The sweep builds
 every candidate with it, and :attr:`koopman_models.basis_sweep.SweepResult.configs` holds the
 configuration of every table row, so that ``make_model(result.configs[i]).fit(train)`` refits
 row ``i`` exactly.
@@ -33,6 +33,9 @@ GRID_KEYS: tuple[str, ...] = (
     "full_tensor",
     "trig",
     "trig_mode",
+    "inputs",
+    "predictor",
+    "relift_margin",
     "alpha",
     "prune",
     "stabilize",

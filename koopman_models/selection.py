@@ -20,7 +20,7 @@ import math
 from collections.abc import Mapping, Sequence
 from typing import Any, TypeVar
 
-__all__ = ["CRITERIA", "select_best"]
+__all__ = ["CRITERIA", "select_best", "select_least_diverging"]
 
 #: Validation errors the selection can minimise: ε (``"mean_abs"``) or ε_M (``"max_abs"``).
 CRITERIA: tuple[str, ...] = ("mean_abs", "max_abs")
@@ -63,3 +63,18 @@ def select_best(
         if finite:
             return min(finite, key=lambda r: _error(r, column))
     return None
+
+
+def select_least_diverging(rows: Sequence[Row], criterion: str = "mean_abs") -> Row | None:
+    """The fallback when no row is stable: the smallest extended-rollout deviation
+    ``long_max_dev`` (not measured, NaN, counts as infinite), then the smallest finite
+    ``val_<criterion>``; rows that failed with an error (``status == "error"``) never. None when
+    every row failed.
+    """
+    if criterion not in CRITERIA:
+        raise ValueError(f"unknown criterion {criterion!r}; choose one of {CRITERIA}")
+    pool = [r for r in rows if r.get("status") != "error"]
+    if not pool:
+        return None
+    column = "val_" + criterion
+    return min(pool, key=lambda r: (_error(r, "long_max_dev"), _error(r, column)))

@@ -1,7 +1,8 @@
 """Expansion of a sweep grid into distinct bases (equal index sets fitted once).
 
-For every family, every option combination (``trig_mode``, ``alpha``, ``prune``, ``stabilize``)
-and every ``(p, q)`` the index set is generated first; grid points that give the same index set
+For every family, every option combination (a *variant* — ``trig_mode``, ``inputs``,
+``predictor``, ``relift_margin`` —, ``alpha``, ``prune``, ``stabilize``) and every ``(p, q)`` the
+index set is generated first; grid points that give the same index set
 (the same multi-indices for the same family and options, e.g. several ``q`` for one ``p``) are one
 candidate, as in the paper. Order: families outermost, then the options, then ``(p, q)``.
 """
@@ -20,7 +21,10 @@ from koopman_models.embeddings import build_embedding
 from koopman_models.indices import full_tensor_indices, pq_indices
 from koopman_models.sweep_result import format_cell
 
-__all__ = ["Candidate", "Grid", "grid_values", "index_key", "table_row"]
+__all__ = ["VARIANT_KEYS", "Candidate", "Grid", "grid_values", "index_key", "table_row"]
+
+#: The options of a variant (one combination of them per variant, see :class:`Grid`).
+VARIANT_KEYS: tuple[str, ...] = ("trig_mode", "inputs", "predictor", "relift_margin")
 
 
 def grid_values(value: Any) -> tuple[Any, ...]:
@@ -56,7 +60,7 @@ class Grid:
     families: tuple[str, ...]
     p: tuple[Any, ...]
     q: tuple[Any, ...]
-    trig_mode: tuple[str, ...]
+    variants: tuple[Mapping[str, Any], ...]
     alpha: tuple[float, ...]
     prune: tuple[str | None, ...]
     stabilize: tuple[str | None, ...]
@@ -66,7 +70,7 @@ class Grid:
 
     def empty_dimensions(self) -> list[str]:
         """Names of the dimensions without values."""
-        dims = ("families", "p", "q", "trig_mode", "alpha", "prune", "stabilize")
+        dims = ("families", "p", "q", "variants", "alpha", "prune", "stabilize")
         return [name for name in dims if len(getattr(self, name)) == 0]
 
     def expand(
@@ -85,8 +89,12 @@ class Grid:
         key_to_id: dict[tuple[Any, ...], int] = {}
         n_emb: dict[str, int] = {}
         index_keys: dict[tuple[Any, ...], tuple[bytes, int]] = {}  # one index set per (m, p, q)
-        dims = (self.families, self.trig_mode, self.alpha, self.prune, self.stabilize)
-        for fam, mode, alp, prn, stb in itertools.product(*dims):
+        dims = (self.families, self.variants, self.alpha, self.prune, self.stabilize)
+        for fam, var, alp, prn, stb in itertools.product(*dims):
+            mode = var["trig_mode"] if self.trig else "append"  # no angle: the modes coincide
+            inputs, predictor = var["inputs"], var["predictor"]
+            # The margin only acts in the re-lifted predictor.
+            margin = var["relift_margin"] if predictor == "relifted" else None
             if mode not in n_emb:
                 trig = self.trig or None
                 emb = build_embedding(n_states, trig=trig, trig_mode=mode, functions=functions)
@@ -94,7 +102,10 @@ class Grid:
             m = n_emb[mode]
             fparams = self.family_params.get(fam)
             for pp, qq in itertools.product(self.p, self.q):
-                opts = (fam, format_cell(fparams), mode, float(alp), prn, stb)
+                opts = (
+                    fam, format_cell(fparams), mode, inputs, predictor, margin, float(alp), prn,
+                    stb,
+                )  # fmt: skip
                 if (m, pp, qq) not in index_keys:
                     try:
                         index_keys[m, pp, qq] = index_key(m, pp, qq, self.full_tensor, index_tol)
@@ -109,6 +120,9 @@ class Grid:
                         "family_params": fparams,
                         "trig": self.trig,
                         "trig_mode": mode,
+                        "inputs": inputs,
+                        "predictor": predictor,
+                        "relift_margin": var["relift_margin"],
                         "alpha": float(alp),
                         "prune": prn,
                         "stabilize": stb,
@@ -123,6 +137,9 @@ class Grid:
                     {
                         "family": fam,
                         "trig_mode": mode,
+                        "inputs": inputs,
+                        "predictor": predictor,
+                        "relift_margin": margin,
                         "alpha": float(alp),
                         "prune": prn,
                         "stabilize": stb,
@@ -146,6 +163,9 @@ def table_row(cid: int, cand: Candidate, result: Mapping[str, Any]) -> dict[str,
         "family_params": cfg["family_params"],
         "trig": cfg["trig"],
         "trig_mode": cfg["trig_mode"],
+        "inputs": cfg["inputs"],
+        "predictor": cfg["predictor"],
+        "relift_margin": cfg["relift_margin"] if cfg["predictor"] == "relifted" else None,
         "alpha": cfg["alpha"],
         "prune": cfg["prune"],
         "stabilize": cfg["stabilize"],
@@ -154,4 +174,5 @@ def table_row(cid: int, cand: Candidate, result: Mapping[str, Any]) -> dict[str,
         "n_grid_points": len(cand.pq),
         **result,
         "selected": False,
+        "selected_as": "",
     }

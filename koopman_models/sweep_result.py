@@ -22,6 +22,9 @@ TABLE_COLUMNS: tuple[str, ...] = (
     "alpha",
     "prune",
     "stabilize",
+    "inputs",
+    "predictor",
+    "relift_margin",
     "p",
     "q",
     "n_grid_points",
@@ -37,6 +40,7 @@ TABLE_COLUMNS: tuple[str, ...] = (
     "stable",
     "status",
     "selected",
+    "selected_as",
     "fit_time",
     "error",
 )
@@ -64,7 +68,9 @@ class SweepResult:
     Attributes
     ----------
     best : PQEDMD or None
-        The selected model (fitted on ``train``), ``None`` if no candidate was stable.
+        The selected model (fitted on ``train``): the best stable candidate, or, when no
+        candidate is stable, the least diverging one (``best_row["selected_as"] ==
+        "least_diverging"``, with a warning). ``None`` only for a sweep without any row.
     best_row : dict or None
         Its row of :attr:`table`.
     table : list of dict
@@ -73,7 +79,8 @@ class SweepResult:
         initially / after dropping dependent columns / after pruning, validation ε and ε_M,
         ``long_max_dev`` (largest deviation of the extended rollout in units of the state widths),
         spectral radius, ``stable``, ``status`` (``"ok"``, ``"unstable"``, ``"diverged"`` or
-        ``"error"``), ``selected``, ``fit_time`` [s] and the error message of a failed fit;
+        ``"error"``), ``selected``, ``selected_as`` (``"stable"`` or ``"least_diverging"`` for
+        the selected row, else empty), ``fit_time`` [s] and the error message of a failed fit;
         then the items of ``extra_scores`` (if given to :func:`sweep`).
     rows : list of dict
         One row per grid point (family, options, p, q) with the ``id`` of its basis in ``table``.

@@ -67,7 +67,7 @@ def test_make_model_defaults_and_errors() -> None:
 
 def test_full_tensor_sweep_runs(data) -> None:
     res = sweep(data["train"], data["validation"], families=["legendre"], p=[1, 2],
-                full_tensor=True, progress=False)  # fmt: skip
+                full_tensor=True, inputs="linear", predictor="lifted", progress=False)  # fmt: skip
     assert res.n_fits == 2 and all(r["q"] is None for r in res.table)
 
 

@@ -27,6 +27,8 @@ def jacobi(data: dict):
         p=[2, 3, 5],
         q=Q,
         family_params={"jacobi": {"a": 5, "b": 3}},
+        inputs="linear",
+        predictor="lifted",
         progress=False,
     )
 
@@ -116,9 +118,9 @@ def test_n_jobs_2_gives_the_same_table(data) -> None:
     np.testing.assert_array_equal(two.best.A, one.best.A)
 
 
-def test_error_rows_and_no_stable_candidate(data) -> None:
-    with pytest.warns(UserWarning, match="no stable candidate"):
-        res = sweep(
+def test_every_fit_failing_raises_with_the_errors(data) -> None:
+    with pytest.raises(ValueError, match=r"every fit of the sweep .* failed: .*too few"):
+        sweep(
             data["train"][:1],
             data["validation"],
             families=["legendre"],
@@ -127,8 +129,6 @@ def test_error_rows_and_no_stable_candidate(data) -> None:
             trig=[2],
             progress=False,
         )
-    assert res.best is None and res.table[0]["status"] == "error"
-    assert "too few" in res.table[0]["error"]
 
 
 def test_bad_arguments(data) -> None:
