@@ -1,4 +1,4 @@
-"""Sweep of bases (families × p × q × options) with deduplication and stability-aware selection.
+r"""Sweep of bases (families × p × q × options) with deduplication and stability-aware selection.
 
 The one selection engine of the project, in small modules:
 
@@ -16,6 +16,39 @@ The one selection engine of the project, in small modules:
 
 Every distinct basis is fitted on ``train`` and judged on ``validation`` only; the test set is
 never an argument (held-out scores can be added to the rows with ``extra_scores``).
+
+The default grid (:data:`DEFAULT_VARIANTS`)
+-------------------------------------------
+Besides the plain fits (``inputs="linear"``, lifted predictor, append mode) the default grid
+holds bilinear fits with the re-lifted predictor (``relift_margin=0.25``) in append and replace
+mode: the cart's force enters :math:`\dot\omega` through :math:`\cos\theta`, which only the
+bilinear terms represent, and re-lifting with clipping keeps every rollout bounded (the lifted
+rollouts of the bilinear fits diverge, :math:`\rho(A) \approx 1.4`). Measured with
+``sweep(train, val, trig=[2])`` (7 families × p 2-5 × q 0.3-1.3; 119 distinct bases per variant,
+357 in all), test ε of the selected model (all states, θ wrapped), and whether its 10× rollout
+on the test inputs stays within 10× the data range:
+
+==============================  ===========================  ==============================
+data (seed)                     plain grid only (before)      default grid
+==============================  ===========================  ==============================
+paper protocol (7)              0.058 (ρ-stable; 10× out)     0.0086 (bilinear, relifted, ok)
+paper protocol (8)              none stable (0.175)           0.0034 (ok)
+paper protocol (9)              none stable (0.207)           0.0007 (ok)
+resonant (7)                    0.44                          0.0026 (ok)
+resonant (8)                    none stable (0.53)            0.0075 (ok)
+resonant (9)                    none stable (0.75)            0.025 (10× test rollout out)
+==============================  ===========================  ==============================
+
+Paper protocol: ``collect_excitation_rollouts(11, 245, seed=s)``, 5 training rollouts cut to
+222 steps, 3 validation, 3 test; resonant: ``collect_excitation_rollouts(10, 500, seed=s,
+amplitude=(0.3, 0.8), omega=(4.5, 6.0))``, 5 / 2 / 3. "none stable": the previous sweep returned
+``best=None``; the number is the least diverging model's. For comparison, pykoop's best
+(polynomial lifting of ``[x, u]`` order 1-3, re-lifted, selected on validation) has test ε 0.022 /
+0.028 / 0.023 on the paper seeds 7 / 8 / 9. The selected models are bilinear re-lifted in every
+case (the plain fits' best stable validation ε is 10-200× larger). Cost: the default grid is three
+variants, and a bilinear fit has ``2 d`` regressors; measured 58-112 s with ``n_jobs=2`` on a
+machine shared with other jobs (load 4-5 on 2 cores), where the plain grid took 5-21 s
+(2.2 s on an idle machine).
 
 Parallelism and determinism
 ---------------------------
@@ -90,8 +123,8 @@ def sweep(
     predictor: Sequence[str] | str | None = None,
     relift_margin: Sequence[float | None] | float | None = (0.25,),
     alpha: Sequence[float] | float = (0.0,),
-    prune: Sequence[str | None] | str | None = (None,),
-    stabilize: Sequence[str | None] | str | None = (None,),
+    prune: Sequence[str | None] | str | None = None,
+    stabilize: Sequence[str | None] | str | None = None,
     family_params: Mapping[str, Mapping[str, float]] | None = None,
     full_tensor: bool = False,
     criterion: str = "mean_abs",
@@ -120,17 +153,23 @@ def sweep(
         Angle states for the trigonometric embedding (e.g. ``[2]``), one option for the whole grid.
     trig_mode, inputs, predictor : value or sequence of values, optional
         Grid dimensions of :class:`koopman_models.edmd.PQEDMD` (``"append"`` / ``"replace"``,
-        ``"linear"`` / ``"bilinear"``, ``"lifted"`` / ``"relifted"``). All three None (default):
-        the :data:`DEFAULT_VARIANTS` (plain append-mode fits, and bilinear re-lifted fits in
-        append and replace mode); otherwise their product, a None dimension taking
-        ``"append"``, ``"linear"`` or ``"lifted"``.
+        ``"linear"`` / ``"bilinear"``, ``"lifted"`` / ``"relifted"``). When none of the option
+        dimensions ``trig_mode``, ``inputs``, ``predictor``, ``prune``, ``stabilize`` is given
+        (all None, the default), the grid is the recommended one: the :data:`DEFAULT_VARIANTS`
+        (plain append-mode fits, and bilinear re-lifted fits in append and replace mode), without
+        pruning or stabilisation. A caller who gives any of them gets exactly the product of the
+        given dimensions, the others at the plain values ``"append"``, ``"linear"``,
+        ``"lifted"``, no pruning, no stabilisation (so ``stabilize=[None, "clip"]`` sweeps plain
+        lifted fits only, as before; add ``inputs=["linear", "bilinear"]`` etc. to widen it).
     relift_margin : value or sequence of values, default (0.25,)
         Clipping margins of the re-lifted candidates (None: no clipping); lifted candidates do
         not depend on it (fitted once).
-    alpha, prune, stabilize : value or sequence of values
+    alpha : value or sequence of values, default (0.0,)
+    prune, stabilize : value or sequence of values, optional
         Further grid dimensions passed to :class:`koopman_models.edmd.PQEDMD` (``prune``: None,
         "robust", "paper"; ``stabilize``: None or a method of
-        :mod:`koopman_models.stability`).
+        :mod:`koopman_models.stability`); None: not given (no pruning / stabilisation), a
+        sequence such as ``[None]`` is an explicit grid (see ``trig_mode``).
     family_params : dict of family name to dict, optional
         E.g. ``{"jacobi": {"a": 5, "b": 3}}``; families not listed use their defaults.
     full_tensor : bool, default False
@@ -198,7 +237,8 @@ def sweep(
         )
 
     fams = grid_values(families)
-    variants = _variants(trig_mode, inputs, predictor, relift_margin)
+    recommended = all(v is None for v in (trig_mode, inputs, predictor, prune, stabilize))
+    variants = _variants(trig_mode, inputs, predictor, relift_margin, recommended)
     grid = Grid(
         families=fams,
         p=grid_values(p),
@@ -303,15 +343,16 @@ def sweep(
 
 
 def _variants(
-    trig_mode: Any, inputs: Any, predictor: Any, relift_margin: Any
+    trig_mode: Any, inputs: Any, predictor: Any, relift_margin: Any, recommended: bool
 ) -> tuple[dict[str, Any], ...]:
-    """The variants of the grid: :data:`DEFAULT_VARIANTS` when ``trig_mode``, ``inputs`` and
-    ``predictor`` are all None, else their product (None: ``"append"``, ``"linear"``,
-    ``"lifted"``); each times every ``relift_margin``. ValueError on an unknown value."""
+    """The variants of the grid: :data:`DEFAULT_VARIANTS` when ``recommended`` (no option
+    dimension given), else the product of ``trig_mode``, ``inputs``, ``predictor`` (None:
+    ``"append"``, ``"linear"``, ``"lifted"``); the re-lifted ones times every ``relift_margin``.
+    ValueError on an unknown value."""
     margins = grid_values(relift_margin)
     for mu in margins:
         check_relift_margin(mu)
-    if trig_mode is None and inputs is None and predictor is None:
+    if recommended:
         combos = list(DEFAULT_VARIANTS)
     else:
         modes = grid_values("append" if trig_mode is None else trig_mode)

@@ -17,6 +17,15 @@ gives the states); in ``"replace"`` mode it reads the kept states and
 on the branch of ``θ_0``). Re-lifting needs only :math:`(\cos\theta, \sin\theta)` of that
 angle, i.e. ``(c, s) / |(c, s)|``; the angles themselves are formed once after the loop.
 
+Measured (paper protocol, ``collect_excitation_rollouts(11, 245, seed=s)``, 5 training rollouts
+of 222 steps, 3 validation, 3 test; ``PQEDMD("legendre", p=4, q=1, trig=[2],
+trig_mode="replace", inputs="bilinear", predictor="relifted")``, d = 50): test ε 0.0085 / 0.0072
+/ 0.0004 (seeds 7 / 8 / 9) with ``relift_margin=0.25``, every 10× rollout (inputs repeated)
+bounded and within 10× the data range; without clipping (``relift_margin=None``) 0.0019 /
+0.0072 / 0.0004, but the 10× rollouts leave the data range; the same fit's lifted rollouts
+diverge (ρ(A) ≈ 1.4). A linear-in-u re-lifted model is 5-50× worse on resonant and large-swing
+data.
+
 This is pykoop's default prediction (``relift_state=True``) and the "local" predictor of
 Mamakoukas et al.; the lifted predictor :math:`z_{k+1} = A z_k + \dots` instead lets the
 observables drift off the image of :math:`\Psi`.

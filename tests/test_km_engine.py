@@ -171,6 +171,7 @@ def test_load_model_errors(fitted, tmp_path, data) -> None:
     # No inputs: refused unless require_inputs=False.
     no_inputs = PQEDMD(p=2, trig=[2]).fit(data["train"])  # made autonomous by hand
     no_inputs.B_ = np.zeros((no_inputs.A_.shape[0], 0))
+    no_inputs.N_ = np.zeros((0, *no_inputs.A_.shape))
     no_inputs.n_inputs_ = 0
     path = no_inputs.save(tmp_path / "autonomous.npz")
     with pytest.raises(ValueError, match=r"no inputs .*autonomous\.npz"):
