@@ -552,7 +552,7 @@ class PQEDMD:
 
     @single_blas_thread
     def score(self, trajectories: Any) -> dict[str, Any]:
-        """Open-loop errors on trajectories (the paper's ε and ε_M).
+        """Open-loop errors on trajectories (the paper's ε and ε_M), by the model's predictor.
 
         Each trajectory is predicted from its first state with its recorded inputs; the errors
         run over every state of every sample, ``x_0`` included (see
@@ -580,7 +580,17 @@ class PQEDMD:
                     f"trajectory {i} has dt={t.dt} s, the model was fitted with dt={self.dt_} s"
                 )
         angles = list(self.embedding_.angle_indices) if self.replaces_angles_ else []
-        preds = [self.predict(t.states[0], t.inputs) for t in trajs]
+        if self.predictor == "relifted":
+            # One batched rollout (per-step cost is overhead-bound): inputs padded at the end
+            # to the longest trajectory, each prediction cut to its own length (causal).
+            n_max = max(t.n_steps for t in trajs)
+            u = np.zeros((len(trajs), n_max, self.n_inputs_))
+            for i, t in enumerate(trajs):
+                u[i, : t.n_steps] = t.inputs
+            xh = self.predict(np.stack([t.states[0] for t in trajs]), u)
+            preds = [xh[i, : t.n_steps + 1] for i, t in enumerate(trajs)]
+        else:
+            preds = [self.predict(t.states[0], t.inputs) for t in trajs]
         true = np.concatenate([t.states for t in trajs], axis=0)
         res = trajectory_errors(true, np.concatenate(preds, axis=0), angle_states=angles)
         res["per_trajectory"] = [

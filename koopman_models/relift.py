@@ -89,7 +89,12 @@ class StepLifter:
         e = np.empty((self.m, x.shape[1]))
         e[:nk] = x[self.kept]
         for p, (_, i, kind) in enumerate(self.features, start=nk):
-            e[p] = self.embedding.feature_values(kind, x[i])
+            if kind == "cos":
+                np.cos(x[i], out=e[p])
+            elif kind == "sin":
+                np.sin(x[i], out=e[p])
+            else:
+                e[p] = self.embedding.feature_values(kind, x[i])
         return e
 
     def embedded_from_output(self, y: np.ndarray) -> np.ndarray:
@@ -123,32 +128,31 @@ class StepLifter:
         return x
 
     def _for_batch(self, nb: int) -> tuple[np.ndarray, ...]:
-        """Scale, offset and box broadcast to ``(m', B)`` (same-shape operations are faster)."""
+        """Scale, offset, box broadcast to ``(m', B)`` (same-shape operations are faster) and
+        the ``(K+1, m', B)`` buffer of the powers (row 0 is 1)."""
         if nb not in self._batch:
             full = (self.cols.size, nb)
             cols = self.cols
             arrs = [self.scale[cols], self.offset[cols]]
             if self.lo is not None:
                 arrs += [self.lo[cols], self.hi[cols]]
-            self._batch[nb] = tuple(np.ascontiguousarray(np.broadcast_to(a, full)) for a in arrs)
+            consts = [np.ascontiguousarray(np.broadcast_to(a, full)) for a in arrs]
+            powers = np.ones((self.kmax + 1, *full))
+            self._batch[nb] = (powers, *consts)
         return self._batch[nb]
 
     def __call__(self, e: np.ndarray) -> np.ndarray:
         """``Ψ`` of embedded variables ``e (m, B)``, shape ``(d, B)``."""
         nb = e.shape[1]
-        consts = self._for_batch(nb)
-        t = e[self.cols] if self.cols.size < self.m else np.array(e)
-        t *= consts[0]
-        t += consts[1]
-        if self.lo is not None:  # fmax/fmin: a NaN is clipped too (to the lower bound)
-            np.fmax(t, consts[2], out=t)
-            np.fmin(t, consts[3], out=t)
+        powers, scale, offset, *box = self._for_batch(nb)
+        t = powers[min(1, self.kmax)] if self.kmax >= 1 else np.empty(scale.shape)
+        np.multiply(e[self.cols] if self.cols.size < self.m else e, scale, out=t)
+        t += offset
+        if box:  # fmax/fmin: a NaN is clipped too (to the lower bound)
+            np.fmax(t, box[0], out=t)
+            np.fmin(t, box[1], out=t)
         # Powers t^0 .. t^K, then the univariate values as one product with the coefficients.
         k1 = self.kmax + 1
-        powers = np.empty((k1, *t.shape))
-        powers[0] = 1.0
-        if self.kmax >= 1:
-            powers[1] = t
         for k in range(2, k1):
             np.multiply(powers[k - 1], t, out=powers[k])
         tab = self.power_coefs @ powers.reshape(k1, -1)  # (K+1, m' B)
@@ -199,10 +203,10 @@ def relifted_rollout(
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
         for k in range(n_steps):
             w = g @ lifter(e)
-            y = w[:rows] + cbu[k]
+            y = y_all[k + 1]
+            np.add(w[:rows], cbu[k], out=y)
             for i in range(r):
                 y += ut[k, i] * w[(i + 1) * rows : (i + 2) * rows]
-            y_all[k + 1] = y
             e = lifter.embedded_from_output(y)
         x = lifter.states_from_output(y_all[1:].transpose(1, 0, 2))  # (n, T, B)
     out = np.empty((nb, n_steps + 1, x0.shape[1]))
