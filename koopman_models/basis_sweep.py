@@ -315,6 +315,7 @@ def sweep(
         "p": grid.p,
         "q": grid.q,
         "trig": grid.trig,
+        "trig_mode": tuple(dict.fromkeys(v["trig_mode"] for v in grid.variants)),
         "variants": grid.variants,
         "alpha": grid.alpha,
         "prune": grid.prune,
