@@ -45,10 +45,12 @@ amplitude=(0.3, 0.8), omega=(4.5, 6.0))``, 5 / 2 / 3. "none stable": the previou
 ``best=None``; the number is the least diverging model's. For comparison, pykoop's best
 (polynomial lifting of ``[x, u]`` order 1-3, re-lifted, selected on validation) has test ε 0.022 /
 0.028 / 0.023 on the paper seeds 7 / 8 / 9. The selected models are bilinear re-lifted in every
-case (the plain fits' best stable validation ε is 10-200× larger). Cost: the default grid is three
-variants, and a bilinear fit has ``2 d`` regressors; measured 58-112 s with ``n_jobs=2`` on a
-machine shared with other jobs (load 4-5 on 2 cores), where the plain grid took 5-21 s
-(2.2 s on an idle machine).
+case (the plain fits' best stable validation ε is 10-200× larger). Cost: three variants, and a
+bilinear fit has ``2 d`` regressors: on the paper data (seed 7, ``n_jobs=2``) the default grid
+took 59 s where the plain grid took 9-11 s, both on a machine shared with other jobs (load 5-8 on
+2 cores; the plain grid takes 2.2 s on an idle machine, so about 12 s is expected there).
+Re-lifted candidates whose bilinear regressors outnumber the snapshot pairs (large ``d``) are
+error rows ("too few snapshot pairs"), refused before any allocation.
 
 Parallelism and determinism
 ---------------------------

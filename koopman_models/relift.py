@@ -34,7 +34,8 @@ Cost: every step is batched over the rollouts (the loop over time steps is inher
 layout with the rollouts on the last axis: the embedding from the previous output, the
 univariate recurrence on an ``(m, K+1, B)`` table, one row gather for the products of the
 multi-indices, and one product ``[C A; C N_1; …] Ψ`` (``C`` precomposed). Measured: a 10×
-validation rollout (3 × 2450 steps, d = 50, replace mode) takes about 0.04 s.
+validation rollout (3 × 2450 steps, d = 50, replace mode) takes 0.06-0.09 s on a machine shared
+with other jobs (load about 5 on 2 cores), about 25 µs per step.
 """
 
 from __future__ import annotations
