@@ -67,7 +67,7 @@ def test_make_model_defaults_and_errors() -> None:
 
 def test_full_tensor_sweep_runs(data) -> None:
     res = sweep(data["train"], data["validation"], families=["legendre"], p=[1, 2],
-                full_tensor=True, progress=False)  # fmt: skip
+                full_tensor=True, inputs="linear", predictor="lifted", progress=False)  # fmt: skip
     assert res.n_fits == 2 and all(r["q"] is None for r in res.table)
 
 
@@ -171,6 +171,7 @@ def test_load_model_errors(fitted, tmp_path, data) -> None:
     # No inputs: refused unless require_inputs=False.
     no_inputs = PQEDMD(p=2, trig=[2]).fit(data["train"])  # made autonomous by hand
     no_inputs.B_ = np.zeros((no_inputs.A_.shape[0], 0))
+    no_inputs.N_ = np.zeros((0, *no_inputs.A_.shape))
     no_inputs.n_inputs_ = 0
     path = no_inputs.save(tmp_path / "autonomous.npz")
     with pytest.raises(ValueError, match=r"no inputs .*autonomous\.npz"):
