@@ -43,6 +43,9 @@ CONTROL_SWEEP: dict[str, Any] = {
     "radius_tol": 0.2,
     "long_horizon": 1,
     "divergence_factor": 10.0,
+    # A linear lifted predictor: the surrogate env and the LQR are designed on z+ = A z + B u.
+    "inputs": ("linear",),
+    "predictor": ("lifted",),
 }
 #: Validation rollouts are cut into windows of this many steps (0.25 s) for the selection: whole
 #: open-loop rollouts of an unstable plant measure only the growth of the unstable mode, while a

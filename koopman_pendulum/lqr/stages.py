@@ -49,6 +49,10 @@ def select_model(train: list[Any], val: list[Any], test: list[Any], cfg: LqrConf
             radius_tol=0.2,
             long_horizon=1,
             divergence_factor=10.0,
+            # LQR designs need a linear lifted model (the bilinear re-lifted variants of the
+            # default grid are for prediction and the constrained MPC).
+            inputs=("linear",),
+            predictor=("lifted",),
             n_jobs=n_jobs,
             progress=False,
             **cfg.sweep_grid(),
