@@ -12,8 +12,18 @@ import importlib
 import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import NoReturn
 
-__all__ = ["SUBCOMMANDS", "Subcommand", "build_parser", "main"]
+from koopman_pendulum.arguments import output_folder_problem
+
+__all__ = [
+    "EXIT_INTERRUPTED",
+    "SUBCOMMANDS",
+    "CommandLineParser",
+    "Subcommand",
+    "build_parser",
+    "main",
+]
 
 
 @dataclass(frozen=True)
@@ -49,9 +59,20 @@ SUBCOMMANDS: dict[str, Subcommand] = {
 }
 
 
+class CommandLineParser(argparse.ArgumentParser):
+    """An ``ArgumentParser`` whose errors are one line: ``prog: error: message (see prog -h)``."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+#: Exit code of a run stopped by Ctrl-C (128 + SIGINT, as shells report it).
+EXIT_INTERRUPTED = 130
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``koopman-pendulum`` parser with one subparser per job (imports no job module)."""
-    parser = argparse.ArgumentParser(prog="koopman-pendulum", description=__doc__)
+    parser = CommandLineParser(prog="koopman-pendulum", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, command in SUBCOMMANDS.items():
         sub_parser = sub.add_parser(name, help=command.help, description=command.help)
@@ -60,10 +81,28 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Parse ``argv`` and run the chosen subcommand; returns the process exit code."""
-    args = build_parser().parse_args(argv)
+    """Parse ``argv`` and run the chosen subcommand; returns the process exit code.
+
+    Usage errors (bad option values, an ``--out`` that is a file or not writable) exit with code
+    2 and one line on stderr before the job starts; Ctrl-C ends the job with a short message and
+    :data:`EXIT_INTERRUPTED` (what the job finished stays in ``--out``: every file is written
+    atomically, and ``rl`` resumes from its cached units).
+    """
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    prog = f"{parser.prog} {args.command}"
+    out = getattr(args, "out", None)
+    if out is not None:
+        problem = output_folder_problem(out)
+        if problem is not None:
+            parser.exit(2, f"{prog}: error: argument --out: {problem}\n")
     job = importlib.import_module(SUBCOMMANDS[args.command].job)
-    return int(job.run(args) or 0)
+    try:
+        return int(job.run(args) or 0)
+    except KeyboardInterrupt:
+        kept = f"; finished results are kept in {out}" if out is not None else ""
+        print(f"\n{prog}: interrupted{kept}", file=sys.stderr)
+        return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":

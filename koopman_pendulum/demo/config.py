@@ -9,6 +9,8 @@ import argparse
 from dataclasses import dataclass
 from pathlib import Path
 
+from koopman_pendulum.arguments import nonnegative_int, positive_int
+
 __all__ = ["FULL", "DemoConfig", "add_arguments"]
 
 
@@ -29,8 +31,12 @@ FULL = DemoConfig()
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of the ``demo`` subcommand (defaults from :data:`FULL`)."""
     parser.add_argument("--out", type=Path, default=FULL.out, help="output folder")
-    parser.add_argument("--seed", type=int, default=FULL.seed, help="seed of the first rollout")
-    parser.add_argument("--rollouts", type=int, default=FULL.rollouts, help="number of rollouts")
     parser.add_argument(
-        "--steps", type=int, default=FULL.steps, help="samples per rollout (dt = 0.01 s)"
+        "--seed", type=nonnegative_int, default=FULL.seed, help="seed of the first rollout"
+    )
+    parser.add_argument(
+        "--rollouts", type=positive_int, default=FULL.rollouts, help="number of rollouts"
+    )
+    parser.add_argument(
+        "--steps", type=positive_int, default=FULL.steps, help="samples per rollout (dt = 0.01 s)"
     )

@@ -9,6 +9,8 @@ import argparse
 from dataclasses import dataclass
 from pathlib import Path
 
+from koopman_pendulum.arguments import n_jobs, nonnegative_int
+
 __all__ = ["FULL", "MISMATCH", "QUICK", "LqrConfig", "add_arguments", "config_for"]
 
 #: Test-plant mismatches: (parameter of ``CartPendulumParams``, factor on its nominal value).
@@ -75,6 +77,8 @@ def config_for(args: argparse.Namespace) -> LqrConfig:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of the ``lqr`` subcommand."""
     parser.add_argument("--out", type=Path, default=Path("results/lqr"), help="output folder")
-    parser.add_argument("--seed", type=int, default=0, help="seed of data and noise")
+    parser.add_argument("--seed", type=nonnegative_int, default=0, help="seed of data and noise")
     parser.add_argument("--quick", action="store_true", help="small data, sweep and grids (<60 s)")
-    parser.add_argument("--n-jobs", type=int, default=1, help="joblib workers of the sweep")
+    parser.add_argument(
+        "--n-jobs", type=n_jobs, default=1, help="joblib workers of the sweep (-1: all cores)"
+    )

@@ -6,15 +6,19 @@ Imports only the standard library (the CLI builds its parser from here without n
 from __future__ import annotations
 
 import argparse
+import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
+
+from koopman_pendulum.arguments import nonnegative_int, positive_float, positive_int
 
 __all__ = [
     "ALGORITHMS",
     "EVAL_EPISODE_COST",
     "FULL",
     "KOOPMAN_METHODS",
+    "MAX_ABS_RETURN",
     "METHODS",
     "QUICK",
     "RL_METHODS",
@@ -61,6 +65,10 @@ SURROGATE_METHODS: dict[str, tuple[str, str]] = {
 }
 #: Methods whose result does not depend on the seed (deterministic design, seeded eval starts).
 SEEDLESS_METHODS = ("lqr", "energy_swingup")
+
+#: Bound of any episode return [-]: evaluation episodes last at most 1000 steps (10 s) and every
+#: task's reward is within [-1, 1] per step; a cached return beyond it is not a result.
+MAX_ABS_RETURN = 1000.0
 
 #: Nominal throughput on the shared 2-core machine, measured (1 torch thread; env steps per
 #: second of training, evaluation excluded), used only for the budget printed at start.
@@ -124,24 +132,30 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--method", nargs="+", choices=METHODS, default=list(METHODS), help="methods to run"
     )
-    parser.add_argument("--seeds", nargs="+", type=int, help="seeds (default: 0 1; quick: 0)")
-    parser.add_argument("--n-real", nargs="+", type=int, help="Koopman data budgets N (all tasks)")
     parser.add_argument(
-        "--steps-scale", type=float, default=1.0, help="multiply every training budget"
+        "--seeds", nargs="+", type=nonnegative_int, help="seeds (default: 0 1; quick: 0)"
     )
-    parser.add_argument("--eval-episodes", type=int, help="episodes per evaluation")
-    parser.add_argument("--eval-points", type=int, help="checkpoint evaluations per training run")
+    parser.add_argument(
+        "--n-real", nargs="+", type=positive_int, help="Koopman data budgets N (all tasks)"
+    )
+    parser.add_argument(
+        "--steps-scale", type=positive_float, default=1.0, help="multiply every training budget"
+    )
+    parser.add_argument("--eval-episodes", type=positive_int, help="episodes per evaluation")
+    parser.add_argument(
+        "--eval-points", type=positive_int, help="checkpoint evaluations per training run"
+    )
     parser.add_argument("--stress", action="store_true", help="also evaluate with encoder noise")
     parser.add_argument("--force", action="store_true", help="recompute cached results")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
-    parser.add_argument("--torch-threads", type=int, default=1, help="torch CPU threads")
+    parser.add_argument("--torch-threads", type=positive_int, default=1, help="torch CPU threads")
 
 
 def budget_for(args: argparse.Namespace) -> Budget:
     """:data:`QUICK` or :data:`FULL` with the command-line overrides applied."""
     base = QUICK if args.quick else FULL
-    if args.steps_scale <= 0:
-        raise ValueError(f"--steps-scale must be > 0, got {args.steps_scale}")
+    if not (math.isfinite(args.steps_scale) and args.steps_scale > 0):
+        raise ValueError(f"--steps-scale must be a finite number > 0, got {args.steps_scale}")
     changes: dict[str, Any] = {
         "timesteps": {
             t: {a: max(256, round(n * args.steps_scale)) for a, n in d.items()}
@@ -152,8 +166,12 @@ def budget_for(args: argparse.Namespace) -> Budget:
         changes["seeds"] = tuple(args.seeds)
     if args.n_real:
         changes["n_real"] = {t: tuple(args.n_real) for t in TASKS}
-    if args.eval_episodes:
-        changes["eval_episodes"] = int(args.eval_episodes)
-    if args.eval_points:
-        changes["eval_points"] = int(args.eval_points)
+    # ``is not None``: an explicit value is never replaced by the default (0 is refused above, by
+    # the option types, rather than silently becoming the default).
+    for name in ("eval_episodes", "eval_points"):
+        value = getattr(args, name)
+        if value is not None:
+            if int(value) < 1:
+                raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {value}")
+            changes[name] = int(value)
     return replace(base, **changes)

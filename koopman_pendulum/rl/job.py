@@ -42,7 +42,6 @@ Sizes in :mod:`koopman_pendulum.rl.config` (``FULL`` / ``QUICK``), the cached un
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from dataclasses import asdict
 
@@ -68,6 +67,7 @@ def run(args: argparse.Namespace) -> int:
     import torch
 
     from koopman_pendulum.reporting import write_json, write_text
+    from koopman_pendulum.rl.cache import valid_units
     from koopman_pendulum.rl.figures import plot
     from koopman_pendulum.rl.report import markdown, summarize
     from koopman_pendulum.rl.units import Runner
@@ -115,8 +115,7 @@ def run(args: argparse.Namespace) -> int:
 
     # Aggregate everything cached in the folder that matches this budget's seeds and N.
     units = []
-    for path in sorted(runner.units.glob("*.json")):
-        u = json.loads(path.read_text(encoding="utf-8"))
+    for u in valid_units(runner.units):
         if u["task"] not in tasks or u["method"] not in methods:
             continue
         if u["seed"] is not None and u["seed"] not in budget.seeds:

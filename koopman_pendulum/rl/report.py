@@ -17,7 +17,7 @@ HEADER: tuple[str, ...] = (
     "method",
     "N",
     "real steps",
-    "return (mean ± std)",
+    "return (mean ± std across seeds)",
     "success",
     "best checkpoint",
     "wall time [s]",
@@ -102,8 +102,10 @@ def markdown(rows: list[dict[str, Any]], budget: Budget) -> str:
         f"Seeds {list(budget.seeds)}; {budget.eval_episodes} real-env evaluation episodes per "
         f"checkpoint (seed {budget.eval_seed}); return = sum of rewards over the 10 s episode "
         "(balance: 1 per step alive, max 1000; swing-up: ½(1+cos θ) − ¼(x/0.5)² per step). "
-        "Return and success: final policy; best checkpoint: the best real-env evaluation "
-        "during training (optimistic, it selects on the evaluation). "
+        "Return and success: final policy, mean ± std across seeds of each seed's mean over "
+        "its evaluation episodes (± is 0 with one seed and for seedless methods); best "
+        "checkpoint: the best real-env evaluation during training (optimistic, it selects on "
+        "the evaluation). "
         "Real steps: env steps on the real plant (training for model-free, excitation data for "
         "Koopman, none for LQR / energy swing-up). Wall time: per seed, training + checkpoint "
         "evaluations. Model ε: validation open-loop error of the selected model (0.25 s windows); "

@@ -2,27 +2,37 @@
 
 A unit is one (task, method, seed, N): an RL training run, a classical controller's evaluation,
 or either on the Koopman model of budget N (fitted once per (task, seed, N), cached in
-``models/``). A rerun with the same signature reads the cached unit instead of recomputing it.
+``models/``). A rerun with the same signature reads the cached unit instead of recomputing it,
+if it is valid (:mod:`koopman_pendulum.rl.cache`: schema, finite numbers in range, checksum);
+invalid files are recomputed with a warning naming them, and units or models that hold an error
+are never reused. Every file is written atomically, so Ctrl-C keeps the finished units.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 from typing import Any
 
 from koopman_pendulum.reporting import atomic_path, to_jsonable, write_json
+from koopman_pendulum.rl.cache import (
+    read_json,
+    unit_name,
+    unit_problem,
+    warn,
+    with_digest,
+)
 from koopman_pendulum.rl.config import SURROGATE_METHODS, Budget
 
 __all__ = ["Runner", "classical_policy", "unit_name"]
 
-
-def unit_name(task: str, method: str, seed: int | None, n_real: int | None) -> str:
-    """``<task>__<method>__seed<s>[__N<n>]`` (``seedless`` for seed-independent methods)."""
-    name = f"{task}__{method}__" + ("seedless" if seed is None else f"seed{seed}")
-    return name + (f"__N{n_real}" if n_real is not None else "")
+#: Keys and types of a model's metadata file ``models/<task>_seed<s>_N<n>.json``.
+MODEL_INFO_KEYS: dict[str, type | tuple[type, ...]] = {
+    "signature": dict,
+    "real_steps": int,
+    "val_mean_abs": (int, float),
+}
 
 
 class Runner:
@@ -41,15 +51,30 @@ class Runner:
 
     # -- cache ----------------------------------------------------------------------------------
     def cached(self, name: str, signature: dict[str, Any]) -> dict[str, Any] | None:
+        """The valid cached unit ``name`` run with ``signature``, else ``None``.
+
+        An invalid file gives a :class:`~koopman_pendulum.rl.cache.CacheWarning` naming it; a
+        unit that holds an error is retried (a message says so); another signature is simply
+        recomputed (the budget changed).
+        """
         path = self.units / f"{name}.json"
         if self.args.force or not path.is_file():
             return None
-        unit = json.loads(path.read_text(encoding="utf-8"))
-        return unit if unit.get("signature") == to_jsonable(signature) else None
+        unit, problem = read_json(path)
+        problem = problem or unit_problem(unit, name)
+        if problem:
+            warn(path, problem)
+            return None
+        if unit["signature"] != to_jsonable(signature):
+            return None
+        if unit.get("error"):
+            print(f"[retry] {name} (cached error: {unit['error'][:120]})")
+            return None
+        return unit
 
     def store(self, name: str, unit: dict[str, Any]) -> dict[str, Any]:
-        """Write ``units/<name>.json`` and return the unit as written (JSON-safe)."""
-        unit = to_jsonable(unit)
+        """Write ``units/<name>.json`` (with its checksum) and return the unit as written."""
+        unit = with_digest(to_jsonable(unit))
         write_json(self.units / f"{name}.json", unit, indent=1)
         return unit
 
@@ -71,17 +96,14 @@ class Runner:
     def model(self, task: str, seed: int, n_real: int) -> tuple[Any, dict[str, Any]]:
         """The selected model of (task, seed, N), fitted once and cached in ``models/``."""
         from agents.model_data import collect_model_data, fit_koopman_model
-        from koopman_models.edmd import PQEDMD
 
         stem = self.models / f"{task}_seed{seed}_N{n_real}"
         meta = stem.with_suffix(".json")
         sig = to_jsonable({"sweep_kw": self.b.sweep_kw})
         if meta.is_file() and not self.args.force:
-            info = json.loads(meta.read_text(encoding="utf-8"))
-            if info.get("signature") == sig:
-                if info.get("error"):
-                    raise ValueError(info["error"])
-                return PQEDMD.load(stem.with_suffix(".npz")), info
+            cached = self.cached_model(stem, sig)
+            if cached is not None:
+                return cached
         t0 = time.perf_counter()
         data = collect_model_data(task, n_real, seed)
         info: dict[str, Any] = {
@@ -91,17 +113,43 @@ class Runner:
             "n_train_rollouts": len(data.train),
             "n_validation_windows": len(data.validation),
         }
-        try:
-            model, row = fit_koopman_model(data, self.b.sweep_kw)
-        except ValueError as exc:
-            info["error"] = str(exc)
-            write_json(meta, info, indent=1)
-            raise
+        # A failed fit is not cached (the unit reports it; the next run tries again).
+        model, row = fit_koopman_model(data, self.b.sweep_kw)
         info.update(row)
         info["fit_wall_time"] = time.perf_counter() - t0
         with atomic_path(stem.with_suffix(".npz")) as tmp:
             model.save(tmp)
         write_json(meta, info, indent=1)
+        return model, info
+
+    def cached_model(self, stem: Path, sig: dict[str, Any]) -> tuple[Any, dict[str, Any]] | None:
+        """``(model, info)`` from ``stem.npz`` / ``stem.json`` when both are valid for ``sig``.
+
+        A damaged metadata or model file gives a warning naming it (and ``None``: refit).
+        """
+        from koopman_models.loading import load_model
+
+        meta, npz = stem.with_suffix(".json"), stem.with_suffix(".npz")
+        info, problem = read_json(meta)
+        if problem is None:
+            if not isinstance(info, dict):
+                problem = "not model metadata"
+            else:
+                bad = [k for k, t in MODEL_INFO_KEYS.items() if not isinstance(info.get(k), t)]
+                problem = f"not model metadata (bad or missing {', '.join(bad)})" if bad else None
+        if problem:
+            warn(meta, problem)
+            return None
+        if info["signature"] != sig or info.get("error"):
+            return None
+        try:
+            model = load_model(npz)
+        except (OSError, ValueError) as exc:
+            warn(npz, f"cannot load the cached model ({exc})")
+            return None
+        if (model.n_states_, model.n_inputs_) != (4, 1):
+            warn(npz, f"a model of {model.n_states_} states / {model.n_inputs_} inputs, not 4 / 1")
+            return None
         return model, info
 
     # -- units ----------------------------------------------------------------------------------
@@ -178,7 +226,8 @@ class Runner:
                 agent, task, self.b.eval_episodes, self.b.eval_seed, stress=True
             ).to_dict()
         print(
-            f"  final real-env return {final['mean_return']:.1f} ± {final['std_return']:.1f}, "
+            f"  final real-env return {final['mean_return']:.1f} ± {final['std_return']:.1f} "
+            f"(std across {self.b.eval_episodes} episodes), "
             f"success {final['success_rate']:.0%}, {unit['real_steps']} real steps, "
             f"{train_time:.0f} s"
         )
@@ -229,7 +278,10 @@ class Runner:
             unit["stress"] = evaluate_agent(
                 policy, task, self.b.eval_episodes, self.b.eval_seed, stress=True
             ).to_dict()
-        print(f"  return {res.mean_return:.1f}, success {res.success_rate:.0%}")
+        print(
+            f"  return {res.mean_return:.1f} ± {res.std_return:.1f} (std across "
+            f"{self.b.eval_episodes} episodes), success {res.success_rate:.0%}"
+        )
         return self.store(name, unit)
 
 
