@@ -25,6 +25,8 @@ from typing import Any, Union
 
 import numpy as np
 
+from koopman_models.minari_data import is_minari_dataset, minari_rollouts
+
 __all__ = ["Trajectory", "TrajectoryLike", "as_trajectories", "snapshot_pairs"]
 
 
@@ -182,11 +184,13 @@ def as_trajectories(
 
     Parameters
     ----------
-    data : Trajectory, tuple or sequence of them
-        A single :class:`Trajectory`, a single ``(states, inputs[, dt])`` tuple, or a list of
-        either.
+    data : Trajectory, tuple, sequence of them, or minari.MinariDataset
+        A single :class:`Trajectory`, a single ``(states, inputs[, dt])`` tuple, a list of
+        either, or a Minari dataset (each episode's observations and actions, see
+        :mod:`koopman_models.minari_data`; minari is not imported by this package).
     dt : float, optional
-        Sampling period for ``(states, inputs)`` tuples that carry none.
+        Sampling period for ``(states, inputs)`` tuples that carry none; for a Minari dataset,
+        required unless its metadata has ``"dt"``.
 
     Returns
     -------
@@ -200,6 +204,8 @@ def as_trajectories(
     """
     if isinstance(data, Trajectory):
         return [data]
+    if is_minari_dataset(data):
+        data = minari_rollouts(data, dt)
     # A tuple of arrays is one rollout; a tuple of Trajectory/tuples is a collection of rollouts.
     if isinstance(data, tuple) and not all(isinstance(x, (Trajectory, tuple)) for x in data):
         return [_to_trajectory(data, None, dt)]

@@ -56,6 +56,11 @@ SUBCOMMANDS: dict[str, Subcommand] = {
         "koopman_pendulum.lqr.job",
         "design LQR balancing controllers on a Koopman model, region of attraction on the plant",
     ),
+    "fit": Subcommand(
+        "koopman_pendulum.fit.config",
+        "koopman_pendulum.fit.job",
+        "fit a Koopman model on a rig's CSV/Parquet log or a Minari dataset",
+    ),
 }
 
 

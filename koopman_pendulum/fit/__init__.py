@@ -1,0 +1,1 @@
+"""``koopman-pendulum fit``: a model from a rig's log or a Minari dataset."""

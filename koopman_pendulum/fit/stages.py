@@ -1,0 +1,169 @@
+"""The stages of the fit job: load the data (a log or a Minari dataset), select a model."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from koopman_pendulum.fit.config import MINARI_PREFIX, FitConfig
+from koopman_pendulum.fit.log import LogError, read_columns
+from koopman_pendulum.fit.prepare import (
+    FitData,
+    LogLayout,
+    episodes_from_columns,
+    split_and_window,
+)
+
+__all__ = ["layout_from_args", "load_data", "select_model"]
+
+
+def layout_from_args(args: argparse.Namespace) -> LogLayout:
+    """The :class:`LogLayout` of the command line (checked; a LogError on bad combinations)."""
+    if not args.states or not args.inputs:
+        raise LogError("a log needs --states and --inputs (e.g. --states x,theta --inputs u)")
+    layout = LogLayout(
+        time=args.time,
+        episode=args.episode,
+        states=list(args.states),
+        inputs=list(args.inputs),
+        angles=list(args.angles),
+        estimate_velocities=bool(args.estimate_velocities),
+        dt=args.dt,
+        counts_per_meter=args.counts_per_meter,
+        counts_per_rev=args.counts_per_rev,
+    )
+    layout.check()
+    return layout
+
+
+def _load_log(args: argparse.Namespace, cfg: FitConfig) -> FitData:
+    layout = layout_from_args(args)
+    path = Path(args.log)
+    columns, rows = read_columns(path, layout.columns())
+    rollouts, dt, summary = episodes_from_columns(columns, rows, layout, cfg)
+    train, val, test, how = split_and_window(rollouts, dt, args.window, cfg)
+    summary = {
+        "source": str(path),
+        "columns": {
+            "time": layout.time,
+            "episode": layout.episode,
+            "states": layout.states,
+            "inputs": layout.inputs,
+            "angles": layout.angles,
+        },
+        "units": {
+            "counts_per_meter": layout.counts_per_meter,
+            "counts_per_rev": layout.counts_per_rev,
+        },
+        "velocities": "offline Kalman filter (pendulum_env.estimation.kalman_velocity)"
+        if layout.estimate_velocities
+        else "from the log",
+        **summary,
+        "split": how,
+    }
+    return FitData(
+        train, val, test, dt, layout.state_names(), layout.inputs, layout.angle_indices(), summary
+    )
+
+
+def _load_minari(args: argparse.Namespace, cfg: FitConfig) -> FitData:
+    dataset_id = args.log[len(MINARI_PREFIX) :]
+    try:
+        import minari
+    except ImportError:
+        raise LogError(
+            "reading a Minari dataset needs minari, which is not installed; install the data "
+            "extra: pip install 'koopman-pendulum[data]'"
+        ) from None
+    if args.estimate_velocities or args.counts_per_meter or args.counts_per_rev:
+        raise LogError(
+            "--estimate-velocities and --counts-per-* apply to logs, not to Minari datasets"
+        )
+    from koopman_models.data import as_trajectories
+
+    try:
+        dataset = minari.load_dataset(dataset_id)
+    except Exception as exc:  # minari raises FileNotFoundError, ValueError, ... for a bad id
+        raise LogError(f"minari:{dataset_id}: cannot load the dataset ({exc})") from None
+    try:
+        trajs = as_trajectories(dataset, dt=args.dt)
+    except ValueError as exc:
+        raise LogError(f"minari:{dataset_id}: {exc}") from None
+    metadata = dataset.storage.metadata
+    n = trajs[0].n_states
+    names = list(metadata.get("state_names") or [f"obs{i}" for i in range(n)])
+    if len(names) != n:
+        names = [f"obs{i}" for i in range(n)]
+    if args.angles:
+        unknown = [a for a in args.angles if a not in names]
+        if unknown:
+            raise LogError(f"--angles {','.join(unknown)}: the dataset's states are {names}")
+        angles = [names.index(a) for a in args.angles]
+    else:
+        angles = [int(i) for i in metadata.get("angle_states", [])]
+    rollouts = [(t.states, t.inputs) for t in trajs]
+    n_pairs = sum(t.n_steps for t in trajs)
+    if n_pairs < cfg.min_total_samples:
+        raise LogError(
+            f"too few samples: {n_pairs} snapshot pairs in all, at least "
+            f"{cfg.min_total_samples} needed"
+        )
+    dt = trajs[0].dt
+    train, val, test, how = split_and_window(rollouts, dt, args.window, cfg)
+    summary = {
+        "source": f"minari:{dataset_id}",
+        "env_spec": getattr(dataset.spec.env_spec, "id", None),
+        "episodes": len(trajs),
+        "rollouts": len(trajs),
+        "dt": dt,
+        "dt_source": "--dt" if args.dt is not None else "dataset metadata",
+        "duration_s": n_pairs * dt,
+        "snapshot_pairs": n_pairs,
+        "split": how,
+    }
+    inputs = [f"act{i}" for i in range(trajs[0].n_inputs)]
+    return FitData(train, val, test, dt, names, inputs, angles, summary)
+
+
+def load_data(args: argparse.Namespace, cfg: FitConfig) -> FitData:
+    """The checked, split data of ``args.log``; every problem is a :class:`LogError`."""
+    if args.log.startswith(MINARI_PREFIX):
+        return _load_minari(args, cfg)
+    return _load_log(args, cfg)
+
+
+def select_model(
+    data: FitData, args: argparse.Namespace, cfg: FitConfig
+) -> tuple[Any, Any, dict[str, Any]]:
+    """Sweep the grid of ``args``; ``(model, sweep result, test score)``.
+
+    Raises
+    ------
+    LogError
+        On an unknown family, or when no candidate passes the stability filter.
+    """
+    from koopman_models.basis_sweep import sweep
+    from koopman_models.polynomials import FAMILIES
+
+    unknown = [f for f in args.families if f not in FAMILIES]
+    if unknown:
+        raise LogError(f"--families: unknown {unknown}; the families are {list(FAMILIES)}")
+    result = sweep(
+        data.train,
+        data.validation,
+        families=list(args.families),
+        p=list(args.p),
+        q=list(args.q),
+        trig=list(data.angle_indices) or None,
+        stabilize=list(cfg.stabilize),
+        n_jobs=args.n_jobs,
+        progress=False,
+    )
+    if result.best is None:
+        statuses = sorted({r["status"] for r in result.table})
+        raise LogError(
+            f"no model of the sweep passed the stability filter (statuses: {statuses}); "
+            "try more data, another --window or a wider grid (--p, --q, --families)"
+        )
+    return result.best, result, result.best.score(data.test)
