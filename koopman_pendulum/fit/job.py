@@ -34,7 +34,7 @@ def run(args: argparse.Namespace) -> int:
     """Fit a model on ``args.log`` and write the outputs to ``args.out``."""
     limit_blas_threads()
     from koopman_pendulum.fit.log import LogError
-    from koopman_pendulum.fit.report import markdown, plot_test_predictions
+    from koopman_pendulum.fit.report import basis_values, markdown, plot_test_predictions
     from koopman_pendulum.fit.stages import load_data, select_model
     from koopman_pendulum.reporting import atomic_path, write_json, write_text
 
@@ -77,7 +77,8 @@ def run(args: argparse.Namespace) -> int:
         },
     )
     print(
-        f"selected {row['family']} p={row['p']} q={row['q']} ({row['n_final']} observables); "
+        f"selected {row['family']} p={basis_values(row['p'])} q={basis_values(row['q'])} "
+        f"({row['n_final']} observables); "
         f"test ε = {test['mean_abs']:.4g}, ε_M = {test['max_abs']:.4g}; "
         f"{time.perf_counter() - t0:.1f} s; outputs in {out}"
     )

@@ -10,13 +10,20 @@ import numpy as np
 from koopman_pendulum.fit.prepare import FitData
 from koopman_pendulum.reporting import atomic_path, markdown_table
 
-__all__ = ["markdown", "plot_test_predictions"]
+__all__ = ["basis_values", "markdown", "plot_test_predictions"]
 
 
 def _g(value: Any, spec: str = ".4g") -> str:
     if value is None or (isinstance(value, float) and not np.isfinite(value)):
         return "–"
     return format(value, spec)
+
+
+def basis_values(value: Any) -> str:
+    """A p or q of a table row: one value, or the values that give the same basis (``0.7/1``)."""
+    if isinstance(value, (list, tuple)):
+        return "/".join(f"{v:g}" for v in value)
+    return f"{value:g}"
 
 
 def _fit_name(stabilize: str | None) -> str:
@@ -93,8 +100,8 @@ def markdown(
             [
                 (
                     row["family"],
-                    row["p"],
-                    row["q"],
+                    basis_values(row["p"]),
+                    basis_values(row["q"]),
                     row.get("stabilize") or "plain LS",
                     row["n_final"],
                     _g(row["spectral_radius"]),

@@ -1,0 +1,108 @@
+"""Common mistakes on the command line: one line on stderr, exit code 2, no traceback."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import pytest
+
+from koopman_pendulum.arguments import output_folder_problem
+from koopman_pendulum.cli import main
+
+#: Each subcommand with the arguments it needs besides --out.
+JOBS = {
+    "demo": [],
+    "reproduce": ["--quick"],
+    "rl": ["--quick"],
+    "lqr": ["--quick"],
+    "fit": ["log.csv", "--states", "x,theta", "--inputs", "u"],
+}
+
+
+def _one_line_exit_2(argv, capsys) -> str:
+    with pytest.raises(SystemExit) as excinfo:
+        main(argv)
+    assert excinfo.value.code == 2
+    captured = capsys.readouterr()
+    err = captured.err.strip()
+    assert len(err.splitlines()) == 1, err
+    assert "error:" in err and "Traceback" not in err
+    return err
+
+
+def _unwritable_folder(tmp_path: Path) -> Path:
+    """A folder nothing can be created in (chmod 555; for root, who ignores modes: /sys)."""
+    folder = tmp_path / "ro"
+    folder.mkdir()
+    folder.chmod(0o555)
+    try:
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except OSError:
+        return folder
+    folder.chmod(0o755)
+    if os.path.isdir("/sys") and output_folder_problem(Path("/sys/koopman_test")) is not None:
+        return Path("/sys")
+    pytest.skip("no unwritable folder on this machine")
+
+
+@pytest.mark.parametrize("job", sorted(JOBS))
+def test_out_pointing_at_a_file(job, tmp_path, capsys):
+    target = tmp_path / "afile"
+    target.write_text("keep me")
+    err = _one_line_exit_2([job, *JOBS[job], "--out", str(target)], capsys)
+    assert "--out" in err and "not a folder" in err
+    assert target.read_text() == "keep me"
+
+
+@pytest.mark.parametrize("job", sorted(JOBS))
+def test_out_in_an_unwritable_folder(job, tmp_path, capsys):
+    folder = _unwritable_folder(tmp_path)
+    err = _one_line_exit_2([job, *JOBS[job], "--out", str(folder / "results")], capsys)
+    assert "not writable" in err
+    if folder != Path("/sys"):
+        folder.chmod(0o755)
+
+
+def test_out_below_a_file(tmp_path, capsys):
+    (tmp_path / "afile").write_text("")
+    err = _one_line_exit_2(["demo", "--out", str(tmp_path / "afile" / "sub")], capsys)
+    assert "is not a folder" in err
+
+
+@pytest.mark.parametrize(
+    "argv, expected",
+    [
+        (["lqr", "--n-jobs", "0"], "--n-jobs"),
+        (["demo", "--steps", "-5"], "--steps: must be a positive integer, got -5"),
+        (["demo", "--rollouts", "0"], "--rollouts"),
+        (["rl", "--steps-scale", "0"], "--steps-scale: must be a finite number > 0"),
+        (["rl", "--steps-scale", "nan"], "--steps-scale: must be a finite number > 0"),
+        (["rl", "--steps-scale", "inf"], "--steps-scale"),
+        (["rl", "--seeds", "-1"], "--seeds: must be a non-negative integer, got -1"),
+        (["rl", "--eval-points", "-1"], "--eval-points: must be a positive integer"),
+        (["rl", "--eval-points", "0"], "--eval-points"),
+        (["rl", "--eval-episodes", "0"], "--eval-episodes: must be a positive integer"),
+        (["rl", "--n-real", "0"], "--n-real: must be a positive integer"),
+        (["rl", "--seeds", "x"], "expected an integer"),
+        (["fit", "log.csv", "--p", "0"], "--p"),
+    ],
+)
+def test_bad_option_values(argv, expected, tmp_path, capsys):
+    err = _one_line_exit_2([*argv, "--out", str(tmp_path / "o")], capsys)
+    assert expected in err, err
+    assert not (tmp_path / "o").exists()
+
+
+def test_rl_budget_refuses_explicit_zero_rather_than_using_the_default():
+    import argparse
+
+    from koopman_pendulum.rl.config import budget_for
+
+    args = argparse.Namespace(
+        quick=True, steps_scale=1.0, seeds=None, n_real=None, eval_episodes=0, eval_points=None
+    )
+    with pytest.raises(ValueError, match="--eval-episodes"):
+        budget_for(args)
