@@ -71,7 +71,8 @@ def plot(task: str, units: list[dict[str, Any]], rows: list[dict[str, Any]], pat
     ax.set_ylabel("real-env return (mean over episodes; band/bars: std over seeds)")
     ax.set_title(f"{task}: return on the real env vs real env steps")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="best")
+    if ax.get_legend_handles_labels()[0]:  # nothing to label when every unit failed
+        ax.legend(fontsize=8, loc="best")
     fig.tight_layout()
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=120)

@@ -1,0 +1,162 @@
+"""The rl job's cache: invalid units and models are recomputed with a warning naming the file,
+errors are never reused, foreign files are ignored, and Ctrl-C keeps what was finished."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from koopman_pendulum.cli import main
+from koopman_pendulum.rl.cache import CacheWarning
+
+ROOT = Path(__file__).resolve().parents[1]
+LQR_UNIT = "balance__lqr__seedless.json"
+KLQR_UNIT = "balance__koopman_lqr__seed0__N1000.json"
+
+
+def run_rl(out: Path, *methods: str) -> int:
+    argv = ["rl", "--quick", "--task", "balance", "--method", *methods]
+    return main([*argv, "--out", str(out), "--no-progress"])
+
+
+@pytest.fixture(scope="module")
+def first_run(tmp_path_factory) -> Path:
+    """A quick balance run of lqr and koopman_lqr (a few seconds), copied by each test."""
+    out = tmp_path_factory.mktemp("rl") / "out"
+    assert run_rl(out, "lqr", "koopman_lqr") == 0
+    return out
+
+
+@pytest.fixture
+def out(first_run, tmp_path) -> Path:
+    import shutil
+
+    dest = tmp_path / "out"
+    shutil.copytree(first_run, dest)
+    return dest
+
+
+def test_units_carry_a_checksum_and_are_reused(out, capsys):
+    unit = json.loads((out / "units" / LQR_UNIT).read_text())
+    assert len(unit["digest"]) == 64
+    assert run_rl(out, "lqr") == 0
+    assert "[cached] balance__lqr__seedless" in capsys.readouterr().out
+
+
+def test_truncated_unit_is_recomputed_and_later_runs_work(out, capsys):
+    path = out / "units" / LQR_UNIT
+    path.write_text(path.read_text()[:100])
+    with pytest.warns(CacheWarning, match=LQR_UNIT):
+        assert run_rl(out, "lqr", "koopman_lqr") == 0
+    assert "[run] balance__lqr__seedless" in capsys.readouterr().out
+    json.loads(path.read_text())  # rewritten whole
+    assert run_rl(out, "lqr") == 0
+
+
+def test_edited_return_is_not_reused(out, capsys):
+    path = out / "units" / LQR_UNIT
+    path.write_text(path.read_text().replace('"mean_return": ', '"mean_return": 123456', 1))
+    with pytest.warns(CacheWarning, match=LQR_UNIT):
+        assert run_rl(out, "lqr") == 0
+    assert "123456" not in (out / "results.md").read_text()
+
+
+def test_edit_within_range_is_caught_by_the_checksum(out):
+    path = out / "units" / LQR_UNIT
+    unit = json.loads(path.read_text())
+    unit["final"]["success_rate"] = 0.5 if unit["final"]["success_rate"] != 0.5 else 0.25
+    path.write_text(json.dumps(unit))
+    with pytest.warns(CacheWarning, match="checksum"):
+        assert run_rl(out, "lqr") == 0
+
+
+def test_unit_without_checksum_from_older_runs_is_still_reused_when_valid(out, capsys):
+    path = out / "units" / LQR_UNIT
+    unit = json.loads(path.read_text())
+    del unit["digest"]
+    path.write_text(json.dumps(unit))
+    assert run_rl(out, "lqr") == 0
+    assert "[cached] balance__lqr__seedless" in capsys.readouterr().out
+
+
+def test_non_finite_number_is_not_reused(out):
+    path = out / "units" / LQR_UNIT
+    unit = json.loads(path.read_text())
+    del unit["digest"]
+    unit["final"]["mean_return"] = None  # what to_jsonable makes of NaN
+    path.write_text(json.dumps(unit))
+    with pytest.warns(CacheWarning, match="mean_return"):
+        assert run_rl(out, "lqr") == 0
+
+
+def test_foreign_files_are_ignored(out, recwarn):
+    (out / "units" / "notes.json").write_text('{"hello": 1}')
+    (out / "units" / "README.txt").write_text("my notes")
+    assert run_rl(out, "lqr") == 0
+    assert not [w for w in recwarn if issubclass(w.category, CacheWarning)]
+    assert (out / "units" / "notes.json").read_text() == '{"hello": 1}'
+
+
+def test_corrupt_cached_model_is_refitted_not_cached_as_an_error(out, capsys):
+    model = out / "models" / "balance_seed0_N1000.npz"
+    model.write_bytes(b"garbage")
+    (out / "units" / KLQR_UNIT).unlink()
+    with pytest.warns(CacheWarning, match="balance_seed0_N1000.npz"):
+        assert run_rl(out, "koopman_lqr") == 0
+    unit = json.loads((out / "units" / KLQR_UNIT).read_text())
+    assert "error" not in unit and "final" in unit
+    assert model.read_bytes()[:2] == b"PK"  # a valid npz again
+
+
+def test_errors_are_reported_but_never_reused(out, monkeypatch, capsys):
+    import agents.model_data
+
+    def no_model(*args, **kwargs):
+        raise ValueError("no stable Koopman model on these data (test)")
+
+    for p in (out / "models").glob("*"):
+        p.unlink()
+    (out / "units" / KLQR_UNIT).unlink()
+    monkeypatch.setattr(agents.model_data, "fit_koopman_model", no_model)
+    assert run_rl(out, "koopman_lqr") == 0
+    unit = json.loads((out / "units" / KLQR_UNIT).read_text())
+    assert "no stable Koopman model" in unit["error"]
+    assert "no stable Koopman model" in (out / "results.md").read_text()
+    assert not list((out / "models").glob("*.json"))  # the failed fit is not cached
+    monkeypatch.undo()
+    capsys.readouterr()
+    assert run_rl(out, "koopman_lqr") == 0
+    assert "[retry] balance__koopman_lqr__seed0__N1000" in capsys.readouterr().out
+    assert "final" in json.loads((out / "units" / KLQR_UNIT).read_text())
+
+
+def test_ctrl_c_exits_130_keeps_finished_units_and_resumes(tmp_path):
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "koopman_pendulum.cli", "rl", "--quick", "--task", "balance"]
+    cmd += ["--method", "ppo", "--seeds", "0", "1", "2", "--steps-scale", "0.5"]
+    cmd += ["--eval-points", "1", "--out", str(out), "--no-progress"]
+    first = out / "units" / "balance__ppo__seed0.json"
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 240
+    while not first.exists() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert first.exists(), proc.communicate()[1][-2000:]
+    proc.send_signal(signal.SIGINT)
+    _, stderr = proc.communicate(timeout=120)
+    err = stderr.decode()
+    assert proc.returncode == 130, err[-2000:]
+    assert "interrupted" in err and str(out) in err
+    assert "Traceback" not in err
+    json.loads(first.read_text())  # the finished unit is whole
+    assert not (out / "units" / "balance__ppo__seed2.json").exists()
+    assert not [p for p in (out / "units").iterdir() if p.name.startswith(".")]  # no temp files
+    rerun = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
+    assert rerun.returncode == 0, rerun.stderr[-2000:]
+    assert "[cached] balance__ppo__seed0" in rerun.stdout
+    assert "[run] balance__ppo__seed2" in rerun.stdout
