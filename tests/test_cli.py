@@ -29,3 +29,21 @@ def test_demo_writes_figure_and_summary(tmp_path, capsys):
     rows = [line.split() for line in lines[1:3]]
     assert [row[0] for row in rows] == ["0", "1"]
     assert all(row[1] == "50" for row in rows)
+
+
+def test_fit_help_lists_the_log_options(capsys):
+    with pytest.raises(SystemExit) as excinfo:
+        main(["fit", "--help"])
+    assert excinfo.value.code == 0
+    out = capsys.readouterr().out
+    for option in ("--estimate-velocities", "--counts-per-meter", "--counts-per-rev", "minari:"):
+        assert option in out
+
+
+def test_usage_errors_are_one_line(capsys):
+    with pytest.raises(SystemExit) as excinfo:
+        main(["demo", "--steps", "many"])
+    assert excinfo.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert err.splitlines() == [err]
+    assert err.startswith("koopman-pendulum demo: error: argument --steps")
