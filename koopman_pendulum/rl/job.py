@@ -30,8 +30,13 @@ Outputs in ``--out``: ``<task>.png`` (return vs real env steps, mean ± std over
 controllers as horizontal lines), ``results.md`` (table), ``results.json`` (everything),
 ``units/*.json`` (one cached result per (task, method, seed, N): a rerun skips what exists, so
 the run can be resumed or run in parts with ``--task`` / ``--method`` / ``--seeds`` / ``--n-real``;
-``--force`` recomputes), ``policies/`` (saved agents), ``models/`` (the selected Koopman models),
-``tb/`` (TensorBoard logs, only if ``tensorboard`` is installed).
+``--force`` recomputes; a unit or model file that is damaged, edited or holds an error is
+recomputed, with a warning naming it; see :mod:`koopman_pendulum.rl.cache`), ``policies/``
+(saved agents), ``models/`` (the selected Koopman models), ``tb/`` (TensorBoard logs, only if
+``tensorboard`` is installed).
+
+Ctrl-C stops the run with exit code 130; the finished units stay (every file is written
+atomically) and a rerun of the same command resumes.
 
 Sizes in :mod:`koopman_pendulum.rl.config` (``FULL`` / ``QUICK``), the cached units of work in
 :mod:`koopman_pendulum.rl.units`, outputs in :mod:`koopman_pendulum.rl.report` and
