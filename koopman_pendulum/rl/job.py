@@ -30,8 +30,13 @@ Outputs in ``--out``: ``<task>.png`` (return vs real env steps, mean ± std over
 controllers as horizontal lines), ``results.md`` (table), ``results.json`` (everything),
 ``units/*.json`` (one cached result per (task, method, seed, N): a rerun skips what exists, so
 the run can be resumed or run in parts with ``--task`` / ``--method`` / ``--seeds`` / ``--n-real``;
-``--force`` recomputes), ``policies/`` (saved agents), ``models/`` (the selected Koopman models),
-``tb/`` (TensorBoard logs, only if ``tensorboard`` is installed).
+``--force`` recomputes; a unit or model file that is damaged, edited or holds an error is
+recomputed, with a warning naming it; see :mod:`koopman_pendulum.rl.cache`), ``policies/``
+(saved agents), ``models/`` (the selected Koopman models), ``tb/`` (TensorBoard logs, only if
+``tensorboard`` is installed).
+
+Ctrl-C stops the run with exit code 130; the finished units stay (every file is written
+atomically) and a rerun of the same command resumes.
 
 Sizes in :mod:`koopman_pendulum.rl.config` (``FULL`` / ``QUICK``), the cached units of work in
 :mod:`koopman_pendulum.rl.units`, outputs in :mod:`koopman_pendulum.rl.report` and
@@ -42,7 +47,6 @@ Sizes in :mod:`koopman_pendulum.rl.config` (``FULL`` / ``QUICK``), the cached un
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from dataclasses import asdict
 
@@ -68,6 +72,7 @@ def run(args: argparse.Namespace) -> int:
     import torch
 
     from koopman_pendulum.reporting import write_json, write_text
+    from koopman_pendulum.rl.cache import valid_units
     from koopman_pendulum.rl.figures import plot
     from koopman_pendulum.rl.report import markdown, summarize
     from koopman_pendulum.rl.units import Runner
@@ -115,8 +120,7 @@ def run(args: argparse.Namespace) -> int:
 
     # Aggregate everything cached in the folder that matches this budget's seeds and N.
     units = []
-    for path in sorted(runner.units.glob("*.json")):
-        u = json.loads(path.read_text(encoding="utf-8"))
+    for u in valid_units(runner.units):
         if u["task"] not in tasks or u["method"] not in methods:
             continue
         if u["seed"] is not None and u["seed"] not in budget.seeds:
