@@ -53,8 +53,8 @@ def test_rl_budget_overrides_leave_the_presets_untouched():
     assert b.seeds == (3, 4) and b.timesteps["balance"]["ppo"] == 1024
     assert rl.QUICK.seeds == (0,) and rl.QUICK.timesteps["balance"]["ppo"] == 2048
     assert rl.budget_for(_rl_args()) == rl.FULL
-    with pytest.raises(ValueError, match="steps-scale"):
-        rl.budget_for(_rl_args("--steps-scale", "0"))
+    with pytest.raises(SystemExit):  # refused when the options are parsed
+        _rl_args("--steps-scale", "0")
 
 
 def test_lqr_config_follows_quick():

@@ -17,7 +17,14 @@ from koopman_models.sweep_result import TABLE_COLUMNS
 from koopman_pendulum.reproduce.context import Context
 from koopman_pendulum.reproduce.selection import heldout_scores, heldout_sweep, score_rollouts
 
-GRID = {"families": ["legendre", "laguerre"], "p": [2, 3], "q": [0.7, 1.1], "trig": [2]}
+# Plain linear lifted fits, as the reproduction passes its option dimensions explicitly.
+GRID = {
+    "families": ["legendre", "laguerre"],
+    "p": [2, 3],
+    "q": [0.7, 1.1],
+    "trig": [2],
+    "inputs": ["linear"],
+}
 
 
 def _reference_honest(rows):
