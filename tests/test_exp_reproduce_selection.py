@@ -75,7 +75,9 @@ def test_no_stable_candidate_falls_back_and_warns_once(data, tmp_path) -> None:
     ctx = _ctx(tmp_path)
     grid = {**GRID, "divergence_factor": 1e-9}  # every extended rollout "diverges"
     oc = heldout_sweep(ctx, "s", data["train"], data["val"], data["evalsets"], **grid)
-    assert not any(r["stable"] or r["selected"] for r in oc.rows)
+    assert not any(r["stable"] for r in oc.rows)
+    # the engine still marks its least-diverging fallback; the reproduction's own rule is below
+    assert sum(bool(r["selected"]) for r in oc.rows) <= 1
     assert oc.honest is _reference_honest(oc.rows) and oc.honest is not None
     assert len(ctx.warnings) == 1 and ctx.warnings[0].startswith("s: no stable candidate")
 

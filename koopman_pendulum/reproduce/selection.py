@@ -152,7 +152,7 @@ def heldout_sweep(
         row["config"] = dict(res.configs[row["id"]])
     honest = select_best(rows, fallback_unstable=True)
     msg = ""
-    if res.best_row is None:
+    if not any(r.get("stable") for r in rows):  # the engine's fallback is not a stable pick
         msg = (
             f"no stable candidate among {len(rows)} bases; the honest row is the smallest "
             "validation error among the unstable ones"
