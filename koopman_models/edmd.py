@@ -31,6 +31,7 @@ embedding, scaling, Ψ          :mod:`koopman_models.lifting`
 least squares (one QR),        :mod:`koopman_models.least_squares`
 dependent columns dropped
 pruning (eqs. 11-13)           :mod:`koopman_models.prune_step`
+multi-step refinement          :mod:`koopman_models.multistep_step`
 stabilisation                  :mod:`koopman_models.stabilize_step`
 state recovery ``C``           :mod:`koopman_models.recovery`
 rollouts                       :mod:`koopman_models.rollout`, :mod:`koopman_models.relift`
@@ -48,7 +49,6 @@ Scaling
 
 from __future__ import annotations
 
-import inspect
 import math
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -61,6 +61,7 @@ from koopman_models.blas_threads import single_blas_thread
 from koopman_models.checks import as_float_array
 from koopman_models.data import as_trajectories
 from koopman_models.embeddings import build_embedding
+from koopman_models.estimator_params import ParamsMixin
 from koopman_models.index_set import IndexSetSpec, check_custom_indices, require_enough_pairs
 from koopman_models.io import invalid_file, read_state, write_state
 from koopman_models.least_squares import (
@@ -72,10 +73,16 @@ from koopman_models.least_squares import (
 from koopman_models.lifting import lift_training_data, scaled_range
 from koopman_models.metrics import trajectory_errors
 from koopman_models.model_state import model_state, restore_state
-from koopman_models.params import check_params, check_predictor, check_relift_margin
+from koopman_models.multistep_step import refined_multistep, relifted_criterion
+from koopman_models.params import (
+    STABLE_FIT_METHODS,
+    check_params,
+    check_predictor,
+    check_relift_margin,
+)
 from koopman_models.prune_step import prune_and_refit
 from koopman_models.recovery import recovery_matrix, state_rows
-from koopman_models.relift import StepLifter, relifted_rollout
+from koopman_models.relift import StepLifter, clipping_box, relifted_rollout
 from koopman_models.rollout import batched_inputs, linear_rollout
 from koopman_models.stability import eigenvalues, spectral_radius
 from koopman_models.stabilize_step import stabilized
@@ -97,7 +104,7 @@ class NotFittedError(ValueError, AttributeError):
     """Raised when a model is used before :meth:`PQEDMD.fit` (or :meth:`PQEDMD.load`)."""
 
 
-class PQEDMD:
+class PQEDMD(ParamsMixin):
     r"""p-q-EDMD linear predictor with inputs, orthogonal-polynomial observables and embeddings.
 
     Parameters
@@ -143,13 +150,25 @@ class PQEDMD:
         of its width on each side (None: no clipping); bounded rollouts by construction.
     prune : {None, "robust", "paper"}, default None
         Polynomial-accuracy pruning (eqs. 11-13) with the given error variant, then one refit.
-    stabilize : {None, "clip", "norm", "none", "schur_clip", "reflect"}, default None
+    multistep : int or None, default None
+        Horizon H [steps] of the multi-step refinement of ``[A B N]`` on H-step open-loop
+        windows of the training rollouts (:mod:`koopman_models.multistep`: cost, windows,
+        stopping rule), after pruning. It refines the *lifted* recursion, also for
+        ``predictor="relifted"``. Kept only if it lowers the full-length open-loop error of the
+        training rollouts; otherwise (or if it diverges) the one-step solution stays, with a
+        RuntimeWarning and ``fit_info_["multistep"]["accepted"] = False`` (and ``"reason"``).
+    multistep_kw : dict, optional
+        Options of the refinement (:data:`koopman_models.params.MULTISTEP_OPTIONS`).
+    stabilize : {None, "clip", "norm", "none", "soc", "schur_clip", "reflect"}, default None
         Stabilisation of the final fit. ``"clip"`` / ``"norm"`` / ``"none"``: the final least
         squares is replaced by :func:`koopman_models.stability.stable_fit` (whitened, truncated
         least squares; ``"clip"`` then clips the unstable Schur modes, ``"norm"`` bounds the
-        spectral norm, ``"none"`` only whitens); ``"schur_clip"`` / ``"reflect"``: the fitted ``A``
-        goes through the data-free :func:`koopman_models.stability.stabilize`. Diagnostics of
-        ``stable_fit`` are in ``fit_info_["stability"]``.
+        spectral norm, ``"none"`` only whitens); ``"soc"``: by
+        :func:`koopman_models.stable_soc.stable_fit_soc` (ρ ≤ 1 by construction; measured on 12
+        pendulum fits: residual and 245-step ε within ±3 % of ``"clip"``, 3-60x slower, so
+        ``"clip"`` is the recommended stable fit); ``"schur_clip"`` / ``"reflect"``: the fitted
+        ``A`` goes through the data-free :func:`koopman_models.stability.stabilize`. Diagnostics
+        are in ``fit_info_["stability"]``. A data-aware stable fit precedes ``multistep``.
     stabilize_kw : dict, optional
         Keyword arguments of the stabilisation (e.g. ``max_radius``, ``margin``, ``rtol``).
     dependency_tol : float, default 1e-6
@@ -231,6 +250,8 @@ class PQEDMD:
         inputs: str = "linear",
         predictor: str = "lifted",
         relift_margin: float | None = 0.25,
+        multistep: int | None = None,
+        multistep_kw: Mapping[str, Any] | None = None,
         prune: str | None = None,
         stabilize: str | None = None,
         stabilize_kw: Mapping[str, Any] | None = None,
@@ -252,45 +273,14 @@ class PQEDMD:
         self.inputs = inputs
         self.predictor = predictor
         self.relift_margin = relift_margin
+        self.multistep = multistep
+        self.multistep_kw = multistep_kw
         self.prune = prune
         self.stabilize = stabilize
         self.stabilize_kw = stabilize_kw
         self.dependency_tol = dependency_tol
         self.max_observables = max_observables
         self.index_tol = index_tol
-
-    # -- sklearn-style parameters ------------------------------------------------------------
-
-    @classmethod
-    def _param_names(cls) -> list[str]:
-        sig = inspect.signature(cls.__init__)
-        return [name for name in sig.parameters if name != "self"]
-
-    def get_params(self, deep: bool = True) -> dict[str, Any]:
-        """Constructor parameters as a dict (``deep`` is accepted for sklearn compatibility)."""
-        return {name: getattr(self, name) for name in self._param_names()}
-
-    def set_params(self, **params: Any) -> PQEDMD:
-        """Set constructor parameters; the fitted state is left as it is until the next fit."""
-        valid = set(self._param_names())
-        for key, value in params.items():
-            if key not in valid:
-                raise ValueError(f"invalid parameter {key!r} for PQEDMD; valid: {sorted(valid)}")
-            setattr(self, key, value)
-        return self
-
-    def __repr__(self) -> str:
-        defaults = {
-            k: v.default
-            for k, v in inspect.signature(type(self).__init__).parameters.items()
-            if k != "self"
-        }
-        args = [
-            f"{k}={getattr(self, k)!r}"
-            for k in self._param_names()
-            if not _same(getattr(self, k), defaults[k])
-        ]
-        return f"PQEDMD({', '.join(args)})"
 
     # -- fit -----------------------------------------------------------------------------------
 
@@ -364,22 +354,38 @@ class PQEDMD:
                 lin, fac, data.psi_x, data.psi_y, data.inputs, alpha_set, const0,
                 self.prune, cfg["alpha"], fit_info,
             )  # fmt: skip
-        if self.stabilize is not None:
-            lin = stabilized(
-                lin, data.psi_x, data.psi_y, data.inputs, self.stabilize, self.stabilize_kw,
-                cfg["alpha"], fit_info, bilinear,
-            )  # fmt: skip
-
+        # Stabilisation and refinement keep the observables: C is known now.
         final_mask = np.zeros(alpha_set.shape[0], dtype=bool)
         final_mask[lin.kept] = True
         basis = data.basis.subset(final_mask) if not final_mask.all() else data.basis
         final_alpha = alpha_set[lin.kept]
-
         replace = self.trig_mode == "replace" and bool(cfg["trig"])
         target_rows = None if replace else state_rows(embedding, n)
         c_mat, recovery = recovery_matrix(
             basis, data.psi_all[:, lin.kept], data.emb, data.states, target_rows
         )
+
+        data_aware = self.stabilize in STABLE_FIT_METHODS  # replaces the least squares
+        bound = dict(self.stabilize_kw or {}).get("max_radius", 1.0)
+        refine = cfg["multistep"] is not None
+        ms_args = (
+            data.emb if replace else data.states, data.inputs, [t.n_steps for t in trajs],
+            c_mat, cfg["multistep"], cfg["multistep_kw"], [] if replace else cfg["trig"],
+            bilinear, fit_info, bound if data_aware and self.stabilize != "none" else None,
+        )  # fmt: skip
+        if refine and cfg["predictor"] == "relifted":  # accept on the re-lifted rollouts
+            box = clipping_box(scaled_range(data.scaler, data.emb), cfg["relift_margin"])
+            lifter = StepLifter(embedding, data.scaler, basis, box)
+            ms_args += (relifted_criterion(lifter, c_mat, trajs, cfg["trig"]),)
+        if refine and not data_aware:
+            lin = refined_multistep(lin, data.psi_all, *ms_args)
+        if self.stabilize is not None:
+            lin = stabilized(
+                lin, data.psi_x, data.psi_y, data.inputs, self.stabilize, self.stabilize_kw,
+                cfg["alpha"], fit_info, bilinear,
+            )  # fmt: skip
+        if refine and data_aware:
+            lin = refined_multistep(lin, data.psi_all, *ms_args)
 
         # Everything validated and computed: set the fitted state at once.
         self.family_ = family
@@ -495,11 +501,8 @@ class PQEDMD:
         ``margin=None`` (no clipping)."""
         self._check_fitted()
         mu = check_relift_margin(self.relift_margin if margin == "model" else margin)
-        if mu is None or not np.all(np.isfinite(self.t_range_)):
-            return None  # (non-finite: an old file in a non-domain scaling, range unknown)
-        lo, hi = self.t_range_
-        w = hi - lo
-        return np.array([lo - mu * w, hi + mu * w])
+        # (a non-finite range: an old file in a non-domain scaling, range unknown: no clipping)
+        return clipping_box(self.t_range_, mu)
 
     @single_blas_thread
     def predict(self, x0: Any, inputs: Any, predictor: str | None = None) -> np.ndarray:
@@ -686,10 +689,3 @@ class PQEDMD:
             raise invalid_file(path, problem) from exc
         model.fit_info_ = {"loaded_from": str(path)}
         return model
-
-
-def _same(a: Any, b: Any) -> bool:
-    try:
-        return bool(a == b)
-    except Exception:
-        return a is b

@@ -32,9 +32,14 @@ def json_params(params: dict[str, Any]) -> dict[str, Any]:
             params[key] = [int(i) for i in np.atleast_1d(params[key])]
     if params.get("indices") is not None:
         params["indices"] = np.asarray(params["indices"]).astype(np.int64).tolist()
-    for key in ("family_params", "stabilize_kw"):
+    for key in ("family_params", "stabilize_kw", "multistep_kw"):
         if params.get(key) is not None:
-            params[key] = dict(params[key])
+            params[key] = {
+                k: (np.asarray(v).tolist() if isinstance(v, np.ndarray) else v)
+                for k, v in dict(params[key]).items()
+            }
+    if params.get("multistep") is not None:
+        params["multistep"] = int(params["multistep"])
     return params
 
 

@@ -19,20 +19,24 @@ from koopman_models.polynomials import get_family
 
 __all__ = [
     "INPUT_MODELS",
+    "MULTISTEP_OPTIONS",
     "PREDICTORS",
     "PRUNE_VARIANTS",
     "SCALING_MODES",
     "STABILIZE_METHODS",
     "STABLE_FIT_METHODS",
     "TRIG_MODES",
+    "check_multistep",
     "check_params",
     "check_predictor",
     "check_relift_margin",
 ]
 
 PRUNE_VARIANTS: tuple[str, ...] = ("paper", "robust")
-#: ``stabilize=`` values routed to :func:`koopman_models.stability.stable_fit` (data-aware fit).
-STABLE_FIT_METHODS: tuple[str, ...] = ("clip", "norm", "none")
+#: ``stabilize=`` values that replace the final least squares by a data-aware stable fit:
+#: :func:`koopman_models.stability.stable_fit` (``"clip"``, ``"norm"``, ``"none"``) or
+#: :func:`koopman_models.stable_soc.stable_fit_soc` (``"soc"``).
+STABLE_FIT_METHODS: tuple[str, ...] = ("clip", "norm", "none", "soc")
 #: ``stabilize=`` values routed to :func:`koopman_models.stability.stabilize` (data-free, on A).
 STABILIZE_METHODS: tuple[str, ...] = ("schur_clip", "reflect")
 SCALING_MODES: tuple[str, ...] = ("domain", "standard", "none")
@@ -41,6 +45,25 @@ TRIG_MODES: tuple[str, ...] = ("append", "replace")
 INPUT_MODELS: tuple[str, ...] = ("linear", "bilinear")
 #: ``predictor=``: rollouts in the lifted space, or retracted and re-lifted every step.
 PREDICTORS: tuple[str, ...] = ("lifted", "relifted")
+#: Keys ``multistep_kw`` may hold: keyword arguments of
+#: :func:`koopman_models.multistep.refine_multistep` that the fit does not set itself.
+MULTISTEP_OPTIONS: tuple[str, ...] = ("stride", "scales", "reg", "max_iter", "gtol", "min_gain")
+
+
+def check_multistep(horizon: Any, options: Any) -> tuple[int | None, dict[str, Any]]:
+    """``(H, kw)`` of ``multistep`` (None or an integer >= 1) and ``multistep_kw`` (None or a dict
+    with keys in :data:`MULTISTEP_OPTIONS`); ValueError otherwise."""
+    if horizon is not None and not (is_integer(horizon, strict=True) and int(horizon) >= 1):
+        raise ValueError(
+            f"multistep must be None or an integer horizon H >= 1 [steps], got {horizon!r}"
+        )
+    if options is not None and not isinstance(options, Mapping):
+        raise ValueError(f"multistep_kw must be None or a dict, got {options!r}")
+    kw = dict(options or {})
+    unknown = sorted(set(kw) - set(MULTISTEP_OPTIONS))
+    if unknown:
+        raise ValueError(f"multistep_kw has unknown keys {unknown}; valid: {MULTISTEP_OPTIONS}")
+    return (None if horizon is None else int(horizon)), kw
 
 
 def check_relift_margin(value: Any) -> float | None:
@@ -71,8 +94,8 @@ def check_params(params: Mapping[str, Any], n_states: int) -> dict[str, Any]:
     dict
         ``family_obj`` (the :class:`~koopman_models.polynomials.PolynomialFamily`), ``family``
         (its name), ``family_params``, ``p`` (int when integral, else float), ``q`` (float),
-        ``trig`` (list of int), ``alpha`` (float), ``bilinear`` (bool), ``predictor`` and
-        ``relift_margin`` (float or None).
+        ``trig`` (list of int), ``alpha`` (float), ``bilinear`` (bool), ``predictor``,
+        ``relift_margin`` (float or None), ``multistep`` (int or None) and ``multistep_kw``.
 
     Raises
     ------
@@ -137,6 +160,7 @@ def check_params(params: Mapping[str, Any], n_states: int) -> dict[str, Any]:
     out["bilinear"] = v.inputs == "bilinear"
     out["predictor"] = check_predictor(v.predictor)
     out["relift_margin"] = check_relift_margin(v.relift_margin)
+    out["multistep"], out["multistep_kw"] = check_multistep(v.multistep, v.multistep_kw)
     if v.prune is not None and v.prune not in PRUNE_VARIANTS:
         raise ValueError(f"prune must be None or one of {PRUNE_VARIANTS}, got {v.prune!r}")
     methods = STABLE_FIT_METHODS + STABILIZE_METHODS

@@ -44,7 +44,14 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["StepLifter", "monomial_coefficients", "relifted_rollout", "wrap_angle"]
+__all__ = [
+    "ReliftedStep",
+    "StepLifter",
+    "clipping_box",
+    "monomial_coefficients",
+    "relifted_rollout",
+    "wrap_angle",
+]
 
 
 def wrap_angle(a: np.ndarray) -> np.ndarray:
@@ -217,3 +224,52 @@ def relifted_rollout(
         for i in lifter.embedding.angle_indices:
             out[:, :, i] = np.unwrap(out[:, :, i], axis=1)
     return out
+
+
+def clipping_box(t_range: np.ndarray, margin: float | None) -> np.ndarray | None:
+    """Clipping box ``(2, m)`` of the scaled variables: ``t_range`` ``(2, m)`` widened by
+    ``margin`` × its width on each side; None for ``margin=None`` or a non-finite range."""
+    if margin is None or not np.all(np.isfinite(t_range)):
+        return None
+    lo, hi = t_range
+    w = hi - lo
+    return np.array([lo - margin * w, hi + margin * w])
+
+
+class ReliftedStep:
+    """One step of :func:`relifted_rollout`, for stepping a re-lifted model one input at a time.
+
+    The arithmetic is the loop body of :func:`relifted_rollout` (same products, same order), so
+    iterating :meth:`step` from :meth:`start` reproduces its outputs. ``a, b, n, c`` as there.
+    """
+
+    def __init__(
+        self, lifter: StepLifter, a: np.ndarray, b: np.ndarray, n: np.ndarray, c: np.ndarray
+    ) -> None:
+        self.lifter = lifter
+        self.r = b.shape[1]
+        self.rows = c.shape[0]
+        self.g = np.concatenate([c @ a] + [c @ n[i] for i in range(self.r)], axis=0)
+        self.cb = np.ascontiguousarray((c @ b).T)  # (r, rows)
+
+    def start(self, x0: np.ndarray) -> np.ndarray:
+        """Embedded variables ``(m, B)`` of states ``x0`` ``(B, n)``."""
+        return self.lifter.embedded(np.asarray(x0, dtype=float).T)
+
+    def step(self, e: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(y, e_next)``: the output ``(rows, B)`` and the next embedded variables, for
+        embedded variables ``e`` ``(m, B)`` and inputs ``u`` ``(B, r)``."""
+        rows, r = self.rows, self.r
+        cbu = np.ascontiguousarray((u @ self.cb).T)  # (rows, B)
+        ut = np.ascontiguousarray(u.T)  # (r, B)
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            w = self.g @ self.lifter(e)
+            y = np.add(w[:rows], cbu)
+            for i in range(r):
+                y += ut[i] * w[(i + 1) * rows : (i + 2) * rows]
+            return y, self.lifter.embedded_from_output(y)
+
+    def states(self, y: np.ndarray) -> np.ndarray:
+        """States ``(n, B)`` of outputs ``y`` (angles in ``(-π, π]`` in replace mode)."""
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            return self.lifter.states_from_output(y)

@@ -3,7 +3,10 @@
 The plain fit of a trig basis has spurious modes of modulus 1.1-2 even after the exact
 dependencies are gone (near-dependencies the data barely excite), and long open-loop rollouts
 explode. ``stabilize="clip"`` (and ``"norm"``, ``"none"``) replaces the final least squares by
-:func:`koopman_models.stability.stable_fit` (see there); ``"schur_clip"`` / ``"reflect"``
+:func:`koopman_models.stability.stable_fit` (see there); ``stabilize="soc"`` by
+:func:`koopman_models.stable_soc.stable_fit_soc` (``ρ ≤ 1`` by construction of the
+parameterisation; about as accurate as ``"clip"`` and 3-60x slower, see its ``MEASURED``);
+``"schur_clip"`` / ``"reflect"``
 post-process ``A`` without the data (:func:`koopman_models.stability.stabilize`). With pruning,
 the pruning errors come from the plain fit and the stabilisation applies to the refit on the kept
 observables.
@@ -19,6 +22,7 @@ import numpy as np
 from koopman_models.least_squares import LinearFit, bilinear_regressors, split_input_matrix
 from koopman_models.params import STABLE_FIT_METHODS
 from koopman_models.stability import stabilize, stable_fit
+from koopman_models.stable_soc import stable_fit_soc
 
 __all__ = ["stabilized"]
 
@@ -37,9 +41,9 @@ def stabilized(
     """``fit`` stabilised by ``method``; ``psi_x`` / ``psi_y`` hold the full basis.
 
     The diagnostics of ``stable_fit`` go to ``fit_info["stability"]``. A bad ``method_kw``
-    raises ValueError. A ``bilinear`` fit passes the products ``u_i ψ_j`` to ``stable_fit`` as
-    further inputs (``ρ(A)`` is constrained; ``N`` is refitted with ``B``); the data-free methods
-    change ``A`` only.
+    raises ValueError. A ``bilinear`` fit passes the products ``u_i ψ_j`` to ``stable_fit`` /
+    ``stable_fit_soc`` as further inputs (``ρ(A)`` is constrained; ``N`` is refitted with ``B``);
+    the data-free methods change ``A`` only.
     """
     kept, const = fit.kept, fit.constant
     a_mat, b_mat, n_mat = fit.a, fit.b, fit.n
@@ -48,7 +52,11 @@ def stabilized(
     kw = dict(method_kw or {})
     kw.pop("return_info", None)
     try:
-        if method in STABLE_FIT_METHODS:
+        if method == "soc":  # SOC parameterisation, started from the "clip" solution
+            a_mat, b_mat, st_info = stable_fit_soc(
+                psi_x[:, kept], psi_y[:, kept], u_reg, alpha=alpha, constant_index=const, **kw
+            )
+        elif method in STABLE_FIT_METHODS:
             # Data-aware: replaces the final least squares (whitened coordinates).
             a_mat, b_mat, st_info = stable_fit(
                 psi_x[:, kept],
@@ -60,6 +68,7 @@ def stabilized(
                 return_info=True,
                 **kw,
             )
+        if method in STABLE_FIT_METHODS:
             fit_info["stability"] = st_info
             if bilinear:
                 b_mat, n_mat = split_input_matrix(np.asarray(b_mat, dtype=float), r, const)
