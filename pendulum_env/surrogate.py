@@ -1,18 +1,26 @@
 r"""A Gymnasium env that steps a learned Koopman predictor instead of the physics.
 
 :class:`KoopmanSurrogateEnv` is the one place where :mod:`pendulum_env` uses :mod:`koopman_models`.
-The lifted state ``z`` evolves as ``z ← A z + B u`` and the env observes ``x̂ = C z`` (for a model
-with ``trig_mode="replace"``, ``C z`` gives the embedded variables and the angle is recovered by
-``atan2``, kept continuous like the real env's θ). Everything the agent sees besides the dynamics
+The env steps the model exactly as ``PQEDMD.predict`` does, with the model's own step functions
+(:func:`koopman_models.rollout.linear_rollout`, :class:`koopman_models.relift.ReliftedStep`):
+the lifted state ``z`` evolves as ``z ← A z + B u + u N z`` (``N = 0`` for a model linear in
+``u``) and the env observes ``x̂ = C z`` (for a model with ``trig_mode="replace"``, ``C z`` gives
+the embedded variables and the angle is recovered by ``atan2``, kept continuous like the real
+env's θ). Everything the agent sees besides the dynamics
 is the real task's: the same observation and action spaces, and reward, termination and start
 distribution from the same :class:`pendulum_env.tasks.Task` object (one definition for both envs).
 
 Re-lifting (``relift=True``)
-    By default the lifted state runs freely (the model's open-loop prediction, equal to
-    ``PQEDMD.predict``). With ``relift=True`` each step starts from the re-lifted observation,
-    ``z ← Ψ(x̂)``, so the env is the one-step predictor ``x̂⁺ = C (A Ψ(x̂) + B u)`` iterated: the
-    lifted modes that are functions of the state (products, spurious modes) then stay consistent
-    with it, as they do for a controller that re-lifts its measurement.
+    ``relift=None`` (default) follows the model's ``predictor``. Lifted (``relift=False``): the
+    lifted state runs freely (the model's open-loop prediction, equal to
+    ``model.predict(x0, u, predictor="lifted")``). Re-lifted (``relift=True``): each step starts
+    from the re-lifted state, so the env is the model's re-lifted predictor
+    ``x̂⁺ = rec(C [(A + u N) Ψ(clip(x̂)) + B u])`` (:mod:`koopman_models.relift`), equal to
+    ``model.predict(x0, u, predictor="relifted")``, including the clipping of the scaled
+    variables to the model's box widened by ``relift_margin`` (the model's by default; None: no
+    clipping): the lifted modes that are functions of the state (products, spurious modes) then
+    stay consistent with it, as they do for a controller that re-lifts its measurement, and the
+    observations are bounded by construction.
 
 Episode end
     As the real env: the task's termination (track, angle band) on ``x̂``, and truncation after
@@ -37,6 +45,8 @@ from gymnasium import spaces
 from numpy.typing import ArrayLike, NDArray
 
 from koopman_models.loading import load_model
+from koopman_models.relift import ReliftedStep, StepLifter
+from koopman_models.rollout import linear_rollout
 from pendulum_env.dynamics import CartPendulumParams, wrap_angle
 from pendulum_env.env_setup import (
     ActionBox,
@@ -60,7 +70,7 @@ DEFAULT_MAX_LIFTED_NORM = 1.0e6
 
 
 class KoopmanSurrogateEnv(TaskViews, gym.Env[NDArray[np.float64], NDArray[np.float32]]):
-    """Cart-pendulum task on a learned linear predictor ``z⁺ = A z + B u``, ``x̂ = C z``.
+    """Cart-pendulum task on a learned predictor ``z⁺ = A z + B u + u N z``, ``x̂ = C z``.
 
     Parameters
     ----------
@@ -72,8 +82,10 @@ class KoopmanSurrogateEnv(TaskViews, gym.Env[NDArray[np.float64], NDArray[np.flo
         As in :class:`pendulum_env.env.CartPendulumEnv`.
     max_lifted_norm : float
         Divergence guard on ``max |z_i|``.
-    relift : bool
-        Re-lift the observation before each step (module docstring).
+    relift : bool or None
+        Step the re-lifted predictor (module docstring); None: as the model's ``predictor``.
+    relift_margin : float or None or "model"
+        Clipping margin of the re-lifted step (default: the model's ``relift_margin``).
     max_episode_steps : int, optional
         Truncation length [steps]; default: the task's, as the real env is registered with.
     params : CartPendulumParams, optional
@@ -98,7 +110,8 @@ class KoopmanSurrogateEnv(TaskViews, gym.Env[NDArray[np.float64], NDArray[np.flo
         track_limit: float | None = None,
         angle_limit: float | None = None,
         max_lifted_norm: float = DEFAULT_MAX_LIFTED_NORM,
-        relift: bool = False,
+        relift: bool | None = None,
+        relift_margin: float | str | None = "model",
         max_episode_steps: int | None = None,
         params: CartPendulumParams | None = None,
         render_mode: str | None = None,
@@ -114,6 +127,8 @@ class KoopmanSurrogateEnv(TaskViews, gym.Env[NDArray[np.float64], NDArray[np.flo
         if not (math.isfinite(float(max_lifted_norm)) and float(max_lifted_norm) > 0):
             raise ValueError(f"max_lifted_norm must be finite and > 0, got {max_lifted_norm!r}")
         self.max_lifted_norm = float(max_lifted_norm)
+        if relift is None:
+            relift = getattr(self.model, "predictor", "lifted") == "relifted"
         self.relift = bool(relift)
         steps = (
             self._task.default_max_episode_steps if max_episode_steps is None else max_episode_steps
@@ -124,8 +139,19 @@ class KoopmanSurrogateEnv(TaskViews, gym.Env[NDArray[np.float64], NDArray[np.flo
         self._dt = float(self.model.dt_)
         self.metadata = metadata_for_dt(self.metadata, self._dt)
         self._A = np.asarray(self.model.A, dtype=np.float64)
-        self._b = np.asarray(self.model.B, dtype=np.float64)[:, 0]
+        self._B = np.asarray(self.model.B, dtype=np.float64)
+        self._N = np.asarray(getattr(self.model, "N", np.zeros((1, *self._A.shape))), float)
         self._C = np.asarray(self.model.C, dtype=np.float64)
+        d = self._A.shape[0]
+        # One call of the model's rollout per step; output rows [z; C z] (identity rows exact).
+        self._zc = np.vstack([np.eye(d), self._C])
+        self._relifter: ReliftedStep | None = None
+        if self.relift:
+            m = self.model
+            box = m.relift_box(relift_margin)
+            lifter = StepLifter(m.embedding_, m.scaling_, m.basis_, box)
+            self._relifter = ReliftedStep(lifter, self._A, self._B, self._N, self._C)
+        self._e = np.zeros((0, 1))  # embedded variables of the re-lifted step
         emb = getattr(self.model, "embedding_", None)
         self._replace = bool(getattr(self.model, "replaces_angles_", False))
         self._angles = tuple(emb.angle_indices) if self._replace else ()
@@ -157,16 +183,44 @@ class KoopmanSurrogateEnv(TaskViews, gym.Env[NDArray[np.float64], NDArray[np.flo
 
     # --- recovery -------------------------------------------------------------------------------
     def _recover(
-        self, z: NDArray[np.float64], previous: NDArray[np.float64]
+        self, z: NDArray[np.float64], previous: NDArray[np.float64], y: Any = None
     ) -> NDArray[np.float64]:
-        """``x̂ = C z``; in replace mode via the embedding inverse, angles near ``previous``."""
-        y = self._C @ z
+        """``x̂`` from ``y = C z``; in replace mode via the embedding inverse, angles near
+        ``previous``."""
+        y = self._C @ z if y is None else y
         if not self._replace:
-            return y
+            return np.asarray(y, dtype=np.float64)
         x = np.asarray(self.model.embedding_.inverse(y, unwrap=False), dtype=np.float64)
+        return self._continuous(x, previous)
+
+    def _continuous(
+        self, x: NDArray[np.float64], previous: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
         for i in self._angles:  # continuous angle, as np.unwrap does along a trajectory
             x[i] = previous[i] + wrap_angle(float(x[i] - previous[i]))
         return x
+
+    def _lifted_step(self, u: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``(z⁺, x̂⁺)`` of the lifted predictor (the model's rollout, one step)."""
+        uu = np.full((1, 1, 1), u)
+        out = linear_rollout(self._z[None], uu, self._A, self._B, self._zc, self._N)[0, 1]
+        d = self._A.shape[0]
+        z = out[:d]
+        ok = np.all(np.isfinite(z))
+        x = self._recover(z, self._x, out[d:]) if ok else np.full(4, np.nan)
+        return z, x
+
+    def _relifted_step(self, u: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``(Ψ(clip(x̂⁺)), x̂⁺)`` of the model's re-lifted predictor (one step); keeps ``e``."""
+        assert self._relifter is not None
+        y, e = self._relifter.step(self._e, np.full((1, 1), u))
+        self._e_next = e
+        x = np.asarray(self._relifter.states(y)[:, 0], dtype=np.float64)
+        if self._replace:
+            x = self._continuous(x, self._x)
+        with np.errstate(all="ignore"):
+            z = np.asarray(self._relifter.lifter(e)[:, 0], dtype=np.float64)
+        return z, x
 
     # --- gymnasium API --------------------------------------------------------------------------
     def reset(
@@ -175,9 +229,14 @@ class KoopmanSurrogateEnv(TaskViews, gym.Env[NDArray[np.float64], NDArray[np.flo
         """Draw the start as the real task does (or take ``options["state"]``) and lift it."""
         super().reset(seed=seed)
         start = draw_start(self._task, options, self._high, self.np_random)
-        self._z = np.asarray(self.model.lift(start), dtype=np.float64)
-        x = self._recover(self._z, start)
-        self._x = np.clip(x, -self._high, self._high) if np.all(np.isfinite(x)) else start
+        if self._relifter is not None:  # x̂_0 = x_0, as predict
+            self._e = self._relifter.start(np.asarray(start, dtype=np.float64)[None])
+            self._z = np.asarray(self._relifter.lifter(self._e)[:, 0], dtype=np.float64)
+            self._x = np.asarray(start, dtype=np.float64).copy()
+        else:
+            self._z = np.asarray(self.model.lift(start), dtype=np.float64)
+            x = self._recover(self._z, start)
+            self._x = np.clip(x, -self._high, self._high) if np.all(np.isfinite(x)) else start
         self._steps = 0
         self._terminated = False
         return self._x.copy(), {"state": self._x.copy()}
@@ -185,15 +244,12 @@ class KoopmanSurrogateEnv(TaskViews, gym.Env[NDArray[np.float64], NDArray[np.flo
     def step(
         self, action: ArrayLike
     ) -> tuple[NDArray[np.float64], SupportsFloat, bool, bool, dict[str, Any]]:
-        """``z ← A z + B u``; reward and termination of the task at ``x̂ = C z``."""
+        """One step of the model's predictor; reward and termination of the task at ``x̂``."""
         u = command_from_action(action)
         if self._terminated:
             warn_step_after_termination()
-        if self.relift:
-            self._z = np.asarray(self.model.lift(self._x), dtype=np.float64)
         with np.errstate(all="ignore"):
-            z = self._A @ self._z + self._b * u
-            x = self._recover(z, self._x) if np.all(np.isfinite(z)) else np.full(4, np.nan)
+            z, x = self._relifted_step(u) if self._relifter is not None else self._lifted_step(u)
         diverged = not (
             np.all(np.isfinite(z))
             and float(np.abs(z).max()) <= self.max_lifted_norm
@@ -209,6 +265,8 @@ class KoopmanSurrogateEnv(TaskViews, gym.Env[NDArray[np.float64], NDArray[np.flo
             info["termination"] = "diverged"
         else:
             self._z, self._x = z, x
+            if self._relifter is not None:
+                self._e = self._e_next
             self._steps += 1
             term, code = self._task.termination(x)
             terminated = bool(term)

@@ -52,13 +52,85 @@ def test_steps_equal_model_predict(model):
     assert len(observed) > 10
 
 
-def test_relift_is_the_iterated_one_step_predictor(model):
+def test_relift_is_the_models_relifted_step(model):
     env = KoopmanSurrogateEnv(model, relift=True)
     obs, _ = env.reset(seed=2)
     for u in (0.25, -0.5, 0.125):  # exact in float32
-        expected = model.predict(obs, [[u]])[1]
+        expected = model.predict(obs, [[u]], predictor="relifted")[1]
         obs, *_ = env.step(np.array([u], dtype=np.float32))
         np.testing.assert_allclose(obs, expected, atol=1e-12)
+
+
+def _kinds():
+    out = []
+    for mode in ("append", "replace"):
+        for kind in ("linear", "bilinear-lifted", "bilinear-relifted", "linear-relifted"):
+            out.append((mode, kind))
+    return out
+
+
+@pytest.fixture(scope="module", params=_kinds(), ids=lambda p: f"{p[0]}-{p[1]}")
+def any_model(request, data):
+    mode, kind = request.param
+    kw = {"trig": [2], "trig_mode": "replace"} if mode == "replace" else {}
+    if kind.startswith("bilinear"):
+        kw["inputs"] = "bilinear"
+    if kind.endswith("relifted"):
+        kw["predictor"] = "relifted"
+    return PQEDMD(family="legendre", p=3, q=1.0, **kw).fit(data), mode
+
+
+def test_env_equals_predict_for_linear_and_bilinear_lifted_and_relifted(any_model):
+    model, mode = any_model
+    env = KoopmanSurrogateEnv(model, task="balance")  # relift=None: the model's predictor
+    assert env.relift == (model.predictor == "relifted")
+    obs, _ = env.reset(options={"state": [0.01, -0.02, 0.05, 0.1]})
+    actions = np.random.default_rng(5).uniform(-1, 1, size=(80, 1)).astype(np.float32)
+    observed = [obs]
+    for a in actions:
+        obs, _, terminated, truncated, info = env.step(a)
+        assert not info.get("diverged"), info
+        observed.append(obs)
+        if terminated or truncated:
+            break
+    observed = np.array(observed)
+    assert len(observed) > 20
+    pred = model.predict([0.01, -0.02, 0.05, 0.1], actions[: len(observed) - 1].astype(float))
+    if mode == "append" and model.predictor == "relifted":  # same operations: bit for bit
+        np.testing.assert_array_equal(observed, pred)
+    np.testing.assert_allclose(observed, pred, rtol=0, atol=1e-12)
+    if model.inputs == "bilinear" and model.predictor == "lifted":
+        # the bilinear term matters here: dropping N changes the observations
+        lin = KoopmanSurrogateEnv(model)
+        lin._N = np.zeros_like(lin._N)
+        o, _ = lin.reset(options={"state": [0.01, -0.02, 0.05, 0.1]})
+        for a in actions[:20]:
+            o, *_ = lin.step(a)
+        assert np.abs(o - observed[20]).max() > 1e-6
+
+
+def test_relifted_env_clips_with_the_models_margin(data):
+    model = PQEDMD(family="legendre", p=3, q=1.0, inputs="bilinear", predictor="relifted").fit(data)
+    start = [0.0, 0.0, 0.1, 0.0]
+    u = np.full((40, 1), 1.0)  # pushes the state out of the training box
+    runs = []
+    for margin in ("model", 0.0, None):
+        env = KoopmanSurrogateEnv(model, task="identification", relift_margin=margin)
+        obs, _ = env.reset(options={"state": start})
+        observed = [obs]
+        for a in u:
+            obs, _, terminated, truncated, _ = env.step(a.astype(np.float32))
+            if terminated or truncated:
+                break
+            observed.append(obs)
+        observed = np.array(observed)
+        m = model.relift_margin if margin == "model" else margin
+        ref = PQEDMD.from_state(model.get_state()).set_params(relift_margin=m)
+        pred = ref.predict(start, u[: len(observed) - 1], predictor="relifted")
+        np.testing.assert_allclose(observed, pred, rtol=0, atol=1e-12)
+        runs.append(observed)
+    k = min(len(r) for r in runs)
+    assert np.abs(runs[1][:k] - runs[2][:k]).max() > 1e-9  # the clipping is active here
 
 
 def test_reward_and_termination_come_from_the_task(model):
