@@ -55,6 +55,12 @@ stable-baselines3's ``predict(obs, state=None, episode_start=None, deterministic
     (same region of attraction), but never beats it: the region is set by the input bound and
     the track (see the report of ``scripts/design_lqr.py``), not by the model.
 
+    Bilinear models (``z⁺ = A z + B u + Σ_i u_i N_i z``, ``model.inputs == "bilinear"``): both
+    designs use the input matrix at the target, ``B* = B + Σ_i N_i Ψ(s*)``
+    (``model.operating_point(s*)``, the exact derivative of one lifted step in ``u`` at
+    ``Ψ(s*)``; the state matrix at ``u* = 0`` is ``A``): ``B_x = P C B*`` in (a), ``(A, B*)`` in
+    the reduction (b). For ``N = 0``, ``B* = B`` exactly.
+
     ``"auto"`` (default) tries :data:`DEFAULT_DESIGN_ORDER` and keeps the first that exists;
     when none does, a ValueError gives every design's reason.
 """
@@ -311,6 +317,8 @@ class KoopmanLQR(LinearFeedbackPolicy):
         Why the designs tried before it failed.
     A_lin_, B_lin_ : ndarray
         Model-implied linearization at the target.
+    B_op_ : ndarray, shape (d, r)
+        Lifted input matrix at the target, ``B + Σ_i N_i Ψ(s*)`` (``B`` for a linear model).
     info_ : dict
         Design details (closed-loop eigenvalues, reduced size, dropped eigenvalues).
 
@@ -377,6 +385,9 @@ class KoopmanLQR(LinearFeedbackPolicy):
         else:
             P = np.linalg.pinv(np.asarray(model.embedding_.jacobian(tgt), dtype=float))
         self.J_, self.C_x_ = J, P @ C
+        # Input matrix at the target (bilinear models; exactly B when N = 0).
+        B = np.asarray(model.operating_point(tgt)[1], dtype=float)
+        self.B_op_ = B
         self.A_lin_ = self.C_x_ @ A @ J
         self.B_lin_ = self.C_x_ @ B
         self.info_: dict[str, Any] = {}
@@ -502,8 +513,12 @@ class KoopmanMPC(StatePolicy):
     .. math::  \min_{|U_j| \le 1}\ \sum_{k=1}^{N} e_k^\top Q e_k + e_N^\top P e_N
                + \sum_{j} \text{block}\cdot R\, U_j^2, \qquad e_k = C_x z_k - s^*
 
-    is solved; the first input is applied (receding horizon). ``P`` is the Riccati solution of
-    design (a) (the model-implied linearization), the usual terminal cost. The problem is a small
+    is solved; the first input is applied (receding horizon). The prediction is linear: for a
+    bilinear model it uses the operating-point model at the target, ``z⁺ = A z + B* u`` with
+    ``B* = B + Σ_i N_i Ψ(s*)`` (:attr:`KoopmanLQR.B_op_`), so the QP stays convex and condensed
+    (stepping ``N`` along each plan would make it a non-convex, state-dependent problem).
+    ``P`` is the Riccati solution of design (a) (the model-implied linearization), the usual
+    terminal cost. The problem is a small
     box-constrained QP in condensed form (``½UᵀHU + gᵀU``, ``g`` affine in ``z₀``), solved for all
     observations of a batch at once by accelerated projected gradient (FISTA, ``iterations``
     steps from the clipped unconstrained solution), so that grids of starts are evaluated
@@ -561,7 +576,7 @@ class KoopmanMPC(StatePolicy):
         _, P, _ = control.dlqr(base.A_lin_, base.B_lin_, base.Q, base.R)
         self.P_ = np.asarray(P, dtype=float)
         A = np.asarray(self.model.A, dtype=float)
-        b = np.asarray(self.model.B, dtype=float)[:, 0]
+        b = base.B_op_[:, 0]  # the input matrix at the target (B for a linear model)
         Cx = base.C_x_
         n, d, N, nb = self.n_states, A.shape[0], self.horizon, self.horizon // self.block
         # Free response Φ_k = Cx A^k; forced Γ_kj = Σ_{i in block j, i<k} Cx A^{k-1-i} b.
