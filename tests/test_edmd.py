@@ -538,3 +538,13 @@ def test_default_tolerance_also_drops_near_dependent_columns(pend):
     assert default.dependency_tol == 1e-6
     assert default.n_observables_ < loose.n_observables_ < loose.n_observables_initial_
     assert default.spectral_radius() < loose.spectral_radius() - 0.1
+
+
+def test_multistep_and_soc_parameters_in_get_params_and_repr():
+    model = PQEDMD(p=2, multistep=20, multistep_kw={"reg": 0.1}, stabilize="soc")
+    params = model.get_params()
+    assert params["multistep"] == 20 and params["multistep_kw"] == {"reg": 0.1}
+    assert "multistep=20" in repr(model) and "stabilize='soc'" in repr(model)
+    assert PQEDMD().get_params()["multistep"] is None
+    with pytest.raises(ValueError, match="invalid parameter 'horizon' for PQEDMD"):
+        model.set_params(horizon=3)
