@@ -28,6 +28,12 @@ TARGETS = {"sac": 25_000, "ppo": 35_000}
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--algos", nargs="+", default=["sac", "ppo"], choices=["sac", "ppo"])
+    p.add_argument(
+        "--variant",
+        default="project",
+        choices=["project", "zoo"],
+        help="hyperparameters: the balance entry, or PPO with rl-zoo3's InvertedPendulum values",
+    )
     p.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2, 3, 4])
     p.add_argument(
         "--max-steps", type=int, help="training cap per run (default: sac 30000, ppo 50000)"
@@ -56,10 +62,11 @@ def table(runs: dict[str, dict[str, dict]], algos: list[str], seeds: list[int]) 
         ]
         reached = sorted(n for n in steps if n is not None)
         median = f"{reached[len(reached) // 2]}" if len(reached) * 2 > len(steps) else "> cap"
-        ok = sum(n is not None and n <= TARGETS[algo] for n in steps)
+        goal = TARGETS[algo.split("_")[0]]
+        ok = sum(n is not None and n <= goal for n in steps)
         lines.append(
             f"| {algo} | " + " | ".join(cells) + f" | {median} | {ok}/{len(seeds)} "
-            f"(≤ {TARGETS[algo] // 1000} k) |"
+            f"(≤ {goal // 1000} k) |"
         )
     return "\n".join(lines)
 
@@ -70,19 +77,22 @@ def main(argv: list[str] | None = None) -> int:
     import torch
 
     from koopman_pendulum.reporting import write_json
-    from koopman_pendulum.rl.anchor import steps_to_threshold
+    from koopman_pendulum.rl.anchor import VARIANTS, steps_to_threshold
 
     torch.set_num_threads(max(1, args.torch_threads))
     runs: dict[str, dict[str, dict]] = {}
     if args.out.is_file():
         runs = json.loads(args.out.read_text(encoding="utf-8")).get("runs", {})
     t_start = time.perf_counter()
+    labels = []
     for algo in args.algos:
+        label = algo if args.variant == "project" else f"{algo}_{args.variant}"
+        labels.append(label)
         for seed in args.seeds:
-            if str(seed) in runs.get(algo, {}) and not args.force:
-                print(f"[cached] {algo} seed {seed}", flush=True)
+            if str(seed) in runs.get(label, {}) and not args.force:
+                print(f"[cached] {label} seed {seed}", flush=True)
                 continue
-            print(f"[run] {algo} seed {seed}", flush=True)
+            print(f"[run] {label} seed {seed}", flush=True)
             res = steps_to_threshold(
                 algo,
                 seed,
@@ -90,8 +100,9 @@ def main(argv: list[str] | None = None) -> int:
                 eval_freq=args.eval_freq,
                 eval_episodes=args.eval_episodes,
                 threshold=args.threshold,
+                **VARIANTS[args.variant][algo],
             )
-            runs.setdefault(algo, {})[str(seed)] = res
+            runs.setdefault(label, {})[str(seed)] = res
             write_json(args.out, {"env": "InvertedPendulum-v5", "runs": runs}, indent=1)
             print(
                 f"  steps to {args.threshold:.0f}: {res['steps_to_threshold']} "
@@ -99,7 +110,7 @@ def main(argv: list[str] | None = None) -> int:
                 f"{res['wall_time']:.0f} s, {res['steps_per_s']:.0f} steps/s)",
                 flush=True,
             )
-    print(table(runs, args.algos, args.seeds))
+    print(table(runs, labels, args.seeds))
     print(f"wall time {time.perf_counter() - t_start:.0f} s; results in {args.out}")
     return 0
 

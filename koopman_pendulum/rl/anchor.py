@@ -28,6 +28,7 @@ __all__ = [
     "ANCHOR_ENV_ID",
     "DEFAULT_MAX_STEPS",
     "THRESHOLD",
+    "VARIANTS",
     "make_anchor_env",
     "steps_to_threshold",
 ]
@@ -37,6 +38,24 @@ ANCHOR_ENV_ID = "InvertedPendulum-v5"
 THRESHOLD = 950.0
 #: Default training cap per algorithm [env steps] (issue 12 targets: SAC ≤ 25 k, PPO ≤ 35 k).
 DEFAULT_MAX_STEPS: dict[str, int] = {"sac": 30_000, "ppo": 50_000}
+#: Hyperparameter variants, as overrides of the balance entry per algorithm. ``"project"``: the
+#: balance entry as is. ``"zoo"``: PPO with rl-zoo3's ``InvertedPendulum-v3`` values where the
+#: balance entry departs from them (1 env × 32 steps per update instead of 4 × 128, γ = 0.999
+#: instead of 0.99; ``ent_coef`` and ``vf_coef`` unrounded); SAC's balance entry is already the
+#: zoo's (a PyBullet cart-pole entry; the zoo has no SAC entry for InvertedPendulum).
+VARIANTS: dict[str, dict[str, dict[str, Any]]] = {
+    "project": {"ppo": {}, "sac": {}},
+    "zoo": {
+        "ppo": {
+            "n_envs": 1,
+            "n_steps": 32,
+            "gamma": 0.999,
+            "ent_coef": 1.37976e-07,
+            "vf_coef": 0.19816,
+        },
+        "sac": {},
+    },
+}
 
 
 def make_anchor_env(
