@@ -200,3 +200,24 @@ def test_performance_profiles_are_fractions_with_bands():
         lo <= p <= hi
         for lo, p, hi in zip(*(prof["a"][k] for k in ("low", "profile", "high")), strict=True)
     )
+
+
+def test_the_figures_are_written(tmp_path):
+    from koopman_pendulum.rl import profiles
+
+    units = _balance_units()
+    prof = profiles.task_profiles(units, "balance", reps=200)
+    assert set(prof) == {
+        "ppo",
+        "sac",
+        "koopman_relift_sac N=1000",
+        "koopman_relift_sac N=5000",
+        "lqr",
+    }
+    rows = [{"task": "balance", "method": m, "n_real": None} for m in ("ppo", "sac", "lqr")]
+    st.add_statistics(rows, units, reps=200)
+    for path in (
+        profiles.plot_profiles(units, "balance", tmp_path / "p.png", reps=200),
+        profiles.plot_iqm(rows, "balance", tmp_path / "iqm.png"),
+    ):
+        assert path.is_file() and path.stat().st_size > 1000
