@@ -31,8 +31,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument(
         "--variant",
         default="project",
-        choices=["project", "zoo"],
-        help="hyperparameters: the balance entry, or PPO with rl-zoo3's InvertedPendulum values",
+        choices=["project", "zoo", "gamma"],
+        help="hyperparameters: the balance entry; PPO with rl-zoo3's InvertedPendulum values; "
+        "PPO with only the zoo's gamma",
     )
     p.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2, 3, 4])
     p.add_argument(

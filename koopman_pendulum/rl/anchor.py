@@ -43,6 +43,8 @@ DEFAULT_MAX_STEPS: dict[str, int] = {"sac": 30_000, "ppo": 50_000}
 #: balance entry departs from them (1 env × 32 steps per update instead of 4 × 128, γ = 0.999
 #: instead of 0.99; ``ent_coef`` and ``vf_coef`` unrounded); SAC's balance entry is already the
 #: zoo's (a PyBullet cart-pole entry; the zoo has no SAC entry for InvertedPendulum).
+#: ``"gamma"``: only the zoo's γ = 0.999 (the balance entry's 4 × 128 batches kept), to tell
+#: which of the two changes matters.
 VARIANTS: dict[str, dict[str, dict[str, Any]]] = {
     "project": {"ppo": {}, "sac": {}},
     "zoo": {
@@ -55,6 +57,7 @@ VARIANTS: dict[str, dict[str, dict[str, Any]]] = {
         },
         "sac": {},
     },
+    "gamma": {"ppo": {"gamma": 0.999}, "sac": {}},
 }
 
 
