@@ -1,0 +1,71 @@
+"""The RL sanity anchor on MuJoCo InvertedPendulum-v5 (tiny budgets: plumbing, not scores)."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("mujoco")
+
+from koopman_pendulum.rl import anchor
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_the_anchor_env_is_the_mujoco_pendulum_with_the_agents_normalization():
+    env = anchor.make_anchor_env(n_envs=2, normalize={"norm_obs": True, "norm_reward": False})
+    assert env.num_envs == 2 and env.observation_space.shape == (4,)
+    assert type(env).__name__ == "VecNormalize"
+    env.close()
+    with pytest.raises(ValueError, match="surrogate"):
+        anchor.make_anchor_env(surrogate_model=object())
+
+
+def test_steps_to_threshold_stops_at_the_first_checkpoint_that_reaches_it():
+    res = anchor.steps_to_threshold("ppo", 0, max_steps=4096, eval_freq=512, threshold=0.0)
+    assert res["steps_to_threshold"] == res["curve"][0]["steps"] <= 1024
+    assert res["train_steps"] < 4096  # stopped early
+    assert res["hyperparams"]["normalize"] == {"norm_obs": True, "norm_reward": False}
+
+
+def test_an_unreached_threshold_is_none_with_the_final_policy_evaluated():
+    res = anchor.steps_to_threshold(
+        "ppo", 1, max_steps=1024, eval_freq=10_000, eval_episodes=2, threshold=1e9, n_envs=2
+    )
+    assert res["steps_to_threshold"] is None
+    assert [c["steps"] for c in res["curve"]] == [res["train_steps"]] and res["train_steps"] >= 1024
+    assert res["hyperparams"]["n_envs"] == 2  # overrides reach the factory
+
+
+def test_the_script_resumes_per_seed(tmp_path, capsys):
+    spec = importlib.util.spec_from_file_location(
+        "bench_rl_anchor", ROOT / "scripts/bench_rl_anchor.py"
+    )
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    out = tmp_path / "anchor.json"
+    argv = [
+        "--algos",
+        "ppo",
+        "--seeds",
+        "0",
+        "--max-steps",
+        "512",
+        "--eval-freq",
+        "512",
+        "--eval-episodes",
+        "1",
+        "--out",
+        str(out),
+    ]
+    assert script.main(argv) == 0
+    first = json.loads(out.read_text())
+    assert list(first["runs"]["ppo"]) == ["0"]
+    assert script.main(argv) == 0
+    assert "[cached] ppo seed 0" in capsys.readouterr().out
+    assert json.loads(out.read_text()) == first
+    table = script.table(first["runs"], ["ppo"], [0, 1])
+    assert "| ppo | " in table and "0/2" in table
