@@ -38,6 +38,15 @@ def test_iqm_matches_a_hand_computation():
     assert st.iqm([1, math.inf, math.inf, math.inf]) == math.inf
 
 
+def test_iqm_equals_scipys_trim_mean_on_any_axis():
+    from scipy.stats import trim_mean
+
+    x = np.random.default_rng(2).normal(size=(9, 6))
+    assert st.iqm(x) == pytest.approx(trim_mean(x, 0.25, axis=None))
+    np.testing.assert_allclose(st.iqm(x, axis=1), trim_mean(x, 0.25, axis=1))
+    np.testing.assert_allclose(st.iqm(x, axis=0), trim_mean(x, 0.25, axis=0))
+
+
 @pytest.mark.skipif(importlib.util.find_spec("rliable") is None, reason="rliable not installed")
 def test_iqm_equals_rliables_aggregate_iqm():
     from rliable import metrics
@@ -181,6 +190,17 @@ def test_steps_ratio_of_the_koopman_route_over_the_best_model_free():
     lo, hi = res["ratio_ci"]
     assert lo <= res["ratio"] <= hi < 1.0  # the interval excludes 1
     assert res == st.steps_ratio(_balance_units(), "balance", ["koopman_relift_sac"], reps=4000)
+    assert res["koopman"]["censored"] == 0.0 and res["ratio_upper_bound"] is None
+
+
+def test_a_model_free_route_that_never_reaches_the_target_bounds_the_ratio():
+    units = [u for u in _balance_units() if u["method"] != "sac"]
+    for u in units:
+        if u["method"] == "ppo":
+            u["curve"][-1]["mean_return"] = 500.0  # PPO never balances in its 40-60 k steps
+    res = st.steps_ratio(units, "balance", ["koopman_relift_sac"], target=950.0, reps=500)
+    assert res["model_free"]["censored"] == 1.0 and res["ratio"] == 0.0
+    assert res["ratio_upper_bound"] == pytest.approx(res["koopman"]["steps"] / 60_000)
 
 
 def test_steps_ratio_needs_units():

@@ -69,19 +69,21 @@ MODEL_FREE_METHODS: tuple[str, ...] = ("ppo", "sac")
 
 # -- estimators ---------------------------------------------------------------------------------
 def iqm(scores: ArrayLike, axis: int | None = None) -> NDArray[np.float64] | float:
-    """Interquartile mean: mean of the middle 50 % (``scipy.stats.trim_mean(·, 0.25)``).
+    """Interquartile mean: the mean after cutting ``int(0.25 n)`` values from each end.
 
-    ``axis=None`` pools everything (rliable's ``aggregate_iqm``). ``inf`` values sort last, so a
-    censored run outside the middle half does not change the result; inside it, the IQM is
-    ``inf``.
+    The definition of ``scipy.stats.trim_mean(·, 0.25)`` (rliable's ``aggregate_iqm``), without
+    importing scipy.stats. ``axis=None`` pools everything. ``inf`` values sort last, so a censored
+    run outside the middle half does not change the result; inside it, the IQM is ``inf``.
     """
-    from scipy.stats import trim_mean
-
     x = np.asarray(scores, dtype=np.float64)
-    if x.size == 0:
+    if axis is None:
+        x, axis = x.ravel(), 0
+    n = x.shape[axis]
+    if n == 0:
         return math.nan
-    with np.errstate(invalid="ignore"):
-        out = trim_mean(x, 0.25, axis=axis)
+    cut = int(0.25 * n)
+    middle = np.take(np.sort(x, axis=axis), np.arange(cut, n - cut), axis=axis)
+    out = middle.mean(axis=axis)
     return float(out) if np.ndim(out) == 0 else out
 
 
@@ -366,8 +368,11 @@ def steps_ratio(
     Returns
     -------
     dict
-        ``{"task", "target", "ratio", "ratio_ci", "koopman": {"method", "steps", "steps_ci",
-        "per_seed"}, "model_free": {...}}`` (``inf`` where a route does not reach the target).
+        ``{"task", "target", "ratio", "ratio_ci", "ratio_upper_bound", "koopman": {"method",
+        "steps", "steps_ci", "per_seed", "censored", "max_real_steps"}, "model_free": {...}}``:
+        ``inf`` where a route does not reach the target, ``censored`` the fraction of its seeds
+        that do not; when the model-free IQM is ``inf`` the ratio reads 0 and
+        ``ratio_upper_bound`` (Koopman steps / the model-free runs' real steps) is what is known.
     """
     units = [u for u in units if u.get("task") == task]
     if target is None:
@@ -383,7 +388,16 @@ def steps_ratio(
                 continue
             steps = np.array(list(per_seed.values()))
             point, ci = iqm_interval(steps, reps=reps, confidence=confidence, seed=seed)
-            cand = {"method": m, "steps": point, "steps_ci": ci, "per_seed": per_seed}
+            cand = {
+                "method": m,
+                "steps": point,
+                "steps_ci": ci,
+                "per_seed": per_seed,
+                "censored": float(np.mean(np.isinf(steps))),
+                "max_real_steps": max(
+                    float(u.get("real_steps") or 0) for u in units if u.get("method") == m
+                ),
+            }
             if best is None or point < best["steps"]:
                 best = cand
         if best is None:
@@ -408,11 +422,15 @@ def steps_ratio(
         if ratios.size
         else np.array([math.nan, math.nan])
     )
+    # Model-free runs that never reach the target make the ratio 0 (k / inf): then all that is
+    # known is ratio < Koopman steps / the real steps the model-free runs trained.
+    upper = koop["steps"] / free["max_real_steps"] if free["max_real_steps"] else math.inf
     return {
         "task": task,
         "target": float(target),
         "ratio": float(point),
         "ratio_ci": [float(ci[0]), float(ci[1])],
+        "ratio_upper_bound": float(upper) if math.isinf(free["steps"]) else None,
         "koopman": koop,
         "model_free": free,
     }
