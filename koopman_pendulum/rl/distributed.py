@@ -284,12 +284,14 @@ def run_rl_unit(spec: dict[str, Any]) -> dict[str, Any]:
     cached = spec.get("cached")
     if cached is not None:  # the client's cache: the Runner's own rule decides if it is current
         write_json(runner.units / f"{spec['name']}.json", cached, indent=1)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     unit = getattr(runner, spec["kind"])(spec["task"], spec["method"], spec["seed"], spec["n_real"])
     unit = dict(unit)
     if cached is not None and unit.get("signature") == cached.get("signature"):
         return {**cached, "cached": True}
+    # wall and CPU seconds of the unit on its worker (CPU: independent of other load)
     unit["unit_wall_time"] = time.perf_counter() - t0
+    unit["unit_cpu_time"] = time.process_time() - c0
     policy = unit.get("policy")
     if policy and Path(policy).is_dir():
         unit["policy_files"] = {p.name: p.read_bytes() for p in sorted(Path(policy).iterdir())}
