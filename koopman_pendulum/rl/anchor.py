@@ -14,6 +14,23 @@ wrap index 2, a velocity in this ordering. ``VecNormalize`` (PPO) is kept, and t
 uses the training statistics (frozen), as SB3's ``EvalCallback`` does.
 
 Needs the ``bench`` extra (``gymnasium[mujoco]``).
+
+Measured (``scripts/bench_rl_anchor.py``, seeds 0-4, evaluation every 1000 steps on 5 seeded
+episodes, deterministic policy; env steps to a mean return ≥ 950; shared 2-core machine)::
+
+    variant          seed 0  seed 1  seed 2  seed 3  seed 4  median  ≤ target
+    sac (project)    15000   19000   12000   13000   16000   15000   5/5 (≤ 25 k)
+    ppo (project)    37000   25000   37000   > 50 k  31000   37000   2/5 (≤ 35 k)
+    ppo gamma=0.999  30000   29000   21000   26000   44000   29000   4/5
+    ppo zoo          27000   13000   48000   16000   28000   27000   4/5
+
+SAC passes as is. PPO with the balance entry misses the target (seed 3 peaks at 659 in 50 k
+steps); its one departure from the zoo that matters is γ: 0.999 (the zoo's) passes with the
+entry's 4 × 128 batches (~1100 steps/s), the zoo's 1 × 32 batches add little and run ~8× slower.
+γ is per step, and the step differs: InvertedPendulum-v5 steps 0.04 s, our cart-pendulum 0.01 s,
+so the anchor's γ = 0.999 is a 40 s horizon there (longer than the 1000-step episode), and the
+balance entry's γ = 0.99 a 1 s horizon here: the anchor says "a horizon as long as the episode",
+which on our task is γ ≈ 0.999 too (0.999 at 0.01 s: 10 s).
 """
 
 from __future__ import annotations
