@@ -82,6 +82,9 @@ def test_quick_units_on_a_cluster_equal_the_local_run_and_resume_across_backends
 
     local, remote = _units(local_out), _units(cluster_out)
     assert set(remote) == set(local) and len(remote) == 4
+    assert all("unit_cpu_time" in u for u in remote.values())  # computed, no hidden cache
+    scratch = Path(os.environ["KOOPMAN_PENDULUM_SCRATCH"])
+    assert not list(scratch.glob("koopman_pendulum_rl_*/*"))  # the workers' scratch is removed
     workers = set(client.scheduler_info()["workers"])
     for name, unit in remote.items():
         assert unit["worker"] in workers, name

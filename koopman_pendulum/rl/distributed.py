@@ -17,7 +17,8 @@ Two layers:
 :func:`run_rl_units` (the rl job)
     The units of ``koopman-pendulum rl`` in the job's order (:func:`rl_unit_specs`). Locally,
     :class:`koopman_pendulum.rl.units.Runner` runs them as today. On a cluster, each worker runs
-    the same ``Runner`` in a scratch folder of its machine (``models/`` cached there per worker);
+    the same ``Runner`` in a scratch folder of its machine, one per job run and removed at its
+    end (the Koopman models are fitted once per worker and run, in its ``models/``);
     the spec carries the client's cached unit JSON, if any, which the worker's ``Runner`` finds
     and returns when its signature matches: so resume is decided by the one cache rule of
     :mod:`koopman_pendulum.rl.units` on both backends (a unit done locally is not rerun on the
@@ -34,8 +35,10 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import tempfile
 import time
+import uuid
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -259,12 +262,16 @@ def rl_unit_specs(
     return specs
 
 
-def _scratch(spec: dict[str, Any]) -> Path:
-    """The worker's output folder for the job (one per user and budget, reused across units)."""
-    from dask.base import tokenize
-
+def _scratch(job: str) -> Path:
+    """The worker's output folder for one job run (``$KOOPMAN_PENDULUM_SCRATCH`` or the temp
+    folder): the units of the run share its ``models/``; nothing in it outlives the run."""
     root = Path(os.environ.get("KOOPMAN_PENDULUM_SCRATCH", tempfile.gettempdir()))
-    return root / f"koopman_pendulum_rl_{os.getuid()}" / tokenize(spec["budget"])
+    return root / f"koopman_pendulum_rl_{os.getuid()}" / job
+
+
+def _remove_scratch(job: str) -> None:
+    """Delete a job run's scratch folder on this machine (run on every worker at the end)."""
+    shutil.rmtree(_scratch(job), ignore_errors=True)
 
 
 def run_rl_unit(spec: dict[str, Any]) -> dict[str, Any]:
@@ -275,7 +282,7 @@ def run_rl_unit(spec: dict[str, Any]) -> dict[str, Any]:
     """
     import torch
 
-    out = _scratch(spec)
+    out = _scratch(spec["job"])
     a = spec["args"]
     torch.set_num_threads(max(1, int(a.get("torch_threads") or 1)))
     ns = argparse.Namespace(out=out, force=bool(a.get("force")), stress=bool(a.get("stress")))
@@ -360,11 +367,15 @@ def run_rl_units(
         (Path(args.out) / d).mkdir(parents=True, exist_ok=True)
     client = connect(scheduler)
     try:
-        specs = rl_unit_specs(args, budget, tasks, methods)
+        job = uuid.uuid4().hex  # this run's scratch folder on the workers
+        specs = [{**s, "job": job} for s in rl_unit_specs(args, budget, tasks, methods)]
         n_workers = len(client.scheduler_info()["workers"])
         print(f"{len(specs)} units on {backend_name(client)} ({n_workers} workers)")
         writer = _rl_writer(Path(args.out))
-        run_units(specs, run_rl_unit, scheduler=client, on_done=writer, retries=retries)
+        try:
+            run_units(specs, run_rl_unit, scheduler=client, on_done=writer, retries=retries)
+        finally:
+            client.run(_remove_scratch, job)
         return backend_name(client)
     finally:
         if client is not scheduler:  # ours: close it
