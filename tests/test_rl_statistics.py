@@ -241,3 +241,11 @@ def test_the_figures_are_written(tmp_path):
         profiles.plot_iqm(rows, "balance", tmp_path / "iqm.png"),
     ):
         assert path.is_file() and path.stat().st_size > 1000
+
+
+def test_route_ratios_cover_every_task_and_route():
+    out = st.route_ratios(_balance_units(), ["balance", "swingup"], reps=300)
+    assert out["balance"]["koopman_rl"]["koopman"]["method"] == "koopman_relift_sac"
+    assert "error" in out["balance"]["koopman_lqr"]  # no koopman_lqr units here
+    assert set(out["swingup"]) == {"koopman_rl", "koopman_lqr"}
+    assert all("error" in v for v in out["swingup"].values())

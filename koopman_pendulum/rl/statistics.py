@@ -47,6 +47,7 @@ from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
     "DEFAULT_REPS",
+    "KOOPMAN_ROUTES",
     "MODEL_FREE_METHODS",
     "add_statistics",
     "bootstrap_interval",
@@ -54,6 +55,7 @@ __all__ = [
     "iqm",
     "iqm_interval",
     "performance_profiles",
+    "route_ratios",
     "steps_ratio",
     "steps_to_target",
     "task_best_return",
@@ -65,6 +67,12 @@ __all__ = [
 DEFAULT_REPS = 10_000
 #: Methods trained on the real env (the denominators of :func:`steps_ratio`).
 MODEL_FREE_METHODS: tuple[str, ...] = ("ppo", "sac")
+#: The Koopman routes of :func:`route_ratios`: agents trained on the surrogate, and the Koopman
+#: LQR (the swing-up's energy pumping with its catch).
+KOOPMAN_ROUTES: dict[str, tuple[str, ...]] = {
+    "koopman_rl": ("koopman_ppo", "koopman_sac", "koopman_relift_ppo", "koopman_relift_sac"),
+    "koopman_lqr": ("koopman_lqr", "energy_koopman_lqr"),
+}
 
 
 # -- estimators ---------------------------------------------------------------------------------
@@ -434,3 +442,20 @@ def steps_ratio(
         "koopman": koop,
         "model_free": free,
     }
+
+
+def route_ratios(
+    units: Sequence[dict[str, Any]], tasks: Iterable[str], **kwargs: Any
+) -> dict[str, dict[str, dict[str, Any]]]:
+    """:func:`steps_ratio` of every task and Koopman route (:data:`KOOPMAN_ROUTES`), for
+    ``results.json``: ``{task: {route: result}}``; a route without units gives
+    ``{"error": message}`` instead (keywords: :func:`steps_ratio`'s)."""
+    out: dict[str, dict[str, dict[str, Any]]] = {}
+    for task in tasks:
+        out[task] = {}
+        for route, methods in KOOPMAN_ROUTES.items():
+            try:
+                out[task][route] = steps_ratio(units, task, methods, **kwargs)
+            except ValueError as exc:
+                out[task][route] = {"error": str(exc)}
+    return out
