@@ -29,8 +29,10 @@ steps); its one departure from the zoo that matters is γ: 0.999 (the zoo's) pas
 entry's 4 × 128 batches (~1100 steps/s), the zoo's 1 × 32 batches add little and run ~8× slower.
 γ is per step, and the step differs: InvertedPendulum-v5 steps 0.04 s, our cart-pendulum 0.01 s,
 so the anchor's γ = 0.999 is a 40 s horizon there (longer than the 1000-step episode), and the
-balance entry's γ = 0.99 a 1 s horizon here: the anchor says "a horizon as long as the episode",
-which on our task is γ ≈ 0.999 too (0.999 at 0.01 s: 10 s).
+balance entry's γ = 0.99 a 1 s horizon here. On our balance task γ = 0.999 did not help PPO
+(2 seeds, 60 k steps, evaluation every 5 k: 50 k and 60 k steps to 950, against 40 k and 55 k
+with 0.99), so the balance entry stays; the anchor's PPO needs the zoo's γ for its env
+(``--variant gamma``), and the agents' code learns the standard task with it.
 """
 
 from __future__ import annotations
