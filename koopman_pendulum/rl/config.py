@@ -148,6 +148,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--stress", action="store_true", help="also evaluate with encoder noise")
     parser.add_argument("--force", action="store_true", help="recompute cached results")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+    parser.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="Dask scheduler (tcp://host:8786): run the units on that cluster (extra: distributed)",
+    )
     parser.add_argument("--torch-threads", type=positive_int, default=1, help="torch CPU threads")
 
 

@@ -51,9 +51,6 @@ import time
 from dataclasses import asdict
 
 from koopman_pendulum.rl.config import (
-    ALGORITHMS,
-    SEEDLESS_METHODS,
-    SURROGATE_METHODS,
     TASK_METHODS,
     TASKS,
     add_arguments,
@@ -73,8 +70,10 @@ def run(args: argparse.Namespace) -> int:
 
     from koopman_pendulum.reporting import write_json, write_text
     from koopman_pendulum.rl.cache import valid_units
+    from koopman_pendulum.rl.distributed import run_rl_units
     from koopman_pendulum.rl.figures import plot
     from koopman_pendulum.rl.report import markdown, summarize
+    from koopman_pendulum.rl.statistics import add_statistics, route_ratios
     from koopman_pendulum.rl.units import Runner
 
     torch.set_num_threads(max(1, int(args.torch_threads)))
@@ -101,22 +100,7 @@ def run(args: argparse.Namespace) -> int:
 
     runner = Runner(args, budget)
     t_start = time.perf_counter()
-    for task in tasks:
-        for method in TASK_METHODS[task]:
-            if method not in methods:
-                continue
-            if method in SEEDLESS_METHODS:
-                runner.classical(task, method, None, None)
-                continue
-            for seed in budget.seeds:
-                if method in ALGORITHMS:
-                    runner.rl(task, method, seed, None)
-                elif method in SURROGATE_METHODS:
-                    for n in budget.n_real[task]:
-                        runner.rl(task, method, seed, n)
-                else:
-                    for n in budget.n_real[task]:
-                        runner.classical(task, method, seed, n)
+    backend = run_rl_units(args, budget, tasks, methods, runner=runner)
 
     # Aggregate everything cached in the folder that matches this budget's seeds and N.
     units = []
@@ -128,7 +112,7 @@ def run(args: argparse.Namespace) -> int:
         if u.get("n_real") is not None and u["n_real"] not in budget.n_real[u["task"]]:
             continue
         units.append(u)
-    rows = summarize(units)
+    rows = add_statistics(summarize(units), units)
     figures = [str(plot(t, units, rows, args.out / f"{t}.png")) for t in tasks]
     md = markdown(rows, budget)
     write_text(args.out / "results.md", md)
@@ -136,7 +120,9 @@ def run(args: argparse.Namespace) -> int:
         "budget": asdict(budget),
         "tasks": list(tasks),
         "methods": list(methods),
+        "backend": backend,
         "summary": rows,
+        "ratios": route_ratios(units, tasks),
         "units": units,
         "figures": figures,
         "wall_time": time.perf_counter() - t_start,
