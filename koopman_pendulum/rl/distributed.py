@@ -44,7 +44,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from koopman_pendulum.reporting import atomic_path, write_json
+from koopman_pendulum.reporting import atomic_path, to_jsonable, write_json
+from koopman_pendulum.rl.cache import with_digest
 from koopman_pendulum.rl.config import (
     ALGORITHMS,
     SEEDLESS_METHODS,
@@ -320,7 +321,8 @@ def _rl_writer(out: Path) -> Callable[[dict[str, Any], dict[str, Any]], None]:
                 with atomic_path(folder / fname) as tmp:
                     tmp.write_bytes(data)
             unit["policy"] = str(folder)
-        write_json(out / "units" / f"{name}.json", unit, indent=1)
+        # the checksum covers what the client added (worker, times, policy folder)
+        write_json(out / "units" / f"{name}.json", with_digest(to_jsonable(unit)), indent=1)
         ret = (unit.get("final") or {}).get("mean_return")
         ret = float("nan") if ret is None else ret
         wall = unit.get("unit_wall_time", 0.0)
