@@ -1,0 +1,398 @@
+r"""Learn a swing-up from data only: excitation, then fit → constrained MPC episode → refit.
+
+:func:`learn_swingup` runs the loop of issue 11 on any env with the swing-up task's spaces
+(observation ``Box((4,))`` = ``[x, v, θ, ω]``, action ``Box(-1, 1, (1,))``):
+
+1. **Excitation** (the paper's protocol, eq. 21): rollouts of ``excitation_rollout`` steps from
+   the env's own reset under ``u = A sin(ω t + φ)``, ``A ~ U(0.1, 1)``, ``ω ~ U(π, 3π)`` rad/s,
+   ``φ ~ U(0, 2π)`` drawn from the loop's generator, ``excitation_steps`` steps in all.
+2. **Fit**: :func:`koopman_models.sweep` over a small grid of bilinear, re-lifted p-q-EDMD models
+   (issue 10's winner: trig ``"replace"`` embedding of θ, Legendre, ``p`` in ``grid_p``) on all
+   data so far, cut into rollouts of at most ``segment`` steps; every ``holdout``-th rollout is
+   held out for validation (the selection), then the selected configuration is refitted on all
+   data.
+3. **Episode**: one episode on the env with :class:`agents.constrained_mpc.ConstrainedKoopmanMPC`
+   of that model; its transitions are added to the data. The episode ends at the env's
+   termination/truncation, or early once the rod has been held (``|wrap θ| < hold_angle``,
+   inside the track) for ``hold_time`` seconds: that is success, and the loop stops.
+
+Repeat 2-3 until success or ``max_real_steps`` env steps (every step counts: excitation
+included).
+
+**No physical parameter is read**: not ``env.unwrapped.params`` nor any default of the code's
+masses, length, friction or gain. What the loop takes from the env are two task/interface facts:
+the sampling time ``dt`` (the env's public ``dt`` attribute through ``get_wrapper_attr``, or the
+``dt`` argument) and the track half-length (the env's public ``track_limit`` attribute, or the
+``track_limit`` argument). The loop acts on observations only (through encoder + Kalman wrappers
+these are the estimates); the true ``info["state"]``, when the env gives one, is used only to
+judge success (``max |θ|`` and the hold are reported on it), never for learning.
+
+Deterministic per ``seed`` (the env is reset with seeds derived from it; the fits and OSQP are
+deterministic).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from numpy.typing import NDArray
+
+from agents.constrained_mpc import ConstrainedKoopmanMPC
+
+__all__ = ["EpisodeRecord", "SwingUpResult", "check_swingup_env", "learn_swingup"]
+
+#: Ranges of the paper's excitation (eq. 21): amplitude, ω [rad/s], φ [rad].
+EXCITATION_RANGES = ((0.1, 1.0), (math.pi, 3.0 * math.pi), (0.0, 2.0 * math.pi))
+
+
+@dataclass
+class EpisodeRecord:
+    """One env episode: observations ``(T+1, 4)``, commands ``(T,)``, true states ``(T+1, 4)``
+    (the observations when the env gives no ``info["state"]``), rewards ``(T,)``."""
+
+    observations: NDArray[np.float64]
+    inputs: NDArray[np.float64]
+    true_states: NDArray[np.float64]
+    rewards: NDArray[np.float64]
+    step_times: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
+
+    @property
+    def n_steps(self) -> int:
+        return int(self.inputs.size)
+
+
+@dataclass
+class SwingUpResult:
+    """Result of :func:`learn_swingup`.
+
+    Attributes
+    ----------
+    success : bool
+        An episode swung up and held the rod for ``hold_time`` inside the track.
+    real_steps : int
+        Every env step taken (excitation included).
+    controller : ConstrainedKoopmanMPC or None
+        The last controller (SB3-style ``predict``).
+    model : the last fitted model.
+    history : list of dict
+        Per iteration: ``iteration``, ``data_steps`` (transitions fitted), ``real_steps`` (after
+        the episode), ``model`` (selected configuration), ``val_error`` (its validation ε),
+        ``episode_steps``, ``episode_return``, ``max_abs_theta`` (peak of ``|wrap(θ)|``
+        distance... see :func:`swing_height`), ``held_time`` [s], ``success``,
+        ``median_step_time`` [s].
+    final_episode : EpisodeRecord or None
+        The last MPC episode.
+    dt, track_limit : float
+        The interface facts used.
+    """
+
+    success: bool
+    real_steps: int
+    controller: Any
+    model: Any
+    history: list[dict[str, Any]]
+    final_episode: EpisodeRecord | None
+    dt: float
+    track_limit: float
+
+
+def check_swingup_env(env: Any) -> None:
+    """Raise ``ValueError`` unless ``env`` has the swing-up task's spaces."""
+    obs, act = env.observation_space, env.action_space
+    ok_obs = isinstance(obs, spaces.Box) and obs.shape == (4,)
+    ok_act = (
+        isinstance(act, spaces.Box)
+        and act.shape == (1,)
+        and np.allclose(act.low, -1.0)
+        and np.allclose(act.high, 1.0)
+    )
+    if not (ok_obs and ok_act):
+        raise ValueError(
+            "learn_swingup needs the swing-up task's spaces: observation Box((4,)) "
+            f"[x, v, θ, ω] and action Box(-1, 1, (1,)); got {obs} and {act}"
+        )
+
+
+def interface_fact(env: Any, name: str, given: float | None) -> float:
+    """``given``, else the env's public attribute ``name`` (through its wrappers)."""
+    if given is not None:
+        value = float(given)
+    else:
+        try:
+            value = float(env.get_wrapper_attr(name))
+        except AttributeError:
+            raise ValueError(f"the env has no public {name!r}; pass {name}= explicitly") from None
+    if not (math.isfinite(value) and value > 0):
+        raise ValueError(f"{name} must be finite and > 0, got {value!r}")
+    return value
+
+
+def swing_height(true_states: NDArray[np.float64]) -> float:
+    """Largest angle from hanging reached [rad]: ``max |θ − π|`` with θ folded to one turn
+    (0: hanging, π: upright)."""
+    th = np.asarray(true_states, dtype=float)[:, 2]
+    from_hanging = np.abs((th % (2 * np.pi)) - np.pi)
+    return float(np.max(from_hanging)) if th.size else 0.0
+
+
+def run_episode(
+    env: Any,
+    policy: Callable[[NDArray[np.float64], int], float],
+    *,
+    seed: int,
+    max_steps: int,
+    stop: Callable[[NDArray[np.float64], NDArray[np.float64]], bool] | None = None,
+) -> EpisodeRecord:
+    """One episode of at most ``max_steps`` steps with ``u = policy(obs, k)``; ``stop(obs,
+    true_state)`` after a step ends it early."""
+    obs, info = env.reset(seed=seed)
+    observations = [np.asarray(obs, dtype=float)]
+    trues = [np.asarray(info.get("state", obs), dtype=float)]
+    inputs, rewards = [], []
+    for k in range(max_steps):
+        u = float(np.clip(policy(observations[-1], k), -1.0, 1.0))
+        obs, reward, terminated, truncated, info = env.step(np.array([u], dtype=np.float32))
+        inputs.append(u)
+        rewards.append(float(reward))
+        observations.append(np.asarray(obs, dtype=float))
+        trues.append(np.asarray(info.get("state", obs), dtype=float))
+        if terminated or truncated or (stop is not None and stop(observations[-1], trues[-1])):
+            break
+    return EpisodeRecord(
+        np.array(observations), np.array(inputs), np.array(trues), np.array(rewards)
+    )
+
+
+class HoldMonitor:
+    """Watches the true state of an MPC episode: the current and best run of upright steps
+    (``|wrap θ| < angle`` inside the track), success after ``hold_steps``, and an early stop
+    ``fall_stop`` steps after the rod, once caught (within ``2·angle``), falls below the
+    horizontal (the catch failed; the rest of the episode would only repeat the swing-up)."""
+
+    def __init__(self, angle: float, hold_steps: int, track: float, fall_stop: int) -> None:
+        self.angle, self.hold_steps = angle, hold_steps
+        self.track, self.fall_stop = track, fall_stop
+        self.run = self.best = 0
+        self.caught = False
+        self.fell = False
+        self.since_fall = 0
+
+    @property
+    def success(self) -> bool:
+        return self.run >= self.hold_steps
+
+    def __call__(self, _obs: NDArray[np.float64], true: NDArray[np.float64]) -> bool:
+        """Whether to end the episode after this state."""
+        th = abs((true[2] + np.pi) % (2 * np.pi) - np.pi)
+        self.run = self.run + 1 if th < self.angle and abs(true[0]) <= self.track else 0
+        self.best = max(self.best, self.run)
+        self.caught |= th < 2 * self.angle
+        if self.caught and th > 0.5 * np.pi:
+            self.fell = True
+        self.since_fall += self.fell
+        return self.success or (self.fall_stop > 0 and self.since_fall > self.fall_stop)
+
+
+def mpc_episode(
+    env: Any, controller: Any, monitor: HoldMonitor, *, seed: int, max_steps: int
+) -> EpisodeRecord:
+    """One episode under ``controller`` (SB3 ``predict`` with its recurrent plan), ended early by
+    ``monitor``."""
+    plan: list[Any] = [None]
+
+    def act(obs: NDArray[np.float64], k: int) -> float:
+        action, plan[0] = controller.predict(obs, plan[0], episode_start=np.array([k == 0]))
+        return float(action[0])
+
+    return run_episode(env, act, seed=seed, max_steps=max_steps, stop=monitor)
+
+
+def excitation_episodes(
+    env: Any, n_steps: int, rollout: int, rng: np.random.Generator, dt: float
+) -> list[EpisodeRecord]:
+    """The paper's sinusoidal excitation, ``n_steps`` env steps in rollouts of ``rollout``."""
+    episodes: list[EpisodeRecord] = []
+    left = int(n_steps)
+    while left > 0:
+        amp, omega, phase = (rng.uniform(lo, hi) for lo, hi in EXCITATION_RANGES)
+        seed = int(rng.integers(2**31))
+
+        def sine(_obs: Any, k: int, a: float = amp, w: float = omega, p: float = phase) -> float:
+            return a * math.sin(w * k * dt + p)
+
+        ep = run_episode(env, sine, seed=seed, max_steps=min(rollout, left))
+        left -= ep.n_steps
+        episodes.append(ep)
+    return episodes
+
+
+def training_rollouts(
+    episodes: Sequence[EpisodeRecord], dt: float, segment: int, holdout: int
+) -> tuple[list[tuple[Any, Any, float]], list[tuple[Any, Any, float]]]:
+    """All data as ``(states, inputs, dt)`` rollouts of at most ``segment`` steps, split into
+    train and validation (every ``holdout``-th rollout; at least one of each)."""
+    pieces = []
+    for ep in episodes:
+        for start in range(0, ep.n_steps, segment):
+            stop = min(start + segment, ep.n_steps)
+            if stop - start >= 10:
+                pieces.append((ep.observations[start : stop + 1], ep.inputs[start:stop, None], dt))
+    held = [i % holdout == holdout - 1 for i in range(len(pieces))]
+    if not any(held):
+        held[-1] = True
+    val = [p for p, h in zip(pieces, held, strict=True) if h]
+    train = [p for p, h in zip(pieces, held, strict=True) if not h]
+    return train, val
+
+
+def fit_model(
+    train: Sequence[Any],
+    val: Sequence[Any],
+    grid_p: Sequence[int],
+    grid_alpha: Sequence[float],
+) -> tuple[Any, dict[str, Any]]:
+    """Sweep (bilinear, re-lifted, trig-replace Legendre) on ``train``, select on ``val``, refit
+    the selected configuration on both. Returns the model and ``{"config", "val_error"}``."""
+    import warnings
+
+    from koopman_models import make_model, sweep
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = sweep(
+            train, val, families=["legendre"], p=list(grid_p), q=[1.0], trig=[2],
+            trig_mode=["replace"], alpha=list(grid_alpha), progress=False,
+            radius_tol=math.inf, divergence_factor=1e6,
+            model_kw={"inputs": "bilinear", "predictor": "relifted"},
+        )  # fmt: skip
+    if res.best_row is None:
+        raise RuntimeError("no model of the sweep could be fitted on the data")
+    config = dict(res.configs[res.best_row["id"]])
+    model = make_model(config).fit([*train, *val])
+    return model, {"config": config, "val_error": float(res.best_row["val_mean_abs"])}
+
+
+def learn_swingup(
+    env: Any,
+    *,
+    max_real_steps: int = 5000,
+    seed: int = 0,
+    dt: float | None = None,
+    track_limit: float | None = None,
+    excitation_steps: int = 600,
+    excitation_rollout: int = 200,
+    episode_steps: int = 1000,
+    fall_stop: float = 0.5,
+    hold_angle: float = 0.2,
+    hold_time: float = 5.0,
+    segment: int = 200,
+    holdout: int = 4,
+    grid_p: Sequence[int] = (3, 4),
+    grid_alpha: Sequence[float] = (0.0, 1e-4),
+    mpc_options: dict[str, Any] | None = None,
+    log: Callable[[str], None] | None = None,
+) -> SwingUpResult:
+    """Learn to swing up and balance from data only (module docstring).
+
+    Parameters
+    ----------
+    env : gymnasium.Env
+        With the swing-up task's spaces; its episodes should start hanging (its reset).
+    max_real_steps : int
+        Budget of env steps, excitation included.
+    seed : int
+        Seeds the excitation draws and every env reset.
+    dt, track_limit : float, optional
+        Sampling time [s] and track half-length [m]; default: the env's public attributes.
+    excitation_steps, excitation_rollout : int
+        Excitation budget and rollout length (steps).
+    episode_steps : int
+        Longest MPC episode (the env's own time limit may end it earlier).
+    fall_stop : float
+        End an episode this long [s] after a caught rod fell below the horizontal (0: never).
+    hold_angle, hold_time : float
+        Success: ``|wrap θ| < hold_angle`` [rad] for ``hold_time`` [s] inside the track.
+    segment, holdout : int
+        Rollout length for fitting and the validation split (module docstring).
+    grid_p, grid_alpha : sequences
+        The sweep grid.
+    mpc_options : dict, optional
+        Keyword arguments of :class:`ConstrainedKoopmanMPC` (``track_limit`` is set here).
+    log : callable, optional
+        Receives one line per iteration.
+
+    Raises
+    ------
+    ValueError
+        On an env without the swing-up spaces, without ``dt``/``track_limit``, or a budget
+        below the excitation.
+    """
+    check_swingup_env(env)
+    dt = interface_fact(env, "dt", dt)
+    track = interface_fact(env, "track_limit", track_limit)
+    if max_real_steps < excitation_steps + 1:
+        raise ValueError(f"max_real_steps={max_real_steps} leaves nothing after the excitation")
+    rng = np.random.default_rng(seed)
+    episodes = excitation_episodes(env, excitation_steps, excitation_rollout, rng, dt)
+    real_steps = sum(ep.n_steps for ep in episodes)
+    hold_steps = round(hold_time / dt)
+    history: list[dict[str, Any]] = []
+    controller = model = final = None
+    success = False
+    iteration = 0
+    while real_steps < max_real_steps and not success:
+        iteration += 1
+        train, val = training_rollouts(episodes, dt, segment, holdout)
+        model, fit = fit_model(train, val, grid_p, grid_alpha)
+        controller = ConstrainedKoopmanMPC(model, track_limit=track, **dict(mpc_options or {}))
+        budget = min(episode_steps, max_real_steps - real_steps)
+        monitor = HoldMonitor(hold_angle, hold_steps, track, round(fall_stop / dt))
+        t0 = time.perf_counter()
+        ep = mpc_episode(env, controller, monitor, seed=int(rng.integers(2**31)), max_steps=budget)
+        ep.step_times = np.array(controller.step_times)
+        wall = time.perf_counter() - t0
+        real_steps += ep.n_steps
+        episodes.append(ep)
+        final = ep
+        success = monitor.success
+        history.append(
+            {
+                "iteration": iteration,
+                "data_steps": sum(len(u) for _, u, _ in (*train, *val)),
+                "real_steps": real_steps,
+                "model": {k: fit["config"].get(k) for k in ("family", "p", "q", "alpha")},
+                "n_observables": int(model.n_observables_),
+                "val_error": fit["val_error"],
+                "episode_steps": ep.n_steps,
+                "episode_return": float(ep.rewards.sum()),
+                "max_abs_theta": swing_height(ep.true_states),
+                "held_time": monitor.best * dt,
+                "fell": monitor.fell,
+                "success": bool(success),
+                "median_step_time": float(np.median(ep.step_times)) if ep.n_steps else 0.0,
+                "episode_wall_time": wall,
+            }
+        )
+        if log is not None:
+            h = history[-1]
+            log(
+                f"iter {iteration}: steps {real_steps}, val ε {h['val_error']:.4f}, return "
+                f"{h['episode_return']:.1f}, max|θ| {h['max_abs_theta']:.2f}, held "
+                f"{h['held_time']:.2f} s, step {1e3 * h['median_step_time']:.2f} ms"
+            )
+    return SwingUpResult(
+        success=success,
+        real_steps=real_steps,
+        controller=controller,
+        model=model,
+        history=history,
+        final_episode=final,
+        dt=dt,
+        track_limit=track,
+    )
