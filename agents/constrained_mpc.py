@@ -119,7 +119,8 @@ class ConstrainedKoopmanMPC(StatePolicy):
         terminal_angle: float = 0.6,
         max_iter: int = 200,
     ) -> None:
-        self.x_max = float(track_limit) - float(margin)
+        self.track_limit, self.margin = float(track_limit), float(margin)
+        self.x_max = self.track_limit - self.margin
         if not (math.isfinite(self.x_max) and self.x_max > 0):
             raise ValueError(f"track_limit − margin must be > 0 m, got {self.x_max!r}")
         if horizon < 1 or block < 1 or horizon % block:

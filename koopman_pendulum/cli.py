@@ -46,6 +46,11 @@ SUBCOMMANDS: dict[str, Subcommand] = {
         "koopman_pendulum.lqr.job",
         "design LQR balancing controllers on a Koopman model, region of attraction on the plant",
     ),
+    "swingup": Subcommand(
+        "koopman_pendulum.swingup.config",
+        "koopman_pendulum.swingup.job",
+        "learn a swing-up from data only: constrained Koopman MPC, fit / episode / refit loop",
+    ),
 }
 
 

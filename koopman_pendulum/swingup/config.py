@@ -1,0 +1,91 @@
+"""Configuration of ``koopman-pendulum swingup``: budgets of the learning loop, FULL / QUICK.
+
+Imports only the standard library (the CLI builds its parser from here without numpy).
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+__all__ = ["FULL", "QUICK", "SwingupConfig", "add_arguments", "config_for"]
+
+#: Registered id of the swing-up task.
+ENV_ID = "pendulum_env/CartPendulumSwingUp-v0"
+
+
+@dataclass(frozen=True)
+class SwingupConfig:
+    """Budgets of one learning run (see :data:`FULL` and :data:`QUICK`)."""
+
+    #: env steps in all (excitation included)
+    max_real_steps: int
+    #: excitation steps, in rollouts of ``excitation_rollout``
+    excitation_steps: int
+    excitation_rollout: int = 200
+    #: sweep grid of the fits (Legendre degree bound p, Tikhonov alpha)
+    grid_p: tuple[int, ...] = (3, 4)
+    grid_alpha: tuple[float, ...] = (0.0, 1e-4)
+    #: keyword arguments of agents.ConstrainedKoopmanMPC
+    mpc_options: dict[str, Any] = field(default_factory=dict)
+    #: every n-th step of the final episode becomes a GIF frame
+    gif_stride: int = 4
+    quick: bool = False
+
+    def learn_options(self) -> dict[str, Any]:
+        """Keywords of :func:`agents.learn_swingup`."""
+        return {
+            "max_real_steps": self.max_real_steps,
+            "excitation_steps": self.excitation_steps,
+            "excitation_rollout": self.excitation_rollout,
+            "grid_p": self.grid_p,
+            "grid_alpha": self.grid_alpha,
+            "mpc_options": dict(self.mpc_options),
+        }
+
+
+FULL = SwingupConfig(max_real_steps=8000, excitation_steps=600)
+#: ``--quick``: a small budget and one basis (about a minute); it may end without success.
+QUICK = SwingupConfig(
+    max_real_steps=1800, excitation_steps=400, grid_p=(3,), grid_alpha=(1e-4,), gif_stride=8,
+    quick=True,
+)  # fmt: skip
+
+
+def config_for(args: argparse.Namespace) -> SwingupConfig:
+    """:data:`QUICK` with ``--quick``, else :data:`FULL`; ``--max-steps`` overrides the budget."""
+    cfg = QUICK if args.quick else FULL
+    if getattr(args, "max_steps", None):
+        cfg = SwingupConfig(**{**cfg.__dict__, "max_real_steps": int(args.max_steps)})
+    return cfg
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of the ``swingup`` subcommand."""
+    parser.add_argument("--out", type=Path, default=Path("results/swingup"), help="output folder")
+    parser.add_argument("--seed", type=int, default=0, help="seed of excitation and resets")
+    parser.add_argument("--quick", action="store_true", help="small budget (about a minute)")
+    parser.add_argument(
+        "--encoder", action="store_true",
+        help="learn through KalmanVelocityEstimator(EncoderNoise(env))",
+    )  # fmt: skip
+    parser.add_argument(
+        "--max-steps", type=int, default=None, help="budget of env steps (default 8000, quick 1800)"
+    )
+    parser.add_argument(
+        "--env-kwargs", default="", metavar="K=V,...",
+        help="rig keywords of gym.make, e.g. pole_length=0.25,pole_mass=0.06,cart_friction=9",
+    )  # fmt: skip
+
+
+def env_kwargs(text: str) -> dict[str, float]:
+    """``"a=1,b=2"`` as ``{"a": 1.0, "b": 2.0}`` (the ``--env-kwargs`` option)."""
+    out: dict[str, float] = {}
+    for item in filter(None, (s.strip() for s in text.split(","))):
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise ValueError(f"--env-kwargs item {item!r} is not KEY=VALUE")
+        out[key.strip()] = float(value)
+    return out

@@ -1,0 +1,95 @@
+"""Figures of the swingup job: the final episode, the learning curve (PNG), the episode (GIF).
+
+matplotlib (``Agg``) and pillow are imported on use; every file goes through
+:func:`koopman_pendulum.reporting.atomic_path`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from koopman_pendulum.reporting import atomic_path
+
+__all__ = ["plot_episode", "plot_learning_curve", "write_gif"]
+
+
+def _pyplot() -> Any:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_episode(
+    episode: Any, dt: float, track_limit: float, margin: float, hold_angle: float, path: Path
+) -> Path:
+    """x, wrapped θ and u of an :class:`agents.swingup_learning.EpisodeRecord` against t, with
+    the track and its MPC constraint, the hold band and the command bounds."""
+    plt = _pyplot()
+    s = episode.true_states
+    t = np.arange(len(s)) * dt
+    theta = (s[:, 2] + np.pi) % (2 * np.pi) - np.pi
+    fig, axes = plt.subplots(3, 1, figsize=(7, 6.5), sharex=True)
+    axes[0].plot(t, s[:, 0], "C0")
+    for sign in (-1, 1):
+        axes[0].axhline(sign * track_limit, color="k", lw=1)
+        axes[0].axhline(sign * (track_limit - margin), color="C3", ls="--", lw=1)
+        axes[1].axhline(sign * hold_angle, color="C2", ls="--", lw=1)
+        axes[2].axhline(sign, color="C3", ls="--", lw=1)
+    axes[0].set_ylabel("x [m]")
+    axes[0].set_title("final episode (black: track end, red: MPC constraint)")
+    axes[1].plot(t, theta, "C1")
+    axes[1].set_ylabel("wrap(θ) [rad]")
+    axes[2].step(t[:-1], episode.inputs, "C4", where="post")
+    axes[2].set_ylabel("u")
+    axes[2].set_xlabel("t [s]")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
+def plot_learning_curve(history: Sequence[dict[str, Any]], path: Path) -> Path:
+    """Largest swing from hanging and episode return of each iteration against real steps."""
+    plt = _pyplot()
+    steps = [h["real_steps"] for h in history]
+    fig, ax = plt.subplots(figsize=(6.5, 4))
+    ax.plot(steps, [h["max_abs_theta"] for h in history], "o-C0", label="max |θ − π| [rad]")
+    ax.axhline(np.pi, color="C0", ls=":", lw=1)
+    ax.set_xlabel("real env steps (excitation included)")
+    ax.set_ylabel("largest swing from hanging [rad]", color="C0")
+    ax2 = ax.twinx()
+    ax2.plot(steps, [h["episode_return"] for h in history], "s--C1", label="return")
+    ax2.set_ylabel("episode return", color="C1")
+    for h, x in zip(history, steps, strict=True):
+        if h["success"]:
+            ax.annotate("success", (x, h["max_abs_theta"]), textcoords="offset points",
+                        xytext=(-20, -15))  # fmt: skip
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
+def write_gif(frames: Sequence[np.ndarray], fps: float, path: Path) -> Path:
+    """Animated GIF (pillow) of ``rgb_array`` frames at ``fps`` frames per second, looping."""
+    from PIL import Image
+
+    images = [Image.fromarray(np.asarray(f, dtype=np.uint8)) for f in frames]
+    with atomic_path(path) as tmp:
+        images[0].save(
+            tmp, format="GIF", save_all=True, append_images=images[1:],
+            duration=round(1000.0 / fps), loop=0,
+        )  # fmt: skip
+    return Path(path)

@@ -1,0 +1,60 @@
+"""Outputs of the swingup job: ``results.json``, ``summary.md``, ``model.npz`` (atomic)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from koopman_pendulum.reporting import atomic_path, markdown_table, write_json, write_text
+
+__all__ = ["results_dict", "write_outputs"]
+
+HISTORY_COLUMNS = (
+    "iteration", "real_steps", "data_steps", "n_observables", "val_error", "episode_steps",
+    "episode_return", "max_abs_theta", "held_time", "success", "median_step_time",
+)  # fmt: skip
+
+
+def results_dict(result: Any, settings: dict[str, Any]) -> dict[str, Any]:
+    """The JSON content: success, real steps, history, timing and the run's settings."""
+    times = [h["median_step_time"] for h in result.history]
+    return {
+        "success": bool(result.success),
+        "real_steps": int(result.real_steps),
+        "dt": result.dt,
+        "track_limit": result.track_limit,
+        "median_control_step_time": float(np.median(times)) if times else None,
+        "history": result.history,
+        "settings": settings,
+    }
+
+
+def summary_markdown(results: dict[str, Any]) -> str:
+    """A short markdown report with the per-iteration table."""
+    rows = [[h.get(c) for c in HISTORY_COLUMNS] for h in results["history"]]
+    step = results["median_control_step_time"]
+    lines = [
+        "# Swing-up learned from data (constrained Koopman MPC)",
+        "",
+        f"- success: **{results['success']}** after **{results['real_steps']}** real env steps"
+        f" ({results['real_steps'] * results['dt']:.1f} s of interaction, excitation included)",
+        f"- median control step: {1e3 * step:.2f} ms" if step is not None else "- no MPC step",
+        f"- settings: `{results['settings']}`",
+        "",
+        markdown_table(HISTORY_COLUMNS, rows),
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def write_outputs(out: Path, result: Any, settings: dict[str, Any]) -> dict[str, Any]:
+    """Write ``results.json``, ``summary.md`` and the final model; returns the results dict."""
+    results = results_dict(result, settings)
+    write_json(out / "results.json", results)
+    write_text(out / "summary.md", summary_markdown(results))
+    if result.model is not None:
+        with atomic_path(out / "model.npz") as tmp:
+            result.model.save(tmp)
+    return results
