@@ -274,7 +274,7 @@ class ConstrainedKoopmanMPC(StatePolicy):
             )  # fmt: skip
         if plan.x is not None:
             self._solver.warm_start(x=plan.x, y=plan.y)
-        res = self._solver.solve()
+        res = self._solver.solve(raise_error=False)
         plan.status = str(res.info.status)
         z = np.asarray(res.x, dtype=float)
         if not np.all(np.isfinite(z)):  # solver failure: keep the nominal plan

@@ -173,11 +173,15 @@ class HoldMonitor:
     """Watches the true state of an MPC episode: the current and best run of upright steps
     (``|wrap θ| < angle`` inside the track), success after ``hold_steps``, and an early stop
     ``fall_stop`` steps after the rod, once caught (within ``2·angle``), falls below the
-    horizontal (the catch failed; the rest of the episode would only repeat the swing-up)."""
+    horizontal (the catch failed; the rest of the episode would only repeat the swing-up), or
+    after ``patience`` steps without a catch."""
 
-    def __init__(self, angle: float, hold_steps: int, track: float, fall_stop: int) -> None:
+    def __init__(
+        self, angle: float, hold_steps: int, track: float, fall_stop: int, patience: int = 0
+    ) -> None:
         self.angle, self.hold_steps = angle, hold_steps
-        self.track, self.fall_stop = track, fall_stop
+        self.track, self.fall_stop, self.patience = track, fall_stop, patience
+        self.steps = 0
         self.run = self.best = 0
         self.caught = False
         self.fell = False
@@ -189,6 +193,7 @@ class HoldMonitor:
 
     def __call__(self, _obs: NDArray[np.float64], true: NDArray[np.float64]) -> bool:
         """Whether to end the episode after this state."""
+        self.steps += 1
         th = abs((true[2] + np.pi) % (2 * np.pi) - np.pi)
         self.run = self.run + 1 if th < self.angle and abs(true[0]) <= self.track else 0
         self.best = max(self.best, self.run)
@@ -196,7 +201,8 @@ class HoldMonitor:
         if self.caught and th > 0.5 * np.pi:
             self.fell = True
         self.since_fall += self.fell
-        return self.success or (self.fall_stop > 0 and self.since_fall > self.fall_stop)
+        late = self.patience > 0 and not self.caught and self.steps >= self.patience
+        return self.success or late or (self.fall_stop > 0 and self.since_fall > self.fall_stop)
 
 
 def mpc_episode(
@@ -289,6 +295,7 @@ def learn_swingup(
     excitation_rollout: int = 200,
     episode_steps: int = 1000,
     fall_stop: float = 0.5,
+    patience: float = 4.0,
     hold_angle: float = 0.2,
     hold_time: float = 5.0,
     segment: int = 200,
@@ -316,6 +323,8 @@ def learn_swingup(
         Longest MPC episode (the env's own time limit may end it earlier).
     fall_stop : float
         End an episode this long [s] after a caught rod fell below the horizontal (0: never).
+    patience : float
+        End an episode that has not caught the rod after this long [s] (0: never).
     hold_angle, hold_time : float
         Success: ``|wrap θ| < hold_angle`` [rad] for ``hold_time`` [s] inside the track.
     segment, holdout : int
@@ -352,7 +361,9 @@ def learn_swingup(
         model, fit = fit_model(train, val, grid_p, grid_alpha)
         controller = ConstrainedKoopmanMPC(model, track_limit=track, **dict(mpc_options or {}))
         budget = min(episode_steps, max_real_steps - real_steps)
-        monitor = HoldMonitor(hold_angle, hold_steps, track, round(fall_stop / dt))
+        monitor = HoldMonitor(
+            hold_angle, hold_steps, track, round(fall_stop / dt), round(patience / dt)
+        )
         t0 = time.perf_counter()
         ep = mpc_episode(env, controller, monitor, seed=int(rng.integers(2**31)), max_steps=budget)
         ep.step_times = np.array(controller.step_times)
