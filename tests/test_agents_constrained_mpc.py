@@ -136,7 +136,7 @@ def test_predict_contract(bilinear: PQEDMD) -> None:
     a, state = mpc.predict(np.array([0.0, 0.0, np.pi, 0.0]))
     assert a.shape == (1,) and a.dtype == np.float32 and -1 <= a[0] <= 1
     assert isinstance(state, list) and isinstance(state[0], MPCPlan)
-    batch, state = mpc.predict(np.zeros((2, 4)) + [0, 0, np.pi, 0], None)
+    batch, state = mpc.predict(np.tile([0.0, 0.0, np.pi, 0.0], (2, 1)), None)
     assert batch.shape == (2, 1) and len(state) == 2
     with pytest.raises(ValueError):
         mpc.predict(np.zeros(3))
