@@ -66,6 +66,8 @@ class MPCPlan:
         self.x: NDArray[np.float64] | None = None
         self.y: NDArray[np.float64] | None = None
         self.predicted: NDArray[np.float64] | None = None
+        self.expected: NDArray[np.float64] | None = None
+        self.disturbance = np.zeros(4)
         self.status = ""
 
 
@@ -93,6 +95,12 @@ class ConstrainedKoopmanMPC(StatePolicy):
         ``Q`` of the terminal LQR (default ``state_weights``).
     slack_weight : float
         L1 penalty of the track-constraint slack.
+    terminal_angle : float
+        The terminal LQR cost applies when the nominal plan ends within this angle [rad] of an
+        upright.
+    disturbance_gain, disturbance_angle : float
+        Offset-free correction (:meth:`update_disturbance`): filter gain per step (0: off) and
+        the angle band [rad] around upright where it adapts.
     max_iter : int
         OSQP iteration cap per step (a real-time bound; the warm start makes it rarely bind).
 
@@ -117,6 +125,8 @@ class ConstrainedKoopmanMPC(StatePolicy):
         terminal_weights: tuple[float, float, float, float] | None = None,
         slack_weight: float = 1e4,
         terminal_angle: float = 0.6,
+        disturbance_gain: float = 0.1,
+        disturbance_angle: float = 0.5,
         max_iter: int = 200,
     ) -> None:
         self.track_limit, self.margin = float(track_limit), float(margin)
@@ -137,6 +147,8 @@ class ConstrainedKoopmanMPC(StatePolicy):
         self.rho = float(move_weight)
         self.slack_weight = float(slack_weight)
         self.terminal_angle = float(terminal_angle)
+        self.disturbance_gain = float(disturbance_gain)
+        self.disturbance_angle = float(disturbance_angle)
         self.terminal = self.terminal_cost(
             q if terminal_weights is None else np.asarray(terminal_weights, float)
         )
@@ -199,7 +211,10 @@ class ConstrainedKoopmanMPC(StatePolicy):
         return m
 
     def qp(
-        self, x0: NDArray[np.float64], u_nominal: NDArray[np.float64]
+        self,
+        x0: NDArray[np.float64],
+        u_nominal: NDArray[np.float64],
+        disturbance: NDArray[np.float64] | None = None,
     ) -> tuple[NDArray[np.float64], dict[str, Any]]:
         """The condensed QP at state ``x0`` around the fine nominal inputs ``u_nominal (H,)``.
 
@@ -210,7 +225,7 @@ class ConstrainedKoopmanMPC(StatePolicy):
         """
         f = self.dynamics
         h, nb = self.horizon, self.n_blocks
-        xs = f.rollout(x0, u_nominal)  # (H+1, 4)
+        xs = f.rollout(x0, u_nominal, disturbance)  # (H+1, 4)
         fx, fu = f.jacobians(xs[:-1], u_nominal)
         # Sensitivities of x_1..x_H to the block inputs.
         sens = np.empty((h, 4, nb))
@@ -287,13 +302,29 @@ class ConstrainedKoopmanMPC(StatePolicy):
     def control(self, x0: NDArray[np.float64], plan: MPCPlan) -> float:
         """One RTI step from the measured state ``x0``: updates ``plan``, returns ``u_0``."""
         t0 = time.perf_counter()
+        x0 = np.asarray(x0, dtype=float)
+        self.update_disturbance(x0, plan)
         nominal = np.concatenate([plan.u[1:], plan.u[-1:]])  # the previous plan, shifted
-        xs, problem = self.qp(np.asarray(x0, dtype=float), nominal)
+        xs, problem = self.qp(x0, nominal, plan.disturbance)
         blocks = self.solve(problem, plan)
         plan.u = self.blocks @ blocks
         plan.predicted = xs
+        plan.expected = self.dynamics.step(x0, float(plan.u[0]))  # for the offset estimate
         self.step_times.append(time.perf_counter() - t0)
         return float(plan.u[0])
+
+    def update_disturbance(self, x0: NDArray[np.float64], plan: MPCPlan) -> None:
+        """Offset-free correction near the upright: the one-step prediction error of the last
+        step, filtered (gain :attr:`disturbance_gain`), while ``|wrap θ| <
+        disturbance_angle``; it decays to zero outside (large swings are no steady offset)."""
+        if plan.expected is None or self.disturbance_gain == 0:
+            return
+        near = abs((x0[2] + np.pi) % (2 * np.pi) - np.pi) < self.disturbance_angle
+        if near:
+            error = x0 - plan.expected
+            plan.disturbance += self.disturbance_gain * (error - plan.disturbance)
+        else:
+            plan.disturbance *= 1.0 - self.disturbance_gain
 
     def act(
         self, states: NDArray[np.float64], state: Any, episode_start: Any, deterministic: bool

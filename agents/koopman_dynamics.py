@@ -107,16 +107,29 @@ class KoopmanDynamics:
         tab = self.lifter.power_coefs @ (t**self._exps)  # (K+1, m')
         return tab.ravel()[self._gather].reshape(t.size, -1).prod(axis=0)
 
-    def rollout(self, x0: NDArray[np.float64], u: NDArray[np.float64]) -> NDArray[np.float64]:
-        """States ``x_0 … x_H`` ``(H+1, n)`` under inputs ``u (H,)`` from ``x0 (n,)``."""
+    def rollout(
+        self,
+        x0: NDArray[np.float64],
+        u: NDArray[np.float64],
+        disturbance: NDArray[np.float64] | None = None,
+    ) -> NDArray[np.float64]:
+        """States ``x_0 … x_H`` ``(H+1, n)`` under inputs ``u (H,)`` from ``x0 (n,)``.
+
+        ``disturbance (n,)``: a constant added to every step's kept (non-angle) states, the
+        offset-free correction of :class:`agents.constrained_mpc.ConstrainedKoopmanMPC` (its
+        angle entries are ignored in replace mode).
+        """
         u = np.asarray(u, dtype=float)
         x0 = np.asarray(x0, dtype=float)
+        d = None if disturbance is None or not np.any(disturbance) else np.asarray(disturbance)
         xs = np.empty((u.size + 1, self.n))
         xs[0] = x0
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
             if not self._fast:
                 for k in range(u.size):
                     xs[k + 1] = self.step(xs[k], float(u[k]))
+                    if d is not None:
+                        xs[k + 1] += d
                 return xs
             # Replace mode: iterate on the embedded variables, normalise each (cos, sin) pair,
             # read the states off once at the end.
@@ -125,10 +138,13 @@ class KoopmanDynamics:
             e = self.lifter.embedded(x0[:, None])[:, 0]
             es[0] = e
             pairs = [(nk + 2 * q, nk + 2 * q + 2) for q in range(len(self.angles))]
+            d_kept = None if d is None else d[self.kept]
             for k in range(u.size):
                 uk = u[k]
                 w = g @ self._psi(e)
                 e = w[:rows] + uk * (w[rows:] + cb)
+                if d_kept is not None:
+                    e[:nk] += d_kept
                 for a, b in pairs:
                     e[a:b] /= math.hypot(e[a], e[a + 1])
                 es[k + 1] = e
