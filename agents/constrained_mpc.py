@@ -103,6 +103,8 @@ class ConstrainedKoopmanMPC(StatePolicy):
         the angle band [rad] around upright where it adapts.
     max_iter : int
         OSQP iteration cap per step (a real-time bound; the warm start makes it rarely bind).
+    tolerance : float
+        OSQP's absolute and relative tolerance.
 
     Raises
     ------
@@ -128,6 +130,7 @@ class ConstrainedKoopmanMPC(StatePolicy):
         disturbance_gain: float = 0.1,
         disturbance_angle: float = 0.5,
         max_iter: int = 200,
+        tolerance: float = 1e-4,
     ) -> None:
         self.track_limit, self.margin = float(track_limit), float(margin)
         self.x_max = self.track_limit - self.margin
@@ -156,7 +159,10 @@ class ConstrainedKoopmanMPC(StatePolicy):
         self.blocks = np.repeat(np.eye(self.n_blocks), self.block, axis=0)
         self._solver: Any = None
         self._max_iter = int(max_iter)
+        self.tolerance = float(tolerance)
+        #: Wall and CPU (this thread) seconds of every control step.
         self.step_times: list[float] = []
+        self.step_cpu_times: list[float] = []
 
     # -- design ------------------------------------------------------------------------------
 
@@ -179,36 +185,39 @@ class ConstrainedKoopmanMPC(StatePolicy):
     # -- one QP --------------------------------------------------------------------------------
 
     def _setup(self, hess: NDArray[np.float64], a_dense: NDArray[np.float64], *bounds: Any) -> None:
+        """Set OSQP up once, with the fixed patterns of :meth:`_patterns`."""
         import osqp
 
+        p_mask, a_mask = self._patterns()
+        self._p_mask_t, self._a_mask_t = p_mask.T, a_mask.T
+        p_csc = sp.csc_matrix(p_mask.astype(float))
+        p_csc.data = self._p_values(hess)
+        a_csc = sp.csc_matrix(a_mask.astype(float))
+        a_csc.data = self._a_values(a_dense)
         self._solver = osqp.OSQP()
         self._solver.setup(
-            self._triu(hess), bounds[0], self._constraint_matrix(a_dense), bounds[1], bounds[2],
-            verbose=False, warm_starting=True, polishing=False, eps_abs=1e-5, eps_rel=1e-5,
-            max_iter=self._max_iter, adaptive_rho=True, check_termination=10,
+            p_csc, bounds[0], a_csc, bounds[1], bounds[2], verbose=False, warm_starting=True,
+            polishing=False, eps_abs=self.tolerance, eps_rel=self.tolerance,
+            max_iter=self._max_iter, adaptive_rho=True, check_termination=5,
         )  # fmt: skip
 
-    def _triu(self, hess: NDArray[np.float64]) -> sp.csc_matrix:
-        """Upper triangle of ``hess`` with every entry stored (a fixed pattern)."""
-        m = sp.csc_matrix(np.triu(np.ones_like(hess)))
-        m.data = hess.T[np.triu(np.ones_like(hess, dtype=bool)).T]
-        return m
+    def _patterns(self) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+        """Stored entries of the Hessian (its whole upper triangle) and of the constraint matrix
+        (the box identity, the slack column and the dense track rows)."""
+        nb = self.n_blocks
+        p_mask = np.triu(np.ones((nb + 1, nb + 1), dtype=bool))
+        a_mask = np.zeros((3 * nb + 1, nb + 1), dtype=bool)
+        a_mask[: nb + 1, : nb + 1] = np.eye(nb + 1, dtype=bool)
+        a_mask[nb + 1 :] = True
+        return p_mask, a_mask
 
-    def _constraint_pattern(self) -> NDArray[np.bool_]:
-        """Stored entries of the constraint matrix: the box identity, the slack column, and the
-        dense track rows."""
-        nb = h = self.n_blocks
-        mask = np.zeros((nb + 1 + 2 * h, nb + 1), dtype=bool)
-        mask[: nb + 1, : nb + 1] = np.eye(nb + 1, dtype=bool)
-        mask[nb + 1 :] = True
-        return mask
+    def _p_values(self, hess: NDArray[np.float64]) -> NDArray[np.float64]:
+        """CSC data of the Hessian's upper triangle (column-major order of the pattern)."""
+        return hess.T[self._p_mask_t]
 
-    def _constraint_matrix(self, a: NDArray[np.float64]) -> sp.csc_matrix:
-        """``a`` as CSC with exactly :meth:`_constraint_pattern` stored (zeros included)."""
-        mask = self._constraint_pattern()
-        m = sp.csc_matrix(mask.astype(float))
-        m.data = a.T[mask.T]
-        return m
+    def _a_values(self, a: NDArray[np.float64]) -> NDArray[np.float64]:
+        """CSC data of the constraint matrix."""
+        return a.T[self._a_mask_t]
 
     def qp(
         self,
@@ -285,7 +294,7 @@ class ConstrainedKoopmanMPC(StatePolicy):
         else:
             self._solver.update(
                 q=problem["grad"], l=problem["lower"], u=problem["upper"],
-                Px=self._triu(hess).data, Ax=self._constraint_matrix(a).data,
+                Px=self._p_values(hess), Ax=self._a_values(a),
             )  # fmt: skip
         if plan.x is not None:
             self._solver.warm_start(x=plan.x, y=plan.y)
@@ -301,7 +310,7 @@ class ConstrainedKoopmanMPC(StatePolicy):
 
     def control(self, x0: NDArray[np.float64], plan: MPCPlan) -> float:
         """One RTI step from the measured state ``x0``: updates ``plan``, returns ``u_0``."""
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         x0 = np.asarray(x0, dtype=float)
         self.update_disturbance(x0, plan)
         nominal = np.concatenate([plan.u[1:], plan.u[-1:]])  # the previous plan, shifted
@@ -311,6 +320,7 @@ class ConstrainedKoopmanMPC(StatePolicy):
         plan.predicted = xs
         plan.expected = self.dynamics.step(x0, float(plan.u[0]))  # for the offset estimate
         self.step_times.append(time.perf_counter() - t0)
+        self.step_cpu_times.append(time.thread_time() - c0)
         return float(plan.u[0])
 
     def update_disturbance(self, x0: NDArray[np.float64], plan: MPCPlan) -> None:

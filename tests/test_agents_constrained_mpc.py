@@ -101,7 +101,9 @@ def _reference_solution(problem: dict, n_blocks: int) -> np.ndarray:
 
 @pytest.mark.parametrize("x0", [[0.0, 0.0, 0.6, 0.0], [0.3, 0.5, -0.4, 0.2]])
 def test_qp_solution_equals_a_dense_reference(lin: PQEDMD, x0: list[float]) -> None:
-    mpc = ConstrainedKoopmanMPC(lin, track_limit=0.5, horizon=12, block=3, max_iter=20000)
+    mpc = ConstrainedKoopmanMPC(
+        lin, track_limit=0.5, horizon=12, block=3, max_iter=20000, tolerance=1e-7
+    )
     _, problem = mpc.qp(np.array(x0), np.zeros(12))
     plan = MPCPlan(12)
     mpc.solve(problem, plan)
