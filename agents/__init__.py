@@ -1,4 +1,5 @@
-"""Controllers for the cart-pendulum: LQR baselines, Koopman LQR, energy swing-up, SB3 agents.
+"""Controllers for the cart-pendulum: LQR baselines, Koopman LQR, energy swing-up, SB3 agents,
+the constrained Koopman MPC and the data-only swing-up learning loop (:func:`learn_swingup`).
 
 Every controller is an :class:`agents.policy.Policy` (stable-baselines3's
 ``predict(obs, state, episode_start, deterministic)``), so one closed-loop evaluation serves all of
@@ -20,6 +21,10 @@ _EXPORTS = {
     "KoopmanMPC": "agents.lqr",
     "lqr_gain": "agents.lqr",
     "EnergySwingUp": "agents.swingup",
+    "ConstrainedKoopmanMPC": "agents.constrained_mpc",
+    "KoopmanDynamics": "agents.koopman_dynamics",
+    "learn_swingup": "agents.swingup_learning",
+    "SwingUpResult": "agents.swingup_learning",
     "simulate": "agents.evaluation",
     "region_of_attraction": "agents.evaluation",
     "evaluate_controller": "agents.evaluation",

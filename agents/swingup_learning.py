@@ -45,7 +45,21 @@ from numpy.typing import NDArray
 
 from agents.constrained_mpc import ConstrainedKoopmanMPC
 
-__all__ = ["EpisodeRecord", "SwingUpResult", "check_swingup_env", "learn_swingup"]
+__all__ = [
+    "EXCITATION_RANGES",
+    "EpisodeRecord",
+    "HoldMonitor",
+    "SwingUpResult",
+    "check_swingup_env",
+    "excitation_episodes",
+    "fit_model",
+    "interface_fact",
+    "learn_swingup",
+    "mpc_episode",
+    "run_episode",
+    "swing_height",
+    "training_rollouts",
+]
 
 #: Ranges of the paper's excitation (eq. 21): amplitude, ω [rad/s], φ [rad].
 EXCITATION_RANGES = ((0.1, 1.0), (math.pi, 3.0 * math.pi), (0.0, 2.0 * math.pi))
@@ -83,9 +97,11 @@ class SwingUpResult:
     history : list of dict
         Per iteration: ``iteration``, ``data_steps`` (transitions fitted), ``real_steps`` (after
         the episode), ``model`` (selected configuration), ``val_error`` (its validation ε),
-        ``episode_steps``, ``episode_return``, ``max_abs_theta`` (peak of ``|wrap(θ)|``
-        distance... see :func:`swing_height`), ``held_time`` [s], ``success``,
-        ``median_step_time`` [s].
+        ``episode_steps``, ``episode_return`` (the env's rewards), ``max_abs_theta`` (the
+        largest angle from hanging reached [rad], π = upright: :func:`swing_height`),
+        ``held_time`` (longest upright run [s]), ``fell`` (a caught rod fell), ``success``,
+        ``median_step_time`` / ``median_step_cpu_time`` (control step [s], wall / this
+        thread's CPU), ``episode_wall_time`` [s].
     final_episode : EpisodeRecord or None
         The last MPC episode.
     dt, track_limit : float
@@ -367,6 +383,7 @@ def learn_swingup(
         t0 = time.perf_counter()
         ep = mpc_episode(env, controller, monitor, seed=int(rng.integers(2**31)), max_steps=budget)
         ep.step_times = np.array(controller.step_times)
+        cpu = np.array(controller.step_cpu_times)
         wall = time.perf_counter() - t0
         real_steps += ep.n_steps
         episodes.append(ep)
@@ -387,6 +404,7 @@ def learn_swingup(
                 "fell": monitor.fell,
                 "success": bool(success),
                 "median_step_time": float(np.median(ep.step_times)) if ep.n_steps else 0.0,
+                "median_step_cpu_time": float(np.median(cpu)) if cpu.size else 0.0,
                 "episode_wall_time": wall,
             }
         )

@@ -20,12 +20,14 @@ HISTORY_COLUMNS = (
 def results_dict(result: Any, settings: dict[str, Any]) -> dict[str, Any]:
     """The JSON content: success, real steps, history, timing and the run's settings."""
     times = [h["median_step_time"] for h in result.history]
+    cpu = [h["median_step_cpu_time"] for h in result.history]
     return {
         "success": bool(result.success),
         "real_steps": int(result.real_steps),
         "dt": result.dt,
         "track_limit": result.track_limit,
         "median_control_step_time": float(np.median(times)) if times else None,
+        "median_control_step_cpu_time": float(np.median(cpu)) if cpu else None,
         "history": result.history,
         "settings": settings,
     }
@@ -35,12 +37,15 @@ def summary_markdown(results: dict[str, Any]) -> str:
     """A short markdown report with the per-iteration table."""
     rows = [[h.get(c) for c in HISTORY_COLUMNS] for h in results["history"]]
     step = results["median_control_step_time"]
+    cpu = results["median_control_step_cpu_time"]
     lines = [
         "# Swing-up learned from data (constrained Koopman MPC)",
         "",
         f"- success: **{results['success']}** after **{results['real_steps']}** real env steps"
         f" ({results['real_steps'] * results['dt']:.1f} s of interaction, excitation included)",
-        f"- median control step: {1e3 * step:.2f} ms" if step is not None else "- no MPC step",
+        f"- median control step: {1e3 * step:.2f} ms wall, {1e3 * cpu:.2f} ms CPU (one core)"
+        if step is not None
+        else "- no MPC step",
         f"- settings: `{results['settings']}`",
         "",
         markdown_table(HISTORY_COLUMNS, rows),
