@@ -121,7 +121,7 @@ class ConstrainedKoopmanMPC(StatePolicy):
         margin: float = 0.08,
         horizon: int = 120,
         block: int = 5,
-        state_weights: tuple[float, float, float, float] = (1.0, 0.1, 2.0, 0.002),
+        state_weights: tuple[float, float, float, float] = (1.0, 0.1, 2.0, 0.01),
         input_weight: float = 0.02,
         move_weight: float = 0.5,
         terminal_weights: tuple[float, float, float, float] | None = None,
