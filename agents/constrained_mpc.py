@@ -5,19 +5,26 @@ move blocking) minimises, over the learned model's predicted states ``x_1 … x_
 
 .. math::
 
-    \sum_{k=1}^{H} \xi_k^\top Q\,\xi_k \;+\; \xi_H^\top P\,\xi_H
-    \;+\; \sum_k R\,u_k^2 \;+\; \rho \sum_j (U_j - \bar U_j)^2 \;+\; w_\sigma \sigma,
-    \qquad \xi = [x,\ v,\ \theta - \theta_{ref},\ \omega],
+    \sum_{k=1}^{H} \big[q_x x_k^2 + q_v v_k^2 + q_\theta (1 - \cos\theta_k) + q_\omega \omega_k^2
+    + R u_k^2\big] \;+\; V_f(x_H) \;+\; \rho \sum_j (U_j - \bar U_j)^2 \;+\; w_\sigma \sigma
 
 subject to :math:`|U_j| \le 1` (the command range) and :math:`|x_k| \le x_{max} + \sigma`,
-:math:`\sigma \ge 0` (the track, ``x_max = track_limit − margin``; one slack with an exact
-L1 penalty keeps the QP feasible when the cart cannot stop in time, and is zero whenever the
-constraint can be met). :math:`\theta_{ref} = 2\pi\,\mathrm{round}(\theta_0 / 2\pi)` is the
-upright nearest to the measured angle (so from hanging the cost pulls the rod up the side it
-leans to, and a rod that went over the top is caught at the next upright). ``P`` is the
-terminal cost of the model's own discrete LQR at the upright (its linearization there), so the
-MPC ends in the LQR's cost-to-go: near the upright the controller is the Koopman LQR with
-constraints.
+:math:`\sigma \ge 0` at the block ends (the track, ``x_max = track_limit − margin``; one slack
+with an exact L1 penalty keeps the QP feasible when the cart cannot stop in time, and is zero
+whenever the constraint can be met).
+
+Cost. :math:`1 - \cos\theta` is the swing-up cost in the lifted observables: with the trig
+embedding ``cos θ`` is one of the model's variables. It is symmetric in the swing direction
+(a quadratic cost on ``θ − θ_ref`` instead penalises every swing to the far side and stalls the
+pumping at about 1.4 rad from hanging, measured even with the exact plant as the model). In the
+QP it enters to second order around the nominal trajectory with its curvature
+:math:`q_\theta\cos\theta` clipped at 0 (convex below the horizontal, exact above it).
+:math:`V_f` is the model's own discrete LQR cost-to-go at the upright (:meth:`terminal_cost`:
+DARE on its linearisation there, in ``[x, v, θ − θ_ref, ω]``), applied when the nominal plan
+ends within ``terminal_angle`` of an upright ``θ_ref``; near the upright the controller is
+the Koopman LQR with constraints. An offset-free correction near the upright
+(:meth:`update_disturbance`) removes the steady bias of a model that has seen little of the
+upright.
 
 Dynamics: :class:`agents.koopman_dynamics.KoopmanDynamics`, the re-lifted one-step map of the
 model (linear or bilinear inputs). Each control step is one real-time SQP iteration (Diehl's
@@ -29,8 +36,10 @@ columns), so the solver is set up once and only its numbers are updated; it is w
 with the previous solution. ``rho`` is a trust region (the linearisation is valid near the
 nominal plan).
 
-Timing (measured on one core of the development machine, horizon 120 steps in 24 blocks, d = 50
-bilinear model, median over a 10 s swing-up episode): see :data:`MEASURED_STEP_TIME`.
+Timing (defaults: horizon 120 steps = 1.2 s in 24 blocks, d = 50 bilinear model): see
+:data:`MEASURED_STEP_TIME`. Of one step, about 1.4 ms is the sequential re-lifted rollout
+(120 steps of ~12 µs of numpy calls), 0.5 ms the Jacobians, 0.5 ms the condensing and 0.8 ms
+OSQP; the 1 ms goal would need a compiled rollout or a shorter horizon.
 """
 
 from __future__ import annotations

@@ -14,13 +14,14 @@ FILES = ("results.json", "summary.md", "episode.png", "learning_curve.png", "epi
          "model.npz")  # fmt: skip
 
 
+@pytest.mark.slow
 def test_job_writes_its_files(tmp_path: Path) -> None:
     out = tmp_path / "swing"
     assert main(["swingup", "--quick", "--max-steps", "650", "--seed", "1", "--out", str(out)]) == 0
     for name in FILES:
         assert (out / name).stat().st_size > 0, name
     res = json.loads((out / "results.json").read_text())
-    assert set(res) >= {"success", "real_steps", "history", "median_control_step_time"}
+    assert set(res) >= {"success", "real_steps", "history", "median_control_step_cpu_time"}
     assert res["real_steps"] <= 650 and res["history"]
     assert {"data_steps", "val_error", "episode_return", "max_abs_theta", "success"} <= set(
         res["history"][0]
