@@ -36,8 +36,9 @@ columns), so the solver is set up once and only its numbers are updated; it is w
 with the previous solution. ``rho`` is a trust region (the linearisation is valid near the
 nominal plan).
 
-Timing (defaults: horizon 120 steps = 1.2 s in 24 blocks, d = 50 bilinear model): see
-:data:`MEASURED_STEP_TIME`. Of one step, about 1.4 ms is the sequential re-lifted rollout
+Timing (defaults: horizon 120 steps = 1.2 s in 24 blocks, d = 50 bilinear model): median
+control step **4.4 ms CPU on one core** (:data:`MEASURED_STEP_TIME`; target ≤ 10 ms met, goal
+≤ 1 ms not met). Of one step, about 1.4 ms is the sequential re-lifted rollout
 (120 steps of ~12 µs of numpy calls), 0.5 ms the Jacobians, 0.5 ms the condensing and 0.8 ms
 OSQP; the 1 ms goal would need a compiled rollout or a shorter horizon.
 """
@@ -58,8 +59,13 @@ from agents.policy import StatePolicy
 
 __all__ = ["MEASURED_STEP_TIME", "ConstrainedKoopmanMPC", "MPCPlan"]
 
-#: Median control-step time [s] of the defaults, measured (see the module docstring).
-MEASURED_STEP_TIME = float("nan")
+#: Median control-step time [s] of the defaults on one core: CPU time of the control thread
+#: (``time.thread_time``), the median over the MPC episodes of the 15 benchmark runs of
+#: :func:`agents.learn_swingup` (nominal, encoders + Kalman, other rig; 5 seeds each; per-run
+#: medians 4.0-4.9 ms). Measured on a 2-core machine shared by 3-4 jobs, where the wall time
+#: per step was 16-20 ms; the CPU time is what one free core takes. Target ≤ 10 ms: met; goal
+#: ≤ 1 ms: not met (see the module docstring for where the time goes).
+MEASURED_STEP_TIME = 4.4e-3
 
 _INF = 1e20
 #: Which state weights enter quadratically (x, v, ω); θ enters through 1 − cos θ.
