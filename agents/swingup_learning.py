@@ -307,7 +307,7 @@ def learn_swingup(
     seed: int = 0,
     dt: float | None = None,
     track_limit: float | None = None,
-    excitation_steps: int = 600,
+    excitation_steps: int = 400,
     excitation_rollout: int = 200,
     episode_steps: int = 1000,
     fall_stop: float = 0.5,

@@ -46,7 +46,7 @@ class SwingupConfig:
         }
 
 
-FULL = SwingupConfig(max_real_steps=8000, excitation_steps=600)
+FULL = SwingupConfig(max_real_steps=8000, excitation_steps=400)
 #: ``--quick``: a small budget and one basis (about a minute); it may end without success.
 QUICK = SwingupConfig(
     max_real_steps=1800, excitation_steps=400, grid_p=(3,), grid_alpha=(1e-4,), gif_stride=8,
