@@ -1,4 +1,4 @@
-"""Sweep of bases (families × p × q × options) with deduplication and stability-aware selection.
+r"""Sweep of bases (families × p × q × options) with deduplication and stability-aware selection.
 
 The one selection engine of the project, in small modules:
 
@@ -8,14 +8,49 @@ The one selection engine of the project, in small modules:
   errors, the instability criterion, the optional ``extra_scores`` hook);
 - :mod:`koopman_models.selection`: the rule "smallest validation ``criterion`` among the stable
   candidates, first in grid order on ties" (:func:`~koopman_models.selection.select_best`, usable
-  on any table rows); if no model is stable ``best`` is ``None`` (with a warning suggesting
-  ``stabilize="clip"``);
+  on any table rows); if no model is stable, the least diverging one
+  (:func:`~koopman_models.selection.select_least_diverging`) with a warning;
 - :mod:`koopman_models.model_factory`: :func:`~koopman_models.model_factory.make_model`, the
   estimator of a grid configuration;
 - :mod:`koopman_models.sweep_result`: :class:`SweepResult` and its CSV / markdown export.
 
 Every distinct basis is fitted on ``train`` and judged on ``validation`` only; the test set is
 never an argument (held-out scores can be added to the rows with ``extra_scores``).
+
+The default grid (:data:`DEFAULT_VARIANTS`)
+-------------------------------------------
+Besides the plain fits (``inputs="linear"``, lifted predictor, append mode) the default grid
+holds bilinear fits with the re-lifted predictor (``relift_margin=0.25``) in append and replace
+mode: the cart's force enters :math:`\dot\omega` through :math:`\cos\theta`, which only the
+bilinear terms represent, and re-lifting with clipping keeps every rollout bounded (the lifted
+rollouts of the bilinear fits diverge, :math:`\rho(A) \approx 1.4`). Measured with
+``sweep(train, val, trig=[2])`` (7 families × p 2-5 × q 0.3-1.3; 119 distinct bases per variant,
+357 in all), test ε of the selected model (all states, θ wrapped), and whether its 10× rollout
+on the test inputs stays within 10× the data range:
+
+==============================  ===========================  ==============================
+data (seed)                     plain grid only (before)      default grid
+==============================  ===========================  ==============================
+paper protocol (7)              0.058 (ρ-stable; 10× out)     0.0086 (bilinear, relifted, ok)
+paper protocol (8)              none stable (0.175)           0.0034 (ok)
+paper protocol (9)              none stable (0.207)           0.0007 (ok)
+resonant (7)                    0.44                          0.0026 (ok)
+resonant (8)                    none stable (0.53)            0.0075 (ok)
+resonant (9)                    none stable (0.75)            0.025 (10× test rollout out)
+==============================  ===========================  ==============================
+
+Paper protocol: ``collect_excitation_rollouts(11, 245, seed=s)``, 5 training rollouts cut to
+222 steps, 3 validation, 3 test; resonant: ``collect_excitation_rollouts(10, 500, seed=s,
+amplitude=(0.3, 0.8), omega=(4.5, 6.0))``, 5 / 2 / 3. "none stable": the previous sweep returned
+``best=None``; the number is the least diverging model's. For comparison, pykoop's best
+(polynomial lifting of ``[x, u]`` order 1-3, re-lifted, selected on validation) has test ε 0.022 /
+0.028 / 0.023 on the paper seeds 7 / 8 / 9. The selected models are bilinear re-lifted in every
+case (the plain fits' best stable validation ε is 10-200× larger). Cost: three variants, and a
+bilinear fit has ``2 d`` regressors: on the paper data (seed 7, ``n_jobs=2``) the default grid
+took 59 s where the plain grid took 9-11 s, both on a machine shared with other jobs (load 5-8 on
+2 cores; the plain grid takes 2.2 s on an idle machine, so about 12 s is expected there).
+Re-lifted candidates whose bilinear regressors outnumber the snapshot pairs (large ``d``) are
+error rows ("too few snapshot pairs"), refused before any allocation.
 
 Parallelism and determinism
 ---------------------------
@@ -30,6 +65,7 @@ another thread count (~1e-5 in ``ρ``); so the table does not depend on ``n_jobs
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 import warnings
@@ -40,8 +76,14 @@ from koopman_models.candidate import ExtraScores, StabilityRule, evaluate_candid
 from koopman_models.checks import is_integer
 from koopman_models.data import as_trajectories
 from koopman_models.model_factory import make_model
+from koopman_models.params import (
+    INPUT_MODELS,
+    TRIG_MODES,
+    check_predictor,
+    check_relift_margin,
+)
 from koopman_models.polynomials import FAMILIES, get_family
-from koopman_models.selection import CRITERIA, select_best
+from koopman_models.selection import CRITERIA, select_best, select_least_diverging
 from koopman_models.sweep_grid import Grid, grid_values, table_row
 from koopman_models.sweep_result import TABLE_COLUMNS, SweepResult
 
@@ -49,6 +91,7 @@ __all__ = [
     "CRITERIA",
     "DEFAULT_P",
     "DEFAULT_Q",
+    "DEFAULT_VARIANTS",
     "FAMILIES",
     "TABLE_COLUMNS",
     "SweepResult",
@@ -59,6 +102,14 @@ __all__ = [
 
 DEFAULT_P: tuple[int, ...] = (2, 3, 4, 5)
 DEFAULT_Q: tuple[float, ...] = (0.3, 0.5, 0.7, 0.9, 1.1, 1.3)
+#: ``(trig_mode, inputs, predictor)`` of the default grid (``trig_mode``, ``inputs`` and
+#: ``predictor`` all left None): today's plain fit, and the bilinear re-lifted fits in both trig
+#: modes (measurements in the :func:`sweep` docstring).
+DEFAULT_VARIANTS: tuple[tuple[str, str, str], ...] = (
+    ("append", "linear", "lifted"),
+    ("append", "bilinear", "relifted"),
+    ("replace", "bilinear", "relifted"),
+)
 
 
 def sweep(
@@ -69,10 +120,13 @@ def sweep(
     q: Sequence[float] | float = DEFAULT_Q,
     trig: Sequence[int] | None = None,
     *,
-    trig_mode: Sequence[str] | str = ("append",),
+    trig_mode: Sequence[str] | str | None = None,
+    inputs: Sequence[str] | str | None = None,
+    predictor: Sequence[str] | str | None = None,
+    relift_margin: Sequence[float | None] | float | None = (0.25,),
     alpha: Sequence[float] | float = (0.0,),
-    prune: Sequence[str | None] | str | None = (None,),
-    stabilize: Sequence[str | None] | str | None = (None,),
+    prune: Sequence[str | None] | str | None = None,
+    stabilize: Sequence[str | None] | str | None = None,
     family_params: Mapping[str, Mapping[str, float]] | None = None,
     full_tensor: bool = False,
     criterion: str = "mean_abs",
@@ -99,10 +153,25 @@ def sweep(
         Ignored with ``full_tensor=True``.
     trig : sequence of int, optional
         Angle states for the trigonometric embedding (e.g. ``[2]``), one option for the whole grid.
-    trig_mode, alpha, prune, stabilize : value or sequence of values
+    trig_mode, inputs, predictor : value or sequence of values, optional
+        Grid dimensions of :class:`koopman_models.edmd.PQEDMD` (``"append"`` / ``"replace"``,
+        ``"linear"`` / ``"bilinear"``, ``"lifted"`` / ``"relifted"``). When none of the option
+        dimensions ``trig_mode``, ``inputs``, ``predictor``, ``prune``, ``stabilize`` is given
+        (all None, the default), the grid is the recommended one: the :data:`DEFAULT_VARIANTS`
+        (plain append-mode fits, and bilinear re-lifted fits in append and replace mode), without
+        pruning or stabilisation. A caller who gives any of them gets exactly the product of the
+        given dimensions, the others at the plain values ``"append"``, ``"linear"``,
+        ``"lifted"``, no pruning, no stabilisation (so ``stabilize=[None, "clip"]`` sweeps plain
+        lifted fits only, as before; add ``inputs=["linear", "bilinear"]`` etc. to widen it).
+    relift_margin : value or sequence of values, default (0.25,)
+        Clipping margins of the re-lifted candidates (None: no clipping); lifted candidates do
+        not depend on it (fitted once).
+    alpha : value or sequence of values, default (0.0,)
+    prune, stabilize : value or sequence of values, optional
         Further grid dimensions passed to :class:`koopman_models.edmd.PQEDMD` (``prune``: None,
         "robust", "paper"; ``stabilize``: None or a method of
-        :mod:`koopman_models.stability`).
+        :mod:`koopman_models.stability`); None: not given (no pruning / stabilisation), a
+        sequence such as ``[None]`` is an explicit grid (see ``trig_mode``).
     family_params : dict of family name to dict, optional
         E.g. ``{"jacobi": {"a": 5, "b": 3}}``; families not listed use their defaults.
     full_tensor : bool, default False
@@ -137,12 +206,17 @@ def sweep(
     Returns
     -------
     SweepResult
+        ``best`` is never None: without a stable candidate it is the least diverging one
+        (smallest 10× deviation, then validation error; ``best_row["selected_as"] ==
+        "least_diverging"``, ``best_row["status"]`` its own status), with a warning.
 
     Raises
     ------
     ValueError
         Missing or invalid ``train``/``validation`` (or different ``n``/``r``/``dt``), an empty
-        grid, an unknown criterion, invalid ``long_horizon``/``n_jobs``.
+        grid, an unknown criterion, ``inputs``, ``predictor`` or ``trig_mode``, a negative or
+        non-finite ``relift_margin``, invalid ``long_horizon``/``n_jobs``; when every fit failed
+        (the message lists the errors).
 
     Examples
     --------
@@ -165,11 +239,13 @@ def sweep(
         )
 
     fams = grid_values(families)
+    recommended = all(v is None for v in (trig_mode, inputs, predictor, prune, stabilize))
+    variants = _variants(trig_mode, inputs, predictor, relift_margin, recommended)
     grid = Grid(
         families=fams,
         p=grid_values(p),
         q=(None,) if full_tensor else grid_values(q),
-        trig_mode=grid_values(trig_mode),
+        variants=variants,
         alpha=grid_values(alpha),
         prune=grid_values(prune),
         stabilize=grid_values(stabilize),
@@ -212,29 +288,37 @@ def sweep(
         if model is not None:
             models[cid] = model
 
-    best = None
     best_row = select_best(table, criterion)
     if best_row is not None:
-        best_row["selected"] = True
-        cid = best_row["id"]
-        if cid not in models:
-            models[cid] = make_model(configs[cid]).fit(tr)
-        best = models[cid]
+        best_row["selected_as"] = "stable"
     else:
+        best_row = select_least_diverging(table, criterion)
+        if best_row is None:
+            errors = sorted({r["error"] for r in table})
+            raise ValueError(f"every fit of the sweep ({len(table)} bases) failed: {errors}")
+        best_row["selected_as"] = "least_diverging"
         n_bad = sum(1 for r in table if r["status"] in ("unstable", "diverged"))
         warnings.warn(
             f"no stable candidate among {len(table)} bases ({n_bad} unstable or diverged, "
-            f"{len(table) - n_bad} failed); best is None. Try stabilize='clip' or alpha > 0.",
+            f"{len(table) - n_bad} failed); best is the least diverging one (id "
+            f"{best_row['id']}, status {best_row['status']!r}, 10x deviation "
+            f"{best_row['long_max_dev']:.3g} state widths): use it with care",
             UserWarning,
             stacklevel=2,
         )
+    best_row["selected"] = True
+    cid = best_row["id"]
+    if cid not in models:
+        models[cid] = make_model(configs[cid]).fit(tr)
+    best = models[cid]
 
     settings = {
         "families": fams,
         "p": grid.p,
         "q": grid.q,
         "trig": grid.trig,
-        "trig_mode": grid.trig_mode,
+        "trig_mode": tuple(dict.fromkeys(v["trig_mode"] for v in grid.variants)),
+        "variants": grid.variants,
         "alpha": grid.alpha,
         "prune": grid.prune,
         "stabilize": grid.stabilize,
@@ -258,6 +342,38 @@ def sweep(
         settings=settings,
         elapsed=time.perf_counter() - t_start,
         configs=configs,
+    )
+
+
+def _variants(
+    trig_mode: Any, inputs: Any, predictor: Any, relift_margin: Any, recommended: bool
+) -> tuple[dict[str, Any], ...]:
+    """The variants of the grid: :data:`DEFAULT_VARIANTS` when ``recommended`` (no option
+    dimension given), else the product of ``trig_mode``, ``inputs``, ``predictor`` (None:
+    ``"append"``, ``"linear"``, ``"lifted"``); the re-lifted ones times every ``relift_margin``.
+    ValueError on an unknown value."""
+    margins = grid_values(relift_margin)
+    for mu in margins:
+        check_relift_margin(mu)
+    if recommended:
+        combos = list(DEFAULT_VARIANTS)
+    else:
+        modes = grid_values("append" if trig_mode is None else trig_mode)
+        ins = grid_values("linear" if inputs is None else inputs)
+        preds = grid_values("lifted" if predictor is None else predictor)
+        for v in modes:
+            if v not in TRIG_MODES:
+                raise ValueError(f"trig_mode must be one of {TRIG_MODES}, got {v!r}")
+        for v in ins:
+            if v not in INPUT_MODELS:
+                raise ValueError(f"inputs must be one of {INPUT_MODELS}, got {v!r}")
+        for v in preds:
+            check_predictor(v)
+        combos = list(itertools.product(modes, ins, preds))
+    return tuple(
+        {"trig_mode": m, "inputs": i, "predictor": p, "relift_margin": mu}
+        for m, i, p in combos
+        for mu in (margins if p == "relifted" else margins[:1])
     )
 
 

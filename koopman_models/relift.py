@@ -17,6 +17,15 @@ gives the states); in ``"replace"`` mode it reads the kept states and
 on the branch of ``θ_0``). Re-lifting needs only :math:`(\cos\theta, \sin\theta)` of that
 angle, i.e. ``(c, s) / |(c, s)|``; the angles themselves are formed once after the loop.
 
+Measured (paper protocol, ``collect_excitation_rollouts(11, 245, seed=s)``, 5 training rollouts
+of 222 steps, 3 validation, 3 test; ``PQEDMD("legendre", p=4, q=1, trig=[2],
+trig_mode="replace", inputs="bilinear", predictor="relifted")``, d = 50): test ε 0.0085 / 0.0072
+/ 0.0004 (seeds 7 / 8 / 9) with ``relift_margin=0.25``, every 10× rollout (inputs repeated)
+bounded and within 10× the data range; without clipping (``relift_margin=None``) 0.0019 /
+0.0072 / 0.0004, but the 10× rollouts leave the data range; the same fit's lifted rollouts
+diverge (ρ(A) ≈ 1.4). A linear-in-u re-lifted model is 5-50× worse on resonant and large-swing
+data.
+
 This is pykoop's default prediction (``relift_state=True``) and the "local" predictor of
 Mamakoukas et al.; the lifted predictor :math:`z_{k+1} = A z_k + \dots` instead lets the
 observables drift off the image of :math:`\Psi`.
@@ -25,7 +34,8 @@ Cost: every step is batched over the rollouts (the loop over time steps is inher
 layout with the rollouts on the last axis: the embedding from the previous output, the
 univariate recurrence on an ``(m, K+1, B)`` table, one row gather for the products of the
 multi-indices, and one product ``[C A; C N_1; …] Ψ`` (``C`` precomposed). Measured: a 10×
-validation rollout (3 × 2450 steps, d = 50, replace mode) takes about 0.04 s.
+validation rollout (3 × 2450 steps, d = 50, replace mode) takes 0.06-0.09 s on a machine shared
+with other jobs (load about 5 on 2 cores), about 25 µs per step.
 """
 
 from __future__ import annotations
@@ -80,7 +90,12 @@ class StepLifter:
         e = np.empty((self.m, x.shape[1]))
         e[:nk] = x[self.kept]
         for p, (_, i, kind) in enumerate(self.features, start=nk):
-            e[p] = self.embedding.feature_values(kind, x[i])
+            if kind == "cos":
+                np.cos(x[i], out=e[p])
+            elif kind == "sin":
+                np.sin(x[i], out=e[p])
+            else:
+                e[p] = self.embedding.feature_values(kind, x[i])
         return e
 
     def embedded_from_output(self, y: np.ndarray) -> np.ndarray:
@@ -114,32 +129,31 @@ class StepLifter:
         return x
 
     def _for_batch(self, nb: int) -> tuple[np.ndarray, ...]:
-        """Scale, offset and box broadcast to ``(m', B)`` (same-shape operations are faster)."""
+        """Scale, offset, box broadcast to ``(m', B)`` (same-shape operations are faster) and
+        the ``(K+1, m', B)`` buffer of the powers (row 0 is 1)."""
         if nb not in self._batch:
             full = (self.cols.size, nb)
             cols = self.cols
             arrs = [self.scale[cols], self.offset[cols]]
             if self.lo is not None:
                 arrs += [self.lo[cols], self.hi[cols]]
-            self._batch[nb] = tuple(np.ascontiguousarray(np.broadcast_to(a, full)) for a in arrs)
+            consts = [np.ascontiguousarray(np.broadcast_to(a, full)) for a in arrs]
+            powers = np.ones((self.kmax + 1, *full))
+            self._batch[nb] = (powers, *consts)
         return self._batch[nb]
 
     def __call__(self, e: np.ndarray) -> np.ndarray:
         """``Ψ`` of embedded variables ``e (m, B)``, shape ``(d, B)``."""
         nb = e.shape[1]
-        consts = self._for_batch(nb)
-        t = e[self.cols] if self.cols.size < self.m else np.array(e)
-        t *= consts[0]
-        t += consts[1]
-        if self.lo is not None:  # fmax/fmin: a NaN is clipped too (to the lower bound)
-            np.fmax(t, consts[2], out=t)
-            np.fmin(t, consts[3], out=t)
+        powers, scale, offset, *box = self._for_batch(nb)
+        t = powers[min(1, self.kmax)] if self.kmax >= 1 else np.empty(scale.shape)
+        np.multiply(e[self.cols] if self.cols.size < self.m else e, scale, out=t)
+        t += offset
+        if box:  # fmax/fmin: a NaN is clipped too (to the lower bound)
+            np.fmax(t, box[0], out=t)
+            np.fmin(t, box[1], out=t)
         # Powers t^0 .. t^K, then the univariate values as one product with the coefficients.
         k1 = self.kmax + 1
-        powers = np.empty((k1, *t.shape))
-        powers[0] = 1.0
-        if self.kmax >= 1:
-            powers[1] = t
         for k in range(2, k1):
             np.multiply(powers[k - 1], t, out=powers[k])
         tab = self.power_coefs @ powers.reshape(k1, -1)  # (K+1, m' B)
@@ -190,10 +204,10 @@ def relifted_rollout(
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
         for k in range(n_steps):
             w = g @ lifter(e)
-            y = w[:rows] + cbu[k]
+            y = y_all[k + 1]
+            np.add(w[:rows], cbu[k], out=y)
             for i in range(r):
                 y += ut[k, i] * w[(i + 1) * rows : (i + 2) * rows]
-            y_all[k + 1] = y
             e = lifter.embedded_from_output(y)
         x = lifter.states_from_output(y_all[1:].transpose(1, 0, 2))  # (n, T, B)
     out = np.empty((nb, n_steps + 1, x0.shape[1]))
