@@ -29,6 +29,22 @@ judge success (``max |θ|`` and the hold are reported on it), never for learning
 
 Deterministic per ``seed`` (the env is reset with seeds derived from it; the fits and OSQP are
 deterministic).
+
+Measured (defaults, 5 seeds each, real env steps to success; 2026-12-15):
+
+=============================================  =========================  =========  ========
+rig                                            steps per seed 0-4         median     success
+=============================================  =========================  =========  ========
+nominal (budget 5000)                          2312 2438 1947 2112 2113   2113       5/5
+encoders + Kalman (8000)                       3122 2823 4697 3546 5616   3546       5/5
+pole 0.25 m, 0.06 kg, friction 9 N·s/m (8000)  2359 2378 1846 1810 1937   1937       5/5
+=============================================  =========================  =========  ========
+
+One successful episode costs about 800 steps by itself (about 3 s of swing-up, then the 5 s
+hold) and the excitation 400, so PILCO's 1750 leaves room for at most one short failed catch;
+the failed catches are what the extra iterations pay for (the rod reaches the top with too much
+speed, or the cart arrives at the track constraint while balancing, on a model that has seen
+little of the upright yet).
 """
 
 from __future__ import annotations
