@@ -37,7 +37,7 @@ with the previous solution. ``rho`` is a trust region (the linearisation is vali
 nominal plan).
 
 Timing (defaults: horizon 120 steps = 1.2 s in 24 blocks, d = 50 bilinear model): median
-control step **4.4 ms CPU on one core** (:data:`MEASURED_STEP_TIME`; target ≤ 10 ms met, goal
+control step **3.4 ms CPU on one core** (:data:`MEASURED_STEP_TIME`; target ≤ 10 ms met, goal
 ≤ 1 ms not met). Of one step, about 1.4 ms is the sequential re-lifted rollout
 (120 steps of ~12 µs of numpy calls), 0.5 ms the Jacobians, 0.5 ms the condensing and 0.8 ms
 OSQP; the 1 ms goal would need a compiled rollout or a shorter horizon.
@@ -60,12 +60,13 @@ from agents.policy import StatePolicy
 __all__ = ["MEASURED_STEP_TIME", "ConstrainedKoopmanMPC", "MPCPlan"]
 
 #: Median control-step time [s] of the defaults on one core: CPU time of the control thread
-#: (``time.thread_time``), the median over the MPC episodes of the 15 benchmark runs of
-#: :func:`agents.learn_swingup` (nominal, encoders + Kalman, other rig; 5 seeds each; per-run
-#: medians 4.0-4.9 ms). Measured on a 2-core machine shared by 3-4 jobs, where the wall time
-#: per step was 16-20 ms; the CPU time is what one free core takes. Target ≤ 10 ms: met; goal
-#: ≤ 1 ms: not met (see the module docstring for where the time goes).
-MEASURED_STEP_TIME = 4.4e-3
+#: (``time.thread_time``), the median over the MPC episodes of the five nominal benchmark runs
+#: of :func:`agents.learn_swingup` (per-run medians 3.1-3.9 ms; 4.0-4.9 ms in the encoder and
+#: other-rig runs under heavier load). Measured on a 2-core machine shared by 3-4 jobs, where
+#: the wall time per step was 3.6-11 ms (16-20 ms at the busiest); the CPU time is what one free
+#: core takes. Target ≤ 10 ms: met; goal ≤ 1 ms: not met (the module docstring says where the
+#: time goes).
+MEASURED_STEP_TIME = 3.4e-3
 
 _INF = 1e20
 #: Which state weights enter quadratically (x, v, ω); θ enters through 1 − cos θ.
