@@ -61,6 +61,11 @@ SUBCOMMANDS: dict[str, Subcommand] = {
         "koopman_pendulum.fit.job",
         "fit a Koopman model on a rig's CSV/Parquet log or a Minari dataset",
     ),
+    "swingup": Subcommand(
+        "koopman_pendulum.swingup.config",
+        "koopman_pendulum.swingup.job",
+        "learn a swing-up from data only: constrained Koopman MPC, fit / episode / refit loop",
+    ),
 }
 
 
