@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import os
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -357,7 +358,14 @@ class RLAgent(StatePolicy):
         """Save into the folder ``path``: ``model.zip`` (SB3) and ``agent.json`` (the rest)."""
         path = Path(path)
         path.mkdir(parents=True, exist_ok=True)
-        self.model.save(path / _MODEL_FILE)
+        # Each file is written under a temporary name and renamed in place (os.replace is atomic),
+        # so an interrupted save never leaves a truncated model behind the final name.
+        tmp_model = path / f".{_MODEL_FILE}.{os.getpid()}.tmp.zip"
+        try:
+            self.model.save(tmp_model)
+            os.replace(tmp_model, path / _MODEL_FILE)
+        finally:
+            tmp_model.unlink(missing_ok=True)
         stats = self.normalization()
         meta = {
             "algorithm": self.algorithm,
@@ -369,7 +377,12 @@ class RLAgent(StatePolicy):
             if stats is None
             else {k: np.asarray(v).tolist() for k, v in stats.items()},
         }
-        (path / _AGENT_FILE).write_text(json.dumps(meta, indent=2), encoding="utf-8")
+        tmp_meta = path / f".{_AGENT_FILE}.{os.getpid()}.tmp"
+        try:
+            tmp_meta.write_text(json.dumps(meta, indent=2), encoding="utf-8")
+            os.replace(tmp_meta, path / _AGENT_FILE)
+        finally:
+            tmp_meta.unlink(missing_ok=True)
         return path
 
     @classmethod

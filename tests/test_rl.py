@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -149,3 +151,18 @@ def test_open_loop_error_of_a_good_model_is_small(balance_model):
     err = open_loop_error(balance_model, LinearizedLQR(), "balance")
     assert err["episode_length"] == 200
     assert err["H50"] < 0.1  # 0.5 s open loop around the upright
+
+
+def test_an_interrupted_save_keeps_the_previous_files(trained_agents, tmp_path, monkeypatch):
+    agent = next(iter(trained_agents.values()))
+    path = agent.save(tmp_path / "agent")
+    before = {p.name: p.read_bytes() for p in path.iterdir()}
+
+    def half_written(target, *args, **kwargs):  # a full disk: some bytes, then an error
+        Path(str(target)).write_bytes(b"PK\x03\x04 truncated")
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(agent.model, "save", half_written)
+    with pytest.raises(OSError, match="No space"):
+        agent.save(path)
+    assert {p.name: p.read_bytes() for p in path.iterdir()} == before  # no temporary left either
