@@ -44,8 +44,8 @@ RL_METHODS = (
     "koopman_relift_sac",
 )
 TASK_METHODS: dict[str, tuple[str, ...]] = {
-    "balance": (*RL_METHODS, "lqr", "koopman_lqr"),
-    "swingup": (*RL_METHODS, "energy_swingup", "energy_koopman_lqr"),
+    "balance": (*RL_METHODS, "lqr", "koopman_lqr", "koopman_mpc"),
+    "swingup": (*RL_METHODS, "energy_swingup", "energy_koopman_lqr", "koopman_mpc"),
 }
 METHODS = tuple(dict.fromkeys(m for ms in TASK_METHODS.values() for m in ms))
 #: Methods that use a Koopman model (one result per data budget N).
@@ -56,6 +56,9 @@ KOOPMAN_METHODS = (
     "koopman_relift_sac",
     "koopman_lqr",
     "energy_koopman_lqr",
+    # balance: the constrained Koopman MPC on the model of budget N; swing-up: the data-driven
+    # swing-up (agents.learn_swingup) with N real steps at most, excitation included
+    "koopman_mpc",
 )
 #: Koopman RL method -> (algorithm, surrogate mode of :func:`agents.rl.make_train_env`).
 SURROGATE_METHODS: dict[str, tuple[str, str]] = {

@@ -21,6 +21,11 @@ classical
     ``lqr`` (linearized LQR) and ``koopman_lqr`` (LQR on the model of budget ``N``) for balance;
     ``energy_swingup`` (energy pumping + linearized LQR catch) and ``energy_koopman_lqr`` (the
     same pumping, Koopman LQR catch) for swing-up.
+model predictive
+    ``koopman_mpc``: for balance the constrained Koopman MPC
+    (:class:`agents.ConstrainedKoopmanMPC`) on the model of budget ``N``; for swing-up the
+    data-driven swing-up :func:`agents.learn_swingup` with at most ``N`` real steps (excitation,
+    fits and its MPC episodes), no physical parameter read.
 
 Every evaluation runs :func:`agents.rl_evaluation.evaluate_agent` (SB3 ``evaluate_policy``) on the
 same seeded real-env starts. ``--stress`` adds a final evaluation through ``EncoderNoise`` +

@@ -72,6 +72,7 @@ MODEL_FREE_METHODS: tuple[str, ...] = ("ppo", "sac")
 KOOPMAN_ROUTES: dict[str, tuple[str, ...]] = {
     "koopman_rl": ("koopman_ppo", "koopman_sac", "koopman_relift_ppo", "koopman_relift_sac"),
     "koopman_lqr": ("koopman_lqr", "energy_koopman_lqr"),
+    "koopman_mpc": ("koopman_mpc",),
 }
 
 

@@ -252,10 +252,14 @@ class Runner:
         t0 = time.perf_counter()
         model = None
         try:
-            if n_real is not None:
-                model, info = self.model(task, seed, n_real)
+            if method == "koopman_mpc" and task == "swingup":
+                model, info, policy = learned_swingup(seed, n_real)
                 unit["model"] = info
-            policy = classical_policy(method, model)
+            else:
+                if n_real is not None:
+                    model, info = self.model(task, seed, n_real)
+                    unit["model"] = info
+                policy = classical_policy(method, model)
         except ValueError as exc:
             unit.update(error=str(exc), real_steps=n_real or 0, wall_time=time.perf_counter() - t0)
             print(f"  failed: {exc}")
@@ -285,10 +289,45 @@ class Runner:
         return self.store(name, unit)
 
 
+def learned_swingup(seed: int, max_real_steps: int) -> tuple[Any, dict[str, Any], Any]:
+    """``(model, info, controller)`` of :func:`agents.learn_swingup` on the real swing-up env.
+
+    ``info["real_steps"]`` counts every env step of the learning loop (excitation included), the
+    data budget of the unit; the controller is then judged like every other method.
+    """
+    import gymnasium as gym
+
+    import pendulum_env  # noqa: F401 (registers the ids)
+    from agents.swingup_learning import learn_swingup
+
+    env = gym.make("pendulum_env/CartPendulumSwingUp-v0")
+    try:
+        result = learn_swingup(env, max_real_steps=int(max_real_steps), seed=int(seed))
+    finally:
+        env.close()
+    if result.controller is None:
+        raise ValueError(f"learn_swingup produced no controller within {max_real_steps} steps")
+    last = result.history[-1] if result.history else {}
+    selected = last.get("model") or {}
+    info = {
+        "real_steps": int(result.real_steps),
+        "success_while_learning": bool(result.success),
+        "iterations": len(result.history),
+        "family": selected.get("family"),
+        "p": selected.get("p"),
+        "q": selected.get("q"),
+        "n_final": None if result.model is None else int(result.model.n_observables_),
+        "val_mean_abs": last.get("val_error"),
+    }
+    return result.model, info, result.controller
+
+
 def classical_policy(method: str, model: Any) -> Any:
     """The controller of a classical method (``model``: the Koopman model, if any)."""
+    from agents.constrained_mpc import ConstrainedKoopmanMPC
     from agents.lqr import KoopmanLQR, LinearizedLQR
     from agents.swingup import EnergySwingUp
+    from pendulum_env.constants import TRACK_LIMIT
 
     if method == "lqr":
         return LinearizedLQR()
@@ -298,4 +337,6 @@ def classical_policy(method: str, model: Any) -> Any:
         return EnergySwingUp()
     if method == "energy_koopman_lqr":
         return EnergySwingUp(balance=KoopmanLQR(model))
+    if method == "koopman_mpc":  # balance: the constrained MPC on the model of budget N
+        return ConstrainedKoopmanMPC(model, track_limit=TRACK_LIMIT)
     raise ValueError(f"unknown classical method {method!r}")
