@@ -29,8 +29,10 @@ from typing import Any
 import numpy as np
 
 __all__ = [
+    "agg_pyplot",
     "atomic_path",
     "markdown_table",
+    "save_figure",
     "to_jsonable",
     "write_csv",
     "write_json",
@@ -80,6 +82,25 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     finally:
         if tmp.exists():
             tmp.unlink()
+
+
+def agg_pyplot() -> Any:
+    """``matplotlib.pyplot`` on the non-interactive Agg backend (imported on first use: slow)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def save_figure(fig: Any, path: str | Path, *, dpi: int) -> Path:
+    """Lay out ``fig``, write it to ``path`` atomically at ``dpi``, close it; returns the path."""
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=dpi)
+    agg_pyplot().close(fig)
+    return Path(path)
 
 
 def write_text(path: str | Path, text: str, *, newline: str | None = None) -> Path:

@@ -7,6 +7,7 @@ Run as ``koopman-pendulum demo`` or ``python scripts/demo.py``. Heavy imports st
 from __future__ import annotations
 
 import argparse
+import sys
 
 from koopman_pendulum.demo.config import add_arguments
 
@@ -31,6 +32,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 if __name__ == "__main__":
-    parser = argparse.ArgumentParser(description=__doc__)
-    add_arguments(parser)
-    raise SystemExit(run(parser.parse_args()))
+    # Through the console entry point, for its one-line usage errors and Ctrl-C handling.
+    from koopman_pendulum.cli import main
+
+    raise SystemExit(main(["demo", *sys.argv[1:]]))

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from koopman_pendulum.reporting import atomic_path
+from koopman_pendulum.reporting import agg_pyplot, save_figure
 
 __all__ = ["HEADER", "plot", "summary_line"]
 
@@ -26,11 +26,7 @@ def summary_line(i: int, states: np.ndarray, inputs: np.ndarray) -> str:
 
 def plot(rollouts: list[tuple[np.ndarray, np.ndarray, float]], path: Path) -> Path:
     """States and input of every rollout against time, one panel each; returns ``path``."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = agg_pyplot()
     fig, axes = plt.subplots(5, 1, figsize=(8, 9), sharex=True)
     for states, inputs, dt in rollouts:
         t = dt * np.arange(len(states))
@@ -42,8 +38,4 @@ def plot(rollouts: list[tuple[np.ndarray, np.ndarray, float]], path: Path) -> Pa
         ax.grid(alpha=0.3)
     axes[-1].set_xlabel("t [s]")
     fig.suptitle("Sinusoidally excited rollouts from hanging at rest")
-    fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=120)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=120)

@@ -86,6 +86,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 if __name__ == "__main__":
-    parser = argparse.ArgumentParser(description=__doc__)
-    add_arguments(parser)
-    raise SystemExit(run(parser.parse_args()))
+    # Through the console entry point, for its one-line usage errors and Ctrl-C handling.
+    from koopman_pendulum.cli import main
+
+    raise SystemExit(main(["fit", *sys.argv[1:]]))

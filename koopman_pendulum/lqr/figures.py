@@ -3,7 +3,7 @@
 Plotting lives with the experiments, not in :mod:`agents`, so that the library imports no
 matplotlib. The functions read the results' public attributes only
 (:class:`agents.evaluation.RegionOfAttraction`, :class:`agents.evaluation.ClosedLoopResult`) and
-save through :func:`koopman_pendulum.reporting.atomic_path`.
+save through :func:`koopman_pendulum.reporting.save_figure`.
 """
 
 from __future__ import annotations
@@ -12,24 +12,15 @@ from typing import Any
 
 import numpy as np
 
-from koopman_pendulum.reporting import atomic_path
+from koopman_pendulum.reporting import agg_pyplot, save_figure
 from pendulum_env.dynamics import wrap_angle
 
 __all__ = ["plot_success_map", "plot_trajectories"]
 
 
-def _pyplot() -> Any:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
 def plot_success_map(roa: Any, path: Any, title: str = "") -> Any:
     """Save a :class:`~agents.evaluation.RegionOfAttraction` as a PNG heat map; returns the path."""
-    plt = _pyplot()
+    plt = agg_pyplot()
     fig, ax = plt.subplots(figsize=(6, 4.2))
     ax.imshow(
         roa.success.astype(float),
@@ -45,10 +36,7 @@ def plot_success_map(roa: Any, path: Any, title: str = "") -> Any:
     ax.set_xlabel("θ0 [rad]")
     ax.set_ylabel(("x0" if roa.axis == "x" else "ω0") + f" [{unit}]")
     ax.set_title(f"{title}\narea {roa.area:.3g}, success {100 * roa.fraction:.0f} %", fontsize=9)
-    fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, dpi=110)
     return path
 
 
@@ -61,7 +49,7 @@ def plot_trajectories(results: dict[str, Any], path: Any, title: str = "") -> An
     ValueError
         When a result was not recorded (``simulate(..., record=True)``).
     """
-    plt = _pyplot()
+    plt = agg_pyplot()
     labels = ["x [m]", "v [m/s]", "θ [rad]", "ω [rad/s]", "u [-]"]
     fig, axes = plt.subplots(5, 1, figsize=(8, 9), sharex=True)
     styles = ["-", "--", ":", "-."]
@@ -82,8 +70,5 @@ def plot_trajectories(results: dict[str, Any], path: Any, title: str = "") -> An
     axes[0].legend(fontsize=8)
     axes[-1].set_xlabel("t [s]")
     fig.suptitle(title)
-    fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, dpi=110)
     return path

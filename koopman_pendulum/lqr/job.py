@@ -28,6 +28,7 @@ stay inside :func:`run` so that the CLI's ``--help`` is instant.
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -132,6 +133,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 if __name__ == "__main__":
-    parser = argparse.ArgumentParser(description=__doc__)
-    add_arguments(parser)
-    raise SystemExit(run(parser.parse_args()))
+    # Through the console entry point, for its one-line usage errors and Ctrl-C handling.
+    from koopman_pendulum.cli import main
+
+    raise SystemExit(main(["lqr", *sys.argv[1:]]))

@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from koopman_pendulum.reporting import atomic_path
+from koopman_pendulum.reporting import agg_pyplot, save_figure
 from koopman_pendulum.rl.config import (
     ALGORITHMS,
     KOOPMAN_METHODS,
@@ -22,11 +22,7 @@ __all__ = ["plot"]
 
 def plot(task: str, units: list[dict[str, Any]], rows: list[dict[str, Any]], path: Path) -> Path:
     """Return against real env steps for every method of ``task`` (see the module docstring)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = agg_pyplot()
     fig, ax = plt.subplots(figsize=(8, 5))
     colors = {m: f"C{i}" for i, m in enumerate(METHODS)}
     for algo in ALGORITHMS:  # model-free learning curves, mean ± std over seeds on the eval grid
@@ -73,8 +69,4 @@ def plot(task: str, units: list[dict[str, Any]], rows: list[dict[str, Any]], pat
     ax.grid(alpha=0.3)
     if ax.get_legend_handles_labels()[0]:  # nothing to label when every unit failed
         ax.legend(fontsize=8, loc="best")
-    fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=120)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=120)

@@ -47,6 +47,7 @@ Sizes in :mod:`koopman_pendulum.rl.config` (``FULL`` / ``QUICK``), the cached un
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from dataclasses import asdict
 
@@ -134,6 +135,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 if __name__ == "__main__":
-    parser = argparse.ArgumentParser(description=__doc__)
-    add_arguments(parser)
-    raise SystemExit(run(parser.parse_args()))
+    # Through the console entry point, for its one-line usage errors and Ctrl-C handling.
+    from koopman_pendulum.cli import main
+
+    raise SystemExit(main(["rl", *sys.argv[1:]]))

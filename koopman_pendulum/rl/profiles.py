@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from koopman_pendulum.reporting import atomic_path
+from koopman_pendulum.reporting import agg_pyplot, save_figure
 from koopman_pendulum.rl.statistics import group_units, performance_profiles
 
 __all__ = ["label_of", "plot_iqm", "plot_profiles", "task_profiles"]
@@ -39,18 +39,9 @@ def task_profiles(
     return performance_profiles(scores, taus, reps=reps, seed=seed)
 
 
-def _pyplot() -> Any:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
 def plot_profiles(units: list[dict[str, Any]], task: str, path: Path, **kwargs: Any) -> Path:
     """Performance-profile figure of ``task`` (keywords: :func:`task_profiles`)."""
-    plt = _pyplot()
+    plt = agg_pyplot()
     profiles = task_profiles(units, task, **kwargs)
     fig, ax = plt.subplots(figsize=(7, 4.5))
     for i, (label, p) in enumerate(profiles.items()):
@@ -62,17 +53,13 @@ def plot_profiles(units: list[dict[str, Any]], task: str, path: Path, **kwargs: 
     ax.set_title(f"{task}: performance profiles (95 % stratified-bootstrap bands)")
     ax.legend(fontsize=7, ncol=2)
     ax.grid(alpha=0.3)
-    fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=120)
-    plt.close(fig)
-    return Path(path)
+    return save_figure(fig, path, dpi=120)
 
 
 def plot_iqm(rows: list[dict[str, Any]], task: str, path: Path) -> Path:
     """IQM of the final return with its 95 % interval, one bar per summary row of ``task``
     (rows after :func:`koopman_pendulum.rl.statistics.add_statistics`)."""
-    plt = _pyplot()
+    plt = agg_pyplot()
     trows = [r for r in rows if r["task"] == task and r.get("iqm") == r.get("iqm")]
     fig, ax = plt.subplots(figsize=(7, 0.4 * len(trows) + 1.2))
     for i, r in enumerate(trows):
@@ -83,8 +70,4 @@ def plot_iqm(rows: list[dict[str, Any]], task: str, path: Path) -> Path:
     ax.set_xlabel("IQM of the final real-env return (95 % CI)")
     ax.set_title(task)
     ax.grid(axis="x", alpha=0.3)
-    fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=120)
-    plt.close(fig)
-    return Path(path)
+    return save_figure(fig, path, dpi=120)

@@ -1,7 +1,7 @@
 """Figures of the swingup job: the final episode, the learning curve (PNG), the episode (GIF).
 
 matplotlib (``Agg``) and pillow are imported on use; every file goes through
-:func:`koopman_pendulum.reporting.atomic_path`.
+:func:`koopman_pendulum.reporting.atomic_path` (the PNGs by way of its ``save_figure``).
 """
 
 from __future__ import annotations
@@ -12,18 +12,9 @@ from typing import Any
 
 import numpy as np
 
-from koopman_pendulum.reporting import atomic_path
+from koopman_pendulum.reporting import agg_pyplot, atomic_path, save_figure
 
 __all__ = ["plot_episode", "plot_learning_curve", "write_gif"]
-
-
-def _pyplot() -> Any:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
 
 
 def plot_episode(
@@ -31,7 +22,7 @@ def plot_episode(
 ) -> Path:
     """x, wrapped θ and u of an :class:`agents.swingup_learning.EpisodeRecord` against t, with
     the track and its MPC constraint, the hold band and the command bounds."""
-    plt = _pyplot()
+    plt = agg_pyplot()
     s = episode.true_states
     t = np.arange(len(s)) * dt
     theta = (s[:, 2] + np.pi) % (2 * np.pi) - np.pi
@@ -51,16 +42,12 @@ def plot_episode(
     axes[2].set_xlabel("t [s]")
     for ax in axes:
         ax.grid(alpha=0.3)
-    fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    return Path(path)
+    return save_figure(fig, path, dpi=110)
 
 
 def plot_learning_curve(history: Sequence[dict[str, Any]], path: Path) -> Path:
     """Largest swing from hanging and episode return of each iteration against real steps."""
-    plt = _pyplot()
+    plt = agg_pyplot()
     steps = [h["real_steps"] for h in history]
     fig, ax = plt.subplots(figsize=(6.5, 4))
     ax.plot(steps, [h["max_abs_theta"] for h in history], "o-C0", label="max |θ − π| [rad]")
@@ -75,11 +62,7 @@ def plot_learning_curve(history: Sequence[dict[str, Any]], path: Path) -> Path:
             ax.annotate("success", (x, h["max_abs_theta"]), textcoords="offset points",
                         xytext=(-20, -15))  # fmt: skip
     ax.grid(alpha=0.3)
-    fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    return Path(path)
+    return save_figure(fig, path, dpi=110)
 
 
 def write_gif(frames: Sequence[np.ndarray], fps: float, path: Path) -> Path:
