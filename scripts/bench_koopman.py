@@ -29,6 +29,7 @@ import numpy as np  # noqa: E402
 from koopman_models import PQEDMD, count_pq_indices, stability  # noqa: E402
 from koopman_models.basis_sweep import DEFAULT_P, DEFAULT_Q, FAMILIES, sweep  # noqa: E402
 from koopman_models.data import as_trajectories, snapshot_pairs  # noqa: E402
+from koopman_models.rollout import linear_rollout  # noqa: E402
 from koopman_pendulum.constants import PAPER_AMPLITUDE, PAPER_OMEGA, PAPER_PHASE  # noqa: E402
 from pendulum_env.dynamics import rk4_step  # noqa: E402
 
@@ -139,13 +140,8 @@ def full_sweep(train: list, val: list, test: list, n_jobs: int) -> None:
 
 
 def _rollout(model: PQEDMD, A: np.ndarray, B: np.ndarray, x0: np.ndarray, u: np.ndarray):
-    z = model.lift(x0)
-    out = [model.C_ @ z]
-    with np.errstate(over="ignore", invalid="ignore"):
-        for uk in u:
-            z = A @ z + B @ uk
-            out.append(model.C_ @ z)
-    return np.array(out)
+    """Open-loop ``C z_k`` of the lifted pair ``(A, B)`` from ``x0``, shape (T+1, n)."""
+    return linear_rollout(model.lift(x0)[None], np.asarray(u)[None], A, B, model.C_)[0]
 
 
 def _errors(model, A, B, trajs) -> tuple[float, float]:

@@ -7,6 +7,7 @@ import pytest
 import scipy.linalg
 
 from koopman_models import stability
+from koopman_models.rollout import linear_rollout
 
 
 def _affine_model(rng: np.random.Generator, d: int, c: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -101,13 +102,8 @@ def test_stable_fit_equals_lstsq_when_already_stable() -> None:
 
 
 def _rollout(model, A, B, x0, u):
-    z = model.lift(x0)
-    out = [model.C_ @ z]
-    with np.errstate(over="ignore", invalid="ignore"):
-        for uk in u:
-            z = A @ z + B @ uk
-            out.append(model.C_ @ z)
-    return np.array(out)
+    """Open-loop ``C z_k`` of the lifted pair ``(A, B)`` from ``x0``, shape (T+1, n)."""
+    return linear_rollout(model.lift(x0)[None], np.asarray(u)[None], A, B, model.C_)[0]
 
 
 def test_stable_fit_keeps_10x_rollout_bounded_on_pendulum_trig_basis() -> None:
