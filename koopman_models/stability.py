@@ -90,6 +90,7 @@ p = 3, q = 0.9), so prefer :func:`stable_fit`.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -100,11 +101,13 @@ from koopman_models.checks import as_2d
 
 __all__ = [
     "METHODS",
+    "WhitenedSnapshots",
     "eigenvalues",
     "schur_clip",
     "spectral_radius",
     "stabilize",
     "stable_fit",
+    "whiten_snapshots",
 ]
 
 #: Deviation of the constant's row from ``e_c^T`` above which the block-triangular argument is
@@ -258,6 +261,108 @@ def _norm_constrained(
 # ----------------------------------------------------------------------------------------------
 
 
+@dataclass(frozen=True)
+class WhitenedSnapshots:
+    """Snapshot pairs in the whitened coordinates of :func:`stable_fit` (module docstring, step 1).
+
+    On the non-constant observables ``z`` (columns ``keep``), centred on their mean ``mu`` (zero
+    without a constant): ``w = D (z - μ)``, ``z = μ + E w`` (``D E = I_k``). ``g`` holds the
+    regressors of the affine part and ``B`` (a column of ones with a constant, then the inputs),
+    ``basis_g`` an orthonormal basis of their span (None when ``g`` has no column).
+    """
+
+    n: int
+    d: int
+    r: int
+    k: int
+    keep: NDArray[np.bool_]
+    constant_column: int | None
+    mu: NDArray[np.float64]
+    g: NDArray[np.float64]
+    basis_g: NDArray[np.float64] | None
+    dmat: NDArray[np.float64]
+    emat: NDArray[np.float64]
+    wx: NDArray[np.float64]
+    wy: NDArray[np.float64]
+
+    def project(self, w: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``w`` with its component in ``span(g)`` removed (eliminates ``c`` and ``B̃``)."""
+        if self.basis_g is None:
+            return w
+        return w - self.basis_g @ (self.basis_g.T @ w)
+
+    def lifted_matrices(
+        self, a_t: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Full ``(A, B)`` for the whitened dynamics ``a_t`` (step 4: ``c``, ``B̃`` refitted)."""
+        d, r, keep, c_idx = self.d, self.r, self.keep, self.constant_column
+        mu, emat = self.mu, self.emat
+        resid = self.wy - self.wx @ a_t.T
+        if self.g.shape[1]:
+            cb, *_ = scipy.linalg.lstsq(self.g, resid, check_finite=False)
+        else:
+            cb = np.zeros((0, self.k))
+        A = np.zeros((d, d))
+        B = np.zeros((d, r))
+        a_r = emat @ a_t @ self.dmat
+        idx = np.flatnonzero(keep)
+        A[np.ix_(idx, idx)] = a_r
+        if c_idx is not None:
+            c_vec, b_t = cb[0], cb[1:].T
+            A[idx, c_idx] = mu + emat @ c_vec - a_r @ mu
+            A[c_idx, c_idx] = 1.0
+        else:
+            b_t = cb.T
+        B[idx] = emat @ b_t
+        return A, B
+
+
+def whiten_snapshots(
+    px: NDArray[np.float64],
+    py: NDArray[np.float64],
+    uu: NDArray[np.float64],
+    constant_index: int | None,
+    rtol: float,
+) -> WhitenedSnapshots:
+    """Whiten checked snapshot pairs ``px``, ``py`` (N, d) with inputs ``uu`` (N, r).
+
+    The truncated SVD keeps the singular directions with ``s_i > rtol · s_1``;
+    ``constant_index`` as in :func:`stable_fit`.
+    """
+    n, d = px.shape
+    keep = np.ones(d, dtype=bool)
+    c_idx = None
+    if constant_index is not None:
+        c_idx = int(constant_index) % d
+        keep[c_idx] = False
+    zx, zy = px[:, keep], py[:, keep]
+    if constant_index is not None:
+        mu = zx.mean(axis=0)
+        g = np.concatenate([np.ones((n, 1)), uu], axis=1)
+    else:
+        mu = np.zeros(zx.shape[1])
+        g = uu
+    x0, y0 = zx - mu, zy - mu
+
+    # Orthonormal coordinates of the training data (truncated SVD).
+    if x0.shape[1]:
+        _, s, vt = np.linalg.svd(x0, full_matrices=False)
+        k = int(np.sum(s > rtol * s[0])) if s.size and s[0] > 0 else 0
+    else:
+        s, vt, k = np.zeros(0), np.zeros((0, 0)), 0
+    vk, sk = vt[:k].T, s[:k]
+    dmat = (np.sqrt(n) / sk)[:, None] * vk.T  # (k, d') : w = D (z - μ)
+    emat = vk * (sk / np.sqrt(n))[None, :]  # (d', k) : z = μ + E w
+    basis_g = None
+    if g.shape[1]:
+        qg, rg = np.linalg.qr(g)
+        basis_g = qg[:, np.abs(np.diag(rg)) > 1e-12 * max(1.0, np.abs(rg).max())]
+    return WhitenedSnapshots(
+        n=n, d=d, r=uu.shape[1], k=k, keep=keep, constant_column=c_idx, mu=mu, g=g,
+        basis_g=basis_g, dmat=dmat, emat=emat, wx=x0 @ dmat.T, wy=y0 @ dmat.T,
+    )  # fmt: skip
+
+
 def stable_fit(
     psi_x: ArrayLike,
     psi_y: ArrayLike,
@@ -331,41 +436,13 @@ def stable_fit(
     uu = np.zeros((n, 0)) if u is None else as_2d(u, "u", finite=True)
     if uu.shape[0] != n:
         raise ValueError(f"u has {uu.shape[0]} rows, psi_x has {n}")
-    r = uu.shape[1]
     if n < 2:
         raise ValueError("stable_fit needs at least 2 snapshot pairs")
 
-    keep = np.ones(d, dtype=bool)
-    if constant_index is not None:
-        c_idx = int(constant_index) % d
-        keep[c_idx] = False
-    zx, zy = px[:, keep], py[:, keep]
-    if constant_index is not None:
-        mu = zx.mean(axis=0)
-        g = np.concatenate([np.ones((n, 1)), uu], axis=1)
-    else:
-        mu = np.zeros(zx.shape[1])
-        g = uu
-    x0, y0 = zx - mu, zy - mu
-
-    # Whitening: orthonormal coordinates of the training data (truncated SVD).
-    if x0.shape[1]:
-        _, s, vt = np.linalg.svd(x0, full_matrices=False)
-        k = int(np.sum(s > rtol * s[0])) if s.size and s[0] > 0 else 0
-    else:
-        s, vt, k = np.zeros(0), np.zeros((0, 0)), 0
-    vk, sk = vt[:k].T, s[:k]
-    dmat = (np.sqrt(n) / sk)[:, None] * vk.T  # (k, d') : w = D (z - μ)
-    emat = vk * (sk / np.sqrt(n))[None, :]  # (d', k) : z = μ + E w
-    wx, wy = x0 @ dmat.T, y0 @ dmat.T
-
+    ws = whiten_snapshots(px, py, uu, constant_index, rtol)
+    k, wx, wy = ws.k, ws.wx, ws.wy
     # Eliminate c and B~: project off span(g).
-    if g.shape[1]:
-        qg, rg = np.linalg.qr(g)
-        qg = qg[:, np.abs(np.diag(rg)) > 1e-12 * max(1.0, np.abs(rg).max())]
-        pwx = wx - qg @ (qg.T @ wx)
-    else:
-        pwx = wx
+    pwx = ws.project(wx)
     h = pwx.T @ pwx / n + alpha * np.eye(k)
     m = wy.T @ pwx / n
     a_t = scipy.linalg.solve(h, m.T, assume_a="sym").T if k else np.zeros((0, 0))
@@ -403,24 +480,7 @@ def stable_fit(
             a_t, info["iterations"] = _norm_constrained(h, m, a_t, max_radius, max_iter, tol)
     info["method"] = used
 
-    # Affine part and input matrix for the final dynamics.
-    resid = wy - wx @ a_t.T
-    if g.shape[1]:
-        cb, *_ = scipy.linalg.lstsq(g, resid, check_finite=False)
-    else:
-        cb = np.zeros((0, k))
-    A = np.zeros((d, d))
-    B = np.zeros((d, r))
-    a_r = emat @ a_t @ dmat
-    idx = np.flatnonzero(keep)
-    A[np.ix_(idx, idx)] = a_r
-    if constant_index is not None:
-        c_vec, b_t = cb[0], cb[1:].T
-        A[idx, c_idx] = mu + emat @ c_vec - a_r @ mu
-        A[c_idx, c_idx] = 1.0
-    else:
-        b_t = cb.T
-    B[idx] = emat @ b_t
+    A, B = ws.lifted_matrices(a_t)
     if not info["changed"] or method == "none":
         info["radius"] = rho_ls
     elif used == "clip":

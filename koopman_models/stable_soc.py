@@ -47,7 +47,7 @@ import numpy as np
 import scipy.linalg
 
 from koopman_models.checks import as_2d
-from koopman_models.stability import stable_fit
+from koopman_models.stability import stable_fit, whiten_snapshots
 
 __all__ = ["MEASURED", "stable_fit_soc"]
 
@@ -142,31 +142,15 @@ def stable_fit_soc(
     n, d = px.shape
     if py.shape != (n, d) or uu.shape[0] != n:
         raise ValueError(f"psi_x {px.shape}, psi_y {py.shape} and u {uu.shape} do not match")
-    r = uu.shape[1]
     # Initial stable solution (also the whitening, the projection and the refit rule).
     a_init, _, init_info = stable_fit(
         px, py, uu, method="clip", max_radius=max_radius, alpha=alpha,
         constant_index=constant_index, rtol=rtol, return_info=True,
     )  # fmt: skip
 
-    keep = np.ones(d, dtype=bool)
-    if constant_index is not None:
-        c_idx = int(constant_index) % d
-        keep[c_idx] = False
-    zx, zy = px[:, keep], py[:, keep]
-    mu = zx.mean(axis=0) if constant_index is not None else np.zeros(zx.shape[1])
-    g = np.concatenate([np.ones((n, 1)), uu], axis=1) if constant_index is not None else uu
-    x0, y0 = zx - mu, zy - mu
-    _, s, vt = np.linalg.svd(x0, full_matrices=False)
-    k = int(np.sum(s > rtol * s[0])) if s.size and s[0] > 0 else 0
-    vk, sk = vt[:k].T, s[:k]
-    dmat = (np.sqrt(n) / sk)[:, None] * vk.T
-    emat = vk * (sk / np.sqrt(n))[None, :]
-    wx, wy = x0 @ dmat.T, y0 @ dmat.T
-    qg, rg = np.linalg.qr(g)
-    qg = qg[:, np.abs(np.diag(rg)) > 1e-12 * max(1.0, np.abs(rg).max())]
-    pwx = wx - qg @ (qg.T @ wx)
-    pwy = wy - qg @ (qg.T @ wy)
+    ws = whiten_snapshots(px, py, uu, constant_index, rtol)
+    k, keep, dmat, emat = ws.k, ws.keep, ws.dmat, ws.emat
+    pwx, pwy = ws.project(ws.wx), ws.project(ws.wy)
     h = pwx.T @ pwx / n + alpha * np.eye(k)
     m_cross = pwy.T @ pwx / n
     const = float(np.sum(pwy**2) / n)
@@ -226,20 +210,7 @@ def stable_fit_soc(
             break
 
     # Back to the observables; constant row/column, c and B refitted by least squares.
-    resid = wy - wx @ a_cur.T
-    cb, *_ = scipy.linalg.lstsq(g, resid, check_finite=False)
-    a_mat = np.zeros((d, d))
-    b_mat = np.zeros((d, r))
-    idx = np.flatnonzero(keep)
-    a_r = emat @ a_cur @ dmat
-    a_mat[np.ix_(idx, idx)] = a_r
-    if constant_index is not None:
-        c_vec, b_t = cb[0], cb[1:].T
-        a_mat[idx, c_idx] = mu + emat @ c_vec - a_r @ mu
-        a_mat[c_idx, c_idx] = 1.0
-    else:
-        b_t = cb.T
-    b_mat[idx] = emat @ b_t
+    a_mat, b_mat = ws.lifted_matrices(a_cur)
     info = {
         "method": "soc",
         "init": init,
