@@ -121,42 +121,33 @@ def test_time_gaps_split_rollouts_without_an_episode_column(tmp_path, table):
     assert data.summary["rollouts"] == 5 and data.summary["time_gaps_split"] == 4
 
 
+#: One spoiled cell per kind: (line index, column, new value from the old text), expected message.
+CELL_EDITS = {
+    "nan": (40, 3, lambda _: "nan", "line 41, column 'theta'"),
+    "text": (7, 4, lambda _: "high", "line 8, column 'u': 'high' is not a number"),
+    "empty": (9, 2, lambda _: "", "line 10, column 'x': an empty cell"),
+    "time": (30, 0, lambda _: "0.001", "line 31: time 0.001 s is not after"),
+    "dt": (60, 0, lambda old: f"{float(old) + 0.003:.10g}", "inconsistent sampling"),
+}
+
+
 def _bad(table, kind):
     """A CSV text of ``table`` spoiled in one way, and the expected message part."""
     lines = [HEADER] + [",".join(f"{v:.10g}" for v in row) for row in table]
-    if kind == "nan":
-        cells = lines[40].split(",")
-        cells[3] = "nan"
-        lines[40] = ",".join(cells)
-        return lines, "line 41, column 'theta'"
-    if kind == "text":
-        cells = lines[7].split(",")
-        cells[4] = "high"
-        lines[7] = ",".join(cells)
-        return lines, "line 8, column 'u': 'high' is not a number"
-    if kind == "empty":
-        cells = lines[9].split(",")
-        cells[2] = ""
-        lines[9] = ",".join(cells)
-        return lines, "line 10, column 'x': an empty cell"
+    if kind in CELL_EDITS:
+        line, column, spoil, expected = CELL_EDITS[kind]
+        cells = lines[line].split(",")
+        cells[column] = spoil(cells[column])
+        lines[line] = ",".join(cells)
+        return lines, expected
     if kind == "missing":
         return [line.rsplit(",", 1)[0] for line in lines], "no column 'u'; the columns are 't'"
-    if kind == "time":
-        cells = lines[30].split(",")
-        cells[0] = "0.001"
-        lines[30] = ",".join(cells)
-        return lines, "line 31: time 0.001 s is not after"
-    if kind == "dt":
-        cells = lines[60].split(",")
-        cells[0] = f"{float(cells[0]) + 0.003:.10g}"
-        lines[60] = ",".join(cells)
-        return lines, "inconsistent sampling"
     if kind == "few":
         return lines[:60], "too few samples"
     raise AssertionError(kind)
 
 
-@pytest.mark.parametrize("kind", ["nan", "text", "empty", "missing", "time", "dt", "few"])
+@pytest.mark.parametrize("kind", [*CELL_EDITS, "missing", "few"])
 def test_bad_logs_exit_2_with_one_line_and_write_nothing(tmp_path, table, capsys, kind):
     lines, expected = _bad(table, kind)
     log = tmp_path / "log.csv"
