@@ -156,9 +156,8 @@ class Runner:
     def rl(self, task: str, method: str, seed: int, n_real: int | None) -> dict[str, Any]:
         """PPO/SAC on the real env (``n_real`` None) or on the surrogate of budget ``n_real``."""
         from agents.hyperparams import get_hyperparams
-        from agents.model_data import open_loop_error
         from agents.rl import make_agent, tensorboard_available
-        from agents.rl_evaluation import RealEnvEvalCallback, evaluate_agent
+        from agents.rl_evaluation import RealEnvEvalCallback
 
         algo, mode = SURROGATE_METHODS.get(method, (method, None))
         name = unit_name(task, method, seed, n_real)
@@ -219,12 +218,7 @@ class Runner:
             eval_time=callback.eval_time,
             policy=str(agent.save(self.policies / name)),
         )
-        if model is not None:
-            unit["open_loop"] = open_loop_error(model, agent, task, seed=self.b.eval_seed)
-        if self.args.stress:
-            unit["stress"] = evaluate_agent(
-                agent, task, self.b.eval_episodes, self.b.eval_seed, stress=True
-            ).to_dict()
+        self.extra_evaluations(unit, agent, task, model)
         print(
             f"  final real-env return {final['mean_return']:.1f} ± {final['std_return']:.1f} "
             f"(std across {self.b.eval_episodes} episodes), "
@@ -233,11 +227,23 @@ class Runner:
         )
         return self.store(name, unit)
 
+    def extra_evaluations(self, unit: dict[str, Any], policy: Any, task: str, model: Any) -> None:
+        """Add to ``unit`` the open-loop error of ``model`` under ``policy`` (when there is a
+        model) and the stress evaluation (with ``--stress``)."""
+        from agents.model_data import open_loop_error
+        from agents.rl_evaluation import evaluate_agent
+
+        if model is not None:
+            unit["open_loop"] = open_loop_error(model, policy, task, seed=self.b.eval_seed)
+        if self.args.stress:
+            unit["stress"] = evaluate_agent(
+                policy, task, self.b.eval_episodes, self.b.eval_seed, stress=True
+            ).to_dict()
+
     def classical(
         self, task: str, method: str, seed: int | None, n_real: int | None
     ) -> dict[str, Any]:
         """LQR / energy swing-up (no data) or Koopman LQR on the model of (seed, N)."""
-        from agents.model_data import open_loop_error
         from agents.rl_evaluation import evaluate_agent
 
         name = unit_name(task, method, seed, n_real)
@@ -272,12 +278,7 @@ class Runner:
             wall_time=time.perf_counter() - t0,
             controller=repr(policy),
         )
-        if model is not None:
-            unit["open_loop"] = open_loop_error(model, policy, task, seed=self.b.eval_seed)
-        if self.args.stress:
-            unit["stress"] = evaluate_agent(
-                policy, task, self.b.eval_episodes, self.b.eval_seed, stress=True
-            ).to_dict()
+        self.extra_evaluations(unit, policy, task, model)
         print(
             f"  return {res.mean_return:.1f} ± {res.std_return:.1f} (std across "
             f"{self.b.eval_episodes} episodes), success {res.success_rate:.0%}"
