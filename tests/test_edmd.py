@@ -7,6 +7,7 @@ import warnings
 import control
 import numpy as np
 import pytest
+from _map_data import random_input_rollouts
 
 from koopman_models.data import Trajectory
 from koopman_models.edmd import PQEDMD, NotFittedError, independent_columns
@@ -53,16 +54,7 @@ def invariant_step(x: np.ndarray, u: float) -> np.ndarray:
 
 
 def invariant_data(n_traj: int = 4, T: int = 30, seed: int = 1) -> list[Trajectory]:
-    rng = np.random.default_rng(seed)
-    out = []
-    for _ in range(n_traj):
-        u = rng.uniform(-1, 1, T)
-        x = np.empty((T + 1, 2))
-        x[0] = rng.uniform(-1, 1, 2)
-        for k in range(T):
-            x[k + 1] = invariant_step(x[k], u[k])
-        out.append(Trajectory(x, u, 0.05))
-    return out
+    return random_input_rollouts(invariant_step, 2, n_traj, T, seed)
 
 
 def pendulum_data(n_traj: int = 3, T: int = 220, seed: int = 0) -> list[Trajectory]:

@@ -7,24 +7,20 @@ import zipfile
 
 import numpy as np
 import pytest
+from _map_data import random_input_rollouts
 
 from koopman_models import io
 from koopman_models.data import Trajectory
 from koopman_models.edmd import PQEDMD
 
 
+def _step(x: np.ndarray, u: float) -> list[float]:
+    a, b, th = x
+    return [0.9 * a + 0.1 * np.sin(th), 0.8 * b + 0.2 * u, th + 0.1 * a]
+
+
 def _data(seed: int = 0, n_traj: int = 3, T: int = 60) -> list[Trajectory]:
-    rng = np.random.default_rng(seed)
-    out = []
-    for _ in range(n_traj):
-        u = rng.uniform(-1, 1, T)
-        x = np.empty((T + 1, 3))
-        x[0] = rng.uniform(-1, 1, 3)
-        for k in range(T):
-            a, b, th = x[k]
-            x[k + 1] = [0.9 * a + 0.1 * np.sin(th), 0.8 * b + 0.2 * u[k], th + 0.1 * a]
-        out.append(Trajectory(x, u, 0.05))
-    return out
+    return random_input_rollouts(_step, 3, n_traj, T, seed)
 
 
 MODELS = [
