@@ -1,0 +1,1 @@
+"""Benchmarks against other libraries (``scripts/bench_vs_pykoop.py``); pykoop is lazy."""

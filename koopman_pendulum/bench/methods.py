@@ -1,0 +1,215 @@
+"""The methods of the pykoop benchmark, each fitted on ``train`` and selected on ``validation``.
+
+- **ours**: the default :func:`koopman_models.basis_sweep.sweep` (``trig=[2]``), its own
+  selection rule (smallest validation ε among the candidates whose 10× validation rollout stays
+  in the box);
+- **pykoop**: ``KoopmanPipeline(AnglePreprocessor(θ), PolynomialLiftingFn(order))`` +
+  ``Edmd(alpha)``, order 1-3 × alpha {0, 1e-6, 1e-3}; the polynomial lifting of ``[x, u]``
+  contains ``u ψ(x)`` terms (pykoop's lifted inputs). One fit per configuration, selected
+  separately for each predictor: re-lifted (pykoop's default ``relift_state=True``) and lifted
+  (``relift_state=False``), by the smallest validation ε;
+- **dmd**: linear DMD, ``x⁺ = W [1, x, u]`` by (ridge) least squares, alpha {0, 1e-6, 1e-3}
+  selected by validation ε.
+
+Every predictor maps ``(x0 (n,), u (T, r))`` to ``x̂_0 … x̂_T`` of shape ``(T+1, n)``. pykoop is
+imported inside :func:`fit_pykoop` only (an optional dependency).
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from koopman_models.basis_sweep import sweep
+from koopman_models.metrics import trajectory_errors
+
+__all__ = [
+    "ANGLE_STATES",
+    "PYKOOP_ALPHAS",
+    "PYKOOP_ORDERS",
+    "Fitted",
+    "fit_dmd",
+    "fit_ours",
+    "fit_pykoop",
+    "rollout_errors",
+]
+
+#: The angle θ (wrapped in every error).
+ANGLE_STATES: tuple[int, ...] = (2,)
+PYKOOP_ORDERS: tuple[int, ...] = (1, 2, 3)
+PYKOOP_ALPHAS: tuple[float, ...] = (0.0, 1e-6, 1e-3)
+DMD_ALPHAS: tuple[float, ...] = (0.0, 1e-6, 1e-3)
+
+Predictor = Callable[[np.ndarray, np.ndarray], np.ndarray]
+
+
+@dataclass
+class Fitted:
+    """A selected model: its predictor, configuration, validation ε and fit + selection time [s]."""
+
+    name: str
+    predict: Predictor
+    config: dict[str, Any]
+    val_mean_abs: float
+    fit_time: float
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+def rollout_errors(predict: Predictor, rollouts: Sequence[Any]) -> dict[str, float]:
+    """ε and ε_M (all states, all samples, θ wrapped) of open-loop rollouts from each first state.
+
+    A prediction that raises or is non-finite counts as an infinite error.
+    """
+    xt, xp = [], []
+    for s, u, _dt in rollouts:
+        try:
+            with np.errstate(all="ignore"), warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                pred = np.asarray(predict(s[0], u), dtype=float)
+        except (ValueError, FloatingPointError, np.linalg.LinAlgError, OverflowError):
+            pred = np.full_like(s, np.inf)
+        xt.append(s)
+        xp.append(pred)
+    e = trajectory_errors(np.concatenate(xt), np.concatenate(xp), ANGLE_STATES)
+    return {"mean_abs": float(e["mean_abs"]), "max_abs": float(e["max_abs"])}
+
+
+def fit_ours(train: Sequence[Any], validation: Sequence[Any], *, quick: bool = False,
+             n_jobs: int = 2) -> Fitted:  # fmt: skip
+    """The default sweep (``trig=[2]``; ``quick``: legendre, p 2-3, q 1 only, same variants)."""
+    kw: dict[str, Any] = {"families": ["legendre"], "p": [2, 3], "q": [1.0]} if quick else {}
+    t0 = time.perf_counter()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        res = sweep(train, validation, trig=[2], n_jobs=n_jobs, progress=False, **kw)
+    elapsed = time.perf_counter() - t0
+    row = res.best_row
+    keys = ("family", "p", "q", "trig_mode", "inputs", "predictor", "relift_margin", "alpha",
+            "n_final", "status", "selected_as", "spectral_radius")  # fmt: skip
+    config = {k: row.get(k) for k in keys}
+    model = res.best
+    return Fitted(
+        name="ours",
+        predict=lambda x0, u: model.predict(x0, u),
+        config=config,
+        val_mean_abs=float(row["val_mean_abs"]),
+        fit_time=elapsed,
+        extra={
+            "n_candidates": len(res.table),
+            "warnings": [str(w.message) for w in caught if issubclass(w.category, UserWarning)],
+        },
+    )
+
+
+def _pykoop_matrix(rollouts: Sequence[Any]) -> np.ndarray:
+    """pykoop's data matrix: episode index, state, input, one row per snapshot."""
+    rows = [np.column_stack([np.full(len(u), ep), s[:-1], u]) for ep, (s, u, _) in
+            enumerate(rollouts)]  # fmt: skip
+    return np.vstack(rows)
+
+
+def _pykoop_predictor(kp: Any, relift: bool) -> Predictor:
+    def predict(x0: np.ndarray, u: np.ndarray) -> np.ndarray:
+        # pykoop returns x̂_0 … x̂_{T-1} for T inputs: one padding input gives x̂_T.
+        uu = np.vstack([u, u[-1:]])
+        return kp.predict_trajectory(x0[None, :], uu, relift_state=relift, episode_feature=False)
+
+    return predict
+
+
+def fit_pykoop(
+    train: Sequence[Any],
+    validation: Sequence[Any],
+    *,
+    orders: Sequence[int] = PYKOOP_ORDERS,
+    alphas: Sequence[float] = PYKOOP_ALPHAS,
+) -> dict[str, Fitted]:
+    """pykoop's best per predictor: ``{"pykoop_relifted": ..., "pykoop_lifted": ...}``.
+
+    ``fit_time`` of each: all fits plus that predictor's validation rollouts.
+    """
+    import pykoop  # optional dependency, only here
+
+    X = _pykoop_matrix(train)
+    fit_total = 0.0
+    cands: list[tuple[dict[str, Any], Any]] = []
+    for order in orders:
+        for alpha in alphas:
+            kp = pykoop.KoopmanPipeline(
+                lifting_functions=[
+                    ("angle", pykoop.AnglePreprocessor(angle_features=np.array(ANGLE_STATES))),
+                    ("poly", pykoop.PolynomialLiftingFn(order=int(order))),
+                ],
+                regressor=pykoop.Edmd(alpha=float(alpha)),
+            )
+            t0 = time.perf_counter()
+            with np.errstate(all="ignore"), warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                kp.fit(X, n_inputs=train[0][1].shape[1], episode_feature=True)
+            fit_total += time.perf_counter() - t0
+            cfg = {"order": int(order), "alpha": float(alpha),
+                   "n_lifted_states": int(kp.n_states_out_),
+                   "n_lifted_inputs": int(kp.n_inputs_out_)}  # fmt: skip
+            cands.append((cfg, kp))
+    out: dict[str, Fitted] = {}
+    for relift, name in ((True, "pykoop_relifted"), (False, "pykoop_lifted")):
+        t0 = time.perf_counter()
+        best: tuple[float, dict[str, Any], Any] | None = None
+        for cfg, kp in cands:
+            v = rollout_errors(_pykoop_predictor(kp, relift), validation)["mean_abs"]
+            if best is None or v < best[0]:  # first in grid order on ties; inf never wins
+                best = (v, cfg, kp)
+        assert best is not None
+        v, cfg, kp = best
+        out[name] = Fitted(
+            name=name,
+            predict=_pykoop_predictor(kp, relift),
+            config={**cfg, "relift_state": relift},
+            val_mean_abs=v,
+            fit_time=fit_total + time.perf_counter() - t0,
+        )
+    return out
+
+
+def _dmd_predictor(W: np.ndarray) -> Predictor:
+    A, B, c = W[:, 1 : 1 + W.shape[0]], W[:, 1 + W.shape[0] :], W[:, 0]
+
+    def predict(x0: np.ndarray, u: np.ndarray) -> np.ndarray:
+        x = np.empty((len(u) + 1, x0.size))
+        x[0] = x0
+        for k in range(len(u)):  # the recursion is sequential in time
+            x[k + 1] = A @ x[k] + B @ u[k] + c
+        return x
+
+    return predict
+
+
+def fit_dmd(
+    train: Sequence[Any], validation: Sequence[Any], *, alphas: Sequence[float] = DMD_ALPHAS
+) -> Fitted:
+    """Linear DMD with a constant: ``x⁺ = A x + B u + c``, ridge ``alpha`` selected on validation.
+
+    The least-squares problem ``min ‖Y - W Φ‖² / N + alpha ‖W‖²`` with ``Φ = [1; x; u]``.
+    """
+    t0 = time.perf_counter()
+    phi = np.vstack([np.column_stack([np.ones(len(u)), s[:-1], u]) for s, u, _ in train])
+    y = np.vstack([s[1:] for s, _, _ in train])
+    N = len(y)
+    best: tuple[float, float, np.ndarray] | None = None
+    for alpha in alphas:
+        if alpha == 0:
+            W = np.linalg.lstsq(phi, y, rcond=None)[0].T
+        else:
+            G = phi.T @ phi / N + alpha * np.eye(phi.shape[1])
+            W = np.linalg.solve(G, phi.T @ y / N).T
+        v = rollout_errors(_dmd_predictor(W), validation)["mean_abs"]
+        if best is None or v < best[0]:
+            best = (v, float(alpha), W)
+    assert best is not None
+    v, alpha, W = best
+    return Fitted("dmd", _dmd_predictor(W), {"alpha": alpha}, v, time.perf_counter() - t0)
