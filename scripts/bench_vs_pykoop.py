@@ -64,8 +64,12 @@ def run(seeds, protocols, out: Path, *, quick: bool, force: bool, n_jobs: int) -
                     print(case_line(case), "(cached)", flush=True)
                     continue
             data = protocol_data(proto, seed, quick=quick)
-            case = {"protocol": proto, "seed": seed, "quick": quick,
-                    **run_case(data, quick=quick, n_jobs=n_jobs)}  # fmt: skip
+            case = {
+                "protocol": proto,
+                "seed": seed,
+                "quick": quick,
+                **run_case(data, quick=quick, n_jobs=n_jobs),
+            }
             write_json(path, case)
             case = json.loads(path.read_text())  # the stored form (inf -> None)
             cases.append(case)
@@ -93,8 +97,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--force", action="store_true", help="recompute cached cases")
     ap.add_argument("--n-jobs", type=int, default=2)
     args = ap.parse_args(argv)
-    cases = run(args.seeds, args.protocols, args.out, quick=args.quick, force=args.force,
-                n_jobs=args.n_jobs)  # fmt: skip
+    cases = run(
+        args.seeds, args.protocols, args.out, quick=args.quick, force=args.force, n_jobs=args.n_jobs
+    )
     for c in cases:
         case_line_safe(c)
     table = summary_markdown(cases)

@@ -17,7 +17,15 @@ from koopman_models.sweep_result import TABLE_COLUMNS
 from koopman_pendulum.reproduce.context import Context
 from koopman_pendulum.reproduce.selection import heldout_scores, heldout_sweep, score_rollouts
 
-GRID = {"families": ["legendre", "laguerre"], "p": [2, 3], "q": [0.7, 1.1], "trig": [2]}
+# An explicit option dimension (stabilize) gives the plain grid, as the reproduction's sweeps do
+# (no option given would be the default grid with its bilinear re-lifted variants).
+GRID = {
+    "families": ["legendre", "laguerre"],
+    "p": [2, 3],
+    "q": [0.7, 1.1],
+    "trig": [2],
+    "stabilize": [None],
+}
 
 
 def _reference_honest(rows):

@@ -79,8 +79,9 @@ def rollout_errors(predict: Predictor, rollouts: Sequence[Any]) -> dict[str, flo
     return {"mean_abs": float(e["mean_abs"]), "max_abs": float(e["max_abs"])}
 
 
-def fit_ours(train: Sequence[Any], validation: Sequence[Any], *, quick: bool = False,
-             n_jobs: int = 2) -> Fitted:  # fmt: skip
+def fit_ours(
+    train: Sequence[Any], validation: Sequence[Any], *, quick: bool = False, n_jobs: int = 2
+) -> Fitted:
     """The default sweep (``trig=[2]``; ``quick``: legendre, p 2-3, q 1 only, same variants)."""
     kw: dict[str, Any] = {"families": ["legendre"], "p": [2, 3], "q": [1.0]} if quick else {}
     t0 = time.perf_counter()
@@ -89,8 +90,20 @@ def fit_ours(train: Sequence[Any], validation: Sequence[Any], *, quick: bool = F
         res = sweep(train, validation, trig=[2], n_jobs=n_jobs, progress=False, **kw)
     elapsed = time.perf_counter() - t0
     row = res.best_row
-    keys = ("family", "p", "q", "trig_mode", "inputs", "predictor", "relift_margin", "alpha",
-            "n_final", "status", "selected_as", "spectral_radius")  # fmt: skip
+    keys = (
+        "family",
+        "p",
+        "q",
+        "trig_mode",
+        "inputs",
+        "predictor",
+        "relift_margin",
+        "alpha",
+        "n_final",
+        "status",
+        "selected_as",
+        "spectral_radius",
+    )
     config = {k: row.get(k) for k in keys}
     model = res.best
     return Fitted(
@@ -108,8 +121,9 @@ def fit_ours(train: Sequence[Any], validation: Sequence[Any], *, quick: bool = F
 
 def _pykoop_matrix(rollouts: Sequence[Any]) -> np.ndarray:
     """pykoop's data matrix: episode index, state, input, one row per snapshot."""
-    rows = [np.column_stack([np.full(len(u), ep), s[:-1], u]) for ep, (s, u, _) in
-            enumerate(rollouts)]  # fmt: skip
+    rows = [
+        np.column_stack([np.full(len(u), ep), s[:-1], u]) for ep, (s, u, _) in enumerate(rollouts)
+    ]
     return np.vstack(rows)
 
 
@@ -152,9 +166,12 @@ def fit_pykoop(
                 warnings.simplefilter("ignore")
                 kp.fit(X, n_inputs=train[0][1].shape[1], episode_feature=True)
             fit_total += time.perf_counter() - t0
-            cfg = {"order": int(order), "alpha": float(alpha),
-                   "n_lifted_states": int(kp.n_states_out_),
-                   "n_lifted_inputs": int(kp.n_inputs_out_)}  # fmt: skip
+            cfg = {
+                "order": int(order),
+                "alpha": float(alpha),
+                "n_lifted_states": int(kp.n_states_out_),
+                "n_lifted_inputs": int(kp.n_inputs_out_),
+            }
             cands.append((cfg, kp))
     out: dict[str, Fitted] = {}
     for relift, name in ((True, "pykoop_relifted"), (False, "pykoop_lifted")):

@@ -110,9 +110,19 @@ def _med_range(values: Sequence[float | None]) -> str:
 def summary_markdown(cases: Sequence[Mapping[str, Any]]) -> str:
     """Per protocol: median [min–max] over seeds of the test ε of every method, the ratios,
     the fraction of seeds whose 10× rollout stays bounded, and the median fit time of ours."""
-    header = ["protocol", "seeds", "ours ε", "pykoop re-lifted ε", "pykoop lifted ε", "DMD ε",
-              "ours / pykoop", "ours / DMD", "bounded 10× (ours, pk re, pk lift, DMD)",
-              "ours fit [s]", "pykoop fit [s]"]  # fmt: skip
+    header = [
+        "protocol",
+        "seeds",
+        "ours ε",
+        "pykoop re-lifted ε",
+        "pykoop lifted ε",
+        "DMD ε",
+        "ours / pykoop",
+        "ours / DMD",
+        "bounded 10× (ours, pk re, pk lift, DMD)",
+        "ours fit [s]",
+        "pykoop fit [s]",
+    ]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for proto in dict.fromkeys(c["protocol"] for c in cases):
         cs = [c for c in cases if c["protocol"] == proto]
@@ -121,7 +131,10 @@ def summary_markdown(cases: Sequence[Mapping[str, Any]]) -> str:
         cells = [proto, str(len(cs))]
         cells += [_med_range([r["test_mean_abs"] for r in m[k]]) for k in METHODS]
         cells += [_med_range([c["ratio"] for c in cs]), _med_range([c["ratio_dmd"] for c in cs])]
-        cells += [bounded, f"{np.median([r['fit_time'] for r in m['ours']]):.0f}",
-                  f"{np.median([r['fit_time'] for r in m['pykoop_relifted']]):.1f}"]  # fmt: skip
+        cells += [
+            bounded,
+            f"{np.median([r['fit_time'] for r in m['ours']]):.0f}",
+            f"{np.median([r['fit_time'] for r in m['pykoop_relifted']]):.1f}",
+        ]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"

@@ -145,6 +145,8 @@ class Grids:
     # The resonant protocol has 2.25× more data per fit; p ≤ 4 halves the run (p = 5 added
     # about 40 s on 2 cores in a trial run).
     resonant: TrigGrid = TrigGrid(p=(2, 3, 4))
+    # Clipping margins of the bilinear re-lifted variants (section 8): the default sweep's.
+    relift_margins: tuple[float, ...] = (0.25, 1.0)
     quick: bool = False
 
 
@@ -157,5 +159,6 @@ QUICK = Grids(
     trig=TrigGrid(families=("laguerre", "chebyshev_t"), p=(2, 3), q=(0.5, 0.9, 1.3)),
     encoder=TrigGrid(families=("chebyshev_t",), p=(2, 3), q=(0.1, 0.7, 1.3)),
     resonant=TrigGrid(families=("laguerre",), p=(2, 3), q=(0.5, 1.3)),
+    relift_margins=(0.25,),
     quick=True,
 )

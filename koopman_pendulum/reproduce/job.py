@@ -32,6 +32,7 @@ Modules: :mod:`~koopman_pendulum.reproduce.config` (protocols, grids, ``FULL`` /
 :mod:`~koopman_pendulum.reproduce.data`, :mod:`~koopman_pendulum.reproduce.selection` (the sweeps
 and both selections), :mod:`~koopman_pendulum.reproduce.stages` (EDMD, p-q-EDMD, trig),
 :mod:`~koopman_pendulum.reproduce.encoder` (simulated rig),
+:mod:`~koopman_pendulum.reproduce.variants` (bilinear re-lifted variants, section 8),
 :mod:`~koopman_pendulum.reproduce.figures`, :mod:`~koopman_pendulum.reproduce.report` (outputs,
 with :mod:`~koopman_pendulum.reproduce.tables` and :mod:`~koopman_pendulum.reproduce.markdown`);
 this one puts the stages in order. The data collection itself is
@@ -97,6 +98,12 @@ def run(args: argparse.Namespace) -> int:
     res_res = run_protocol(ctx, RESONANT, res_data, grids.resonant)
     with timed(ctx, "resonant.figures"):
         res_models = figures_protocol(ctx, RESONANT, res_data, res_res)
+
+    # --- bilinear re-lifted variants (section 8; their rows after all the others) -----------
+    from koopman_pendulum.reproduce.variants import run_variants
+
+    paper_res["variants"] = run_variants(ctx, PAPER, paper_data, paper_res, grids.trig)
+    res_res["variants"] = run_variants(ctx, RESONANT, res_data, res_res, grids.resonant)
 
     # --- eigenvalues ----------------------------------------------------------------------
     eig = {f"paper: {k}": m.eigenvalues() for k, m in paper_models.items()}

@@ -137,6 +137,35 @@ def md_differences(
     return "\n".join(items)
 
 
+def _section_variants(ctx, paper_data, res_data, paper_res, res_res) -> list[str]:
+    """Section 8 (when the variants ran): both protocols' tables and the ordering they find."""
+    from koopman_pendulum.reproduce.variants import ORDERING_TEXT, md_variants
+
+    if "variants" not in paper_res:
+        return []
+    return [
+        "## 8. Bilinear re-lifted variants: honest trig vs p-q vs EDMD",
+        "",
+        "The sweeps of sections 2 and 3 again, with bilinear input lifting "
+        "(`inputs='bilinear'`: regressors `[Ψ(x), u, u Ψ(x)]`) and the re-lifted predictor "
+        "with clipping (`predictor='relifted'`, `relift_margin` "
+        f"{' or '.join(str(m) for m in ctx.grids.relift_margins)}), the variants of the "
+        "default sweep grid; *all variants* selects on validation over both tables. Every row "
+        "is validation-selected (honest); θ errors wrapped.",
+        "",
+        f"### {PAPER.title}",
+        "",
+        md_variants(paper_res["variants"], paper_data),
+        "",
+        f"### {RESONANT.title}",
+        "",
+        md_variants(res_res["variants"], res_data),
+        "",
+        ORDERING_TEXT,
+        "",
+    ]
+
+
 def build_markdown(ctx, paper_data, res_data, paper_res, enc, res_res, radii) -> str:
     """The whole ``results.md``: headline, data, sections 1-7, differences, files, timings."""
     g = ctx.grids
@@ -236,6 +265,7 @@ def build_markdown(ctx, paper_data, res_data, paper_res, enc, res_res, radii) ->
             [[k, md_num(v, 5)] for k, v in radii.items()],
         ),
         "",
+        *_section_variants(ctx, paper_data, res_data, paper_res, res_res),
         "## Where our numbers differ from the paper's, and why",
         "",
         md_differences(paper_res, enc, paper_data, quick=ctx.grids.quick),

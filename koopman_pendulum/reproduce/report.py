@@ -40,6 +40,9 @@ def brief(r: dict[str, Any] | None, evals: tuple[str, ...] = ("test", "long")) -
         "p": r["p"],
         "q": r.get("q"),
         "stabilize": r.get("stabilize"),
+        "inputs": r.get("inputs"),
+        "predictor": r.get("predictor"),
+        "trig_mode": r.get("trig_mode"),
         "prune": r.get("prune"),
         "basis_initial": r.get("n_initial"),
         "basis": r.get("n_observables", r.get("n_final")),
@@ -85,6 +88,23 @@ def sweep_json(oc: SweepOutcome, evals: tuple[str, ...]) -> dict[str, Any]:
     }
 
 
+def _variants_json(v: dict[str, Any], evals: tuple[str, ...]) -> dict[str, Any]:
+    """Section 8 in results.json: the two variant sweeps, the honest rows and the ordering."""
+    from koopman_pendulum.reproduce.variants import ordering
+
+    return {
+        "variants": {
+            "pq_sweep": sweep_json(v["sweeps"]["pq"], evals),
+            "trig_sweep": sweep_json(v["sweeps"]["trig"], evals),
+            **{
+                k: brief(v[k], evals)
+                for k in ("pq_bilinear", "pq_all", "trig_bilinear", "trig_all")
+            },
+            "ordering": ordering(v),
+        }
+    }
+
+
 def build_json(ctx, paper_data, res_data, paper_res, enc, res_res, radii, ref) -> dict[str, Any]:
     """The content of ``results.json`` (non-finite numbers become null on writing)."""
 
@@ -115,6 +135,7 @@ def build_json(ctx, paper_data, res_data, paper_res, enc, res_res, radii, ref) -
                 }
                 for fam, v in res["trig_families"].items()
             },
+            **(_variants_json(res["variants"], evals) if "variants" in res else {}),
         }
 
     return {

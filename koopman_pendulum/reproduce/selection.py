@@ -35,12 +35,16 @@ __all__ = [
 ]
 
 
-def score_rollouts(model: Any, trajs: list[tuple[Any, Any, float]]) -> dict[str, Any]:
+def score_rollouts(
+    model: Any, trajs: list[tuple[Any, Any, float]], angle_states: tuple[int, ...] = ()
+) -> dict[str, Any]:
     """ε, ε_M and the largest predicted |state| from one open-loop rollout per trajectory.
 
     The same errors as ``PQEDMD.score`` (``koopman_models.metrics.trajectory_errors`` over all
     states and samples, ``x_0`` included), computed from a single prediction so that the peak of
     the prediction comes for free. A diverging model gives inf, without a warning.
+    ``angle_states`` are compared modulo 2π (the variant rows, whose replace-mode models return
+    θ in (-π, π]; the paper's rows keep ``()``, their numbers unchanged).
     """
     from koopman_models.metrics import trajectory_errors
 
@@ -48,7 +52,7 @@ def score_rollouts(model: Any, trajs: list[tuple[Any, Any, float]]) -> dict[str,
         preds = [model.predict(t[0][0], t[1]) for t in trajs]
         true = np.concatenate([np.asarray(t[0]) for t in trajs])
         pred = np.concatenate(preds)
-        e = trajectory_errors(true, pred)
+        e = trajectory_errors(true, pred, angle_states)
         peak = float(np.max(np.abs(pred)))
     return {
         "mean_abs": float(e["mean_abs"]),
@@ -109,7 +113,11 @@ class SweepOutcome:
 
 
 def heldout_scores(
-    model: Any, row: Mapping[str, Any], *, evalsets: dict[str, list[Any]]
+    model: Any,
+    row: Mapping[str, Any],
+    *,
+    evalsets: dict[str, list[Any]],
+    angle_states: tuple[int, ...] = (),
 ) -> dict[str, Any]:
     """The sweep's ``extra_scores`` hook: basis size and ``"<set>_<metric>"`` held-out scores.
 
@@ -118,7 +126,7 @@ def heldout_scores(
     """
     out: dict[str, Any] = {"n_observables": int(model.n_observables_)}
     for name, trajs in evalsets.items():
-        for key, value in score_rollouts(model, trajs).items():
+        for key, value in score_rollouts(model, trajs, angle_states).items():
             out[f"{name}_{key}"] = value
     return out
 
@@ -129,6 +137,7 @@ def heldout_sweep(
     train: list[Any],
     val: list[Any],
     evalsets: dict[str, list[Any]],
+    angle_states: tuple[int, ...] = (),
     **grid: Any,
 ) -> SweepOutcome:
     """One ``koopman_models.basis_sweep.sweep`` over ``grid``, held-out scores, both selections.
@@ -138,12 +147,13 @@ def heldout_sweep(
     honest row is the sweep's rule (stable only, smallest validation ε, first in grid order on
     ties), falling back to the smallest validation ε among the unstable rows when no candidate is
     stable (then recorded in ``ctx.warnings``; the sweep's own warning is dropped).
+    ``angle_states``: compared modulo 2π in the held-out scores (:func:`score_rollouts`).
     """
     from koopman_models.basis_sweep import sweep
     from koopman_models.selection import select_best
 
     t0 = time.perf_counter()
-    hook = functools.partial(heldout_scores, evalsets=evalsets)
+    hook = functools.partial(heldout_scores, evalsets=evalsets, angle_states=tuple(angle_states))
     with warnings.catch_warnings(record=True):
         warnings.simplefilter("always", UserWarning)
         res = sweep(train, val, n_jobs=ctx.n_jobs, progress=ctx.progress, extra_scores=hook, **grid)
@@ -151,8 +161,10 @@ def heldout_sweep(
     for row in rows:
         row["config"] = dict(res.configs[row["id"]])
     honest = select_best(rows, fallback_unstable=True)
+    for row in rows:  # the sweep flags its own choice (also the least diverging): here, the
+        row["selected"] = row is honest and bool(row.get("stable"))  # honest row if stable
     msg = ""
-    if res.best_row is None:
+    if res.best_row.get("selected_as") != "stable":  # the sweep always selects (issue 10)
         msg = (
             f"no stable candidate among {len(rows)} bases; the honest row is the smallest "
             "validation error among the unstable ones"

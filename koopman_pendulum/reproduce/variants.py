@@ -1,0 +1,231 @@
+"""Section 8 of the reproduction: the bilinear re-lifted variants, honest trig vs p-q vs EDMD.
+
+For each protocol, two more sweeps on the same data and grids as sections 2 and 3, with
+``inputs="bilinear"``, ``predictor="relifted"``, ``relift_margin`` in ``Grids.relift_margins``
+(0.25 and 1.0, as the default grid of :func:`koopman_models.basis_sweep.sweep`; 0.25 only with
+``--quick``):
+
+- **p-q-EDMD** Jacobi(5, 3), the p-q grid of section 2, robust pruning, no trig;
+- **trig p-q-EDMD**, the trig grid of section 3 (families × p × q), in ``append`` and
+  ``replace`` trig modes (plain least squares: re-lifting with clipping bounds the rollouts, the
+  stabilised fit is not needed).
+
+Their held-out errors wrap θ (the replace-mode models return θ in (-π, π]). Three honest rows per
+model: the plain grid (sections 2 / 3, as before), the bilinear re-lifted sweep alone, and
+**all variants** (the validation selection over the union of both tables: the stable row with the
+smallest validation ε, first in order on ties). The rows go to ``results.csv`` as table
+``variants``, after every row of the paper's tables (which stay as they were).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from koopman_pendulum.reporting import markdown_table
+from koopman_pendulum.reproduce.config import HONEST, JACOBI_PARAMS, THETA, Protocol, TrigGrid
+from koopman_pendulum.reproduce.context import Context, timed
+from koopman_pendulum.reproduce.formatting import basis_cell, md_num, pq_cells
+from koopman_pendulum.reproduce.selection import SweepOutcome, heldout_sweep
+from koopman_pendulum.reproduce.stages import add_model_rows, write_sweep_csv
+
+__all__ = ["ORDERING_TEXT", "VARIANT", "md_variants", "ordering", "run_variants"]
+
+#: The new variant's options (those of the default sweep grid's bilinear candidates; the clipping
+#: margins are ``Grids.relift_margins``).
+VARIANT: dict[str, Any] = {"inputs": ["bilinear"], "predictor": ["relifted"]}
+
+
+#: Why the ordering comes out as it does (measured; see the module docstring).
+ORDERING_TEXT = "TODO"
+
+
+def _union_honest(*outcomes: SweepOutcome) -> dict[str, Any] | None:
+    from koopman_models.selection import select_best
+
+    rows = [r for oc in outcomes for r in oc.rows]
+    return select_best(rows, fallback_unstable=True)
+
+
+def _variant_label(r: dict[str, Any] | None) -> str:
+    if r is None:
+        return ""
+    if r.get("inputs") == "bilinear":
+        trig = f", trig {r['trig_mode']}" if r.get("trig") else ""
+        return f"bilinear, {r.get('predictor')} (margin {r.get('relift_margin')}){trig}"
+    return "linear input, lifted" + (f", stabilize={r['stabilize']}" if r.get("stabilize") else "")
+
+
+def run_variants(
+    ctx: Context,
+    protocol: Protocol,
+    data: dict[str, list[Any]],
+    res: dict[str, Any],
+    grid: TrigGrid,
+) -> dict[str, Any]:
+    """The bilinear re-lifted sweeps of one protocol and the honest rows of section 8."""
+    from pendulum_env.datasets import as_tuples
+
+    name = protocol.name
+    g = ctx.grids
+    train, val = as_tuples(data["train"]), as_tuples(data["val"])
+    evalsets = {k: as_tuples(data[k]) for k in ("test", "long", "stability")}
+    angles = (THETA,)
+    with timed(ctx, f"{name}.variants.pq"):
+        pq = heldout_sweep(
+            ctx,
+            "pq_jacobi_bilinear",
+            train,
+            val,
+            evalsets,
+            angles,
+            families=["jacobi"],
+            p=list(g.pq_p),
+            q=list(g.pq_q),
+            prune=["robust"],
+            family_params={"jacobi": JACOBI_PARAMS},
+            trig_mode=["append"],
+            relift_margin=list(g.relift_margins),
+            **VARIANT,
+        )
+    write_sweep_csv(ctx, name, pq)
+    fams = list(grid.families)
+    with timed(ctx, f"{name}.variants.trig"):
+        trig = heldout_sweep(
+            ctx,
+            "trig_bilinear",
+            train,
+            val,
+            evalsets,
+            angles,
+            families=fams,
+            p=list(grid.p),
+            q=list(grid.q),
+            trig=[THETA],
+            trig_mode=["append", "replace"],
+            max_observables=grid.max_observables,
+            family_params={"jacobi": JACOBI_PARAMS} if "jacobi" in fams else None,
+            relift_margin=list(g.relift_margins),
+            **VARIANT,
+        )
+    write_sweep_csv(ctx, name, trig)
+    out = {
+        "edmd": res["edmd"][1],
+        "pq_plain": res["pq"].honest,
+        "pq_bilinear": pq.honest,
+        "pq_all": _union_honest(res["pq"], pq),
+        "trig_plain": res["trig"].honest,
+        "trig_bilinear": trig.honest,
+        "trig_all": _union_honest(res["trig"], trig),
+        "sweeps": {"pq": pq, "trig": trig},
+    }
+    for key, label in (
+        ("pq_bilinear", "p-q-EDMD Jacobi(5,3), bilinear re-lifted"),
+        ("pq_all", "p-q-EDMD Jacobi(5,3), all variants"),
+        ("trig_bilinear", "trig p-q-EDMD, bilinear re-lifted"),
+        ("trig_all", "trig p-q-EDMD, all variants"),
+    ):
+        r = out[key]
+        if r is not None:
+            add_model_rows(
+                ctx, name, "variants", label, HONEST, r, tuple(evalsets), note=_variant_label(r)
+            )
+    return out
+
+
+def _test(r: dict[str, Any] | None) -> float:
+    if r is None:
+        return math.inf
+    v = r.get("test_mean_abs", r.get("test", {}).get("mean_abs") if "test" in r else None)
+    return float(v) if v is not None else math.inf
+
+
+def _bounded(r: dict[str, Any] | None, box: float) -> bool:
+    """Whether the 10× rollout stays finite and within ``box`` (10× the largest |state|)."""
+    if r is None:
+        return False
+    peak = r.get("stability_max_abs_prediction", r.get("stability", {}).get("max_abs_prediction"))
+    return peak is not None and math.isfinite(peak) and peak <= box
+
+
+def ordering(v: dict[str, Any]) -> dict[str, Any]:
+    """Test ε of the honest all-variant trig and p-q rows and EDMD p = 1, and whether
+    trig ≤ p-q ≤ EDMD."""
+    t, p, e = _test(v["trig_all"]), _test(v["pq_all"]), _test(v["edmd"])
+    return {"trig": t, "pq": p, "edmd": e, "trig_le_pq": t <= p, "pq_le_edmd": p <= e}
+
+
+def md_variants(v: dict[str, Any], data: dict[str, list[Any]]) -> str:
+    """The table of section 8 for one protocol and the ordering it finds."""
+    import numpy as np
+
+    states = np.concatenate([np.asarray(r.states) for r in data["train"] + data["val"]])
+    box = 10.0 * float(np.max(np.abs(states)))
+    swing = float(np.max(np.abs(states[:, THETA] - np.pi)))
+    rows = []
+    e = v["edmd"]
+    if not e.get("error"):
+        rows.append(
+            [
+                "EDMD Jacobi(5,3) p = 1 (fixed)",
+                "–",
+                f"{e['n_observables']} (+1)",
+                "linear input, lifted",
+                f"{md_num(e['test']['mean_abs'])} / {md_num(e['test']['max_abs'])}",
+                f"{md_num(e['long']['mean_abs'])} / {md_num(e['long']['max_abs'])}",
+                f"{md_num(e['stability']['mean_abs'])} / {md_num(e['stability']['max_abs'])}",
+                "yes" if _bounded(e, box) else "no",
+            ]
+        )
+    for key, label in (
+        ("pq_plain", "p-q-EDMD, plain grid (section 2)"),
+        ("pq_bilinear", "p-q-EDMD, bilinear re-lifted"),
+        ("pq_all", "**p-q-EDMD, all variants**"),
+        ("trig_plain", "trig p-q-EDMD, plain grid (section 3)"),
+        ("trig_bilinear", "trig p-q-EDMD, bilinear re-lifted"),
+        ("trig_all", "**trig p-q-EDMD, all variants**"),
+    ):
+        r = v[key]
+        if r is None:
+            rows.append([label, *["–"] * 7])
+            continue
+        p, q = pq_cells(r)
+        rows.append(
+            [
+                label,
+                f"{r['family']} p={p} q={q}",
+                basis_cell(r),
+                _variant_label(r),
+                f"{md_num(r.get('test_mean_abs'))} / {md_num(r.get('test_max_abs'))}",
+                f"{md_num(r.get('long_mean_abs'))} / {md_num(r.get('long_max_abs'))}",
+                f"{md_num(r.get('stability_mean_abs'))} / {md_num(r.get('stability_max_abs'))}",
+                "yes" if _bounded(r, box) else "no",
+            ]
+        )
+    table = markdown_table(
+        [
+            "model (validation-selected)",
+            "basis",
+            "size",
+            "variant",
+            "test ε / ε_M",
+            "3× ε / ε_M",
+            "10× ε / ε_M",
+            "10× bounded",
+        ],
+        rows,
+    )
+    o = ordering(v)
+    holds = o["trig_le_pq"] and o["pq_le_edmd"]
+    bounded = all(_bounded(v[k], box) for k in ("trig_all", "pq_all")) and _bounded(e, box)
+    text = (
+        f"Ordering on test ε (all-variant honest rows): trig {md_num(o['trig'])}, p-q "
+        f"{md_num(o['pq'])}, EDMD p = 1 {md_num(o['edmd'])}: trig ≤ p-q ≤ EDMD "
+        f"**{'holds' if holds else 'does not hold'}** "
+        f"(trig ≤ p-q: {'yes' if o['trig_le_pq'] else 'no'}, p-q ≤ EDMD: "
+        f"{'yes' if o['pq_le_edmd'] else 'no'}); all three bounded at 10×: "
+        f"{'yes' if bounded else 'no'}. Swings up to {swing:.2f} rad from hanging (train and "
+        f"validation). 10× bounded: finite and within 10× the largest |state| of the data "
+        f"({box:.3g})."
+    )
+    return table + "\n\n" + text

@@ -1,0 +1,100 @@
+"""scripts/bench_vs_pykoop.py on a tiny ``--quick`` problem: JSON shape, selection on validation."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("pykoop")
+
+from koopman_pendulum.bench.protocols import LARGE_SWING_LIMIT, protocol_data
+from koopman_pendulum.bench.pykoop_compare import METHODS, run_case
+
+pytestmark = pytest.mark.slow
+
+SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "bench_vs_pykoop.py"
+RECORD_KEYS = {
+    "config",
+    "val_mean_abs",
+    "test_mean_abs",
+    "test_max_abs",
+    "bounded_10x",
+    "long_max_dev",
+    "fit_time",
+}
+
+
+def _script():
+    spec = importlib.util.spec_from_file_location("bench_vs_pykoop", SCRIPT)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.fixture(scope="module")
+def quick_case(tmp_path_factory):
+    out = tmp_path_factory.mktemp("bench")
+    assert (
+        _script().main(
+            ["--quick", "--seeds", "0", "--protocols", "paper", "--out", str(out), "--n-jobs", "1"]
+        )
+        == 0
+    )
+    return out, json.loads((out / "paper_seed0.json").read_text())
+
+
+def test_json_shape(quick_case):
+    out, case = quick_case
+    assert (case["protocol"], case["seed"], case["quick"]) == ("paper", 0, True)
+    assert set(case["methods"]) == set(METHODS)
+    for name, rec in case["methods"].items():
+        assert RECORD_KEYS <= set(rec), name
+        assert isinstance(rec["bounded_10x"], bool)
+        assert rec["fit_time"] >= 0
+    assert case["methods"]["pykoop_relifted"]["config"]["relift_state"] is True
+    assert case["methods"]["pykoop_lifted"]["config"]["relift_state"] is False
+    assert case["methods"]["ours"]["config"]["selected_as"] in ("stable", "least_diverging")
+    ours = case["methods"]["ours"]["test_mean_abs"]
+    pk = min(case["methods"][k]["test_mean_abs"] for k in ("pykoop_relifted", "pykoop_lifted"))
+    assert case["ratio"] == pytest.approx(ours / pk)
+    assert case["data"]["train"]["n_rollouts"] == 3
+    assert "| paper | 1 |" in (out / "summary.md").read_text()
+
+
+def test_resume_reads_the_cached_case(quick_case, capsys):
+    out, _ = quick_case
+    _script().main(["--quick", "--seeds", "0", "--protocols", "paper", "--out", str(out)])
+    assert "(cached)" in capsys.readouterr().out
+
+
+def test_selection_uses_validation_only(quick_case):
+    """Replacing the test rollouts by noise changes no selected configuration."""
+    _, case = quick_case
+    data = protocol_data("paper", 0, quick=True)
+    rng = np.random.default_rng(1)
+    data["test"] = [
+        (s + rng.normal(0, 1, s.shape), rng.uniform(-1, 1, u.shape), dt)
+        for s, u, dt in data["test"]
+    ]
+    noisy = json.loads(json.dumps(run_case(data, quick=True, n_jobs=1)))
+    for name in METHODS:
+        want, got = case["methods"][name], noisy["methods"][name]
+        assert got["config"] == want["config"], name
+        assert got["val_mean_abs"] == pytest.approx(want["val_mean_abs"], rel=1e-9), name
+        assert got["test_mean_abs"] != want["test_mean_abs"], name  # the noise is scored
+
+
+def test_protocols():
+    large = protocol_data("large", 0, quick=True)
+    for s, _, _ in large["train"] + large["validation"] + large["test"]:
+        assert np.max(np.abs(s[:, 2] - np.pi)) <= LARGE_SWING_LIMIT
+    up = protocol_data("upright", 0, quick=True)
+    assert all(math.isclose(dt, 0.01) for _, _, dt in up["train"])
+    assert max(abs(s[0, 2]) for s, _, _ in up["train"]) <= 0.25
+    with pytest.raises(ValueError, match="unknown protocol"):
+        protocol_data("nope", 0)
