@@ -104,11 +104,13 @@ __all__ = [
 DEFAULT_P: tuple[int, ...] = (2, 3, 4, 5)
 DEFAULT_Q: tuple[float, ...] = (0.3, 0.5, 0.7, 0.9, 1.1, 1.3)
 #: Clipping margins of the re-lifted candidates (in units of the scaled training range, which is
-#: [-1, 1]): 0.25 keeps the 10× rollouts close to the data; 1.0 lets validation rollouts that
-#: swing beyond the training range be predicted there (paper protocol seed 7: validation ε of a
-#: bilinear Legendre p = 4 fit 0.0029 at 0.25, 0.00023 at 1.0; on data inside the training range
-#: the margin changes nothing but the 10× deviation, which the rule checks).
-DEFAULT_RELIFT_MARGINS: tuple[float, ...] = (0.25, 1.0)
+#: [-1, 1]): 0.25 keeps the 10× rollouts close to the data; 1.0 and 3.0 let rollouts that swing
+#: beyond the training range be predicted there. Measured (bilinear Legendre p = 4 q = 1, replace
+#: mode, validation ε): paper protocol seed 7, 0.0029 / 0.00023 / 0.00023 at 0.25 / 1 / 2; seed
+#: 11 (training swings ≤ 0.52 rad, validation 1.2 rad), 0.155 / 0.088 / 0.016 at 0.25 / 1 / 3.
+#: On data inside the training range the margin changes nothing but the 10× deviation, which
+#: the rule checks (resonant seed 7: 0.76 / 155 widths at 0.25 / 1, so 0.25 is kept there).
+DEFAULT_RELIFT_MARGINS: tuple[float, ...] = (0.25, 1.0, 3.0)
 #: ``(trig_mode, inputs, predictor)`` of the default grid (``trig_mode``, ``inputs`` and
 #: ``predictor`` all left None): today's plain fit, and the bilinear re-lifted fits in both trig
 #: modes (measurements in the :func:`sweep` docstring).
@@ -170,7 +172,7 @@ def sweep(
         given dimensions, the others at the plain values ``"append"``, ``"linear"``,
         ``"lifted"``, no pruning, no stabilisation (so ``stabilize=[None, "clip"]`` sweeps plain
         lifted fits only, as before; add ``inputs=["linear", "bilinear"]`` etc. to widen it).
-    relift_margin : value or sequence of values, default (0.25, 1.0)
+    relift_margin : value or sequence of values, default (0.25, 1.0, 3.0)
         Clipping margins of the re-lifted candidates (None: no clipping); lifted candidates do
         not depend on it (fitted once). Both defaults bound every rollout; the validation rule
         chooses (:data:`DEFAULT_RELIFT_MARGINS`).

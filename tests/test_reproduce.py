@@ -49,6 +49,7 @@ def test_markdown_has_every_section_and_labels(run_dir):
         "## 4. Long-term rollouts",
         "## 5. Simulated rig",
         "## 6. Resonant protocol",
+        "## 8. Bilinear re-lifted variants: honest trig vs p-q vs EDMD",
         "## Where our numbers differ from the paper's, and why",
     ):
         assert heading in md
@@ -70,6 +71,8 @@ def test_csv_parses_with_expected_columns(run_dir):
         ("paper_encoder", "encoder"),
         ("paper_encoder", "long_term"),
         ("resonant", "trig_table3"),
+        ("paper", "variants"),
+        ("resonant", "variants"),
     ):
         assert key in tables, key
     assert {r["selection"] for r in rows} >= {HONEST, PAPER_STYLE}
@@ -106,6 +109,11 @@ def test_json_has_machine_readable_figures(run_dir):
     assert paper["pq_edmd"]["n_distinct_bases"] >= 2
     assert isinstance(paper["trig"]["honest"]["test_mean_abs"], float)
     assert d["paper_encoder"]["same_true_states_as_simulation"] is True
+    for proto in ("paper", "resonant"):
+        v = d[proto]["variants"]
+        assert v["trig_all"]["inputs"] in ("linear", "bilinear")
+        assert v["trig_bilinear"]["predictor"] == "relifted"
+        assert set(v["ordering"]) == {"trig", "pq", "edmd", "trig_le_pq", "pq_le_edmd"}
 
 
 def _png_size(path):
@@ -154,6 +162,9 @@ def test_sweep_tables_written(run_dir):
 
 def test_results_csv_equals_the_committed_fixture(run_dir):
     """Refactors keep the numbers: the quick run (seed 3) equals the fixture written before them.
+
+    The last 24 rows (table ``variants``, issue 10) were appended to the fixture when section 8
+    was added; the rows before them are unchanged.
 
     Text cells must match exactly; numbers to 1e-9 relative (unstable 10x rollouts amplify
     last-bit differences between CPUs, nothing else may change them).

@@ -146,7 +146,7 @@ class Grids:
     # about 40 s on 2 cores in a trial run).
     resonant: TrigGrid = TrigGrid(p=(2, 3, 4))
     # Clipping margins of the bilinear re-lifted variants (section 8): the default sweep's.
-    relift_margins: tuple[float, ...] = (0.25, 1.0)
+    relift_margins: tuple[float, ...] = (0.25, 1.0, 3.0)
     quick: bool = False
 
 

@@ -2,7 +2,7 @@
 
 For each protocol, two more sweeps on the same data and grids as sections 2 and 3, with
 ``inputs="bilinear"``, ``predictor="relifted"``, ``relift_margin`` in ``Grids.relift_margins``
-(0.25 and 1.0, as the default grid of :func:`koopman_models.basis_sweep.sweep`; 0.25 only with
+(0.25, 1.0 and 3.0, as the default grid of :func:`koopman_models.basis_sweep.sweep`; 0.25 only with
 ``--quick``):
 
 - **p-q-EDMD** Jacobi(5, 3), the p-q grid of section 2, robust pruning, no trig;
@@ -37,7 +37,20 @@ VARIANT: dict[str, Any] = {"inputs": ["bilinear"], "predictor": ["relifted"]}
 
 
 #: Why the ordering comes out as it does (measured; see the module docstring).
-ORDERING_TEXT = "TODO"
+ORDERING_TEXT = (
+    "**Why this ordering.** The cart's force enters the angular acceleration through "
+    "`cos θ · u / (l D(θ))` and gravity through `sin θ`. A trigonometric basis holds `cos θ` and "
+    "`sin θ` exactly and, with bilinear inputs, `u cos θ` as one of its `u ψ(x)` terms, so the "
+    "honest trig row gains one to two orders of magnitude over p-q-EDMD once the bilinear "
+    "variants are in its grid. A p-q basis on `[x, v, θ, ω]` can only approximate these terms by "
+    "polynomials of θ over swings of up to about 2 rad (the degree-3 Taylor error of `cos θ` is "
+    "`θ⁴/24` ≈ 0.7 at 2 rad), and with linear inputs (sections 2 and 3) no basis represents "
+    "`u cos θ` at all: that is why the plain trig rows were no better than p-q-EDMD there (the "
+    "old ordering). p-q-EDMD and EDMD p = 1 are both polynomial in θ and nearly tie on the "
+    "short test rollouts (bilinear p-q terms `u θ^k` help only a little); the difference is at "
+    "10×, where the fixed EDMD basis (no selection, no stability check) diverges on the paper "
+    "protocol while every validation-selected row stays bounded."
+)
 
 
 def _union_honest(*outcomes: SweepOutcome) -> dict[str, Any] | None:
