@@ -20,35 +20,31 @@ never an argument (held-out scores can be added to the rows with ``extra_scores`
 The default grid (:data:`DEFAULT_VARIANTS`)
 -------------------------------------------
 Besides the plain fits (``inputs="linear"``, lifted predictor, append mode) the default grid
-holds bilinear fits with the re-lifted predictor (``relift_margin=0.25``) in append and replace
-mode: the cart's force enters :math:`\dot\omega` through :math:`\cos\theta`, which only the
-bilinear terms represent, and re-lifting with clipping keeps every rollout bounded (the lifted
-rollouts of the bilinear fits diverge, :math:`\rho(A) \approx 1.4`). Measured with
-``sweep(train, val, trig=[2])`` (7 families × p 2-5 × q 0.3-1.3; 119 distinct bases per variant,
-357 in all), test ε of the selected model (all states, θ wrapped), and whether its 10× rollout
-on the test inputs stays within 10× the data range:
+holds bilinear fits with the re-lifted predictor in append and replace mode, each with the
+clipping margins :data:`DEFAULT_RELIFT_MARGINS` (0.25, 1.0, 3.0): the cart's force enters
+:math:`\dot\omega` through :math:`\cos\theta`, which only the bilinear terms represent, and
+re-lifting with clipping bounds every rollout (the lifted rollouts of the bilinear fits diverge,
+:math:`\rho(A) \approx 1.4`); the larger margins let rollouts that leave the training range be
+predicted there, and the 10× rule rejects those whose bound lies outside the box. 7 variants,
+119 distinct bases each with ``trig=[2]`` (833 candidates).
 
-==============================  ===========================  ==============================
-data (seed)                     plain grid only (before)      default grid
-==============================  ===========================  ==============================
-paper protocol (7)              0.058 (ρ-stable; 10× out)     0.0086 (bilinear, relifted, ok)
-paper protocol (8)              none stable (0.175)           0.0034 (ok)
-paper protocol (9)              none stable (0.207)           0.0007 (ok)
-resonant (7)                    0.44                          0.0026 (ok)
-resonant (8)                    none stable (0.53)            0.0075 (ok)
-resonant (9)                    none stable (0.75)            0.025 (10× test rollout out)
-==============================  ===========================  ==============================
+Measured by ``scripts/bench_vs_pykoop.py`` (5 seeds 7-11 per protocol, every method selected on
+validation rollouts only, test ε over all states with θ wrapped; median [range]):
 
-Paper protocol: ``collect_excitation_rollouts(11, 245, seed=s)``, 5 training rollouts cut to
-222 steps, 3 validation, 3 test; resonant: ``collect_excitation_rollouts(10, 500, seed=s,
-amplitude=(0.3, 0.8), omega=(4.5, 6.0))``, 5 / 2 / 3. "none stable": the previous sweep returned
-``best=None``; the number is the least diverging model's. For comparison, pykoop's best
-(polynomial lifting of ``[x, u]`` order 1-3, re-lifted, selected on validation) has test ε 0.022 /
-0.028 / 0.023 on the paper seeds 7 / 8 / 9. The selected models are bilinear re-lifted in every
-case (the plain fits' best stable validation ε is 10-200× larger). Cost: three variants, and a
-bilinear fit has ``2 d`` regressors: on the paper data (seed 7, ``n_jobs=2``) the default grid
-took 59 s where the plain grid took 9-11 s, both on a machine shared with other jobs (load 5-8 on
-2 cores; the plain grid takes 2.2 s on an idle machine, so about 12 s is expected there).
+=========  ========================  ============================  ==========================
+protocol   default grid (ours)       pykoop best (re-lifted)       ours / pykoop
+=========  ========================  ============================  ==========================
+paper      0.0035 [0.00024-0.021]    0.0066 [0.0034-0.035]         0.49 [0.07-0.59]
+resonant   0.0059 [0.0026-0.27]      0.051 [0.022-0.27]            0.21 [0.05-1.02]
+=========  ========================  ============================  ==========================
+
+With the margin 0.25 only (the previous default), the paper seeds 7 and 11 gave 0.0128 and
+0.095 (ours / pykoop 1.95 and 2.7): their validation rollouts swing beyond the training range
+(seed 11: training ≤ 0.52 rad, validation 1.2 rad from hanging) and the tight clipping cut them
+off. The plain grid alone (before the bilinear variants) returned no stable model on most of
+these data sets. Cost of the default grid (``n_jobs=2``, machine shared with other jobs, load
+2-6 on 2 cores): 50-140 s on the paper data, 70-190 s on the resonant data; the plain grid alone
+takes 2.2 s on an idle machine (9-11 s at load 5-8).
 Re-lifted candidates whose bilinear regressors outnumber the snapshot pairs (large ``d``) are
 error rows ("too few snapshot pairs"), refused before any allocation.
 
