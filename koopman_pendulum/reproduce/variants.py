@@ -46,10 +46,12 @@ ORDERING_TEXT = (
     "polynomials of θ over swings of up to about 2 rad (the degree-3 Taylor error of `cos θ` is "
     "`θ⁴/24` ≈ 0.7 at 2 rad), and with linear inputs (sections 2 and 3) no basis represents "
     "`u cos θ` at all: that is why the plain trig rows were no better than p-q-EDMD there (the "
-    "old ordering). p-q-EDMD and EDMD p = 1 are both polynomial in θ and nearly tie on the "
-    "short test rollouts (bilinear p-q terms `u θ^k` help only a little); the difference is at "
-    "10×, where the fixed EDMD basis (no selection, no stability check) diverges on the paper "
-    "protocol while every validation-selected row stays bounded."
+    "old ordering). p-q-EDMD and EDMD p = 1 are both polynomial in θ; the bilinear p-q terms "
+    "`u θ^k` approximate `u cos θ` the better the higher p (seed 0, full grid, p = 5: test ε "
+    "0.0085 vs 0.0505 on the paper protocol, 0.077 vs 0.44 on the resonant one; with the p ≤ 3 "
+    "of `--quick` they help little), and the fixed EDMD basis (no selection, no stability "
+    "check) diverges at 10× on the paper protocol while every validation-selected row stays "
+    "bounded."
 )
 
 
