@@ -17,13 +17,14 @@ from koopman_models.sweep_result import TABLE_COLUMNS
 from koopman_pendulum.reproduce.context import Context
 from koopman_pendulum.reproduce.selection import heldout_scores, heldout_sweep, score_rollouts
 
-# Plain linear lifted fits, as the reproduction passes its option dimensions explicitly.
+# An explicit option dimension (stabilize) gives the plain grid, as the reproduction's sweeps do
+# (no option given would be the default grid with its bilinear re-lifted variants).
 GRID = {
     "families": ["legendre", "laguerre"],
     "p": [2, 3],
     "q": [0.7, 1.1],
     "trig": [2],
-    "inputs": ["linear"],
+    "stabilize": [None],
 }
 
 
@@ -75,9 +76,7 @@ def test_no_stable_candidate_falls_back_and_warns_once(data, tmp_path) -> None:
     ctx = _ctx(tmp_path)
     grid = {**GRID, "divergence_factor": 1e-9}  # every extended rollout "diverges"
     oc = heldout_sweep(ctx, "s", data["train"], data["val"], data["evalsets"], **grid)
-    assert not any(r["stable"] for r in oc.rows)
-    # the engine still marks its least-diverging fallback; the reproduction's own rule is below
-    assert sum(bool(r["selected"]) for r in oc.rows) <= 1
+    assert not any(r["stable"] or r["selected"] for r in oc.rows)
     assert oc.honest is _reference_honest(oc.rows) and oc.honest is not None
     assert len(ctx.warnings) == 1 and ctx.warnings[0].startswith("s: no stable candidate")
 
