@@ -74,6 +74,9 @@ from koopman_models.data import as_trajectories
 from koopman_models.model_factory import make_model
 from koopman_models.params import (
     INPUT_MODELS,
+    PRUNE_VARIANTS,
+    STABILIZE_METHODS,
+    STABLE_FIT_METHODS,
     TRIG_MODES,
     check_predictor,
     check_relift_margin,
@@ -267,6 +270,14 @@ def sweep(
         raise ValueError(f"family_params for families not in the sweep: {sorted(unknown)}")
     for fam in fams:  # an unknown family or a bad parameter fails the sweep, not a row of it
         get_family(fam, **grid.family_params.get(fam, {}))
+    # likewise an unknown option value (it would fail every fit of the grid, one by one)
+    for name, values, allowed in (
+        ("prune", grid.prune, PRUNE_VARIANTS),
+        ("stabilize", grid.stabilize, STABLE_FIT_METHODS + STABILIZE_METHODS),
+    ):
+        bad = [v for v in values if v is not None and v not in allowed]
+        if bad:
+            raise ValueError(f"{name} must be None or one of {allowed}, got {bad[0]!r}")
     mkw = dict(model_kw or {})
     if max_observables is not None:
         mkw["max_observables"] = int(max_observables)

@@ -126,7 +126,8 @@ def test_relift_box_and_margin(data) -> None:
 def test_sweep_judges_relifted_candidates_by_the_rollout(data) -> None:
     res = sweep(
         data["train"], data["validation"], families=["legendre"], p=[3, 4], q=[1.0],
-        trig=[2], inputs="bilinear", predictor=["lifted", "relifted"], progress=False,
+        trig=[2], inputs="bilinear", predictor=["lifted", "relifted"], relift_margin=[0.25],
+        progress=False,
     )  # fmt: skip
     rows = {(r["p"], r["predictor"]): r for r in res.table}
     for p in (3, 4):

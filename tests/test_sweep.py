@@ -147,3 +147,17 @@ def test_bad_arguments(data) -> None:
         sweep(tr, va, families=["gegenbauer"], family_params={"gegenbauer": {"alpha": -1}})
     with pytest.raises(ValueError, match="states"):
         sweep(tr, [(np.zeros((5, 2)), np.zeros((4, 1)), 0.01)], progress=False)
+
+
+@pytest.mark.parametrize(("option", "value"), [("prune", "bogus"), ("stabilize", "magic")])
+def test_unknown_option_values_fail_the_sweep_up_front(option, value, monkeypatch):
+    import koopman_models.basis_sweep as bs
+
+    def no_fit(*args, **kwargs):  # refused before any fit
+        raise AssertionError("a candidate was fitted")
+
+    monkeypatch.setattr(bs, "evaluate_candidate", no_fit)
+    rng = np.random.default_rng(0)
+    traj = [(rng.standard_normal((30, 2)), rng.standard_normal((29, 1)), 0.1) for _ in range(2)]
+    with pytest.raises(ValueError, match=f"{option} must be None or one of .*'{value}'"):
+        bs.sweep(traj[:1], traj[1:], families=["legendre"], p=[2], **{option: [value]})
