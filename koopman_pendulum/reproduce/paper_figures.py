@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike
 
-from koopman_pendulum.reporting import atomic_path
+from koopman_pendulum.reporting import agg_pyplot, save_figure
 
 __all__ = [
     "INPUT_LABEL",
@@ -28,25 +28,6 @@ INPUT_LABEL = "u [-]"
 DPI = 110
 # Line styles of the paper's figures: truth solid, EDMD dash-dotted, p-q-EDMD dashed.
 _STYLES = ("-.", "--", ":", (0, (5, 1, 1, 1)), (0, (1, 1)))
-
-
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _save(fig, path: str | Path) -> Path:
-    """Lay out, write ``path`` atomically (PNG at :data:`DPI`), close the figure."""
-    path = Path(path)
-    fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=DPI)
-    _pyplot().close(fig)
-    return path
 
 
 def plot_rollouts(
@@ -67,7 +48,7 @@ def plot_rollouts(
         Legend entry per rollout.
     title : str
     """
-    plt = _pyplot()
+    plt = agg_pyplot()
     fig, axes = plt.subplots(5, 1, figsize=(9, 10), sharex=True)
     for i, (states, inputs, dt) in enumerate(rollouts):
         s = np.asarray(states)
@@ -84,7 +65,7 @@ def plot_rollouts(
         axes[0].legend(fontsize=7, ncol=min(len(labels), 6), loc="upper left")
     axes[-1].set_xlabel("t [s]")
     fig.suptitle(title)
-    return _save(fig, path)
+    return save_figure(fig, path, dpi=DPI)
 
 
 def plot_predictions(
@@ -112,7 +93,7 @@ def plot_predictions(
         A diverging prediction would flatten the plot: the y axis is limited to the truth's range
         widened by this factor (a diverging line leaves the panel).
     """
-    plt = _pyplot()
+    plt = agg_pyplot()
     fig, axes = plt.subplots(4, 1, figsize=(9, 9), sharex=True)
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     for i, truth in enumerate(truths):
@@ -143,7 +124,7 @@ def plot_predictions(
     axes[0].legend(fontsize=8, loc="upper left", ncol=len(predictions) + 1)
     axes[-1].set_xlabel("t [s]")
     fig.suptitle(title)
-    return _save(fig, path)
+    return save_figure(fig, path, dpi=DPI)
 
 
 def plot_kalman(
@@ -156,7 +137,7 @@ def plot_kalman(
     title: str = "Encoder readings and Kalman estimates (one measured rollout)",
 ) -> Path:
     """True states, encoder readings ``[x, θ]`` and the Kalman estimates (Figure 7)."""
-    plt = _pyplot()
+    plt = agg_pyplot()
     s = np.asarray(true_states)
     y = np.asarray(measurements)
     e = np.asarray(estimates)
@@ -172,7 +153,7 @@ def plot_kalman(
     axes[0].legend(fontsize=8, loc="upper left", ncol=3)
     axes[-1].set_xlabel("t [s]")
     fig.suptitle(title)
-    return _save(fig, path)
+    return save_figure(fig, path, dpi=DPI)
 
 
 def plot_eigenvalues(
@@ -182,7 +163,7 @@ def plot_eigenvalues(
     title: str = "Eigenvalues of the selected models (constant mode removed)",
 ) -> Path:
     """Eigenvalues of several lifted models against the unit circle."""
-    plt = _pyplot()
+    plt = agg_pyplot()
     fig, (ax, axz) = plt.subplots(1, 2, figsize=(11, 5.2))
     phi = np.linspace(0, 2 * np.pi, 400)
     markers = ("o", "x", "+", "s", "^", "v", "d")
@@ -212,4 +193,4 @@ def plot_eigenvalues(
     axz.set_title("zoom near λ = 1")
     ax.legend(fontsize=7, loc="lower left")
     fig.suptitle(title)
-    return _save(fig, path)
+    return save_figure(fig, path, dpi=DPI)
