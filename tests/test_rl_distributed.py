@@ -197,3 +197,17 @@ def test_local_run_units_in_order_with_the_local_worker():
     assert list(out) == ["b", "a"] and seen == [("b", "local"), ("a", "local")]
     with pytest.raises(ValueError, match="duplicate"):
         run_units([{"name": "a"}, {"name": "a"}], failing_unit)
+
+
+def test_an_unreachable_scheduler_is_one_line_and_exit_code_2(tmp_path, capsys):
+    import dask
+
+    from koopman_pendulum.cli import main
+
+    argv = ["rl", "--quick", "--out", str(tmp_path / "rl"), "--method", "lqr", "--task", "balance"]
+    with dask.config.set({"distributed.comm.timeouts.connect": "1s"}):
+        code = main([*argv, "--no-progress", "--scheduler", "tcp://127.0.0.1:1"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1
+    assert err[0].startswith("koopman-pendulum rl: error: argument --scheduler: cannot reach")
+    assert not list((tmp_path / "rl" / "units").glob("*.json"))  # no unit was run

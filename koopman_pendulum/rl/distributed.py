@@ -57,6 +57,7 @@ from koopman_pendulum.rl.units import Runner, unit_name
 
 __all__ = [
     "LOCAL_WORKER",
+    "SchedulerUnavailable",
     "UnitsFailed",
     "backend_name",
     "connect",
@@ -87,23 +88,33 @@ class UnitsFailed(RuntimeError):
         super().__init__(f"{len(failures)} unit(s) failed:\n{lines}")
 
 
+class SchedulerUnavailable(RuntimeError):
+    """The cluster cannot be used: ``distributed`` missing, or no scheduler at the address."""
+
+
 # -- the generic runner -------------------------------------------------------------------------
 def connect(scheduler: Any) -> Any:
     """A ``distributed.Client`` for a scheduler address, or ``scheduler`` if it is a client.
 
     Raises
     ------
-    ImportError
-        ``dask[distributed]`` is not installed (with the extra to install).
+    SchedulerUnavailable
+        ``dask[distributed]`` is not installed (the message names the extra), or no scheduler
+        answers at the address.
     """
     try:
         from distributed import Client
     except ImportError as exc:  # pragma: no cover - depends on the environment
-        raise ImportError(
+        raise SchedulerUnavailable(
             "running units on a Dask cluster needs the `distributed` extra: "
             "pip install 'koopman-pendulum[distributed]'"
         ) from exc
-    return scheduler if isinstance(scheduler, Client) else Client(scheduler)
+    if isinstance(scheduler, Client):
+        return scheduler
+    try:
+        return Client(scheduler)
+    except (OSError, ValueError) as exc:  # unreachable address, malformed address
+        raise SchedulerUnavailable(f"cannot reach the Dask scheduler {scheduler!r}: {exc}") from exc
 
 
 def backend_name(scheduler: Any) -> str:

@@ -76,7 +76,7 @@ def run(args: argparse.Namespace) -> int:
 
     from koopman_pendulum.reporting import write_json, write_text
     from koopman_pendulum.rl.cache import valid_units
-    from koopman_pendulum.rl.distributed import run_rl_units
+    from koopman_pendulum.rl.distributed import SchedulerUnavailable, run_rl_units
     from koopman_pendulum.rl.figures import plot
     from koopman_pendulum.rl.report import markdown, summarize
     from koopman_pendulum.rl.statistics import add_statistics, route_ratios
@@ -106,7 +106,11 @@ def run(args: argparse.Namespace) -> int:
 
     runner = Runner(args, budget)
     t_start = time.perf_counter()
-    backend = run_rl_units(args, budget, tasks, methods, runner=runner)
+    try:
+        backend = run_rl_units(args, budget, tasks, methods, runner=runner)
+    except SchedulerUnavailable as exc:  # a usage problem: one line, exit code 2
+        print(f"koopman-pendulum rl: error: argument --scheduler: {exc}", file=sys.stderr)
+        return 2
 
     # Aggregate everything cached in the folder that matches this budget's seeds and N.
     units = []
