@@ -38,7 +38,7 @@ def test_options_parse() -> None:
         ["swingup", "--quick", "--encoder", "--env-kwargs", "pole_length=0.25,cart_friction=9"]
     )
     assert args.encoder and config_for(args) == QUICK
-    assert env_kwargs(args.env_kwargs) == {"pole_length": 0.25, "cart_friction": 9.0}
+    assert args.env_kwargs == {"pole_length": 0.25, "cart_friction": 9.0}  # parsed by the type
     with pytest.raises(ValueError, match="KEY=VALUE"):
         env_kwargs("pole_length")
 
@@ -50,3 +50,24 @@ def test_encoder_env_has_the_swingup_spaces() -> None:
     env = make_env(encoder=True)
     check_swingup_env(env)
     assert env.observation_space.shape == (4,)
+
+
+@pytest.mark.parametrize(
+    ("option", "message"),
+    [
+        (["--max-steps", "-1"], "argument --max-steps: must be a positive integer"),
+        (["--env-kwargs", "foo"], "argument --env-kwargs: item 'foo' is not KEY=VALUE"),
+        (["--env-kwargs", "pole_length=abc"], "'abc' is not a number"),
+        (["--env-kwargs", "polelength=0.2"], "unknown keyword 'polelength'"),
+    ],
+)
+def test_bad_options_are_one_line_and_exit_code_2(option, message, tmp_path):
+    import subprocess
+    import sys
+
+    out = tmp_path / "sw"
+    cmd = [sys.executable, "-m", "koopman_pendulum.cli", "swingup", "--out", str(out), *option]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2 and len(lines) == 1 and message in lines[0], proc.stderr
+    assert not out.exists()  # nothing written

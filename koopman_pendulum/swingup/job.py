@@ -16,9 +16,11 @@ its recorded true states by a twin env), ``model.npz`` (the final model). Heavy 
 from __future__ import annotations
 
 import argparse
+import inspect
+import sys
 import time
 
-from koopman_pendulum.swingup.config import add_arguments, config_for, env_kwargs
+from koopman_pendulum.swingup.config import add_arguments, config_for
 
 __all__ = ["add_arguments", "run"]
 
@@ -30,7 +32,22 @@ def run(args: argparse.Namespace) -> int:
 
     t0 = time.perf_counter()
     cfg = config_for(args)
-    rig = env_kwargs(args.env_kwargs)
+    from pendulum_env.env import CartPendulumEnv
+
+    rig = dict(args.env_kwargs)  # parsed by the option's type
+    keywords = [  # the rig keywords of gym.make, from the env's own signature
+        k
+        for k, prm in inspect.signature(CartPendulumEnv).parameters.items()
+        if prm.kind is prm.KEYWORD_ONLY and k != "render_mode"
+    ]
+    unknown = sorted(set(rig) - set(keywords))
+    if unknown:
+        print(
+            f"koopman-pendulum swingup: error: argument --env-kwargs: unknown keyword "
+            f"{unknown[0]!r}; choose among {', '.join(keywords)}",
+            file=sys.stderr,
+        )
+        return 2
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
     result = stages.learn(cfg, seed=args.seed, encoder=args.encoder, env_kwargs=rig, log=print)
