@@ -36,14 +36,21 @@ import numpy as np
 
 from agents.hyperparams import check_task
 from agents.policy import Policy
-from agents.success import TASK_CRITERIA, SuccessCriterion
+from agents.success import SWINGUP_CAUGHT, TASK_CRITERIA, SuccessCriterion
+from pendulum_env.dynamics import wrap_angle
 
 __all__ = [
+    "UPRIGHT_BAND",
     "EvaluationResult",
     "RealEnvEvalCallback",
     "evaluate_agent",
     "make_eval_env",
 ]
+
+
+#: Half-width of the band around upright that :class:`EvaluationResult` counts time in [rad]
+#: (the swing-up's success band).
+UPRIGHT_BAND: float = SWINGUP_CAUGHT.settle_angle
 
 
 def make_eval_env(task: str, n_envs: int, seed: int, *, stress: bool = False) -> Any:
@@ -81,6 +88,11 @@ class EvaluationResult:
     successes: list[bool]
     wall_time: float
     terminations: list[str] = field(default_factory=list)
+    #: Per episode, what a failure looks like: the smallest |wrap(θ)| reached [rad] (0 =
+    #: upright), the fraction of steps within :data:`UPRIGHT_BAND` of upright, the largest |x| [m].
+    closest_to_upright: list[float] = field(default_factory=list)
+    upright_fraction: list[float] = field(default_factory=list)
+    max_abs_x: list[float] = field(default_factory=list)
 
     @property
     def mean_return(self) -> float:
@@ -103,8 +115,25 @@ class EvaluationResult:
             "lengths": [int(n) for n in self.lengths],
             "successes": [bool(s) for s in self.successes],
             "terminations": list(self.terminations),
+            "closest_to_upright": [float(v) for v in self.closest_to_upright],
+            "upright_fraction": [float(v) for v in self.upright_fraction],
+            "max_abs_x": [float(v) for v in self.max_abs_x],
             "wall_time": self.wall_time,
         }
+
+    def failure_summary(self) -> dict[str, float]:
+        """Means over the episodes: the fraction that ended at the track, the fraction of time
+        within :data:`UPRIGHT_BAND` of upright, the closest approach to upright [rad]."""
+        n = max(1, len(self.terminations))
+        return {
+            "track_terminations": sum(t == "track" for t in self.terminations) / n,
+            "upright_fraction": _mean(self.upright_fraction),
+            "closest_to_upright": _mean(self.closest_to_upright),
+        }
+
+
+def _mean(values: list[float]) -> float:
+    return float(np.mean(values)) if values else math.nan
 
 
 class _EpisodeJudge:
@@ -117,6 +146,9 @@ class _EpisodeJudge:
         self.episodes: list[list[Any]] = [[] for _ in range(n_envs)]
         self.successes: list[bool] = []
         self.terminations: list[str] = []
+        self.closest: list[float] = []
+        self.upright: list[float] = []
+        self.max_abs_x: list[float] = []
 
     def __call__(self, local: dict[str, Any], _globals: dict[str, Any]) -> None:
         i, info = local["i"], local["info"]
@@ -124,9 +156,14 @@ class _EpisodeJudge:
         if local["done"]:
             # Monitor reports the episode; terminated = done without the time-limit flag.
             terminated = not info.get("TimeLimit.truncated", False)
-            reason = self.criterion.episode_reason(np.asarray(self.episodes[i], float), self.dt)
+            states = np.asarray(self.episodes[i], float)
+            reason = self.criterion.episode_reason(states, self.dt)
             self.successes.append(not terminated and reason == "")
             self.terminations.append(str(info.get("termination", "")) if terminated else "")
+            angle = np.abs(wrap_angle(states[:, 2]))
+            self.closest.append(float(np.min(angle)))
+            self.upright.append(float(np.mean(angle < UPRIGHT_BAND)))
+            self.max_abs_x.append(float(np.max(np.abs(states[:, 0]))))
             self.episodes[i] = []
 
 
@@ -187,6 +224,9 @@ def evaluate_agent(
         successes=tracker.successes,
         wall_time=time.perf_counter() - t0,
         terminations=tracker.terminations,
+        closest_to_upright=tracker.closest,
+        upright_fraction=tracker.upright,
+        max_abs_x=tracker.max_abs_x,
     )
 
 
@@ -262,6 +302,7 @@ class RealEnvEvalCallback(_callback_base()):  # type: ignore[misc]
             "std_return": res.std_return,
             "success_rate": res.success_rate,
             "train_episode_return": self._train_return(),
+            **res.failure_summary(),
             "wall_time": time.perf_counter() - self._t0,
         }
         if self.stress:

@@ -135,3 +135,24 @@ def test_the_lqr_figures_are_pngs(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["roa.png", "traj.png"]  # no temporaries
     with pytest.raises(ValueError, match="not recorded"):
         plot_trajectories({"LQR": simulate(lqr, starts, duration=0.1)}, tmp_path / "x.png")
+
+
+def test_env_evaluation_says_how_a_swing_up_fails():
+    pytest.importorskip("stable_baselines3")
+    from agents.lqr import LinearizedLQR
+    from agents.rl_evaluation import UPRIGHT_BAND, evaluate_agent
+    from agents.swingup import EnergySwingUp
+
+    class PushRight:  # drives the cart off the track: every episode ends there
+        def predict(self, obs, state=None, episode_start=None, deterministic=True):
+            return np.ones((len(obs), 1), dtype=np.float32), state
+
+    pumped = evaluate_agent(EnergySwingUp(), "swingup", 2, 10_000)
+    hanging = evaluate_agent(LinearizedLQR(), "swingup", 2, 10_000)  # u ~ 0 hanging down
+    pushed = evaluate_agent(PushRight(), "swingup", 2, 10_000)
+    assert all(pumped.successes) and pumped.failure_summary()["upright_fraction"] > 0.3
+    assert pumped.failure_summary()["closest_to_upright"] < 1e-2
+    assert hanging.failure_summary()["upright_fraction"] == 0.0
+    assert hanging.failure_summary()["closest_to_upright"] > np.pi - UPRIGHT_BAND
+    assert pushed.failure_summary()["track_terminations"] == 1.0
+    assert min(pushed.max_abs_x) > 0.5 and len(pushed.to_dict()["max_abs_x"]) == 2

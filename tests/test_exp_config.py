@@ -39,7 +39,7 @@ def test_quick_is_smaller_than_full():
     assert reproduce.QUICK.quick and not reproduce.FULL.quick
     assert len(reproduce.QUICK.trig.families) < len(reproduce.FULL.trig.families)
     assert lqr.QUICK.n_rollouts < lqr.FULL.n_rollouts and lqr.QUICK.quick
-    assert rl.QUICK.seeds == (0,) and rl.FULL.seeds == (0, 1)
+    assert rl.QUICK.seeds == (0,) and rl.FULL.seeds == (0, 1, 2, 3, 4)
 
 
 def _rl_args(*argv: str) -> argparse.Namespace:

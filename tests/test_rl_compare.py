@@ -22,10 +22,12 @@ def test_quick_run_writes_every_output_and_resumes(tmp_path, capsys):
     assert "seeds: [0]" in printed and "budget:" in printed
 
     for task in TASK_METHODS:
-        png = out / f"{task}.png"
-        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
+        for name in (task, f"{task}_profiles", f"{task}_failures"):
+            png = out / f"{name}.png"
+            assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
     md = (out / "results.md").read_text()
     assert "## balance" in md and "## swingup" in md
+    assert "### balance: real-step ratio" in md and "return IQM [95 % CI]" in md
 
     res = json.loads((out / "results.json").read_text())
     for task, methods in TASK_METHODS.items():

@@ -249,3 +249,35 @@ def test_route_ratios_cover_every_task_and_route():
     assert "error" in out["balance"]["koopman_lqr"]  # no koopman_lqr units here
     assert set(out["swingup"]) == {"koopman_rl", "koopman_lqr", "koopman_mpc"}
     assert all("error" in v for v in out["swingup"].values())
+
+
+def test_unreached_model_free_methods_bound_the_ratio_by_the_smallest_budget():
+    # Neither PPO (60 k steps) nor SAC (12 k) reaches 950: only "every model-free method needs
+    # more than 12 k" is known, so the bound must use SAC's budget, not the first listed.
+    units = _balance_units()
+    for u in units:
+        if u["method"] in ("ppo", "sac"):
+            u["curve"][-1]["mean_return"] = 500.0
+    res = st.steps_ratio(units, "balance", ["koopman_relift_sac"], target=950.0, reps=500)
+    assert res["model_free"]["method"] == "sac"
+    sac_budget = max(u["real_steps"] for u in units if u["method"] == "sac")
+    assert res["ratio_upper_bound"] == pytest.approx(res["koopman"]["steps"] / sac_budget)
+
+
+def test_results_markdown_shows_the_iqm_interval_and_the_ratio_verdict():
+    from koopman_pendulum.rl.config import FULL
+    from koopman_pendulum.rl.report import markdown, summarize
+
+    units = _balance_units()
+    rows = st.add_statistics(summarize(units), units, reps=2000)
+    ratios = st.route_ratios(units, ["balance"], reps=2000)
+    md = markdown(rows, FULL, ratios)
+    sac = next(line for line in md.splitlines() if line.startswith("| sac |"))
+    assert "1000.0 [1000.0, 1000.0]" in sac and "10000 [" in sac
+    line = next(line for line in md.splitlines() if line.startswith("- `koopman_rl`"))
+    assert "koopman_relift_sac: 2333 real steps" in line
+    assert "fewer real steps, the interval excludes 1" in line
+    assert "- `koopman_lqr`: – (no evaluated units" in md
+    # a JSON round trip (inf -> null) reads the same
+    back = json.loads(json.dumps(to_jsonable(ratios)))
+    assert markdown(rows, FULL, back) == md

@@ -108,14 +108,19 @@ class Budget:
         return out
 
 
+#: The full comparison: 5 seeds (IQM and intervals need them) and 20 checkpoints (the resolution
+#: of the steps to 95 % is a twentieth of the budget). Budgets: balance PPO 200 k (the issue's
+#: ceiling; at 100 k it ended at 599 ± 401 over 2 seeds), SAC 30 k (it balanced at 7.5 k in 15 k,
+#: see agents/hyperparams.py); swing-up PPO 500 k and SAC 100 k (at 100 k / 20 k neither caught
+#: the rod).
 FULL = Budget(
-    seeds=(0, 1),
+    seeds=(0, 1, 2, 3, 4),
     timesteps={
-        "balance": {"ppo": 100_000, "sac": 10_000},
-        "swingup": {"ppo": 100_000, "sac": 20_000},
+        "balance": {"ppo": 200_000, "sac": 30_000},
+        "swingup": {"ppo": 500_000, "sac": 100_000},
     },
     n_real={"balance": (1000, 5000), "swingup": (4000, 20000)},
-    eval_points=10,
+    eval_points=20,
 )
 QUICK = Budget(
     seeds=(0,),
@@ -136,7 +141,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--method", nargs="+", choices=METHODS, default=list(METHODS), help="methods to run"
     )
     parser.add_argument(
-        "--seeds", nargs="+", type=nonnegative_int, help="seeds (default: 0 1; quick: 0)"
+        "--seeds", nargs="+", type=nonnegative_int, help="seeds (default: 0-4; quick: 0)"
     )
     parser.add_argument(
         "--n-real", nargs="+", type=positive_int, help="Koopman data budgets N (all tasks)"

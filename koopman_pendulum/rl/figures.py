@@ -1,4 +1,6 @@
-"""The RL comparison's figure: return on the real env against real env steps, per task."""
+"""The RL comparison's figures, per task: return on the real env against real env steps
+(:func:`plot`), the performance profiles of the final returns (:func:`plot_profiles`), and how
+the model-free agents fail while they learn (:func:`plot_failures`)."""
 
 from __future__ import annotations
 
@@ -17,7 +19,7 @@ from koopman_pendulum.rl.config import (
     SURROGATE_METHODS,
 )
 
-__all__ = ["plot"]
+__all__ = ["plot", "plot_failures", "plot_profiles"]
 
 
 def plot(task: str, units: list[dict[str, Any]], rows: list[dict[str, Any]], path: Path) -> Path:
@@ -69,4 +71,91 @@ def plot(task: str, units: list[dict[str, Any]], rows: list[dict[str, Any]], pat
     ax.grid(alpha=0.3)
     if ax.get_legend_handles_labels()[0]:  # nothing to label when every unit failed
         ax.legend(fontsize=8, loc="best")
+    return save_figure(fig, path, dpi=120)
+
+
+def plot_profiles(task: str, units: list[dict[str, Any]], path: Path, *, seed: int = 0) -> Path:
+    """Performance profiles of ``task``: the fraction of runs whose final real-env return
+    exceeds τ, against τ, per (method, N), with 95 % stratified-bootstrap bands (rliable's
+    ``plot_performance_profiles``; :func:`koopman_pendulum.rl.statistics.performance_profiles`).
+
+    A curve that stays high further to the right is better; a step is one run.
+    """
+    from koopman_pendulum.rl.statistics import group_units, performance_profiles
+
+    plt = agg_pyplot()
+    groups = {k: us for k, us in group_units(units).items() if k[0] == task}
+    scores = {
+        m if n is None else f"{m} N={n}": [u["final"]["mean_return"] for u in us]
+        for (_, m, n), us in sorted(
+            groups.items(), key=lambda kv: (METHODS.index(kv[0][1]), kv[0][2] or 0)
+        )
+    }
+    fig, ax = plt.subplots(figsize=(8, 5))
+    if scores:
+        values = np.concatenate([np.asarray(v, dtype=float) for v in scores.values()])
+        lo, hi = float(np.min(values)), float(np.max(values))
+        taus = np.linspace(min(lo, 0.0), hi + 1e-9 + 0.02 * abs(hi), 201)
+        profiles = performance_profiles(scores, taus, seed=seed)
+        for k, (label, prof) in enumerate(profiles.items()):
+            color = f"C{k % 10}"
+            ls = "-" if k < 10 else "--"
+            ax.plot(prof["tau"], prof["profile"], ls, color=color, label=label, lw=1.5)
+            ax.fill_between(prof["tau"], prof["low"], prof["high"], color=color, alpha=0.12)
+        ax.legend(fontsize=7, loc="lower left", ncol=2)
+    ax.set_xlabel("final real-env return τ")
+    ax.set_ylabel("fraction of runs with return > τ")
+    ax.set_ylim(-0.02, 1.02)
+    ax.set_title(f"{task}: performance profiles (bands: 95 % bootstrap over seeds)")
+    ax.grid(alpha=0.3)
+    return save_figure(fig, path, dpi=120)
+
+
+#: Panels of :func:`plot_failures`: checkpoint key, axis label.
+FAILURE_PANELS: tuple[tuple[str, str], ...] = (
+    ("mean_return", "real-env return"),
+    ("track_terminations", "episodes ended at the track end"),
+    ("upright_fraction", "time within 0.2 rad of upright"),
+    ("closest_to_upright", "closest approach to upright [rad]"),
+)
+
+
+def plot_failures(task: str, units: list[dict[str, Any]], path: Path) -> Path | None:
+    """Why the model-free agents fail on ``task``: per checkpoint of their training on the real
+    env, the return, the fraction of evaluation episodes that ended at the track end, the
+    fraction of time the rod spent near upright and its closest approach (means over seeds;
+    thin lines: seeds). ``None`` (no file) when no unit recorded these (older units)."""
+    curves = {
+        algo: [
+            u["curve"]
+            for u in units
+            if u["task"] == task
+            and u["method"] == algo
+            and u.get("curve")
+            and "track_terminations" in u["curve"][-1]
+        ]
+        for algo in ALGORITHMS
+    }
+    if not any(curves.values()):
+        return None
+    plt = agg_pyplot()
+    fig, axes = plt.subplots(len(FAILURE_PANELS), 1, figsize=(8, 9), sharex=True)
+    for k, algo in enumerate(ALGORITHMS):
+        for i, (key, label) in enumerate(FAILURE_PANELS):
+            ax = axes[i]
+            ys = []
+            for c in curves[algo]:
+                x = [r["real_steps"] for r in c]
+                y = [math.nan if r.get(key) is None else r[key] for r in c]
+                ax.plot(x, y, color=f"C{k}", lw=0.6, alpha=0.35)
+                ys.append((x, y))
+            if ys:
+                n = min(len(y) for _, y in ys)
+                mean = np.nanmean([y[:n] for _, y in ys], axis=0)
+                ax.plot(ys[0][0][:n], mean, "-o", ms=3, color=f"C{k}", label=algo.upper())
+            ax.set_ylabel(label, fontsize=8)
+            ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    axes[-1].set_xlabel("real env steps of training")
+    axes[0].set_title(f"{task}: how the model-free agents fail (deterministic evaluations)")
     return save_figure(fig, path, dpi=120)

@@ -77,7 +77,7 @@ def run(args: argparse.Namespace) -> int:
     from koopman_pendulum.reporting import write_json, write_text
     from koopman_pendulum.rl.cache import valid_units
     from koopman_pendulum.rl.distributed import SchedulerUnavailable, run_rl_units
-    from koopman_pendulum.rl.figures import plot
+    from koopman_pendulum.rl.figures import plot, plot_failures, plot_profiles
     from koopman_pendulum.rl.report import markdown, summarize
     from koopman_pendulum.rl.statistics import add_statistics, route_ratios
     from koopman_pendulum.rl.units import Runner
@@ -123,8 +123,12 @@ def run(args: argparse.Namespace) -> int:
             continue
         units.append(u)
     rows = add_statistics(summarize(units), units)
+    ratios = route_ratios(units, tasks)
     figures = [str(plot(t, units, rows, args.out / f"{t}.png")) for t in tasks]
-    md = markdown(rows, budget)
+    figures += [str(plot_profiles(t, units, args.out / f"{t}_profiles.png")) for t in tasks]
+    failures = [plot_failures(t, units, args.out / f"{t}_failures.png") for t in tasks]
+    figures += [str(f) for f in failures if f is not None]
+    md = markdown(rows, budget, ratios)
     write_text(args.out / "results.md", md)
     payload = {
         "budget": asdict(budget),
@@ -132,7 +136,7 @@ def run(args: argparse.Namespace) -> int:
         "methods": list(methods),
         "backend": backend,
         "summary": rows,
-        "ratios": route_ratios(units, tasks),
+        "ratios": ratios,
         "units": units,
         "figures": figures,
         "wall_time": time.perf_counter() - t_start,

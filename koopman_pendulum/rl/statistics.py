@@ -407,7 +407,15 @@ def steps_ratio(
                     float(u.get("real_steps") or 0) for u in units if u.get("method") == m
                 ),
             }
-            if best is None or point < best["steps"]:
+            # Among methods that all never reach the target, the one trained on the fewest real
+            # steps: its budget is the only lower bound known for every model-free method.
+            tie_unreached = (
+                best is not None
+                and math.isinf(point)
+                and math.isinf(best["steps"])
+                and cand["max_real_steps"] < best["max_real_steps"]
+            )
+            if best is None or point < best["steps"] or tie_unreached:
                 best = cand
         if best is None:
             raise ValueError(f"no evaluated units of {list(methods)} for task {task!r}")
