@@ -88,9 +88,10 @@ def test_offline_equals_online(steady: bool) -> None:
     )
     online = [kf.reset(y[0])] + [kf.update(row) for row in y[1:]]
     online = np.array(online)
-    np.testing.assert_allclose(kf.filter(y, method="loop"), online, rtol=1e-12, atol=1e-12)
+    # Round-off only (seen: 2.7e-12 on one machine; a wrong gain or ordering gives ~1e-3).
+    np.testing.assert_allclose(kf.filter(y, method="loop"), online, rtol=1e-10, atol=1e-10)
     est = kalman_velocity(y, DT, steady_state=steady)
-    np.testing.assert_allclose(est, online[:, :, :2].reshape(-1, 4), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(est, online[:, :, :2].reshape(-1, 4), rtol=1e-10, atol=1e-10)
     np.testing.assert_array_equal(est[0], [y[0, 0], 0.0, y[0, 1], 0.0])
 
 

@@ -167,7 +167,10 @@ def test_results_csv_equals_the_committed_fixture(run_dir):
     was added; the rows before them are unchanged.
 
     Text cells must match exactly; numbers to 1e-9 relative (unstable 10x rollouts amplify
-    last-bit differences between CPUs, nothing else may change them).
+    last-bit differences between CPUs, nothing else may change them), except the spectral
+    radius, to 1e-7 absolute: a clipped model's radius is the clip target 0.999 plus the
+    eigen-solver's error on the clipped matrix (0.99900000256 on one machine, 0.99900000835 on
+    another, same code).
     """
     from pathlib import Path
 
@@ -187,5 +190,7 @@ def test_results_csv_equals_the_committed_fixture(run_dir):
                 continue
             if np.isnan(w):
                 assert np.isnan(v), (i, key)
+            elif key == "spectral_radius":
+                assert v == pytest.approx(w, rel=0.0, abs=1e-7), (i, key, g[key], want)
             else:
                 assert v == pytest.approx(w, rel=1e-9, abs=0.0), (i, key, g[key], want)
