@@ -1,8 +1,8 @@
 """Console entry point ``koopman-pendulum``: one subcommand per job.
 
-The parsers come from each job's ``config`` module, which imports only the standard library; the
-job module itself (numpy, scipy, koopman_models, ...) is imported only when its subcommand runs,
-so that ``koopman-pendulum --help`` stays fast.
+The parsers come from each job's ``options`` module, which imports only the standard library; the
+job's ``config`` and ``job`` modules (numpy, scipy, koopman_models, ...) are imported only when
+its subcommand runs, so that ``koopman-pendulum --help`` stays fast.
 """
 
 from __future__ import annotations
@@ -28,41 +28,41 @@ __all__ = [
 
 @dataclass(frozen=True)
 class Subcommand:
-    """A job: ``config`` has ``add_arguments(parser)``, ``job`` has ``run(args) -> int``."""
+    """A job: ``options`` has ``add_arguments(parser)``, ``job`` has ``run(args) -> int``."""
 
-    config: str
+    options: str
     job: str
     help: str
 
 
 SUBCOMMANDS: dict[str, Subcommand] = {
     "demo": Subcommand(
-        "koopman_pendulum.demo.config",
+        "koopman_pendulum.demo.options",
         "koopman_pendulum.demo.job",
         "collect excited rollouts on the simulator, print and plot them",
     ),
     "reproduce": Subcommand(
-        "koopman_pendulum.reproduce.config",
+        "koopman_pendulum.reproduce.options",
         "koopman_pendulum.reproduce.job",
         "reproduce the paper's study: data, EDMD, p-q-EDMD, trig sweeps, encoders, figures",
     ),
     "rl": Subcommand(
-        "koopman_pendulum.rl.config",
+        "koopman_pendulum.rl.options",
         "koopman_pendulum.rl.job",
         "compare PPO/SAC on the real env and on the Koopman surrogate with LQR baselines",
     ),
     "lqr": Subcommand(
-        "koopman_pendulum.lqr.config",
+        "koopman_pendulum.lqr.options",
         "koopman_pendulum.lqr.job",
         "design LQR balancing controllers on a Koopman model, region of attraction on the plant",
     ),
     "fit": Subcommand(
-        "koopman_pendulum.fit.config",
+        "koopman_pendulum.fit.options",
         "koopman_pendulum.fit.job",
         "fit a Koopman model on a rig's CSV/Parquet log or a Minari dataset",
     ),
     "swingup": Subcommand(
-        "koopman_pendulum.swingup.config",
+        "koopman_pendulum.swingup.options",
         "koopman_pendulum.swingup.job",
         "learn a swing-up from data only: constrained Koopman MPC, fit / episode / refit loop",
     ),
@@ -86,7 +86,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, command in SUBCOMMANDS.items():
         sub_parser = sub.add_parser(name, help=command.help, description=command.help)
-        importlib.import_module(command.config).add_arguments(sub_parser)
+        importlib.import_module(command.options).add_arguments(sub_parser)
     return parser
 
 

@@ -30,10 +30,8 @@ from koopman_models import PQEDMD, count_pq_indices, stability  # noqa: E402
 from koopman_models.basis_sweep import DEFAULT_P, DEFAULT_Q, FAMILIES, sweep  # noqa: E402
 from koopman_models.data import as_trajectories, snapshot_pairs  # noqa: E402
 from koopman_models.rollout import linear_rollout  # noqa: E402
-from koopman_pendulum.constants import PAPER_AMPLITUDE, PAPER_OMEGA, PAPER_PHASE  # noqa: E402
+from pendulum_env.constants import DT, PAPER_AMPLITUDE, PAPER_OMEGA, PAPER_PHASE  # noqa: E402
 from pendulum_env.dynamics import rk4_step  # noqa: E402
-
-DT = 0.01
 
 
 def rollouts(n: int, n_steps: int, seed: int) -> list[tuple[np.ndarray, np.ndarray, float]]:

@@ -46,11 +46,11 @@ def test_help_runs_and_lists_every_job():
         text=True,
         check=True,
     )
-    for job in ("demo", "reproduce", "rl", "lqr"):
+    for job in ("demo", "reproduce", "rl", "lqr", "fit", "swingup"):
         assert job in proc.stdout
 
 
-@pytest.mark.parametrize("job", ["demo", "reproduce", "rl", "lqr"])
+@pytest.mark.parametrize("job", ["demo", "reproduce", "rl", "lqr", "fit", "swingup"])
 def test_each_subcommand_help_imports_no_heavy_package(job):
     code = (
         "import koopman_pendulum.cli as c\n"

@@ -1,4 +1,4 @@
-"""One configuration style: frozen FULL / QUICK per job; shared constants agree with their homes."""
+"""One configuration style: frozen FULL / QUICK per job; the options build every job's parser."""
 
 from __future__ import annotations
 
@@ -7,26 +7,50 @@ import dataclasses
 
 import pytest
 
-from koopman_pendulum import constants
+from koopman_models.polynomials import FAMILIES
 from koopman_pendulum.demo import config as demo
+from koopman_pendulum.fit import config as fit
 from koopman_pendulum.lqr import config as lqr
+from koopman_pendulum.lqr import options as lqr_options
 from koopman_pendulum.reproduce import config as reproduce
 from koopman_pendulum.rl import config as rl
+from koopman_pendulum.rl import options as rl_options
+from koopman_pendulum.swingup import config as swingup
+
+#: Every family list a job sweeps (written out by hand in the configurations).
+SWEPT_FAMILIES = {
+    "reproduce.FULL.trig": reproduce.FULL.trig.families,
+    "reproduce.FULL.encoder": reproduce.FULL.encoder.families,
+    "reproduce.QUICK.trig": reproduce.QUICK.trig.families,
+    "reproduce.QUICK.encoder": reproduce.QUICK.encoder.families,
+    "reproduce.QUICK.resonant": reproduce.QUICK.resonant.families,
+    "lqr.FULL": lqr.FULL.families,
+    "lqr.QUICK": lqr.QUICK.families,
+    "fit.DEFAULT": fit.DEFAULT.families,
+}
 
 
-def test_families_and_excitation_ranges_equal_their_library_definitions():
-    from koopman_models.polynomials import FAMILIES
-    from pendulum_env import datasets
-
-    assert constants.FAMILIES == FAMILIES
-    assert constants.PAPER_AMPLITUDE == datasets.PAPER_AMPLITUDE
-    assert constants.PAPER_OMEGA == datasets.PAPER_OMEGA
-    assert constants.PAPER_PHASE == datasets.PAPER_PHASE
-    assert reproduce.PAPER.omega == constants.PAPER_OMEGA
+@pytest.mark.parametrize("name", sorted(SWEPT_FAMILIES))
+def test_swept_families_are_known_polynomial_families(name):
+    families = SWEPT_FAMILIES[name]
+    assert families and len(set(families)) == len(families), families
+    assert set(families) <= set(FAMILIES), sorted(set(families) - set(FAMILIES))
 
 
 @pytest.mark.parametrize(
-    "config", [reproduce.FULL, reproduce.QUICK, lqr.FULL, lqr.QUICK, rl.FULL, rl.QUICK, demo.FULL]
+    "config",
+    [
+        reproduce.FULL,
+        reproduce.QUICK,
+        lqr.FULL,
+        lqr.QUICK,
+        rl.FULL,
+        rl.QUICK,
+        demo.FULL,
+        fit.DEFAULT,
+        swingup.FULL,
+        swingup.QUICK,
+    ],
 )
 def test_configurations_are_frozen_dataclasses(config):
     assert dataclasses.is_dataclass(config)
@@ -44,7 +68,7 @@ def test_quick_is_smaller_than_full():
 
 def _rl_args(*argv: str) -> argparse.Namespace:
     parser = argparse.ArgumentParser()
-    rl.add_arguments(parser)
+    rl_options.add_arguments(parser)
     return parser.parse_args(list(argv))
 
 
@@ -59,7 +83,7 @@ def test_rl_budget_overrides_leave_the_presets_untouched():
 
 def test_lqr_config_follows_quick():
     parser = argparse.ArgumentParser()
-    lqr.add_arguments(parser)
+    lqr_options.add_arguments(parser)
     assert lqr.config_for(parser.parse_args(["--quick"])) is lqr.QUICK
     assert lqr.config_for(parser.parse_args([])) is lqr.FULL
     assert lqr.QUICK.sweep_grid() == {

@@ -8,7 +8,8 @@ from pathlib import Path
 import pytest
 
 from koopman_pendulum.cli import build_parser, main
-from koopman_pendulum.swingup.config import QUICK, config_for, env_kwargs
+from koopman_pendulum.swingup.config import QUICK, config_for
+from koopman_pendulum.swingup.options import env_kwargs
 
 FILES = ("results.json", "summary.md", "episode.png", "learning_curve.png", "episode.gif",
          "model.npz")  # fmt: skip

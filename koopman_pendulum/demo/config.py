@@ -1,17 +1,15 @@
-"""Configuration of ``koopman-pendulum demo`` (standard library only, for a fast ``--help``).
+"""Configuration of ``koopman-pendulum demo``: its one size, :data:`FULL`.
 
-The demo is small already: it has one size, :data:`FULL`, whose fields are the options' defaults.
+The demo is small already: :data:`FULL`'s fields are the defaults of the options
+(:mod:`koopman_pendulum.demo.options`, which imports this module: keep it standard library only).
 """
 
 from __future__ import annotations
 
-import argparse
 from dataclasses import dataclass
 from pathlib import Path
 
-from koopman_pendulum.arguments import nonnegative_int, positive_int
-
-__all__ = ["FULL", "DemoConfig", "add_arguments"]
+__all__ = ["FULL", "DemoConfig"]
 
 
 @dataclass(frozen=True)
@@ -26,17 +24,3 @@ class DemoConfig:
 
 
 FULL = DemoConfig()
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Options of the ``demo`` subcommand (defaults from :data:`FULL`)."""
-    parser.add_argument("--out", type=Path, default=FULL.out, help="output folder")
-    parser.add_argument(
-        "--seed", type=nonnegative_int, default=FULL.seed, help="seed of the first rollout"
-    )
-    parser.add_argument(
-        "--rollouts", type=positive_int, default=FULL.rollouts, help="number of rollouts"
-    )
-    parser.add_argument(
-        "--steps", type=positive_int, default=FULL.steps, help="samples per rollout (dt = 0.01 s)"
-    )

@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from koopman_pendulum.demo.config import add_arguments
+from koopman_pendulum.demo.options import add_arguments
 
 __all__ = ["add_arguments", "run"]
 

@@ -1,17 +1,14 @@
 """Configuration of ``koopman-pendulum fit``: a rig's log (or a Minari dataset) to a model.
 
-Imports only the standard library (the CLI builds its parser from here without numpy).
+Standard library only: :mod:`koopman_pendulum.fit.options` (the CLI's parser) takes the default
+sweep grid from here.
 """
 
 from __future__ import annotations
 
-import argparse
 from dataclasses import dataclass
-from pathlib import Path
 
-from koopman_pendulum.arguments import n_jobs, positive_float, positive_int
-
-__all__ = ["DEFAULT", "MINARI_PREFIX", "FitConfig", "add_arguments", "column_list"]
+__all__ = ["DEFAULT", "MINARI_PREFIX", "FitConfig"]
 
 #: ``LOG`` of the form ``minari:DATASET_ID`` reads a Minari dataset instead of a file.
 MINARI_PREFIX = "minari:"
@@ -49,85 +46,3 @@ class FitConfig:
 
 
 DEFAULT = FitConfig()
-
-
-def column_list(text: str) -> list[str]:
-    """A comma-separated list of column names (``"x,theta"``), none empty."""
-    names = [name.strip() for name in text.split(",")]
-    if not names or any(not name for name in names):
-        raise argparse.ArgumentTypeError(f"expected comma-separated column names, got {text!r}")
-    if len(set(names)) != len(names):
-        raise argparse.ArgumentTypeError(f"a column is listed twice in {text!r}")
-    return names
-
-
-def _positive_floats(text: str) -> list[float]:
-    return [positive_float(v) for v in text.split(",")]
-
-
-def _positive_ints(text: str) -> list[int]:
-    return [positive_int(v) for v in text.split(",")]
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Options of the ``fit`` subcommand."""
-    parser.add_argument(
-        "log",
-        metavar="LOG",
-        help="a CSV or Parquet log (one row per sample), or minari:DATASET_ID",
-    )
-    parser.add_argument("--out", type=Path, default=Path("results/fit"), help="output folder")
-    parser.add_argument("--time", default="t", help="time column [s] (default: t)")
-    parser.add_argument(
-        "--episode", help="episode column (default: one episode, split at time gaps)"
-    )
-    parser.add_argument(
-        "--states",
-        type=column_list,
-        help="state columns, e.g. x,theta (positions only with --estimate-velocities)",
-    )
-    parser.add_argument("--inputs", type=column_list, help="input (command) columns, e.g. u")
-    parser.add_argument(
-        "--angles",
-        type=column_list,
-        default=[],
-        help="state columns that are angles [rad] (trigonometric embedding), e.g. theta",
-    )
-    parser.add_argument(
-        "--estimate-velocities",
-        action="store_true",
-        help="the states are [position, angle] only: add velocities with the offline Kalman "
-        "filter, giving [x, v, θ, ω]",
-    )
-    parser.add_argument(
-        "--dt", type=positive_float, help="sampling period [s] (default: from the time column)"
-    )
-    parser.add_argument(
-        "--counts-per-meter",
-        type=positive_float,
-        help="the non-angle states are encoder counts: divide by this",
-    )
-    parser.add_argument(
-        "--counts-per-rev",
-        type=positive_float,
-        help="the angle states are encoder counts: times 2π / this, in rad",
-    )
-    parser.add_argument(
-        "--window",
-        type=positive_int,
-        default=200,
-        help="validation / test window [samples]: each is predicted open loop from its start",
-    )
-    parser.add_argument(
-        "--families",
-        type=column_list,
-        default=list(DEFAULT.families),
-        help="polynomial families of the sweep",
-    )
-    parser.add_argument(
-        "--p", type=_positive_ints, default=list(DEFAULT.p), help="p values of the sweep"
-    )
-    parser.add_argument(
-        "--q", type=_positive_floats, default=list(DEFAULT.q), help="q values of the sweep"
-    )
-    parser.add_argument("--n-jobs", type=n_jobs, default=1, help="joblib workers of the sweep")

@@ -21,7 +21,8 @@ import argparse
 import sys
 import time
 
-from koopman_pendulum.fit.config import DEFAULT, add_arguments
+from koopman_pendulum.fit.config import DEFAULT
+from koopman_pendulum.fit.options import add_arguments
 from koopman_pendulum.threads import limit_blas_threads
 
 __all__ = ["EXIT_BAD_INPUT", "add_arguments", "run"]

@@ -1,17 +1,14 @@
 """Configuration of ``koopman-pendulum lqr``: data, sweep grid and evaluation grids, FULL / QUICK.
 
-Imports only the standard library (the CLI builds its parser from here without numpy).
+The options are in :mod:`koopman_pendulum.lqr.options`.
 """
 
 from __future__ import annotations
 
 import argparse
 from dataclasses import dataclass
-from pathlib import Path
 
-from koopman_pendulum.arguments import n_jobs, nonnegative_int
-
-__all__ = ["FULL", "MISMATCH", "QUICK", "LqrConfig", "add_arguments", "config_for"]
+__all__ = ["FULL", "MISMATCH", "QUICK", "LqrConfig", "config_for"]
 
 #: Test-plant mismatches: (parameter of ``CartPendulumParams``, factor on its nominal value).
 MISMATCH: tuple[tuple[str, float], ...] = (
@@ -72,13 +69,3 @@ QUICK = LqrConfig(
 def config_for(args: argparse.Namespace) -> LqrConfig:
     """:data:`QUICK` with ``--quick``, else :data:`FULL`."""
     return QUICK if args.quick else FULL
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Options of the ``lqr`` subcommand."""
-    parser.add_argument("--out", type=Path, default=Path("results/lqr"), help="output folder")
-    parser.add_argument("--seed", type=nonnegative_int, default=0, help="seed of data and noise")
-    parser.add_argument("--quick", action="store_true", help="small data, sweep and grids (<60 s)")
-    parser.add_argument(
-        "--n-jobs", type=n_jobs, default=1, help="joblib workers of the sweep (-1: all cores)"
-    )

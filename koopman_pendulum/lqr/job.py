@@ -33,7 +33,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from koopman_pendulum.lqr.config import add_arguments, config_for
+from koopman_pendulum.lqr.config import config_for
+from koopman_pendulum.lqr.options import add_arguments
 
 __all__ = ["add_arguments", "run"]
 

@@ -1,15 +1,16 @@
 """Configuration of ``koopman-pendulum reproduce``: protocols, sweep grids, ``FULL`` / ``QUICK``.
 
-Imports only the standard library (the CLI builds its parser from here without numpy).
+The excitation ranges and polynomial families are the libraries' own
+(:mod:`pendulum_env.constants`, :data:`koopman_models.polynomials.FAMILIES`); the options are in
+:mod:`koopman_pendulum.reproduce.options`, so that the CLI builds its parser without this module.
 """
 
 from __future__ import annotations
 
-import argparse
 from dataclasses import dataclass
-from pathlib import Path
 
-from koopman_pendulum.constants import FAMILIES, PAPER_AMPLITUDE, PAPER_OMEGA, PAPER_PHASE, THETA
+from koopman_models.polynomials import FAMILIES
+from pendulum_env.constants import PAPER_AMPLITUDE, PAPER_OMEGA, PAPER_PHASE, THETA
 
 __all__ = [
     "CSV_COLUMNS",
@@ -27,7 +28,6 @@ __all__ = [
     "Grids",
     "Protocol",
     "TrigGrid",
-    "add_arguments",
 ]
 
 PAPER_Q: tuple[float, ...] = (0.3, 0.5, 0.7, 0.9, 1.1, 1.3)
@@ -61,28 +61,6 @@ CSV_COLUMNS: tuple[str, ...] = (
 HONEST = "validation (honest)"
 PAPER_STYLE = "test (paper-style)"
 NO_SELECTION = "none (fixed basis)"
-
-
-def _n_jobs(text: str) -> int:
-    value = int(text)
-    if value == 0:
-        raise argparse.ArgumentTypeError("must be a positive number of workers or -1 (all cores)")
-    return value
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Options of the ``reproduce`` subcommand."""
-    parser.add_argument("--out", type=Path, default=Path("results/paper"), help="output folder")
-    parser.add_argument("--seed", type=int, default=0, help="root seed of all the data")
-    parser.add_argument(
-        "--quick",
-        action="store_true",
-        help="smaller grids and fewer families (same code path), for a smoke test",
-    )
-    parser.add_argument(
-        "--n-jobs", type=_n_jobs, default=2, help="joblib workers for the sweeps (-1: all cores)"
-    )
-    parser.add_argument("--no-progress", action="store_true", help="hide the progress bars")
 
 
 @dataclass(frozen=True)

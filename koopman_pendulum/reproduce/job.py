@@ -46,8 +46,9 @@ import argparse
 import time
 from pathlib import Path
 
-from koopman_pendulum.reproduce.config import FULL, PAPER, QUICK, RESONANT, add_arguments
+from koopman_pendulum.reproduce.config import FULL, PAPER, QUICK, RESONANT
 from koopman_pendulum.reproduce.context import Context, timed
+from koopman_pendulum.reproduce.options import add_arguments
 from koopman_pendulum.threads import limit_blas_threads
 
 __all__ = ["add_arguments", "run"]

@@ -1,6 +1,7 @@
 """Configuration of ``koopman-pendulum rl``: tasks, methods, budgets ``FULL`` / ``QUICK``.
 
-Imports only the standard library (the CLI builds its parser from here without numpy).
+Standard library only: :mod:`koopman_pendulum.rl.options` (the CLI's parser) takes the tasks and
+methods from here.
 """
 
 from __future__ import annotations
@@ -8,10 +9,7 @@ from __future__ import annotations
 import argparse
 import math
 from dataclasses import dataclass, field, replace
-from pathlib import Path
 from typing import Any
-
-from koopman_pendulum.arguments import nonnegative_int, positive_float, positive_int
 
 __all__ = [
     "ALGORITHMS",
@@ -28,7 +26,6 @@ __all__ = [
     "TASK_METHODS",
     "THROUGHPUT",
     "Budget",
-    "add_arguments",
     "budget_for",
 ]
 
@@ -125,38 +122,6 @@ QUICK = Budget(
     eval_episodes=2,
     sweep_kw={"p": (2,), "q": (1.0,)},
 )
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Options of the ``rl`` subcommand."""
-    parser.add_argument("--out", type=Path, default=Path("results/rl"), help="output folder")
-    parser.add_argument("--quick", action="store_true", help="a few thousand steps, one seed")
-    parser.add_argument("--task", nargs="+", choices=TASKS, default=list(TASKS))
-    parser.add_argument(
-        "--method", nargs="+", choices=METHODS, default=list(METHODS), help="methods to run"
-    )
-    parser.add_argument(
-        "--seeds", nargs="+", type=nonnegative_int, help="seeds (default: 0 1; quick: 0)"
-    )
-    parser.add_argument(
-        "--n-real", nargs="+", type=positive_int, help="Koopman data budgets N (all tasks)"
-    )
-    parser.add_argument(
-        "--steps-scale", type=positive_float, default=1.0, help="multiply every training budget"
-    )
-    parser.add_argument("--eval-episodes", type=positive_int, help="episodes per evaluation")
-    parser.add_argument(
-        "--eval-points", type=positive_int, help="checkpoint evaluations per training run"
-    )
-    parser.add_argument("--stress", action="store_true", help="also evaluate with encoder noise")
-    parser.add_argument("--force", action="store_true", help="recompute cached results")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
-    parser.add_argument(
-        "--scheduler",
-        metavar="ADDRESS",
-        help="Dask scheduler (tcp://host:8786): run the units on that cluster (extra: distributed)",
-    )
-    parser.add_argument("--torch-threads", type=positive_int, default=1, help="torch CPU threads")
 
 
 def budget_for(args: argparse.Namespace) -> Budget:

@@ -59,9 +59,9 @@ from dataclasses import asdict
 from koopman_pendulum.rl.config import (
     TASK_METHODS,
     TASKS,
-    add_arguments,
     budget_for,
 )
+from koopman_pendulum.rl.options import add_arguments
 from koopman_pendulum.threads import limit_blas_threads
 
 __all__ = ["add_arguments", "run"]

@@ -1,18 +1,15 @@
 """Configuration of ``koopman-pendulum swingup``: budgets of the learning loop, FULL / QUICK.
 
-Imports only the standard library (the CLI builds its parser from here without numpy).
+The options are in :mod:`koopman_pendulum.swingup.options`.
 """
 
 from __future__ import annotations
 
 import argparse
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
-from koopman_pendulum.arguments import nonnegative_int, positive_int
-
-__all__ = ["FULL", "QUICK", "SwingupConfig", "add_arguments", "config_for"]
+__all__ = ["FULL", "QUICK", "SwingupConfig", "config_for"]
 
 #: Registered id of the swing-up task.
 ENV_ID = "pendulum_env/CartPendulumSwingUp-v0"
@@ -62,45 +59,3 @@ def config_for(args: argparse.Namespace) -> SwingupConfig:
     if getattr(args, "max_steps", None):
         cfg = SwingupConfig(**{**cfg.__dict__, "max_real_steps": int(args.max_steps)})
     return cfg
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Options of the ``swingup`` subcommand."""
-    parser.add_argument("--out", type=Path, default=Path("results/swingup"), help="output folder")
-    parser.add_argument(
-        "--seed", type=nonnegative_int, default=0, help="seed of excitation and resets"
-    )
-    parser.add_argument("--quick", action="store_true", help="small budget (about a minute)")
-    parser.add_argument(
-        "--encoder", action="store_true",
-        help="learn through KalmanVelocityEstimator(EncoderNoise(env))",
-    )  # fmt: skip
-    parser.add_argument(
-        "--max-steps",
-        type=positive_int,
-        default=None,
-        help="budget of env steps (default 8000, quick 1800)",
-    )
-    parser.add_argument(
-        "--env-kwargs", type=env_kwargs, default={}, metavar="K=V,...",
-        help="rig keywords of gym.make, e.g. pole_length=0.25,pole_mass=0.06,cart_friction=9",
-    )  # fmt: skip
-
-
-class EnvKwargsError(argparse.ArgumentTypeError, ValueError):
-    """A malformed ``--env-kwargs`` item (argparse reports its message; a ValueError in code)."""
-
-
-def env_kwargs(text: str) -> dict[str, float]:
-    """``"a=1,b=2"`` as ``{"a": 1.0, "b": 2.0}`` (the ``--env-kwargs`` option, checked when the
-    options are parsed: a malformed item is an argparse error, one line and exit code 2)."""
-    out: dict[str, float] = {}
-    for item in filter(None, (s.strip() for s in text.split(","))):
-        key, sep, value = item.partition("=")
-        if not sep or not key.strip():
-            raise EnvKwargsError(f"item {item!r} is not KEY=VALUE")
-        try:
-            out[key.strip()] = float(value)
-        except ValueError:
-            raise EnvKwargsError(f"item {item!r}: {value!r} is not a number") from None
-    return out

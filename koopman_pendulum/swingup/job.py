@@ -20,7 +20,8 @@ import inspect
 import sys
 import time
 
-from koopman_pendulum.swingup.config import add_arguments, config_for
+from koopman_pendulum.swingup.config import config_for
+from koopman_pendulum.swingup.options import add_arguments
 
 __all__ = ["add_arguments", "run"]
 
