@@ -73,6 +73,7 @@ __all__ = [
     "observation_features",
     "real_env_id",
     "tensorboard_available",
+    "vectorize_envs",
     "wrapped_angle",
 ]
 
@@ -205,7 +206,6 @@ def make_train_env(
         ``DummyVecEnv`` of ``Monitor(FeatureObservation(env))``, in a ``VecNormalize`` if asked.
     """
     from stable_baselines3.common.monitor import Monitor
-    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
     import pendulum_env
 
@@ -214,8 +214,6 @@ def make_train_env(
         raise ValueError(
             f"unknown surrogate_mode {surrogate_mode!r}; expected one of {SURROGATE_MODES}"
         )
-    if isinstance(n_envs, bool) or int(n_envs) != n_envs or n_envs < 1:
-        raise ValueError(f"n_envs must be an integer >= 1, got {n_envs!r}")
     kwargs = dict(env_kwargs or {})
     if surrogate_model is not None:
         env_id = pendulum_env.SURROGATE_ENV_ID
@@ -231,6 +229,27 @@ def make_train_env(
             env = gym.make(env_id, **kwargs)
         return Monitor(FeatureObservation(env, features))
 
+    return vectorize_envs(factory, n_envs, seed=seed, normalize=normalize)
+
+
+def vectorize_envs(
+    factory: Callable[[], gym.Env],
+    n_envs: int,
+    *,
+    seed: int | None = None,
+    normalize: dict[str, Any] | None = None,
+) -> Any:
+    """``n_envs`` envs of ``factory`` in a ``DummyVecEnv``, in a ``VecNormalize`` if asked.
+
+    The tail of every ``env_factory`` of :func:`make_agent` (:func:`make_train_env`, and e.g.
+    :func:`koopman_pendulum.rl.anchor.make_anchor_env`): ``seed`` seeds the copies ``seed,
+    seed + 1, …`` (applied at the first reset), ``normalize`` holds the ``VecNormalize`` keywords
+    (``None``: no normalization).
+    """
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    if isinstance(n_envs, bool) or int(n_envs) != n_envs or n_envs < 1:
+        raise ValueError(f"n_envs must be an integer >= 1, got {n_envs!r}")
     venv = DummyVecEnv([factory for _ in range(int(n_envs))])
     if seed is not None:
         venv.seed(int(seed))

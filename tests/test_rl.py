@@ -18,7 +18,13 @@ from agents.model_data import (  # noqa: E402
     fit_koopman_model,
     open_loop_error,
 )
-from agents.rl import RLAgent, make_agent, observation_features  # noqa: E402
+from agents.rl import (  # noqa: E402
+    RLAgent,
+    make_agent,
+    make_train_env,
+    observation_features,
+    vectorize_envs,
+)
 from agents.rl_evaluation import RealEnvEvalCallback, evaluate_agent, make_eval_env  # noqa: E402
 
 torch.set_num_threads(1)
@@ -55,6 +61,21 @@ def test_hyperparams_cover_every_task_and_algorithm():
 def test_unknown_names_raise_value_error(call, match):
     with pytest.raises(ValueError, match=match):
         call()
+
+
+def test_train_envs_are_vectorized_seeded_and_normalized():
+    env = make_train_env("balance", n_envs=2, seed=5, normalize={"norm_reward": False})
+    assert type(env).__name__ == "VecNormalize" and env.num_envs == 2
+    env.reset()
+    first = env.get_original_obs()  # the raw states (the normalized ones move with the statistics)
+    env.seed(5)
+    env.reset()
+    assert np.array_equal(env.get_original_obs(), first)  # the seed reached the copies
+    assert not np.array_equal(first[0], first[1])  # seeded seed, seed + 1
+    env.close()
+    for bad in (0, 1.5, True):
+        with pytest.raises(ValueError, match="n_envs"):
+            vectorize_envs(lambda: None, bad)
 
 
 def test_observation_features():

@@ -22,6 +22,10 @@ def test_the_anchor_env_is_the_mujoco_pendulum_with_the_agents_normalization():
     env.close()
     with pytest.raises(ValueError, match="surrogate"):
         anchor.make_anchor_env(surrogate_model=object())
+    # the factory keywords it ignores are accepted, a misspelt one is not
+    anchor.make_anchor_env(features="trig", surrogate_mode="relift").close()
+    with pytest.raises(TypeError, match="featurs"):
+        anchor.make_anchor_env(featurs="trig")
 
 
 def test_steps_to_threshold_stops_at_the_first_checkpoint_that_reaches_it():

@@ -84,31 +84,31 @@ def make_anchor_env(
     task: str = "balance",
     *,
     n_envs: int = 1,
-    features: str = "wrapped",
     normalize: dict[str, Any] | None = None,
     seed: int | None = None,
     surrogate_model: Any = None,
-    surrogate_mode: str = "lifted",
+    **ignored: Any,
 ) -> Any:
     """``env_factory`` for :func:`agents.rl.make_agent`: ``DummyVecEnv`` of ``Monitor``-wrapped
     ``InvertedPendulum-v5`` copies (seeded ``seed, seed + 1, …``), in ``VecNormalize`` if asked.
 
-    ``task``, ``features`` and the surrogate keywords are accepted for the factory's signature and
-    ignored (see the module docstring).
+    ``task``, ``features`` and ``surrogate_mode`` are accepted for the factory's signature and
+    ignored (see the module docstring); any other keyword is a ``TypeError``.
     """
     import gymnasium as gym
     from stable_baselines3.common.monitor import Monitor
-    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
-    del task, features, surrogate_mode
+    from agents.rl import vectorize_envs
+
+    del task
+    unknown = sorted(set(ignored) - {"features", "surrogate_mode"})
+    if unknown:
+        raise TypeError(f"make_anchor_env got unexpected keyword arguments {unknown}")
     if surrogate_model is not None:
         raise ValueError("the anchor trains on InvertedPendulum-v5 only, not on a surrogate")
-    venv = DummyVecEnv([lambda: Monitor(gym.make(ANCHOR_ENV_ID)) for _ in range(int(n_envs))])
-    if seed is not None:
-        venv.seed(int(seed))
-    if normalize is not None:
-        venv = VecNormalize(venv, **normalize)
-    return venv
+    return vectorize_envs(
+        lambda: Monitor(gym.make(ANCHOR_ENV_ID)), n_envs, seed=seed, normalize=normalize
+    )
 
 
 def _eval_env(n_episodes: int, normalized: bool) -> Any:
