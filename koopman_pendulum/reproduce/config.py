@@ -8,6 +8,7 @@ The excitation ranges and polynomial families are the libraries' own
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 from koopman_models.polynomials import FAMILIES
 from pendulum_env.constants import PAPER_AMPLITUDE, PAPER_OMEGA, PAPER_PHASE, THETA
@@ -111,6 +112,18 @@ class TrigGrid:
     # None: the model's default. The paper's grid goes up to 903 observables for n = 6.
     max_observables: int | None = None
 
+    def sweep_keywords(self) -> dict[str, Any]:
+        """Sweep keywords of the grid's bases: trig on θ, Jacobi with the paper's (a, b); the fit
+        options (``stabilize``, ``prune``) are the caller's."""
+        return {
+            "families": list(self.families),
+            "p": list(self.p),
+            "q": list(self.q),
+            "trig": [THETA],
+            "family_params": {"jacobi": JACOBI_PARAMS} if "jacobi" in self.families else None,
+            "max_observables": self.max_observables,
+        }
+
 
 @dataclass(frozen=True)
 class Grids:
@@ -126,6 +139,17 @@ class Grids:
     # Clipping margins of the bilinear re-lifted variants (section 8): the default sweep's.
     relift_margins: tuple[float, ...] = (0.25, 1.0, 3.0)
     quick: bool = False
+
+    def pq_sweep_keywords(self) -> dict[str, Any]:
+        """Sweep keywords of the p-q-EDMD grid (sections 2 and 8): Jacobi(5, 3), ``pq_p`` ×
+        ``pq_q``, robust pruning."""
+        return {
+            "families": ["jacobi"],
+            "p": list(self.pq_p),
+            "q": list(self.pq_q),
+            "prune": ["robust"],
+            "family_params": {"jacobi": JACOBI_PARAMS},
+        }
 
 
 #: The paper's grids.

@@ -66,30 +66,28 @@ def figures_protocol(
             title=f"{short}: training and test rollouts with their inputs",
         ).name
     )
-    test = as_tuples(data["test"])
-    main = {k: v for k, v in models.items() if k != "trig (test-selected)"}
-    ctx.figures.append(
-        pf.plot_predictions(
-            [t[0] for t in test],
-            {k: predict_all(m, test) for k, m in main.items()},
-            dt,
-            ctx.out / f"{prefix}fig3_4_5_test_predictions.png",
-            title=f"{short}: test rollouts, true (solid) vs models (validation-selected)",
-        ).name
-    )
-    for split, fig, factor in (
-        ("long", "fig9_long_term", protocol.long_factor),
-        ("stability", "stability_10x", protocol.stability_factor),
+    # The test figure shows every validation-selected model, the longer rollouts the two p-q ones.
+    selected = {k: v for k, v in models.items() if k != "trig (test-selected)"}
+    pq_models = {k: models[k] for k in ("p-q-EDMD", "trig p-q-EDMD") if k in models}
+    longer = f"{short}: rollout {{}}× longer than the test rollouts"
+    for split, fig, shown, title in (
+        (
+            "test",
+            "fig3_4_5_test_predictions",
+            selected,
+            f"{short}: test rollouts, true (solid) vs models (validation-selected)",
+        ),
+        ("long", "fig9_long_term", pq_models, longer.format(protocol.long_factor)),
+        ("stability", "stability_10x", pq_models, longer.format(protocol.stability_factor)),
     ):
         trajs = as_tuples(data[split])
-        sel = {k: models[k] for k in ("p-q-EDMD", "trig p-q-EDMD") if k in models}
         ctx.figures.append(
             pf.plot_predictions(
                 [t[0] for t in trajs],
-                {k: predict_all(m, trajs) for k, m in sel.items()},
+                {k: predict_all(m, trajs) for k, m in shown.items()},
                 dt,
                 ctx.out / f"{prefix}{fig}.png",
-                title=f"{short}: rollout {factor}× longer than the test rollouts",
+                title=title,
             ).name
         )
     return models

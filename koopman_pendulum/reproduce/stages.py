@@ -17,7 +17,6 @@ from koopman_pendulum.reproduce.config import (
     JACOBI_PARAMS,
     NO_SELECTION,
     PAPER_STYLE,
-    THETA,
     Protocol,
     TrigGrid,
 )
@@ -147,19 +146,7 @@ def stage_pq(
     """p-q-EDMD, Jacobi(5, 3), p ∈ {2, 3, 5}, q ∈ {0.3 … 1.3}, with (robust) pruning."""
     from koopman_pendulum.reproduce import paper_reference as ref
 
-    g = ctx.grids
-    oc = heldout_sweep(
-        ctx,
-        "pq_jacobi",
-        train,
-        val,
-        evalsets,
-        families=["jacobi"],
-        p=list(g.pq_p),
-        q=list(g.pq_q),
-        prune=["robust"],
-        family_params={"jacobi": JACOBI_PARAMS},
-    )
+    oc = heldout_sweep(ctx, "pq_jacobi", train, val, evalsets, **ctx.grids.pq_sweep_keywords())
     write_sweep_csv(ctx, protocol, oc)
     paper = ref.PQ_EDMD if protocol == "paper" else None
     for sel, r in ((HONEST, oc.honest), (PAPER_STYLE, oc.paper_style)):
@@ -179,21 +166,15 @@ def trig_sweep(
     grid: TrigGrid,
 ) -> SweepOutcome:
     """The trig p-q-EDMD sweep on θ over ``grid`` (Jacobi with the paper's (a, b))."""
-    fams = list(grid.families)
     return heldout_sweep(
         ctx,
         name,
         train,
         val,
         evalsets,
-        families=fams,
-        p=list(grid.p),
-        q=list(grid.q),
-        trig=[THETA],
+        **grid.sweep_keywords(),
         prune=list(grid.prune),
         stabilize=list(grid.stabilize),
-        family_params={"jacobi": JACOBI_PARAMS} if "jacobi" in fams else None,
-        max_observables=grid.max_observables,
     )
 
 

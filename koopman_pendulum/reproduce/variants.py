@@ -23,7 +23,7 @@ import math
 from typing import Any
 
 from koopman_pendulum.reporting import markdown_table
-from koopman_pendulum.reproduce.config import HONEST, JACOBI_PARAMS, THETA, Protocol, TrigGrid
+from koopman_pendulum.reproduce.config import HONEST, THETA, Protocol, TrigGrid
 from koopman_pendulum.reproduce.context import Context, timed
 from koopman_pendulum.reproduce.formatting import basis_cell, md_num, pq_cells
 from koopman_pendulum.reproduce.selection import SweepOutcome, heldout_sweep
@@ -94,17 +94,12 @@ def run_variants(
             val,
             evalsets,
             angles,
-            families=["jacobi"],
-            p=list(g.pq_p),
-            q=list(g.pq_q),
-            prune=["robust"],
-            family_params={"jacobi": JACOBI_PARAMS},
+            **g.pq_sweep_keywords(),
             trig_mode=["append"],
             relift_margin=list(g.relift_margins),
             **VARIANT,
         )
     write_sweep_csv(ctx, name, pq)
-    fams = list(grid.families)
     with timed(ctx, f"{name}.variants.trig"):
         trig = heldout_sweep(
             ctx,
@@ -113,13 +108,8 @@ def run_variants(
             val,
             evalsets,
             angles,
-            families=fams,
-            p=list(grid.p),
-            q=list(grid.q),
-            trig=[THETA],
+            **grid.sweep_keywords(),
             trig_mode=["append", "replace"],
-            max_observables=grid.max_observables,
-            family_params={"jacobi": JACOBI_PARAMS} if "jacobi" in fams else None,
             relift_margin=list(g.relift_margins),
             **VARIANT,
         )
