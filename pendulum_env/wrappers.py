@@ -381,13 +381,13 @@ class KalmanVelocityEstimator(gym.Wrapper, gym.utils.RecordConstructorArgs):
         steady_state: bool = True,
         initial_covariance: ArrayLike | None = None,
     ) -> None:
+        filter_options = {
+            "process_model": process_model,
+            "steady_state": steady_state,
+            "initial_covariance": initial_covariance,
+        }
         gym.utils.RecordConstructorArgs.__init__(
-            self,
-            measurement_std=measurement_std,
-            jerk_intensity=jerk_intensity,
-            process_model=process_model,
-            steady_state=steady_state,
-            initial_covariance=initial_covariance,
+            self, measurement_std=measurement_std, jerk_intensity=jerk_intensity, **filter_options
         )
         gym.Wrapper.__init__(self, env)
         obs_space = env.observation_space
@@ -403,13 +403,7 @@ class KalmanVelocityEstimator(gym.Wrapper, gym.utils.RecordConstructorArgs):
             else:
                 measurement_std = encoder.model.filter_std  # error std, floored
         self.kalman = ConstantAccelerationKalman(
-            float(env.unwrapped.dt),
-            measurement_std,
-            jerk_intensity,
-            process_model=process_model,
-            steady_state=steady_state,
-            initial_covariance=initial_covariance,
-            n_channels=2,
+            float(env.unwrapped.dt), measurement_std, jerk_intensity, n_channels=2, **filter_options
         )
         base = env.unwrapped.observation_space
         if isinstance(base, spaces.Box) and base.shape == (4,):
