@@ -280,6 +280,15 @@ def _as_state(state: ArrayLike) -> NDArray[np.float64]:
     return state
 
 
+def _state_input_constants(
+    state: ArrayLike, u: ArrayLike, params: CartPendulumParams | None
+) -> tuple[NDArray[np.float64], NDArray[np.float64], MotionConstants]:
+    """The checked state and input arrays and the motion constants (Table 1 without params)."""
+    state = _as_state(state)
+    u = _as_input(u, state.shape[:-1])
+    return state, u, motion_constants(CartPendulumParams() if params is None else params)
+
+
 def derivatives(
     state: ArrayLike, u: ArrayLike, params: CartPendulumParams | None = None
 ) -> NDArray[np.float64]:
@@ -299,10 +308,7 @@ def derivatives(
     ndarray, shape (..., 4)
         ``[m/s, m/s², rad/s, rad/s²]``.
     """
-    params = CartPendulumParams() if params is None else params
-    state = _as_state(state)
-    u = _as_input(u, state.shape[:-1])
-    k = motion_constants(params)
+    state, u, k = _state_input_constants(state, u, params)
     v, th, w = state[..., 1], state[..., 2], state[..., 3]
     vdot, wdot = _accelerations(np.sin(th), np.cos(th), v, w, k[6] * u, k)
     return np.stack(np.broadcast_arrays(v, vdot, w, wdot), axis=-1)
@@ -319,29 +325,22 @@ def rk4_step(
 
     Parameters
     ----------
-    state : array_like, shape (..., 4)
-        ``[x [m], v [m/s], θ [rad], ω [rad/s]]``.
-    u : array_like, shape (...) or (..., 1)
-        Normalized motor command held constant over the interval; not clipped here.
+    state, u, params
+        As in :func:`derivatives`; ``u`` is held constant over the interval.
     dt : float
         Interval [s], > 0.
     substeps : int
         Number of equal RK4 steps per ``dt``, >= 1.
-    params : CartPendulumParams, optional
-        Physical parameters (Table 1 defaults when omitted).
 
     Returns
     -------
     ndarray, shape (..., 4)
         The state after ``dt`` (a new array).
     """
-    params = CartPendulumParams() if params is None else params
     if not (dt > 0.0 and math.isfinite(dt)):
         raise ValueError(f"dt must be a finite positive number of seconds, got {dt!r}")
     substeps = check_integer("substeps", substeps)
-    state = _as_state(state)
-    u = _as_input(u, state.shape[:-1])
-    k = motion_constants(params)
+    state, u, k = _state_input_constants(state, u, params)
     out = rk4_components(
         state[..., 0],
         state[..., 1],
