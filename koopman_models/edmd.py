@@ -104,6 +104,16 @@ class NotFittedError(ValueError, AttributeError):
     """Raised when a model is used before :meth:`PQEDMD.fit` (or :meth:`PQEDMD.load`)."""
 
 
+def _fitted_matrix(attribute: str, doc: str) -> property:
+    """A read-only property giving the fitted array ``attribute`` (NotFittedError before fit)."""
+
+    def fitted(self: PQEDMD) -> np.ndarray:
+        self._check_fitted()
+        return getattr(self, attribute)
+
+    return property(fitted, doc=doc)
+
+
 class PQEDMD(ParamsMixin):
     r"""p-q-EDMD linear predictor with inputs, orthogonal-polynomial observables and embeddings.
 
@@ -426,29 +436,13 @@ class PQEDMD(ParamsMixin):
                 "this PQEDMD is not fitted yet: call fit(trajectories) or PQEDMD.load(path) first"
             )
 
-    @property
-    def A(self) -> np.ndarray:
-        """State matrix of the lifted model, ``(d, d)``."""
-        self._check_fitted()
-        return self.A_
-
-    @property
-    def B(self) -> np.ndarray:
-        """Input matrix of the lifted model, ``(d, r)``."""
-        self._check_fitted()
-        return self.B_
-
-    @property
-    def N(self) -> np.ndarray:
-        """Bilinear input matrices ``(r, d, d)`` (zeros for ``inputs="linear"``)."""
-        self._check_fitted()
-        return self.N_
-
-    @property
-    def C(self) -> np.ndarray:
-        """Recovery matrix: states ``(n, d)``, or embedded variables ``(m, d)`` in replace mode."""
-        self._check_fitted()
-        return self.C_
+    # The fitted matrices, read-only (NotFittedError before fit).
+    A = _fitted_matrix("A_", "State matrix of the lifted model, ``(d, d)``.")
+    B = _fitted_matrix("B_", "Input matrix of the lifted model, ``(d, r)``.")
+    N = _fitted_matrix("N_", "Bilinear input matrices ``(r, d, d)``, zeros for linear inputs.")
+    C = _fitted_matrix(
+        "C_", "Recovery matrix: states ``(n, d)``; embedded variables ``(m, d)`` in replace mode."
+    )
 
     @property
     def replaces_angles_(self) -> bool:

@@ -389,6 +389,9 @@ def test_not_fitted():
         lambda: model.predict(np.zeros(2), np.zeros((3, 1))),
         lambda: model.lift(np.zeros(2)),
         lambda: model.A,
+        lambda: model.B,
+        lambda: model.N,
+        lambda: model.C,
         lambda: model.score(linear_data()),
         lambda: model.to_statespace(),
         lambda: model.eigenvalues(),
@@ -396,6 +399,14 @@ def test_not_fitted():
     ):
         with pytest.raises(NotFittedError, match="not fitted"):
             call()
+
+
+def test_fitted_matrices_are_read_only_views_of_the_fit():
+    model = PQEDMD(p=2, q=1.0).fit(linear_data())
+    for name in ("A", "B", "N", "C"):
+        assert getattr(model, name) is getattr(model, f"{name}_")
+        with pytest.raises(AttributeError):
+            setattr(model, name, None)
 
 
 @pytest.mark.parametrize(
