@@ -72,27 +72,34 @@ def test_out_below_a_file(tmp_path, capsys):
     assert "is not a folder" in err
 
 
-@pytest.mark.parametrize(
-    "argv, expected",
-    [
-        (["lqr", "--n-jobs", "0"], "--n-jobs"),
-        (["demo", "--steps", "-5"], "--steps: must be a positive integer, got -5"),
-        (["demo", "--rollouts", "0"], "--rollouts"),
-        (["rl", "--steps-scale", "0"], "--steps-scale: must be a finite number > 0"),
-        (["rl", "--steps-scale", "nan"], "--steps-scale: must be a finite number > 0"),
-        (["rl", "--steps-scale", "inf"], "--steps-scale"),
-        (["rl", "--seeds", "-1"], "--seeds: must be a non-negative integer, got -1"),
-        (["rl", "--eval-points", "-1"], "--eval-points: must be a positive integer"),
-        (["rl", "--eval-points", "0"], "--eval-points"),
-        (["rl", "--eval-episodes", "0"], "--eval-episodes: must be a positive integer"),
-        (["rl", "--n-real", "0"], "--n-real: must be a positive integer"),
-        (["rl", "--seeds", "x"], "expected an integer"),
-        (["fit", "log.csv", "--p", "0"], "--p"),
+#: Refused option values, by the message of the option's type (koopman_pendulum.arguments).
+BAD_VALUES: dict[str, list[list[str]]] = {
+    "must be a positive integer": [
+        ["demo", "--steps", "-5"],
+        ["demo", "--rollouts", "0"],
+        ["rl", "--eval-points", "-1"],
+        ["rl", "--eval-points", "0"],
+        ["rl", "--eval-episodes", "0"],
+        ["rl", "--n-real", "0"],
+        ["fit", "log.csv", "--p", "0"],
     ],
+    "must be a non-negative integer": [["rl", "--seeds", "-1"]],
+    "must be a finite number > 0": [["rl", "--steps-scale", v] for v in ("0", "nan", "inf")],
+    "must be a positive number of workers": [
+        ["lqr", "--n-jobs", "0"],
+        ["reproduce", "--n-jobs", "0"],
+    ],
+    "expected an integer": [["rl", "--seeds", "x"], ["reproduce", "--n-jobs", "two"]],
+}
+
+
+@pytest.mark.parametrize(
+    "argv, message", [(argv, message) for message, cases in BAD_VALUES.items() for argv in cases]
 )
-def test_bad_option_values(argv, expected, tmp_path, capsys):
+def test_bad_option_values(argv, message, tmp_path, capsys):
     err = _one_line_exit_2([*argv, "--out", str(tmp_path / "o")], capsys)
-    assert expected in err, err
+    option = argv[-2]
+    assert f"argument {option}: {message}" in err, err
     assert not (tmp_path / "o").exists()
 
 
