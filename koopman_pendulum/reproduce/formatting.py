@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from typing import Any
 
 from koopman_pendulum.reproduce.config import TrigGrid
@@ -11,10 +12,12 @@ from koopman_pendulum.reproduce.selection import SweepOutcome
 __all__ = [
     "basis_cell",
     "csv_cell",
+    "error_pair",
     "fit_options",
     "grid_text",
     "md_num",
     "pq_cells",
+    "score",
     "selection_cells",
     "sweep_header",
 ]
@@ -48,6 +51,19 @@ def md_num(value: Any, digits: int = 4) -> str:
     if v != 0 and (abs(v) >= 1e5 or abs(v) < 1e-3):
         return f"{v:.2e}"
     return f"{v:.{digits}f}"
+
+
+def score(r: Mapping[str, Any], split: str, stat: str = "mean_abs") -> Any:
+    """A held-out score of a result: a sweep row's ``{split}_{stat}``, else an EDMD result's
+    ``r[split][stat]`` (``None`` when it has neither)."""
+    if f"{split}_{stat}" in r:
+        return r[f"{split}_{stat}"]
+    return r.get(split, {}).get(stat)
+
+
+def error_pair(r: Mapping[str, Any], split: str) -> str:
+    """``"ε / ε_M"`` of ``split`` (mean and max absolute error, markdown numbers)."""
+    return f"{md_num(score(r, split))} / {md_num(score(r, split, 'max_abs'))}"
 
 
 def fit_options(r: dict[str, Any] | None) -> str:

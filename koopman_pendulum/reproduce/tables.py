@@ -9,6 +9,7 @@ from koopman_pendulum.reproduce.config import HONEST, NO_SELECTION, PAPER_STYLE
 from koopman_pendulum.reproduce.data import data_summary
 from koopman_pendulum.reproduce.formatting import (
     basis_cell,
+    error_pair,
     fit_options,
     md_num,
     pq_cells,
@@ -145,8 +146,8 @@ def md_edmd(res: dict[str, Any], paper: bool) -> str:
                 md_num(pr.mean_abs) if paper else "–",
                 md_num(r["test"]["max_abs"]),
                 md_num(pr.max_abs) if paper else "–",
-                f"{md_num(r['long']['mean_abs'])} / {md_num(r['long']['max_abs'])}",
-                f"{md_num(r['stability']['mean_abs'])} / {md_num(r['stability']['max_abs'])}",
+                error_pair(r, "long"),
+                error_pair(r, "stability"),
                 md_num(r["spectral_radius"]),
             ]
         )
@@ -184,7 +185,7 @@ def md_pq(oc: SweepOutcome, paper: bool) -> str:
                 md_num(pr.mean_abs) if paper else "–",
                 c[4],
                 md_num(pr.max_abs) if paper else "–",
-                f"{md_num(r.get('long_mean_abs'))} / {md_num(r.get('long_max_abs'))}" if r else "–",
+                error_pair(r, "long") if r else "–",
                 c[5],
             ]
         )
@@ -365,8 +366,8 @@ def md_encoder(enc: dict[str, Any]) -> str:
                 md_num(r.get("test_max_abs")),
                 md_num(r.get("test_true_mean_abs")),
                 md_num(r.get("test_true_max_abs")),
-                f"{md_num(r.get('long_mean_abs'))} / {md_num(r.get('long_max_abs'))}",
-                f"{md_num(r.get('long_true_mean_abs'))} / {md_num(r.get('long_true_max_abs'))}",
+                error_pair(r, "long"),
+                error_pair(r, "long_true"),
                 f"{r.get('status')}; {fit_options(r)}",
             ]
         )

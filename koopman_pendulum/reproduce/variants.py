@@ -25,7 +25,7 @@ from typing import Any
 from koopman_pendulum.reporting import markdown_table
 from koopman_pendulum.reproduce.config import HONEST, THETA, Protocol, TrigGrid
 from koopman_pendulum.reproduce.context import Context, timed
-from koopman_pendulum.reproduce.formatting import basis_cell, md_num, pq_cells
+from koopman_pendulum.reproduce.formatting import basis_cell, error_pair, md_num, pq_cells, score
 from koopman_pendulum.reproduce.selection import SweepOutcome, heldout_sweep
 from koopman_pendulum.reproduce.stages import add_model_rows, write_sweep_csv
 
@@ -139,9 +139,7 @@ def run_variants(
 
 
 def _test(r: dict[str, Any] | None) -> float:
-    if r is None:
-        return math.inf
-    v = r.get("test_mean_abs", r.get("test", {}).get("mean_abs") if "test" in r else None)
+    v = None if r is None else score(r, "test")
     return float(v) if v is not None else math.inf
 
 
@@ -149,7 +147,7 @@ def _bounded(r: dict[str, Any] | None, box: float) -> bool:
     """Whether the 10× rollout stays finite and within ``box`` (10× the largest |state|)."""
     if r is None:
         return False
-    peak = r.get("stability_max_abs_prediction", r.get("stability", {}).get("max_abs_prediction"))
+    peak = score(r, "stability", "max_abs_prediction")
     return peak is not None and math.isfinite(peak) and peak <= box
 
 
@@ -167,21 +165,17 @@ def md_variants(v: dict[str, Any], data: dict[str, list[Any]]) -> str:
     states = np.concatenate([np.asarray(r.states) for r in data["train"] + data["val"]])
     box = 10.0 * float(np.max(np.abs(states)))
     swing = float(np.max(np.abs(states[:, THETA] - np.pi)))
+
+    def errors(r: dict[str, Any]) -> list[str]:
+        """Test, 3× and 10× ``ε / ε_M``, and whether the 10× rollout stays bounded."""
+        pairs = [error_pair(r, split) for split in ("test", "long", "stability")]
+        return [*pairs, "yes" if _bounded(r, box) else "no"]
+
     rows = []
     e = v["edmd"]
     if not e.get("error"):
-        rows.append(
-            [
-                "EDMD Jacobi(5,3) p = 1 (fixed)",
-                "–",
-                f"{e['n_observables']} (+1)",
-                "linear input, lifted",
-                f"{md_num(e['test']['mean_abs'])} / {md_num(e['test']['max_abs'])}",
-                f"{md_num(e['long']['mean_abs'])} / {md_num(e['long']['max_abs'])}",
-                f"{md_num(e['stability']['mean_abs'])} / {md_num(e['stability']['max_abs'])}",
-                "yes" if _bounded(e, box) else "no",
-            ]
-        )
+        edmd = ["EDMD Jacobi(5,3) p = 1 (fixed)", "–", f"{e['n_observables']} (+1)"]
+        rows.append([*edmd, "linear input, lifted", *errors(e)])
     for key, label in (
         ("pq_plain", "p-q-EDMD, plain grid (section 2)"),
         ("pq_bilinear", "p-q-EDMD, bilinear re-lifted"),
@@ -195,18 +189,8 @@ def md_variants(v: dict[str, Any], data: dict[str, list[Any]]) -> str:
             rows.append([label, *["–"] * 7])
             continue
         p, q = pq_cells(r)
-        rows.append(
-            [
-                label,
-                f"{r['family']} p={p} q={q}",
-                basis_cell(r),
-                _variant_label(r),
-                f"{md_num(r.get('test_mean_abs'))} / {md_num(r.get('test_max_abs'))}",
-                f"{md_num(r.get('long_mean_abs'))} / {md_num(r.get('long_max_abs'))}",
-                f"{md_num(r.get('stability_mean_abs'))} / {md_num(r.get('stability_max_abs'))}",
-                "yes" if _bounded(r, box) else "no",
-            ]
-        )
+        cells = [label, f"{r['family']} p={p} q={q}", basis_cell(r), _variant_label(r)]
+        rows.append([*cells, *errors(r)])
     table = markdown_table(
         [
             "model (validation-selected)",
