@@ -15,11 +15,10 @@ from pendulum_env.dynamics import CartPendulumParams, motion_constants, rk4_comp
 from pendulum_env.env_setup import (
     ActionBox,
     SimulatorViews,
-    check_render_mode,
     check_timing,
     command_from_action,
     draw_start,
-    metadata_for_dt,
+    render_settings,
     resolve_params,
     resolve_task,
     warn_step_after_termination,
@@ -185,8 +184,7 @@ class CartPendulumEnv(SimulatorViews, gym.Env[NDArray[np.float64], NDArray[np.fl
         )
         self._task = resolve_task(task, track_limit, angle_limit)
         self._dt, self._substeps = check_timing(dt, substeps)
-        self.render_mode = check_render_mode(render_mode, self.metadata["render_modes"])
-        self.metadata = metadata_for_dt(self.metadata, self._dt)
+        self.render_mode, self.metadata = render_settings(render_mode, self.metadata, self._dt)
 
         high = self._task.observation_high()
         self._high_box = high

@@ -3,8 +3,8 @@
 One definition each, so that the three envs accept and refuse the same things with the same
 messages:
 
-- :func:`resolve_params`, :func:`resolve_task`, :func:`check_timing`, :func:`check_render_mode`,
-  :func:`metadata_for_dt`: constructor arguments;
+- :func:`resolve_params`, :func:`resolve_task`, :func:`check_timing`, :func:`render_settings`:
+  constructor arguments;
 - :class:`ActionBox`, :func:`command_from_action`, :func:`action_error`: the action
   ``u ∈ [−1, 1]`` of one env;
 - :func:`start_option`, :func:`check_start_state`: ``reset(options={"state": ...})``;
@@ -34,12 +34,11 @@ __all__ = [
     "SimulatorViews",
     "TaskViews",
     "action_error",
-    "check_render_mode",
     "check_start_state",
     "check_timing",
     "command_from_action",
     "draw_start",
-    "metadata_for_dt",
+    "render_settings",
     "resolve_params",
     "resolve_task",
     "start_option",
@@ -93,18 +92,20 @@ def check_timing(dt: float, substeps: int) -> tuple[float, int]:
     return dt, check_integer("substeps", substeps)
 
 
-def check_render_mode(render_mode: str | None, modes: list[str]) -> str | None:
-    """``render_mode`` if it is ``None`` or one of ``modes``, else ``ValueError``."""
+def render_settings(
+    render_mode: str | None, metadata: dict[str, Any], dt: float
+) -> tuple[str | None, dict[str, Any]]:
+    """An env's ``render_mode`` and ``metadata`` from the class ``metadata``.
+
+    ``render_mode`` must be ``None`` or one of ``metadata["render_modes"]`` (else ``ValueError``);
+    the metadata gets ``render_fps`` = 1/dt when ``dt`` [s] is not the default.
+    """
+    modes = metadata["render_modes"]
     if render_mode is not None and render_mode not in modes:
         raise ValueError(f"render_mode must be one of {modes} or None, got {render_mode!r}")
-    return render_mode
-
-
-def metadata_for_dt(metadata: dict[str, Any], dt: float) -> dict[str, Any]:
-    """The class ``metadata``, with ``render_fps`` = 1/dt when ``dt`` is not the default."""
     if dt != DT:
-        return {**metadata, "render_fps": round(1.0 / dt)}
-    return metadata
+        metadata = {**metadata, "render_fps": round(1.0 / dt)}
+    return render_mode, metadata
 
 
 def action_error(action: Any) -> ValueError:

@@ -51,10 +51,9 @@ from pendulum_env.dynamics import CartPendulumParams, wrap_angle
 from pendulum_env.env_setup import (
     ActionBox,
     TaskViews,
-    check_render_mode,
     command_from_action,
     draw_start,
-    metadata_for_dt,
+    render_settings,
     resolve_task,
     warn_step_after_termination,
 )
@@ -134,10 +133,9 @@ class KoopmanSurrogateEnv(TaskViews, gym.Env[NDArray[np.float64], NDArray[np.flo
             self._task.default_max_episode_steps if max_episode_steps is None else max_episode_steps
         )
         self.max_episode_steps = check_integer("max_episode_steps", steps)
-        self.render_mode = check_render_mode(render_mode, self.metadata["render_modes"])
         self.params = CartPendulumParams() if params is None else params
         self._dt = float(self.model.dt_)
-        self.metadata = metadata_for_dt(self.metadata, self._dt)
+        self.render_mode, self.metadata = render_settings(render_mode, self.metadata, self._dt)
         self._A = np.asarray(self.model.A, dtype=np.float64)
         self._B = np.asarray(self.model.B, dtype=np.float64)
         self._N = np.asarray(getattr(self.model, "N", np.zeros((1, *self._A.shape))), float)

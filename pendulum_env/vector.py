@@ -15,10 +15,9 @@ from pendulum_env.dynamics import CartPendulumParams, motion_constants, rk4_comp
 from pendulum_env.env import DEFAULT_SUBSTEPS
 from pendulum_env.env_setup import (
     SimulatorViews,
-    check_render_mode,
     check_timing,
     draw_start,
-    metadata_for_dt,
+    render_settings,
     resolve_params,
     resolve_task,
 )
@@ -106,8 +105,7 @@ track_limit, substeps, angle_limit
         if max_episode_steps is None:
             max_episode_steps = self._task.default_max_episode_steps
         self.max_episode_steps = check_integer("max_episode_steps", max_episode_steps)
-        self.render_mode = check_render_mode(render_mode, self.metadata["render_modes"])
-        self.metadata = metadata_for_dt(self.metadata, self._dt)
+        self.render_mode, self.metadata = render_settings(render_mode, self.metadata, self._dt)
 
         high = self._task.observation_high()
         self._high = high
