@@ -178,6 +178,8 @@ def test_registered_env_and_both_checkers(model_path):
     frame = KoopmanSurrogateEnv(model_path, render_mode="rgb_array")
     frame.reset(seed=0)
     assert frame.render().ndim == 3
+    with pytest.raises(ValueError, match="render_mode must be one of"):
+        KoopmanSurrogateEnv(model_path, render_mode="human")
 
 
 def _with_matrices(data, A, B):

@@ -168,3 +168,6 @@ def test_render_returns_one_frame_per_env():
     frames = venv.render()
     assert len(frames) == 2 and frames[0].shape[2] == 3 and frames[0].dtype == np.uint8
     assert CartPendulumVectorEnv(2).render() is None
+    with pytest.raises(ValueError, match="render_mode must be one of"):
+        CartPendulumVectorEnv(2, render_mode="human")  # the batch draws frames only
+    assert CartPendulumVectorEnv(2, dt=0.02).metadata["render_fps"] == 50
