@@ -46,18 +46,19 @@ TABLE_COLUMNS: tuple[str, ...] = (
 )
 
 
-def format_cell(value: Any) -> str:
-    """A table cell as text: floats with 6 significant digits, lists and dicts ``;``-joined."""
+def format_cell(value: Any, digits: int = 6) -> str:
+    """A table cell as text: floats with ``digits`` significant digits, lists and dicts
+    ``;``-joined, ``None`` empty."""
     if value is None:
         return ""
     if isinstance(value, (bool, np.bool_)):
         return str(bool(value))
     if isinstance(value, (float, np.floating)):
-        return f"{float(value):.6g}"
+        return f"{float(value):.{digits}g}"
     if isinstance(value, Mapping):
         return ";".join(f"{k}={v}" for k, v in sorted(value.items()))
     if isinstance(value, (list, tuple)):
-        return ";".join(format_cell(v) for v in value)
+        return ";".join(format_cell(v, digits) for v in value)
     return str(value)
 
 

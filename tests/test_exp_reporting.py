@@ -93,3 +93,23 @@ def test_atomic_path_keeps_the_suffix_and_creates_the_folder(tmp_path):
         np.savez(tmp, a=np.arange(3))
     assert np.load(target)["a"].tolist() == [0, 1, 2]
     assert sorted(p.name for p in target.parent.iterdir()) == ["model.npz"]
+
+
+@pytest.mark.parametrize(
+    ("value", "library", "reproduction"),
+    [
+        (None, "", ""),
+        (1 / 3, "0.333333", "0.3333"),
+        (np.float64(2.0e-7), "2e-07", "2e-07"),
+        ([0.5, 1 / 3], "0.5;0.333333", "0.5;0.3333"),
+        ((2, "clip"), "2;clip", "2;clip"),
+        (np.True_, "True", "True"),
+        ({"b": 3.0, "a": 5.0}, "a=5.0;b=3.0", "{'b': 3.0, 'a': 5.0}"),
+    ],
+)
+def test_table_cells_of_the_library_and_of_the_reproduction(value, library, reproduction):
+    from koopman_models.sweep_result import format_cell
+    from koopman_pendulum.reproduce.formatting import csv_cell
+
+    assert format_cell(value) == library
+    assert csv_cell(value) == reproduction

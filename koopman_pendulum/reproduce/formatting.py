@@ -6,6 +6,7 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
+from koopman_models.sweep_result import format_cell
 from koopman_pendulum.reproduce.config import TrigGrid
 from koopman_pendulum.reproduce.selection import SweepOutcome
 
@@ -24,14 +25,12 @@ __all__ = [
 
 
 def csv_cell(value: Any) -> str:
-    """A sweep-table cell: 4 significant digits, lists joined by ``;``, None empty."""
-    if value is None:
-        return ""
-    if isinstance(value, float):
-        return f"{value:.4g}"
-    if isinstance(value, (list, tuple)):
-        return ";".join(csv_cell(v) for v in value)
-    return str(value)
+    """A cell of the reproduction's CSVs: the sweep tables' cell with 4 significant digits
+    (:func:`koopman_models.sweep_result.format_cell`), except a mapping (``family_params``),
+    which is written as its Python repr, as the committed outputs have it."""
+    if isinstance(value, Mapping):
+        return str(value)
+    return format_cell(value, digits=4)
 
 
 def md_num(value: Any, digits: int = 4) -> str:
