@@ -43,17 +43,7 @@ from koopman_models.checks import finite_real, is_integer
 
 __all__ = ["FAMILIES", "PolynomialFamily", "get_family"]
 
-#: Names accepted by :func:`get_family`.
-FAMILIES: tuple[str, ...] = (
-    "hermite",
-    "legendre",
-    "laguerre",
-    "chebyshev_t",
-    "chebyshev_u",
-    "gegenbauer",
-    "jacobi",
-)
-
+# The family table: each family's default parameters, in the order of FAMILIES.
 _DEFAULTS: dict[str, dict[str, float]] = {
     "hermite": {},
     "legendre": {},
@@ -63,6 +53,10 @@ _DEFAULTS: dict[str, dict[str, float]] = {
     "gegenbauer": {"alpha": 1.5},
     "jacobi": {"a": 5.0, "b": 3.0},
 }
+
+#: Names accepted by :func:`get_family` (the families of the module docstring's table), in the
+#: family table's order.
+FAMILIES: tuple[str, ...] = tuple(_DEFAULTS)
 
 _INF = math.inf
 _DOMAINS: dict[str, tuple[float, float]] = {
