@@ -7,11 +7,9 @@ from typing import Any
 import numpy as np
 
 from koopman_pendulum.reproduce.config import (
-    HONEST,
     JACOBI_PARAMS,
     NO_SELECTION,
     PAPER,
-    PAPER_STYLE,
     THETA,
 )
 from koopman_pendulum.reproduce.context import Context, timed
@@ -58,7 +56,7 @@ def run_encoder(ctx: Context, sim: dict[str, list[Any]]) -> dict[str, Any]:
     with timed(ctx, "encoder.trig"):
         oc = trig_sweep(ctx, "trig", train, val, evalsets, g.encoder)
     write_sweep_csv(ctx, "paper_encoder", oc)
-    for sel, r in ((HONEST, oc.honest), (PAPER_STYLE, oc.paper_style)):
+    for sel, r in oc.selections():
         if r is None:
             continue
         add_model_rows(

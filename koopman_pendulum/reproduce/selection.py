@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from koopman_pendulum.reproduce.config import HONEST, PAPER_STYLE
 from koopman_pendulum.reproduce.context import Context
 
 __all__ = [
@@ -110,6 +111,10 @@ class SweepOutcome:
     elapsed: float
     n_grid_points: int
     warning: str = ""
+
+    def selections(self) -> tuple[tuple[str, dict[str, Any] | None], ...]:
+        """``(label, row)`` of both selections: validation (honest), then test (paper-style)."""
+        return ((HONEST, self.honest), (PAPER_STYLE, self.paper_style))
 
 
 def heldout_scores(

@@ -149,7 +149,7 @@ def stage_pq(
     oc = heldout_sweep(ctx, "pq_jacobi", train, val, evalsets, **ctx.grids.pq_sweep_keywords())
     write_sweep_csv(ctx, protocol, oc)
     paper = ref.PQ_EDMD if protocol == "paper" else None
-    for sel, r in ((HONEST, oc.honest), (PAPER_STYLE, oc.paper_style)):
+    for sel, r in oc.selections():
         if r is not None:
             add_model_rows(
                 ctx, protocol, "pq_edmd", "p-q-EDMD Jacobi(5,3)", sel, r, tuple(evalsets), paper

@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import Any
 
 from koopman_pendulum.reporting import markdown_table
-from koopman_pendulum.reproduce.config import HONEST, NO_SELECTION, PAPER_STYLE
+from koopman_pendulum.reproduce.config import NO_SELECTION
 from koopman_pendulum.reproduce.data import data_summary
 from koopman_pendulum.reproduce.formatting import (
     basis_cell,
@@ -52,7 +52,7 @@ def md_headline(paper_res: dict[str, Any], enc: dict[str, Any]) -> str:
         ("p-q-EDMD Jacobi(5,3)", paper_res["pq"], ref.PQ_EDMD, None),
         ("trig p-q-EDMD", paper_res["trig"], ref.TRIG_BEST, lt),
     ):
-        for sel, r in ((HONEST, oc.honest), (PAPER_STYLE, oc.paper_style)):
+        for sel, r in oc.selections():
             name = (
                 f"{label}, {r['family']} p = {pq_cells(r)[0]}, q = {pq_cells(r)[1]}" if r else label
             )
@@ -70,7 +70,7 @@ def md_headline(paper_res: dict[str, Any], enc: dict[str, Any]) -> str:
             )
     oc = enc["sweep"]
     pe, pl = ref.EXPERIMENT["selected"], ref.LONG_TERM["experiment"]
-    for sel, r in ((HONEST, oc.honest), (PAPER_STYLE, oc.paper_style)):
+    for sel, r in oc.selections():
         name = "simulated rig: trig p-q-EDMD" + (
             f", {r['family']} p = {pq_cells(r)[0]}, q = {pq_cells(r)[1]}" if r else ""
         )
@@ -174,7 +174,7 @@ def md_pq(oc: SweepOutcome, paper: bool) -> str:
 
     pr = ref.PQ_EDMD
     rows = []
-    for sel, r in ((HONEST, oc.honest), (PAPER_STYLE, oc.paper_style)):
+    for sel, r in oc.selections():
         c = selection_cells(r)
         rows.append(
             [
@@ -257,7 +257,7 @@ def md_trig(res: dict[str, Any], paper: bool) -> str:
     )
     oc = res["trig"]
     best = ""
-    for sel, r in ((HONEST, oc.honest), (PAPER_STYLE, oc.paper_style)):
+    for sel, r in oc.selections():
         if r is not None:
             p, q = pq_cells(r)
             best += (
@@ -281,7 +281,7 @@ def md_long(oc: SweepOutcome, paper: bool, factor_long: int, factor_stab: int) -
 
     pr = ref.LONG_TERM["simulation"]
     rows = []
-    for sel, r in ((HONEST, oc.honest), (PAPER_STYLE, oc.paper_style)):
+    for sel, r in oc.selections():
         if r is None:
             continue
         p, q = pq_cells(r)
@@ -352,7 +352,7 @@ def md_encoder(enc: dict[str, Any]) -> str:
                 "–",
             ]
         )
-    for sel, r in ((HONEST, oc.honest), (PAPER_STYLE, oc.paper_style)):
+    for sel, r in oc.selections():
         if r is None:
             continue
         p, q = pq_cells(r)
