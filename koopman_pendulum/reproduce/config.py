@@ -1,15 +1,17 @@
 """Configuration of ``koopman-pendulum reproduce``: protocols, sweep grids, ``FULL`` / ``QUICK``.
 
-Imports only the standard library (the CLI builds its parser from here without numpy).
+The excitation ranges and polynomial families are the libraries' own
+(:mod:`pendulum_env.constants`, :data:`koopman_models.polynomials.FAMILIES`); the options are in
+:mod:`koopman_pendulum.reproduce.options`, so that the CLI builds its parser without this module.
 """
 
 from __future__ import annotations
 
-import argparse
 from dataclasses import dataclass
-from pathlib import Path
+from typing import Any
 
-from koopman_pendulum.constants import FAMILIES, PAPER_AMPLITUDE, PAPER_OMEGA, PAPER_PHASE, THETA
+from koopman_models.polynomials import FAMILIES
+from pendulum_env.constants import PAPER_AMPLITUDE, PAPER_OMEGA, PAPER_PHASE, THETA
 
 __all__ = [
     "CSV_COLUMNS",
@@ -27,7 +29,6 @@ __all__ = [
     "Grids",
     "Protocol",
     "TrigGrid",
-    "add_arguments",
 ]
 
 PAPER_Q: tuple[float, ...] = (0.3, 0.5, 0.7, 0.9, 1.1, 1.3)
@@ -61,28 +62,6 @@ CSV_COLUMNS: tuple[str, ...] = (
 HONEST = "validation (honest)"
 PAPER_STYLE = "test (paper-style)"
 NO_SELECTION = "none (fixed basis)"
-
-
-def _n_jobs(text: str) -> int:
-    value = int(text)
-    if value == 0:
-        raise argparse.ArgumentTypeError("must be a positive number of workers or -1 (all cores)")
-    return value
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Options of the ``reproduce`` subcommand."""
-    parser.add_argument("--out", type=Path, default=Path("results/paper"), help="output folder")
-    parser.add_argument("--seed", type=int, default=0, help="root seed of all the data")
-    parser.add_argument(
-        "--quick",
-        action="store_true",
-        help="smaller grids and fewer families (same code path), for a smoke test",
-    )
-    parser.add_argument(
-        "--n-jobs", type=_n_jobs, default=2, help="joblib workers for the sweeps (-1: all cores)"
-    )
-    parser.add_argument("--no-progress", action="store_true", help="hide the progress bars")
 
 
 @dataclass(frozen=True)
@@ -133,6 +112,18 @@ class TrigGrid:
     # None: the model's default. The paper's grid goes up to 903 observables for n = 6.
     max_observables: int | None = None
 
+    def sweep_keywords(self) -> dict[str, Any]:
+        """Sweep keywords of the grid's bases: trig on θ, Jacobi with the paper's (a, b); the fit
+        options (``stabilize``, ``prune``) are the caller's."""
+        return {
+            "families": list(self.families),
+            "p": list(self.p),
+            "q": list(self.q),
+            "trig": [THETA],
+            "family_params": {"jacobi": JACOBI_PARAMS} if "jacobi" in self.families else None,
+            "max_observables": self.max_observables,
+        }
+
 
 @dataclass(frozen=True)
 class Grids:
@@ -148,6 +139,17 @@ class Grids:
     # Clipping margins of the bilinear re-lifted variants (section 8): the default sweep's.
     relift_margins: tuple[float, ...] = (0.25, 1.0, 3.0)
     quick: bool = False
+
+    def pq_sweep_keywords(self) -> dict[str, Any]:
+        """Sweep keywords of the p-q-EDMD grid (sections 2 and 8): Jacobi(5, 3), ``pq_p`` ×
+        ``pq_q``, robust pruning."""
+        return {
+            "families": ["jacobi"],
+            "p": list(self.pq_p),
+            "q": list(self.pq_q),
+            "prune": ["robust"],
+            "family_params": {"jacobi": JACOBI_PARAMS},
+        }
 
 
 #: The paper's grids.

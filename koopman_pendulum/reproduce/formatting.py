@@ -3,32 +3,34 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from typing import Any
 
+from koopman_models.sweep_result import format_cell
 from koopman_pendulum.reproduce.config import TrigGrid
 from koopman_pendulum.reproduce.selection import SweepOutcome
 
 __all__ = [
     "basis_cell",
     "csv_cell",
+    "error_pair",
     "fit_options",
     "grid_text",
     "md_num",
     "pq_cells",
+    "score",
     "selection_cells",
     "sweep_header",
 ]
 
 
 def csv_cell(value: Any) -> str:
-    """A sweep-table cell: 4 significant digits, lists joined by ``;``, None empty."""
-    if value is None:
-        return ""
-    if isinstance(value, float):
-        return f"{value:.4g}"
-    if isinstance(value, (list, tuple)):
-        return ";".join(csv_cell(v) for v in value)
-    return str(value)
+    """A cell of the reproduction's CSVs: the sweep tables' cell with 4 significant digits
+    (:func:`koopman_models.sweep_result.format_cell`), except a mapping (``family_params``),
+    which is written as its Python repr, as the committed outputs have it."""
+    if isinstance(value, Mapping):
+        return str(value)
+    return format_cell(value, digits=4)
 
 
 def md_num(value: Any, digits: int = 4) -> str:
@@ -48,6 +50,19 @@ def md_num(value: Any, digits: int = 4) -> str:
     if v != 0 and (abs(v) >= 1e5 or abs(v) < 1e-3):
         return f"{v:.2e}"
     return f"{v:.{digits}f}"
+
+
+def score(r: Mapping[str, Any], split: str, stat: str = "mean_abs") -> Any:
+    """A held-out score of a result: a sweep row's ``{split}_{stat}``, else an EDMD result's
+    ``r[split][stat]`` (``None`` when it has neither)."""
+    if f"{split}_{stat}" in r:
+        return r[f"{split}_{stat}"]
+    return r.get(split, {}).get(stat)
+
+
+def error_pair(r: Mapping[str, Any], split: str) -> str:
+    """``"ε / ε_M"`` of ``split`` (mean and max absolute error, markdown numbers)."""
+    return f"{md_num(score(r, split))} / {md_num(score(r, split, 'max_abs'))}"
 
 
 def fit_options(r: dict[str, Any] | None) -> str:

@@ -5,10 +5,11 @@ from __future__ import annotations
 from typing import Any
 
 from koopman_pendulum.reporting import markdown_table
-from koopman_pendulum.reproduce.config import HONEST, NO_SELECTION, PAPER_STYLE
+from koopman_pendulum.reproduce.config import NO_SELECTION
 from koopman_pendulum.reproduce.data import data_summary
 from koopman_pendulum.reproduce.formatting import (
     basis_cell,
+    error_pair,
     fit_options,
     md_num,
     pq_cells,
@@ -51,7 +52,7 @@ def md_headline(paper_res: dict[str, Any], enc: dict[str, Any]) -> str:
         ("p-q-EDMD Jacobi(5,3)", paper_res["pq"], ref.PQ_EDMD, None),
         ("trig p-q-EDMD", paper_res["trig"], ref.TRIG_BEST, lt),
     ):
-        for sel, r in ((HONEST, oc.honest), (PAPER_STYLE, oc.paper_style)):
+        for sel, r in oc.selections():
             name = (
                 f"{label}, {r['family']} p = {pq_cells(r)[0]}, q = {pq_cells(r)[1]}" if r else label
             )
@@ -69,7 +70,7 @@ def md_headline(paper_res: dict[str, Any], enc: dict[str, Any]) -> str:
             )
     oc = enc["sweep"]
     pe, pl = ref.EXPERIMENT["selected"], ref.LONG_TERM["experiment"]
-    for sel, r in ((HONEST, oc.honest), (PAPER_STYLE, oc.paper_style)):
+    for sel, r in oc.selections():
         name = "simulated rig: trig p-q-EDMD" + (
             f", {r['family']} p = {pq_cells(r)[0]}, q = {pq_cells(r)[1]}" if r else ""
         )
@@ -145,8 +146,8 @@ def md_edmd(res: dict[str, Any], paper: bool) -> str:
                 md_num(pr.mean_abs) if paper else "–",
                 md_num(r["test"]["max_abs"]),
                 md_num(pr.max_abs) if paper else "–",
-                f"{md_num(r['long']['mean_abs'])} / {md_num(r['long']['max_abs'])}",
-                f"{md_num(r['stability']['mean_abs'])} / {md_num(r['stability']['max_abs'])}",
+                error_pair(r, "long"),
+                error_pair(r, "stability"),
                 md_num(r["spectral_radius"]),
             ]
         )
@@ -173,7 +174,7 @@ def md_pq(oc: SweepOutcome, paper: bool) -> str:
 
     pr = ref.PQ_EDMD
     rows = []
-    for sel, r in ((HONEST, oc.honest), (PAPER_STYLE, oc.paper_style)):
+    for sel, r in oc.selections():
         c = selection_cells(r)
         rows.append(
             [
@@ -184,7 +185,7 @@ def md_pq(oc: SweepOutcome, paper: bool) -> str:
                 md_num(pr.mean_abs) if paper else "–",
                 c[4],
                 md_num(pr.max_abs) if paper else "–",
-                f"{md_num(r.get('long_mean_abs'))} / {md_num(r.get('long_max_abs'))}" if r else "–",
+                error_pair(r, "long") if r else "–",
                 c[5],
             ]
         )
@@ -256,7 +257,7 @@ def md_trig(res: dict[str, Any], paper: bool) -> str:
     )
     oc = res["trig"]
     best = ""
-    for sel, r in ((HONEST, oc.honest), (PAPER_STYLE, oc.paper_style)):
+    for sel, r in oc.selections():
         if r is not None:
             p, q = pq_cells(r)
             best += (
@@ -280,7 +281,7 @@ def md_long(oc: SweepOutcome, paper: bool, factor_long: int, factor_stab: int) -
 
     pr = ref.LONG_TERM["simulation"]
     rows = []
-    for sel, r in ((HONEST, oc.honest), (PAPER_STYLE, oc.paper_style)):
+    for sel, r in oc.selections():
         if r is None:
             continue
         p, q = pq_cells(r)
@@ -351,7 +352,7 @@ def md_encoder(enc: dict[str, Any]) -> str:
                 "–",
             ]
         )
-    for sel, r in ((HONEST, oc.honest), (PAPER_STYLE, oc.paper_style)):
+    for sel, r in oc.selections():
         if r is None:
             continue
         p, q = pq_cells(r)
@@ -365,8 +366,8 @@ def md_encoder(enc: dict[str, Any]) -> str:
                 md_num(r.get("test_max_abs")),
                 md_num(r.get("test_true_mean_abs")),
                 md_num(r.get("test_true_max_abs")),
-                f"{md_num(r.get('long_mean_abs'))} / {md_num(r.get('long_max_abs'))}",
-                f"{md_num(r.get('long_true_mean_abs'))} / {md_num(r.get('long_true_max_abs'))}",
+                error_pair(r, "long"),
+                error_pair(r, "long_true"),
                 f"{r.get('status')}; {fit_options(r)}",
             ]
         )
