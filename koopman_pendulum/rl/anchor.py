@@ -30,9 +30,10 @@ entry's 4 × 128 batches (~1100 steps/s), the zoo's 1 × 32 batches add little a
 γ is per step, and the step differs: InvertedPendulum-v5 steps 0.04 s, our cart-pendulum 0.01 s,
 so the anchor's γ = 0.999 is a 40 s horizon there (longer than the 1000-step episode), and the
 balance entry's γ = 0.99 a 1 s horizon here. On our balance task γ = 0.999 did not help PPO
-(2 seeds, 60 k steps, evaluation every 5 k: 50 k and 60 k steps to 950, against 40 k and 55 k
-with 0.99), so the balance entry stays; the anchor's PPO needs the zoo's γ for its env
-(``--variant gamma``), and the agents' code learns the standard task with it.
+(seeds 0-2, 200 k steps, evaluation every 10 k on 5 episodes: first checkpoint at 1000 at 50 k,
+60 k and 30 k steps, against 30 k, 40 k and 50 k with 0.99; both end at 1000), so the balance
+entry stays; the anchor's PPO needs the zoo's γ for its env (``--variant gamma``), and the
+agents' code learns the standard task with it.
 """
 
 from __future__ import annotations
