@@ -25,6 +25,8 @@ _EXPORTS = {
     "KoopmanDynamics": "agents.koopman_dynamics",
     "learn_swingup": "agents.swingup_learning",
     "SwingUpResult": "agents.swingup_learning",
+    "recovery_sweep": "agents.recovery",
+    "RecoveryResult": "agents.recovery",
     "simulate": "agents.evaluation",
     "region_of_attraction": "agents.evaluation",
     "evaluate_controller": "agents.evaluation",
