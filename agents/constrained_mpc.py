@@ -143,6 +143,7 @@ class ConstrainedKoopmanMPC(StatePolicy):
         terminal_weights: tuple[float, float, float, float] | None = None,
         slack_weight: float = 1e4,
         terminal_angle: float = 0.6,
+        start_input: float = 0.0,
         disturbance_gain: float = 0.1,
         disturbance_angle: float = 0.5,
         max_iter: int = 200,
@@ -166,6 +167,7 @@ class ConstrainedKoopmanMPC(StatePolicy):
         self.rho = float(move_weight)
         self.slack_weight = float(slack_weight)
         self.terminal_angle = float(terminal_angle)
+        self.start_input = float(start_input)
         self.disturbance_gain = float(disturbance_gain)
         self.disturbance_angle = float(disturbance_angle)
         self.terminal = self.terminal_cost(
@@ -305,14 +307,15 @@ class ConstrainedKoopmanMPC(StatePolicy):
     def solve(self, problem: dict[str, Any], plan: MPCPlan) -> NDArray[np.float64]:
         """Solve the QP with OSQP (set up at the first call, updated and warm-started after)."""
         hess, a = problem["hess"], problem["a"]
-        if self._solver is None:
+        # A new closed loop sets the solver up afresh: its first step does not depend on the
+        # last loop's solution or step size (runs are independent of their order).
+        if self._solver is None or plan.x is None:
             self._setup(hess, a, problem["grad"], problem["lower"], problem["upper"])
         else:
             self._solver.update(
                 q=problem["grad"], l=problem["lower"], u=problem["upper"],
                 Px=self._p_values(hess), Ax=self._a_values(a),
             )  # fmt: skip
-        if plan.x is not None:
             self._solver.warm_start(x=plan.x, y=plan.y)
         res = self._solver.solve(raise_error=False)
         plan.status = str(res.info.status)
@@ -352,6 +355,15 @@ class ConstrainedKoopmanMPC(StatePolicy):
         else:
             plan.disturbance *= 1.0 - self.disturbance_gain
 
+    def new_plan(self) -> MPCPlan:
+        """The recurrent state of a new closed loop: its nominal plan is :attr:`start_input`
+        over the first block, then 0. At rest hanging the plan ``u = 0`` is a stationary point
+        of the swing-up cost (its gradient vanishes, its curvature is clipped to 0), so a zero
+        nominal never starts the swing; a nonzero one tilts the first linearisation."""
+        plan = MPCPlan(self.horizon)
+        plan.u[: self.block] = self.start_input
+        return plan
+
     def act(
         self, states: NDArray[np.float64], state: Any, episode_start: Any, deterministic: bool
     ) -> tuple[NDArray[np.float64], Any]:
@@ -361,7 +373,7 @@ class ConstrainedKoopmanMPC(StatePolicy):
         starts = np.ones(n, bool) if episode_start is None else np.asarray(episode_start, bool)
         starts = np.broadcast_to(starts, (n,))
         if state is None or len(state) != n:
-            state = [MPCPlan(self.horizon) for _ in range(n)]
-        state = [MPCPlan(self.horizon) if s else p for p, s in zip(state, starts, strict=True)]
+            state = [self.new_plan() for _ in range(n)]
+        state = [self.new_plan() if s else p for p, s in zip(state, starts, strict=True)]
         u = np.array([self.control(s, p) for s, p in zip(states, state, strict=True)])
         return u, state

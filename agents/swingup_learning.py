@@ -19,6 +19,13 @@ r"""Learn a swing-up from data only: excitation, then fit → constrained MPC ep
 Repeat 2-3 until success or ``max_real_steps`` env steps (every step counts: excitation
 included).
 
+4. **Final fit** (``final_fit=True``, no env step): the returned model and controller are fitted
+   on all data, the last episode's included. After a success that episode holds the rod upright
+   for 5 s, the data the earlier fits lacked most: the controller of the episode that succeeded
+   had only seen the rod pass the top, and from other starts it often lets the rod go round and
+   round (measured, seed 1: recovery from rest 8 of 30 start angles with the episode's
+   controller, 30 of 30 with the final fit; :func:`agents.recovery.recovery_sweep`).
+
 **No physical parameter is read**: not ``env.unwrapped.params`` nor any default of the code's
 masses, length, friction or gain. What the loop takes from the env are two task/interface facts:
 the sampling time ``dt`` (the env's public ``dt`` attribute through ``get_wrapper_attr``, or the
@@ -63,6 +70,7 @@ from agents.constrained_mpc import ConstrainedKoopmanMPC
 
 __all__ = [
     "EXCITATION_RANGES",
+    "SWINGUP_MPC_OPTIONS",
     "EpisodeRecord",
     "HoldMonitor",
     "SwingUpResult",
@@ -79,6 +87,14 @@ __all__ = [
 
 #: Ranges of the paper's excitation (eq. 21): amplitude, ω [rad/s], φ [rad].
 EXCITATION_RANGES = ((0.1, 1.0), (math.pi, 3.0 * math.pi), (0.0, 2.0 * math.pi))
+
+#: Settings of :class:`ConstrainedKoopmanMPC` for the swing-up (over its defaults; the loop's
+#: ``mpc_options`` override them). ``q_x = 3`` (default 1) keeps the cart nearer the centre: a
+#: catch with the cart near the track end, where the data hold no example, fails and leaves the
+#: rod spinning; ``start_input`` breaks the stationary plan at rest hanging. Measured on the five
+#: nominal final models: recovery from rest 146 of 150 starts with the defaults, 150 of 150 with
+#: these (:func:`agents.recovery.recovery_sweep`).
+SWINGUP_MPC_OPTIONS: dict[str, Any] = {"state_weights": (3.0, 0.1, 2.0, 0.01), "start_input": 0.2}
 
 
 @dataclass
@@ -108,8 +124,12 @@ class SwingUpResult:
     real_steps : int
         Every env step taken (excitation included).
     controller : ConstrainedKoopmanMPC or None
-        The last controller (SB3-style ``predict``).
-    model : the last fitted model.
+        The MPC of :attr:`model` (SB3-style ``predict``).
+    model : the final fit (on all data, step 4 of the module docstring), else the last
+        episode's model.
+    final_fit : dict or None
+        The final fit's ``model`` (configuration), ``val_error`` and ``data_steps``; ``None``
+        without it.
     history : list of dict
         Per iteration: ``iteration``, ``data_steps`` (transitions fitted), ``real_steps`` (after
         the episode), ``model`` (selected configuration), ``val_error`` (its validation ε),
@@ -122,6 +142,8 @@ class SwingUpResult:
         The last MPC episode.
     dt, track_limit : float
         The interface facts used.
+    episodes : list of EpisodeRecord
+        All env episodes of the run, excitation first (the data of the fits).
     """
 
     success: bool
@@ -132,6 +154,8 @@ class SwingUpResult:
     final_episode: EpisodeRecord | None
     dt: float
     track_limit: float
+    episodes: list[EpisodeRecord] = field(default_factory=list)
+    final_fit: dict[str, Any] | None = None
 
 
 def check_swingup_env(env: Any) -> None:
@@ -335,6 +359,7 @@ def learn_swingup(
     grid_p: Sequence[int] = (3, 4),
     grid_alpha: Sequence[float] = (0.0, 1e-4),
     mpc_options: dict[str, Any] | None = None,
+    final_fit: bool = True,
     log: Callable[[str], None] | None = None,
 ) -> SwingUpResult:
     """Learn to swing up and balance from data only (module docstring).
@@ -364,7 +389,10 @@ def learn_swingup(
     grid_p, grid_alpha : sequences
         The sweep grid.
     mpc_options : dict, optional
-        Keyword arguments of :class:`ConstrainedKoopmanMPC` (``track_limit`` is set here).
+        Keyword arguments of :class:`ConstrainedKoopmanMPC` over :data:`SWINGUP_MPC_OPTIONS`
+        (``track_limit`` is set here).
+    final_fit : bool
+        Refit on all data after the last episode (no env step) and return that model's MPC.
     log : callable, optional
         Receives one line per iteration.
 
@@ -379,6 +407,7 @@ def learn_swingup(
     track = interface_fact(env, "track_limit", track_limit)
     if max_real_steps < excitation_steps + 1:
         raise ValueError(f"max_real_steps={max_real_steps} leaves nothing after the excitation")
+    mpc_kw = {**SWINGUP_MPC_OPTIONS, **dict(mpc_options or {})}
     rng = np.random.default_rng(seed)
     episodes = excitation_episodes(env, excitation_steps, excitation_rollout, rng, dt)
     real_steps = sum(ep.n_steps for ep in episodes)
@@ -391,7 +420,7 @@ def learn_swingup(
         iteration += 1
         train, val = training_rollouts(episodes, dt, segment, holdout)
         model, fit = fit_model(train, val, grid_p, grid_alpha)
-        controller = ConstrainedKoopmanMPC(model, track_limit=track, **dict(mpc_options or {}))
+        controller = ConstrainedKoopmanMPC(model, track_limit=track, **mpc_kw)
         budget = min(episode_steps, max_real_steps - real_steps)
         monitor = HoldMonitor(
             hold_angle, hold_steps, track, round(fall_stop / dt), round(patience / dt)
@@ -431,6 +460,17 @@ def learn_swingup(
                 f"{h['episode_return']:.1f}, max|θ| {h['max_abs_theta']:.2f}, held "
                 f"{h['held_time']:.2f} s, step {1e3 * h['median_step_time']:.2f} ms"
             )
+    final_info = None
+    if final_fit and history:
+        train, val = training_rollouts(episodes, dt, segment, holdout)
+        model, fit = fit_model(train, val, grid_p, grid_alpha)
+        controller = ConstrainedKoopmanMPC(model, track_limit=track, **mpc_kw)
+        final_info = {
+            "model": {k: fit["config"].get(k) for k in ("family", "p", "q", "alpha")},
+            "n_observables": int(model.n_observables_),
+            "val_error": fit["val_error"],
+            "data_steps": sum(len(u) for _, u, _ in (*train, *val)),
+        }
     return SwingUpResult(
         success=success,
         real_steps=real_steps,
@@ -440,4 +480,6 @@ def learn_swingup(
         final_episode=final,
         dt=dt,
         track_limit=track,
+        episodes=episodes,
+        final_fit=final_info,
     )

@@ -144,3 +144,46 @@ def test_predict_contract(bilinear: PQEDMD) -> None:
         mpc.predict(np.zeros(3))
     with pytest.raises(ValueError, match="multiple"):
         ConstrainedKoopmanMPC(bilinear, track_limit=0.5, horizon=41, block=5)
+
+
+def test_a_new_loop_does_not_depend_on_the_previous_one(lin: PQEDMD) -> None:
+    x1, x2 = np.array([0.1, 0.0, 0.5, 0.0]), np.array([-0.2, 0.1, -0.3, 0.4])
+    used = ConstrainedKoopmanMPC(lin, track_limit=0.5, horizon=30, block=5)
+    _closed_loop(used, x1, 80)
+    fresh = ConstrainedKoopmanMPC(lin, track_limit=0.5, horizon=30, block=5)
+    np.testing.assert_array_equal(_closed_loop(used, x2, 80), _closed_loop(fresh, x2, 80))
+
+
+def _hanging_model() -> tuple[PQEDMD, np.ndarray, np.ndarray]:
+    """A linear plant whose rod oscillates about hanging (θ = π is an exact equilibrium at rest),
+    the command turning it; and its exact fit."""
+    f = F.copy()
+    f[3, 2] = -2 * DT  # restoring towards π: ω+ = ω − 2 dt (θ − π) − 2 dt ω
+    off = np.array([0.0, 0.0, np.pi, 0.0])
+    rng = np.random.default_rng(2)
+    trajs = []
+    for _ in range(4):
+        xs = [off + rng.uniform(-0.5, 0.5, 4)]
+        u = rng.uniform(-1, 1, 60)
+        for uk in u:
+            xs.append(off + f @ (xs[-1] - off) + G * uk)
+        trajs.append((np.array(xs), u[:, None], DT))
+    return PQEDMD("legendre", p=2, q=1.0, relift_margin=None).fit(trajs), f, off
+
+
+def test_start_input_starts_the_swing_from_rest_hanging() -> None:
+    model, f, off = _hanging_model()
+
+    def swing(start_input: float) -> float:
+        mpc = ConstrainedKoopmanMPC(
+            model, track_limit=0.5, horizon=60, block=5, start_input=start_input
+        )
+        xs, plan = [off.copy()], None
+        for k in range(150):
+            u, plan = mpc.predict(xs[-1], plan, episode_start=np.array([k == 0]))
+            xs.append(off + f @ (xs[-1] - off) + G * float(u[0]))
+        return float(np.abs(np.array(xs)[:, 2] - np.pi).max())
+
+    # u = 0 is a stationary plan there (zero gradient, curvature clipped to 0): no swing at all.
+    assert swing(0.0) < 1e-6
+    assert swing(0.2) > 0.1  # the tilted first linearisation starts the pumping

@@ -10,8 +10,8 @@ import pytest
 from koopman_pendulum.cli import build_parser, main
 from koopman_pendulum.swingup.config import QUICK, config_for, env_kwargs
 
-FILES = ("results.json", "summary.md", "episode.png", "learning_curve.png", "episode.gif",
-         "model.npz")  # fmt: skip
+FILES = ("results.json", "summary.md", "episode.png", "learning_curve.png", "recovery.png",
+         "episode.gif", "model.npz")  # fmt: skip
 
 
 @pytest.mark.slow
@@ -26,6 +26,15 @@ def test_job_writes_its_files(tmp_path: Path) -> None:
     assert {"data_steps", "val_error", "episode_return", "max_abs_theta", "success"} <= set(
         res["history"][0]
     )
+    rec = res["recovery"]  # the quick sweep: three starts of 8 s
+    assert rec["n_starts"] == len(QUICK.recovery_thetas) == len(rec["starts"])
+    assert [r["theta0"] for r in rec["starts"]] == pytest.approx(list(QUICK.recovery_thetas))
+    assert rec["n_success"] == sum(r["success"] for r in rec["starts"])
+    for r in rec["starts"]:
+        assert (r["time_to_catch"] is None) == (not r["success"])
+        assert r["steps"] <= 800 and 0 <= r["max_abs_x"]
+    assert f"from **{rec['n_success']} of 3** start angles" in (out / "summary.md").read_text()
+    assert res["final_fit"]["data_steps"] > res["history"][-1]["data_steps"]
     from PIL import Image
 
     with Image.open(out / "episode.gif") as gif:

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import pendulum_env  # noqa: F401  (registers the ids)
-from agents.swingup_learning import learn_swingup
+from agents.swingup_learning import learn_swingup, training_rollouts
 from pendulum_env.env import CartPendulumEnv
 from pendulum_env.wrappers import EncoderNoise
 
@@ -45,6 +45,12 @@ def test_quick_loop_runs_end_to_end_and_swings_higher(monkeypatch: pytest.Monkey
     assert res.final_episode is not None and res.final_episode.n_steps > 0
     action, _ = res.controller.predict(np.array([0.0, 0.0, np.pi, 0.0]))
     assert action.shape == (1,)
+    # The final fit sees every transition, the last episode's included.
+    train, val = training_rollouts(res.episodes, res.dt, 200, 4)
+    assert res.final_fit["data_steps"] == sum(len(u) for _, u, _ in (*train, *val))
+    assert res.final_fit["data_steps"] > res.history[-1]["data_steps"]
+    assert res.controller.model is res.model
+    assert sum(ep.n_steps for ep in res.episodes) == res.real_steps
 
 
 def test_results_are_deterministic_per_seed(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -34,6 +34,10 @@ class SwingupConfig:
     mpc_options: dict[str, Any] = field(default_factory=dict)
     #: every n-th step of the final episode becomes a GIF frame
     gif_stride: int = 4
+    #: recovery from rest (agents.recovery.recovery_sweep): start angles [rad] (None: the
+    #: default 24-angle grid plus ±0.1, ±0.27, ±0.5) and the time limit of each run [s]
+    recovery_thetas: tuple[float, ...] | None = None
+    recovery_time: float = 20.0
     quick: bool = False
 
     def learn_options(self) -> dict[str, Any]:
@@ -49,10 +53,11 @@ class SwingupConfig:
 
 
 FULL = SwingupConfig(max_real_steps=8000, excitation_steps=400)
-#: ``--quick``: a small budget and one basis (about a minute); it may end without success.
+#: ``--quick``: a small budget, one basis and three recovery starts of 8 s (about a minute); it
+#: may end without success.
 QUICK = SwingupConfig(
     max_real_steps=1800, excitation_steps=400, grid_p=(3,), grid_alpha=(1e-4,), gif_stride=8,
-    quick=True,
+    recovery_thetas=(3.141592653589793, 1.5707963267948966, 0.27), recovery_time=8.0, quick=True,
 )  # fmt: skip
 
 

@@ -1,4 +1,5 @@
-"""Figures of the swingup job: the final episode, the learning curve (PNG), the episode (GIF).
+"""Figures of the swingup job: the final episode, the learning curve, the recovery sweep (PNG),
+the episode (GIF).
 
 matplotlib (``Agg``) and pillow are imported on use; every file goes through
 :func:`koopman_pendulum.reporting.atomic_path` (the PNGs by way of its ``save_figure``).
@@ -14,7 +15,7 @@ import numpy as np
 
 from koopman_pendulum.reporting import agg_pyplot, atomic_path, save_figure
 
-__all__ = ["plot_episode", "plot_learning_curve", "write_gif"]
+__all__ = ["plot_episode", "plot_learning_curve", "plot_recovery", "write_gif"]
 
 
 def plot_episode(
@@ -62,6 +63,29 @@ def plot_learning_curve(history: Sequence[dict[str, Any]], path: Path) -> Path:
             ax.annotate("success", (x, h["max_abs_theta"]), textcoords="offset points",
                         xytext=(-20, -15))  # fmt: skip
     ax.grid(alpha=0.3)
+    return save_figure(fig, path, dpi=110)
+
+
+def plot_recovery(recovery: Any, track_limit: float, path: Path) -> Path:
+    """Time to catch and largest ``|x|`` against the start angle θ0 of an
+    :class:`agents.recovery.RecoveryResult` (failures marked at the time limit)."""
+    plt = agg_pyplot()
+    th, ok = recovery.thetas, recovery.success
+    fig, axes = plt.subplots(2, 1, figsize=(7, 5.5), sharex=True)
+    axes[0].plot(th[ok], recovery.time_to_catch[ok], "o", color="C2", label="caught and held")
+    axes[0].plot(th[~ok], np.full((~ok).sum(), recovery.time_limit), "x", color="C3", ms=9,
+                 mew=2, label=f"failed (no {recovery.hold_time:g} s hold)")  # fmt: skip
+    axes[0].set_ylabel("time to catch [s]")
+    axes[0].set_title(
+        f"recovery from rest at x0 = {recovery.x0:g} m: {recovery.n_success} of {th.size}"
+    )
+    axes[0].legend(loc="upper center", fontsize=8)
+    axes[1].plot(th, recovery.max_abs_x, "o-", color="C0", ms=4)
+    axes[1].axhline(track_limit, color="k", lw=1)
+    axes[1].set_ylabel("max |x| [m]")
+    axes[1].set_xlabel("start angle θ0 [rad] (0 upright, ±π hanging)")
+    for ax in axes:
+        ax.grid(alpha=0.3)
     return save_figure(fig, path, dpi=110)
 
 

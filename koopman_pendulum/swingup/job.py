@@ -8,8 +8,10 @@ changes the rig (e.g. a shorter, lighter pole and more friction).
 
 Outputs in ``--out``: ``results.json`` (success, real_steps, history), ``summary.md``,
 ``episode.png`` (x, θ, u of the final episode with the constraint lines), ``learning_curve.png``
-(largest swing and return against real steps), ``episode.gif`` (the final episode, rendered from
-its recorded true states by a twin env), ``model.npz`` (the final model). Heavy imports stay in
+(largest swing and return against real steps), ``recovery.png`` (the final controller from rest
+at each start angle: time to catch and largest |x| against θ0; per angle in results.json and
+summary.md), ``episode.gif`` (the final episode, rendered from its recorded true states by a twin
+env), ``model.npz`` (the final model). Heavy imports stay in
 :func:`run` so that the CLI's ``--help`` is instant.
 """
 
@@ -55,7 +57,15 @@ def run(args: argparse.Namespace) -> int:
         "seed": args.seed, "quick": cfg.quick, "encoder": bool(args.encoder), "env_kwargs": rig,
         **cfg.learn_options(),
     }  # fmt: skip
-    write_outputs(out, result, settings)
+    rec = None
+    if result.controller is not None:
+        rec = stages.recovery(
+            cfg, result.controller, dt=result.dt, seed=args.seed, encoder=args.encoder,
+            env_kwargs=rig,
+        )  # fmt: skip
+        figures.plot_recovery(rec, result.track_limit, out / "recovery.png")
+        print(f"recovery from rest: {rec.n_success} of {rec.thetas.size} start angles")
+    write_outputs(out, result, settings, rec)
     ep = result.final_episode
     if ep is not None:
         margin = result.controller.margin

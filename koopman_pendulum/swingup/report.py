@@ -9,7 +9,7 @@ import numpy as np
 
 from koopman_pendulum.reporting import atomic_path, markdown_table, write_json, write_text
 
-__all__ = ["results_dict", "write_outputs"]
+__all__ = ["recovery_dict", "results_dict", "write_outputs"]
 
 HISTORY_COLUMNS = (
     "iteration", "real_steps", "data_steps", "n_observables", "val_error", "episode_steps",
@@ -17,8 +17,27 @@ HISTORY_COLUMNS = (
 )  # fmt: skip
 
 
-def results_dict(result: Any, settings: dict[str, Any]) -> dict[str, Any]:
-    """The JSON content: success, real steps, history, timing and the run's settings."""
+RECOVERY_COLUMNS = ("theta0", "success", "time_to_catch", "max_abs_x", "reason")
+
+
+def recovery_dict(recovery: Any) -> dict[str, Any]:
+    """The recovery sweep (:class:`agents.recovery.RecoveryResult`) as JSON content."""
+    return {
+        "n_success": recovery.n_success,
+        "n_starts": int(recovery.thetas.size),
+        "x0": recovery.x0,
+        "time_limit": recovery.time_limit,
+        "hold_angle": recovery.hold_angle,
+        "hold_time": recovery.hold_time,
+        "starts": recovery.rows(),
+    }
+
+
+def results_dict(
+    result: Any, settings: dict[str, Any], recovery: Any | None = None
+) -> dict[str, Any]:
+    """The JSON content: success, real steps, history, the final fit, timing, the recovery
+    sweep (``None`` without one) and the run's settings."""
     times = [h["median_step_time"] for h in result.history]
     cpu = [h["median_step_cpu_time"] for h in result.history]
     return {
@@ -29,6 +48,8 @@ def results_dict(result: Any, settings: dict[str, Any]) -> dict[str, Any]:
         "median_control_step_time": float(np.median(times)) if times else None,
         "median_control_step_cpu_time": float(np.median(cpu)) if cpu else None,
         "history": result.history,
+        "final_fit": getattr(result, "final_fit", None),
+        "recovery": None if recovery is None else recovery_dict(recovery),
         "settings": settings,
     }
 
@@ -51,12 +72,28 @@ def summary_markdown(results: dict[str, Any]) -> str:
         markdown_table(HISTORY_COLUMNS, rows),
         "",
     ]
+    rec = results.get("recovery")
+    if rec is not None:
+        lines += [
+            f"## Recovery from rest (x0 = {rec['x0']} m, v0 = ω0 = 0)",
+            "",
+            f"The final controller caught and held the rod (|θ| < {rec['hold_angle']} rad for "
+            f"{rec['hold_time']} s inside the track, within {rec['time_limit']} s) from "
+            f"**{rec['n_success']} of {rec['n_starts']}** start angles.",
+            "",
+            markdown_table(
+                RECOVERY_COLUMNS, [[r[c] for c in RECOVERY_COLUMNS] for r in rec["starts"]]
+            ),
+            "",
+        ]
     return "\n".join(lines)
 
 
-def write_outputs(out: Path, result: Any, settings: dict[str, Any]) -> dict[str, Any]:
+def write_outputs(
+    out: Path, result: Any, settings: dict[str, Any], recovery: Any | None = None
+) -> dict[str, Any]:
     """Write ``results.json``, ``summary.md`` and the final model; returns the results dict."""
-    results = results_dict(result, settings)
+    results = results_dict(result, settings, recovery)
     write_json(out / "results.json", results)
     write_text(out / "summary.md", summary_markdown(results))
     if result.model is not None:

@@ -1,4 +1,5 @@
-"""Computations of the swingup job: the env, the learning run, frames of the final episode."""
+"""Computations of the swingup job: the env, the learning run, the recovery sweep, frames of the
+final episode."""
 
 from __future__ import annotations
 
@@ -10,14 +11,19 @@ from numpy.typing import NDArray
 
 from koopman_pendulum.swingup.config import ENV_ID, SwingupConfig
 
-__all__ = ["learn", "make_env", "replay_frames"]
+__all__ = ["learn", "make_env", "recovery", "replay_frames"]
 
 
 def make_env(
-    *, encoder: bool = False, env_kwargs: Mapping[str, float] | None = None, render: bool = False
+    *,
+    encoder: bool = False,
+    env_kwargs: Mapping[str, float] | None = None,
+    render: bool = False,
+    max_episode_steps: int | None = None,
 ) -> Any:
     """The swing-up env (``gym.make(ENV_ID, **env_kwargs)``), through
-    ``KalmanVelocityEstimator(EncoderNoise(·))`` with ``encoder``."""
+    ``KalmanVelocityEstimator(EncoderNoise(·))`` with ``encoder``; ``max_episode_steps``
+    replaces the task's time limit (1000 steps)."""
     import gymnasium as gym
 
     import pendulum_env  # noqa: F401  (registers the ids)
@@ -26,6 +32,8 @@ def make_env(
     kwargs = dict(env_kwargs or {})
     if render:
         kwargs["render_mode"] = "rgb_array"
+    if max_episode_steps is not None:
+        kwargs["max_episode_steps"] = int(max_episode_steps)
     env = gym.make(ENV_ID, **kwargs)
     return KalmanVelocityEstimator(EncoderNoise(env)) if encoder else env
 
@@ -44,6 +52,29 @@ def learn(
     env = make_env(encoder=encoder, env_kwargs=env_kwargs)
     try:
         return learn_swingup(env, seed=seed, log=log, **cfg.learn_options())
+    finally:
+        env.close()
+
+
+def recovery(
+    cfg: SwingupConfig,
+    controller: Any,
+    *,
+    dt: float,
+    seed: int,
+    encoder: bool = False,
+    env_kwargs: Mapping[str, float] | None = None,
+) -> Any:
+    """:func:`agents.recovery.recovery_sweep` of ``controller`` from rest at ``x0 = 0`` on the
+    env it learned on (same wrappers and rig), runs of ``cfg.recovery_time`` seconds."""
+    from agents.recovery import recovery_sweep
+
+    steps = round(cfg.recovery_time / dt)
+    env = make_env(encoder=encoder, env_kwargs=env_kwargs, max_episode_steps=steps)
+    try:
+        return recovery_sweep(
+            controller, env, cfg.recovery_thetas, time_limit=cfg.recovery_time, seed=seed
+        )
     finally:
         env.close()
 
