@@ -138,13 +138,13 @@ def _closed_loop(
         true = np.asarray(info.get("state", obs), dtype=float)
         trues.append(true)
         run = run + 1 if inside(true) else 0
-        if run >= hold or terminated:
-            break
-        if truncated:
+        if truncated and not terminated and run < hold and k + 1 < n_max:
             raise ValueError(
                 f"the env truncated its episode after {k + 1} steps, before the time limit of "
                 f"{n_max} steps: make it with a longer max_episode_steps"
             )
+        if run >= hold or terminated or truncated:
+            break
     return np.array(trues).reshape(-1, 4)
 
 

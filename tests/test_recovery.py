@@ -87,6 +87,11 @@ def test_an_env_that_truncates_before_the_time_limit_is_refused():
         recovery_sweep(ZeroInput(), gym.make(SWINGUP), [0.1], time_limit=20.0)  # 10 s limit
 
 
+def test_an_env_whose_time_limit_is_the_sweeps_runs_to_the_end():
+    res = recovery_sweep(ZeroInput(), _env(200), [0.1], **SHORT)  # 200 steps = 2 s exactly
+    assert res.steps.tolist() == [200] and res.reasons == ["unsettled"]
+
+
 def test_results_are_deterministic_per_seed_through_the_encoders():
     def sweep(seed):
         env = KalmanVelocityEstimator(EncoderNoise(_env()))
