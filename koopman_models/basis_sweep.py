@@ -68,7 +68,7 @@ import warnings
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from koopman_models.candidate import ExtraScores, StabilityRule, evaluate_candidate
+from koopman_models.candidate import DEFAULT_STRESS, ExtraScores, StabilityRule
 from koopman_models.checks import is_integer
 from koopman_models.data import as_trajectories
 from koopman_models.model_factory import make_model
@@ -85,12 +85,14 @@ from koopman_models.polynomials import FAMILIES, get_family
 from koopman_models.selection import CRITERIA, select_best, select_least_diverging
 from koopman_models.sweep_grid import Grid, grid_values, table_row
 from koopman_models.sweep_result import TABLE_COLUMNS, SweepResult
+from koopman_models.sweep_run import check_in_order, evaluate_all
 
 __all__ = [
     "CRITERIA",
     "DEFAULT_P",
     "DEFAULT_Q",
     "DEFAULT_RELIFT_MARGINS",
+    "DEFAULT_STRESS",
     "DEFAULT_VARIANTS",
     "FAMILIES",
     "TABLE_COLUMNS",
@@ -141,6 +143,8 @@ def sweep(
     long_horizon: int = 10,
     divergence_factor: float = 10.0,
     radius_tol: float = 1e-3,
+    stress: Sequence[str] | str = DEFAULT_STRESS,
+    check_all: bool | None = None,
     max_observables: int | None = None,
     n_jobs: int = 1,
     progress: bool = True,
@@ -188,11 +192,22 @@ def sweep(
     criterion : {"mean_abs", "max_abs"}, default "mean_abs"
         Validation error minimised by the selection (ε or ε_M).
     long_horizon : int, default 10
-        Extended rollout length as a multiple of each validation trajectory (inputs repeated).
+        Stress rollout length as a multiple of its trajectory's length (inputs repeated).
     divergence_factor : float, default 10
-        Extended rollouts must stay within this many state widths of the data's centre.
+        Stress rollouts must stay within this many state widths of the data's centre.
     radius_tol : float, default 1e-3
         Spectral radii up to ``1 + radius_tol`` count as stable.
+    stress : str or sequence of str, default ("validation", "train", "mirrored")
+        Sources of the stress rollouts of the stability rule
+        (:data:`koopman_models.candidate.STRESS_SOURCES`): the validation and training
+        trajectories' first states with their inputs repeated ``long_horizon`` times, and both
+        with the inputs' sign flipped. Training and validation data only.
+    check_all : bool, optional
+        True: every candidate gets the stability verdict (``status`` ``"ok"`` / ``"diverged"``
+        / ``"unstable"``). False: the stress rollouts run in the order of the validation error
+        until a candidate passes, the others keep ``status="unchecked"`` (same selection, a
+        fraction of the cost; :mod:`koopman_models.sweep_run`). None (default): True when
+        ``extra_scores`` is given (per-candidate analyses want every verdict), else False.
     max_observables : int, optional
         Passed to the model (larger bases are refused before allocation and get an error row).
     n_jobs : int, default 1
@@ -246,6 +261,9 @@ def sweep(
         raise ValueError(
             f"extra_scores must be a callable (model, row) -> dict, got {extra_scores!r}"
         )
+    if check_all is None:
+        check_all = extra_scores is not None
+    stress_sources = grid_values(stress)
 
     fams = grid_values(families)
     recommended = all(v is None for v in (trig_mode, inputs, predictor, prune, stabilize))
@@ -286,14 +304,17 @@ def sweep(
     configs = [{**c.config, **mkw} for c in candidates]
 
     rule = StabilityRule.for_data(
-        tr + va,
+        tr,
+        va,
+        stress=stress_sources,
         long_horizon=int(long_horizon),
         divergence_factor=float(divergence_factor),
         radius_tol=float(radius_tol),
     )
-    results = _run(
-        configs, [c.n_initial for c in candidates], tr, va, rule, bool(keep_models),
-        extra_scores, int(n_jobs), progress,
+    results = evaluate_all(
+        configs, [c.n_initial for c in candidates], tr, va, rule, keep_models=bool(keep_models),
+        extra_scores=extra_scores, reserved=TABLE_COLUMNS, judge=bool(check_all),
+        n_jobs=int(n_jobs), progress=progress,
     )  # fmt: skip
 
     table: list[dict[str, Any]] = []
@@ -304,6 +325,9 @@ def sweep(
         table.append(row)
         if model is not None:
             models[cid] = model
+    checked: dict[int, Any] = {}
+    if not check_all:  # the stress rollouts of the candidates in the selection's order only
+        checked = check_in_order(table, configs, tr, rule, models, criterion, int(n_jobs))
 
     best_row = select_best(table, criterion)
     if best_row is not None:
@@ -326,7 +350,7 @@ def sweep(
     best_row["selected"] = True
     cid = best_row["id"]
     if cid not in models:
-        models[cid] = make_model(configs[cid]).fit(tr)
+        models[cid] = checked[cid] if cid in checked else make_model(configs[cid]).fit(tr)
     best = models[cid]
 
     settings = {
@@ -345,6 +369,8 @@ def sweep(
         "long_horizon": int(long_horizon),
         "divergence_factor": float(divergence_factor),
         "radius_tol": float(radius_tol),
+        "stress": stress_sources,
+        "check_all": bool(check_all),
         "n_jobs": int(n_jobs),
         "model_kw": mkw,
         "extra_scores": extra_scores,
@@ -413,37 +439,3 @@ def _checked_data(train: Any, validation: Any) -> tuple[list[Any], list[Any]]:
             "the training sampling time"
         )
     return tr, va
-
-
-def _run(
-    configs: list[dict[str, Any]],
-    sizes: list[int],
-    tr: list[Any],
-    va: list[Any],
-    rule: StabilityRule,
-    keep_models: bool,
-    extra_scores: ExtraScores | None,
-    n_jobs: int,
-    progress: bool,
-) -> list[tuple[dict[str, Any], dict[str, Any], Any]]:
-    """Evaluate every candidate (in grid order), in this process or in joblib workers."""
-    from joblib import Parallel, delayed
-    from tqdm.auto import tqdm
-
-    reserved = TABLE_COLUMNS
-    jobs = (
-        delayed(evaluate_candidate)(cfg, size, tr, va, rule, keep_models, extra_scores, reserved)
-        for cfg, size in zip(configs, sizes, strict=True)
-    )
-    bar = tqdm(total=len(configs), disable=not progress, desc="sweep", unit="fit")
-    results = []
-    if n_jobs == 1:
-        for fn, a, kw in jobs:
-            results.append(fn(*a, **kw))
-            bar.update()
-    else:
-        for res in Parallel(n_jobs=n_jobs, return_as="generator")(jobs):
-            results.append(res)
-            bar.update()
-    bar.close()
-    return results

@@ -1,29 +1,47 @@
-r"""Evaluation of one sweep candidate: fit, validation score, the stability rule, extra scores.
+r"""Evaluation of sweep candidates: fit, validation score, the stability rule, extra scores.
 
-Instability criterion (applied to every candidate)
---------------------------------------------------
+Instability criterion (applied to every candidate that can be selected)
+-----------------------------------------------------------------------
 A fitted model is *unstable* and can never be selected when either
 
 1. its spectral radius without the constant mode exceeds ``1 + radius_tol``
    (:func:`koopman_models.stability.spectral_radius`; default ``radius_tol = 1e-3``, i.e. a
    mode may grow by at most ``e^{10^{-3} T}``, ×11 over a 2450-step horizon), or
-2. its open-loop rollout from each validation trajectory's first state, *extended* to
-   ``long_horizon`` × the shortest validation trajectory's length by repeating the recorded input
-   sequence (``numpy.tile``; for the sinusoidal excitation this is a persistent excitation of the
-   same amplitude), becomes non-finite or leaves the box
+2. one of its *stress rollouts* becomes non-finite or leaves the box
    ``|x̂_j - c_j| ≤ divergence_factor · w_j`` (``c_j``, ``w_j``: centre and width of state ``j``
    over the training and validation states; default ``divergence_factor = 10``).
+
+The stress rollouts (:class:`StressRollouts`) are open-loop rollouts from the first state of a
+recorded trajectory, *extended* to ``long_horizon`` × its own length by repeating its input
+sequence (``numpy.tile``; for a sinusoidal excitation a persistent excitation of the same
+amplitude). Their sources (:data:`STRESS_SOURCES`) are the validation trajectories, the
+training trajectories, and both with the sign of the inputs flipped (``"mirrored"``: the same
+input range and spectrum, the other phase). Only training and validation data enter: a model
+that is bounded on the validation inputs alone may still leave the box on other inputs of the
+same kind (measured, ``scripts/bench_vs_pykoop.py`` resonant seed 9: the validation-selected
+model stays within 0.74 state widths on the validation inputs but reaches 7 × 10³ on the
+training inputs, and on the test inputs).
 
 The rollout test is skipped (``long_max_dev`` NaN) for models already unstable by 1.
 
 A model with ``predictor="relifted"`` is judged by rule 2 only: re-lifting retracts to the state
 every step, so :math:`\rho(A)` does not bound its rollouts (it is still reported); with
 clipping (``relift_margin`` not None) they are bounded by construction, but the bound may lie
-outside the box.
+far outside the box (the output is an affine map of a bounded Ψ with large coefficients).
+
+Two steps
+---------
+:func:`evaluate_group` fits one model for a group of candidates that differ only in
+``relift_margin`` (the margin acts in the re-lifted prediction, not in the fit) and scores each
+margin on the validation rollouts; with ``judge=True`` it applies rule 2 at once, otherwise a
+candidate not already unstable by rule 1 gets the status ``"unchecked"``.
+:func:`check_group` applies rule 2 later (refitting the model when it was not kept): the
+sweep checks candidates in the order of their validation error until one passes.
 """
 
 from __future__ import annotations
 
+import copy
 import math
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -36,10 +54,100 @@ from koopman_models.blas_threads import single_blas_thread
 from koopman_models.data import Trajectory
 from koopman_models.model_factory import make_model
 
-__all__ = ["ExtraScores", "StabilityRule", "evaluate_candidate"]
+__all__ = [
+    "DEFAULT_STRESS",
+    "STRESS_SOURCES",
+    "ExtraScores",
+    "StabilityRule",
+    "StressRollouts",
+    "check_group",
+    "evaluate_candidate",
+    "evaluate_group",
+]
 
 #: ``extra_scores(model, row) -> Mapping[str, Any]``: further columns of a candidate's row.
 ExtraScores = Callable[[Any, Mapping[str, Any]], Mapping[str, Any]]
+
+#: Sources of the stress rollouts: ``"validation"``, ``"train"`` (each trajectory's first state and
+#: its inputs repeated), ``"mirrored"`` (the same for both sets, inputs with the sign flipped).
+STRESS_SOURCES: tuple[str, ...] = ("validation", "train", "mirrored")
+#: The sweep's default: all of them.
+DEFAULT_STRESS: tuple[str, ...] = STRESS_SOURCES
+
+
+@dataclass(frozen=True)
+class StressRollouts:
+    """The extended rollouts of rule 2, as one batch.
+
+    Attributes
+    ----------
+    x0 : ndarray, shape (B, n)
+        First states.
+    inputs : ndarray, shape (B, T, r)
+        Each source trajectory's inputs repeated ``long_horizon`` times (then zero-padded to the
+        longest; the padding is never judged).
+    n_steps : ndarray of int, shape (B,)
+        Length of each rollout [steps]: ``long_horizon`` × its trajectory's length.
+    labels : tuple of str
+        ``"<source> <index>"`` of every rollout.
+    """
+
+    x0: np.ndarray
+    inputs: np.ndarray
+    n_steps: np.ndarray
+    labels: tuple[str, ...]
+
+    @classmethod
+    def build(
+        cls,
+        train: Sequence[Trajectory],
+        validation: Sequence[Trajectory],
+        sources: Sequence[str] = DEFAULT_STRESS,
+        long_horizon: int = 10,
+    ) -> StressRollouts:
+        """The stress rollouts of ``sources`` (:data:`STRESS_SOURCES`).
+
+        Raises
+        ------
+        ValueError
+            For an unknown or repeated source, or no source at all.
+        """
+        src = tuple(sources)
+        bad = [s for s in src if s not in STRESS_SOURCES]
+        if bad or not src or len(set(src)) != len(src):
+            raise ValueError(
+                f"stress must be a non-empty selection of {STRESS_SOURCES} without repeats, "
+                f"got {src!r}"
+            )
+        sets = [("validation", validation)]
+        if "train" in src or "mirrored" in src:
+            sets.append(("train", train))
+        items: list[tuple[str, np.ndarray, np.ndarray]] = []
+        for sign, prefix in ((1.0, ""), (-1.0, "mirrored ")):
+            for name, trajs in sets:
+                wanted = "mirrored" if sign < 0 else name
+                if wanted not in src:
+                    continue
+                for i, t in enumerate(trajs):
+                    u = sign * np.tile(t.inputs, (long_horizon, 1))
+                    items.append((f"{prefix}{name} {i}", t.states[0], u))
+        n_steps = np.array([len(u) for _, _, u in items], dtype=np.int64)
+        inputs = np.zeros((len(items), int(n_steps.max()), items[0][2].shape[1]))
+        for b, (_, _, u) in enumerate(items):
+            inputs[b, : len(u)] = u
+        x0 = np.stack([x for _, x, _ in items])
+        return cls(x0=x0, inputs=inputs, n_steps=n_steps, labels=tuple(s for s, _, _ in items))
+
+    def deviations(self, model: Any, center: np.ndarray, width: np.ndarray) -> np.ndarray:
+        """Largest ``|x̂_j - c_j| / w_j`` of every rollout over its own length, shape (B,);
+        inf where a rollout is non-finite."""
+        with np.errstate(all="ignore"):
+            x_hat = np.asarray(model.predict(self.x0, self.inputs), dtype=float)
+            dev = np.abs(x_hat - center) / width  # (B, T+1, n)
+        valid = np.arange(x_hat.shape[1])[None, :] <= self.n_steps[:, None]  # (B, T+1)
+        dev = np.where(valid[:, :, None], dev, 0.0)
+        dev = np.where(np.isfinite(dev), dev, np.inf)
+        return dev.max(axis=(1, 2))
 
 
 @dataclass(frozen=True)
@@ -50,58 +158,66 @@ class StabilityRule:
     ----------
     center, width : ndarray, shape (n,)
         Centre and width of every state over the training and validation states.
-    long_horizon : int
-        Extended rollout length, in multiples of the shortest validation trajectory.
+    stress : StressRollouts
+        The extended rollouts of rule 2.
     divergence_factor : float
-        Largest deviation of the extended rollout from ``center``, in units of ``width``.
+        Largest deviation of a stress rollout from ``center``, in units of ``width``.
     radius_tol : float
         Spectral radii up to ``1 + radius_tol`` count as stable.
     """
 
     center: np.ndarray
     width: np.ndarray
-    long_horizon: int = 10
+    stress: StressRollouts
     divergence_factor: float = 10.0
     radius_tol: float = 1e-3
 
     @classmethod
-    def for_data(cls, trajectories: Sequence[Trajectory], **kw: Any) -> StabilityRule:
-        """The rule with the box of ``trajectories`` (train and validation together)."""
-        all_states = np.concatenate([t.states for t in trajectories], axis=0)
+    def for_data(
+        cls,
+        train: Sequence[Trajectory],
+        validation: Sequence[Trajectory],
+        *,
+        stress: Sequence[str] = DEFAULT_STRESS,
+        long_horizon: int = 10,
+        **kw: Any,
+    ) -> StabilityRule:
+        """The rule with the box of the training and validation states, and the stress
+        rollouts of ``stress`` repeated ``long_horizon`` times."""
+        all_states = np.concatenate([t.states for t in [*train, *validation]], axis=0)
         lo, hi = all_states.min(axis=0), all_states.max(axis=0)
         center = 0.5 * (lo + hi)
         width = np.maximum(hi - lo, 1e-12 * np.maximum(1.0, np.abs(center)))
-        return cls(center=center, width=width, **kw)
+        rollouts = StressRollouts.build(train, validation, stress, long_horizon)
+        return cls(center=center, width=width, stress=rollouts, **kw)
 
-    def judge(self, model: Any, validation: Sequence[Trajectory], out: dict[str, Any]) -> None:
-        """Set ``spectral_radius``, ``long_max_dev``, ``status`` and ``stable`` in ``out``.
-
-        ``out`` holds the validation errors ``val_mean_abs`` / ``val_max_abs`` already.
-        """
-        radius = float(model.spectral_radius())
+    def unstable_by_spectrum(
+        self, model: Any, out: dict[str, Any], radius: float | None = None
+    ) -> bool:
+        """Set ``spectral_radius`` in ``out`` (``radius`` when given, else computed); True (and
+        the status ``"unstable"``) when rule 1 rejects the model (never for a re-lifted one)."""
+        radius = float(model.spectral_radius()) if radius is None else float(radius)
         out["spectral_radius"] = radius
         relifted = getattr(model, "predictor", "lifted") == "relifted"
         if radius > 1.0 + self.radius_tol and not relifted:
-            # Unstable by its spectrum already: the extended rollout is not needed (NaN = not run).
-            out["long_max_dev"] = math.nan
+            out["long_max_dev"] = math.nan  # the stress rollouts are not needed (NaN = not run)
             out["status"] = "unstable"
+            out["stable"] = False
+            return True
+        return False
+
+    def judge(self, model: Any, out: dict[str, Any], radius: float | None = None) -> None:
+        """Set ``spectral_radius``, ``long_max_dev``, ``status`` and ``stable`` in ``out``.
+
+        ``out`` holds the validation errors ``val_mean_abs`` / ``val_max_abs`` already;
+        ``radius``: the model's spectral radius when known.
+        """
+        if self.unstable_by_spectrum(model, out, radius):
             return
-        # Extended horizon: each validation input sequence repeated long_horizon times, all
-        # trajectories in one batched rollout (cut to a common length, the shortest one's).
-        n_long = self.long_horizon * min(t.n_steps for t in validation)
-        x0 = np.stack([t.states[0] for t in validation])
-        u_long = np.stack([np.tile(t.inputs, (self.long_horizon, 1))[:n_long] for t in validation])
-        x_hat = model.predict(x0, u_long)
-        if np.all(np.isfinite(x_hat)):
-            dev = float(np.max(np.abs(x_hat - self.center) / self.width))
-        else:
-            dev = math.inf
+        dev = float(self.stress.deviations(model, self.center, self.width).max())
         out["long_max_dev"] = dev
         finite = bool(np.isfinite(out["val_mean_abs"]) and np.isfinite(out["val_max_abs"]))
-        if not finite or dev > self.divergence_factor:
-            out["status"] = "diverged"
-        else:
-            out["status"] = "ok"
+        out["status"] = "ok" if finite and dev <= self.divergence_factor else "diverged"
         out["stable"] = out["status"] == "ok"
 
 
@@ -123,7 +239,63 @@ def _empty_result(n_initial: int) -> dict[str, Any]:
     }
 
 
+def _with_margin(model: Any, margin: Any) -> Any:
+    """The fitted ``model`` predicting with ``relift_margin=margin`` (a shallow copy: the fitted
+    arrays are shared, the margin only acts in :meth:`predict`)."""
+    if getattr(model, "relift_margin", margin) == margin:
+        return model
+    other = copy.copy(model)
+    other.relift_margin = margin
+    return other
+
+
 @single_blas_thread
+def evaluate_group(
+    configs: Sequence[Mapping[str, Any]],
+    n_initials: Sequence[int],
+    train: list[Trajectory],
+    validation: list[Trajectory],
+    rule: StabilityRule,
+    keep_models: bool = False,
+    extra_scores: ExtraScores | None = None,
+    reserved: Sequence[str] = (),
+    judge: bool = True,
+) -> list[tuple[dict[str, Any], dict[str, Any], Any]]:
+    """Fit the model of ``configs[0]`` once and evaluate it with every config's
+    ``relift_margin`` (the configs must differ in nothing else; one BLAS thread).
+
+    Returns, per config, ``(result, extra, model)`` as :func:`evaluate_candidate`; the fit time
+    (of the one shared fit) is on every result. ``judge=False``: rule 1 only (module doc).
+    """
+    t0 = time.perf_counter()
+    try:
+        fitted = make_model(configs[0]).fit(train)
+    except (ValueError, np.linalg.LinAlgError, FloatingPointError) as exc:
+        results = []
+        for size in n_initials:
+            out = _empty_result(size)
+            out["fit_time"] = time.perf_counter() - t0
+            out["error"] = f"{type(exc).__name__}: {exc}"
+            results.append((out, {}, None))
+        return results
+    fit_time = time.perf_counter() - t0
+    radius = float(fitted.spectral_radius())  # one per fit: the margin does not change A
+    results = []
+    for config, size in zip(configs, n_initials, strict=True):
+        model = _with_margin(fitted, config.get("relift_margin", fitted.relift_margin))
+        out = _empty_result(size)
+        out["fit_time"] = fit_time
+        _score(model, validation, out)
+        if judge:
+            rule.judge(model, out, radius)
+        elif not rule.unstable_by_spectrum(model, out, radius):
+            out["long_max_dev"] = math.nan
+            out["status"] = "unchecked"
+        extra = _extra(extra_scores, model, config, out, reserved)
+        results.append((out, extra, model if keep_models else None))
+    return results
+
+
 def evaluate_candidate(
     config: Mapping[str, Any],
     n_initial: int,
@@ -133,6 +305,7 @@ def evaluate_candidate(
     keep_model: bool = False,
     extra_scores: ExtraScores | None = None,
     reserved: Sequence[str] = (),
+    judge: bool = True,
 ) -> tuple[dict[str, Any], dict[str, Any], Any]:
     """Fit ``make_model(config)`` on ``train`` and judge it on ``validation`` (one BLAS thread).
 
@@ -151,15 +324,36 @@ def evaluate_candidate(
     ValueError
         When ``extra_scores`` returns no mapping or a key of ``reserved`` (the table's columns).
     """
-    out = _empty_result(n_initial)
-    t0 = time.perf_counter()
-    try:
-        model = make_model(config).fit(train)
-    except (ValueError, np.linalg.LinAlgError, FloatingPointError) as exc:
-        out["fit_time"] = time.perf_counter() - t0
-        out["error"] = f"{type(exc).__name__}: {exc}"
-        return out, {}, None
-    out["fit_time"] = time.perf_counter() - t0
+    return evaluate_group(
+        [config], [n_initial], train, validation, rule, keep_model, extra_scores, reserved, judge
+    )[0]
+
+
+@single_blas_thread
+def check_group(
+    configs: Sequence[Mapping[str, Any]],
+    results: Sequence[Mapping[str, Any]],
+    train: list[Trajectory],
+    rule: StabilityRule,
+    model: Any = None,
+) -> list[tuple[dict[str, Any], Any]]:
+    """Rule 2 for ``"unchecked"`` candidates that share one fit (as in :func:`evaluate_group`):
+    per config, ``(columns to update, fitted model with that config's margin)``. The model is
+    refitted from ``configs[0]`` when not given (the fit is deterministic)."""
+    if model is None:
+        model = make_model(configs[0]).fit(train)
+    radius = float(model.spectral_radius())
+    checked = []
+    for config, result in zip(configs, results, strict=True):
+        m = _with_margin(model, config.get("relift_margin", model.relift_margin))
+        out = dict(result)
+        rule.judge(m, out, radius)
+        keys = ("spectral_radius", "long_max_dev", "status", "stable")
+        checked.append(({k: out[k] for k in keys}, m))
+    return checked
+
+
+def _score(model: Any, validation: list[Trajectory], out: dict[str, Any]) -> None:
     sizes = model.basis_size_
     out["n_independent"] = int(sizes["independent"])
     out["n_final"] = int(sizes["final"])
@@ -168,14 +362,21 @@ def evaluate_candidate(
     score = model.score(validation)
     out["val_mean_abs"] = float(score["mean_abs"])
     out["val_max_abs"] = float(score["max_abs"])
-    rule.judge(model, validation, out)
-    extra: dict[str, Any] = {}
-    if extra_scores is not None:
-        items = extra_scores(model, {**config, **out})
-        if not isinstance(items, Mapping):
-            raise ValueError(f"extra_scores must return a mapping, got {type(items).__name__}")
-        clash = sorted(set(items) & set(reserved))
-        if clash:
-            raise ValueError(f"extra_scores must not return the table's own columns {clash}")
-        extra = dict(items)
-    return out, extra, (model if keep_model else None)
+
+
+def _extra(
+    extra_scores: ExtraScores | None,
+    model: Any,
+    config: Mapping[str, Any],
+    out: Mapping[str, Any],
+    reserved: Sequence[str],
+) -> dict[str, Any]:
+    if extra_scores is None:
+        return {}
+    items = extra_scores(model, {**config, **out})
+    if not isinstance(items, Mapping):
+        raise ValueError(f"extra_scores must return a mapping, got {type(items).__name__}")
+    clash = sorted(set(items) & set(reserved))
+    if clash:
+        raise ValueError(f"extra_scores must not return the table's own columns {clash}")
+    return dict(items)

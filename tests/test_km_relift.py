@@ -127,7 +127,7 @@ def test_sweep_judges_relifted_candidates_by_the_rollout(data) -> None:
     res = sweep(
         data["train"], data["validation"], families=["legendre"], p=[3, 4], q=[1.0],
         trig=[2], inputs="bilinear", predictor=["lifted", "relifted"], relift_margin=[0.25],
-        progress=False,
+        check_all=True, progress=False,
     )  # fmt: skip
     rows = {(r["p"], r["predictor"]): r for r in res.table}
     for p in (3, 4):

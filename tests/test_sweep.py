@@ -61,19 +61,21 @@ def test_selection_never_picks_an_unstable_model(jacobi) -> None:
 
 
 def test_unstable_model_with_the_smallest_short_horizon_error_loses(data, monkeypatch) -> None:
-    import koopman_models.basis_sweep as sweep_mod
+    import koopman_models.sweep_run as run_mod
 
-    real = sweep_mod.evaluate_candidate
+    real = run_mod.evaluate_group
 
-    def fake(cfg, *args):
-        row, extra, model = real(cfg, *args)
-        if cfg["p"] == 3:  # pretend: the best short-horizon error, but unstable
-            row.update(val_mean_abs=1e-6, spectral_radius=1.2, status="unstable", stable=False)
-        elif cfg["p"] == 4:  # pretend: stable spectrum, diverging extended rollout
-            row.update(val_mean_abs=2e-6, long_max_dev=1e9, status="diverged", stable=False)
-        return row, extra, model
+    def fake(cfgs, *args):
+        out = []
+        for cfg, (row, extra, model) in zip(cfgs, real(cfgs, *args), strict=True):
+            if cfg["p"] == 3:  # pretend: the best short-horizon error, but unstable
+                row.update(val_mean_abs=1e-6, spectral_radius=1.2, status="unstable", stable=False)
+            elif cfg["p"] == 4:  # pretend: stable spectrum, diverging extended rollout
+                row.update(val_mean_abs=2e-6, long_max_dev=1e9, status="diverged", stable=False)
+            out.append((row, extra, model))
+        return out
 
-    monkeypatch.setattr(sweep_mod, "evaluate_candidate", fake)
+    monkeypatch.setattr(run_mod, "evaluate_group", fake)
     res = sweep(
         data["train"],
         data["validation"],
@@ -152,11 +154,12 @@ def test_bad_arguments(data) -> None:
 @pytest.mark.parametrize(("option", "value"), [("prune", "bogus"), ("stabilize", "magic")])
 def test_unknown_option_values_fail_the_sweep_up_front(option, value, monkeypatch):
     import koopman_models.basis_sweep as bs
+    import koopman_models.sweep_run as run_mod
 
     def no_fit(*args, **kwargs):  # refused before any fit
         raise AssertionError("a candidate was fitted")
 
-    monkeypatch.setattr(bs, "evaluate_candidate", no_fit)
+    monkeypatch.setattr(run_mod, "evaluate_group", no_fit)
     rng = np.random.default_rng(0)
     traj = [(rng.standard_normal((30, 2)), rng.standard_normal((29, 1)), 0.1) for _ in range(2)]
     with pytest.raises(ValueError, match=f"{option} must be None or one of .*'{value}'"):

@@ -1,0 +1,194 @@
+"""The sweep's stability rule on stress rollouts (train / validation / mirrored inputs) and its
+checks in the order of the validation error (same selection as checking every candidate)."""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+import pytest
+from _pendulum_data import make_dataset
+
+from koopman_models.basis_sweep import sweep
+from koopman_models.candidate import STRESS_SOURCES, StabilityRule, StressRollouts
+from koopman_models.data import as_trajectories
+from koopman_models.model_factory import make_model
+
+
+def _sine_rollouts(amplitudes, n_steps, offset=0.0):
+    """Rollouts of a 1-state, 1-input toy: states are a slow ramp (only their box matters)."""
+    out = []
+    for a in amplitudes:
+        u = offset + a * np.sin(np.linspace(0.0, 6.0, n_steps))[:, None]
+        s = np.linspace(-1.0, 1.0, n_steps + 1)[:, None]
+        out.append((s, u, 0.1))
+    return as_trajectories(out)
+
+
+class ThresholdModel:
+    """Duck-typed model: stays at ``x0`` unless an input crosses ``[low, high]``, then its state
+    grows by ``gain`` per step from then on (a model bounded on some inputs, not on others)."""
+
+    predictor = "relifted"
+
+    def __init__(self, low: float, high: float, gain: float = 1.0) -> None:
+        self.low, self.high, self.gain = low, high, gain
+
+    def spectral_radius(self) -> float:
+        return 2.0  # ignored for a re-lifted model: the rollouts decide
+
+    def predict(self, x0, u):
+        x0, u = np.asarray(x0, float), np.asarray(u, float)
+        out_of_range = ((u < self.low) | (u > self.high)).any(axis=-1)  # (B, T)
+        growth = self.gain * np.cumsum(out_of_range, axis=1)
+        x = np.repeat(x0[:, None, :], u.shape[1] + 1, axis=1)
+        x[:, 1:, 0] += growth
+        return x
+
+
+def _verdict(model, train, validation, stress):
+    rule = StabilityRule.for_data(train, validation, stress=stress)
+    out = {"val_mean_abs": 0.1, "val_max_abs": 0.2}
+    rule.judge(model, out)
+    return out
+
+
+def test_stress_rollouts_cover_each_source_at_its_own_length() -> None:
+    train = _sine_rollouts([1.0, 0.5], 20) + _sine_rollouts([0.7], 25)
+    val = _sine_rollouts([0.3], 30)
+    st = StressRollouts.build(train, val, STRESS_SOURCES, long_horizon=3)
+    assert st.labels == (
+        "validation 0", "train 0", "train 1", "train 2",
+        "mirrored validation 0", "mirrored train 0", "mirrored train 1", "mirrored train 2",
+    )  # fmt: skip
+    assert st.n_steps.tolist() == [90, 60, 60, 75] * 2
+    assert st.inputs.shape == (8, 90, 1)
+    np.testing.assert_array_equal(st.inputs[3, :75], np.tile(train[2].inputs, (3, 1)))
+    np.testing.assert_array_equal(st.inputs[3, 75:], 0.0)  # padding, never judged
+    np.testing.assert_array_equal(st.inputs[7], -st.inputs[3])
+    np.testing.assert_array_equal(st.x0[5], train[0].states[0])
+    only_val = StressRollouts.build(train, val, ["validation"], long_horizon=10)
+    assert only_val.labels == ("validation 0",) and only_val.n_steps.tolist() == [300]
+
+
+@pytest.mark.parametrize("stress", [[], ["test"], ["train", "train"]])
+def test_bad_stress_sources(stress) -> None:
+    tr = _sine_rollouts([1.0], 20)
+    with pytest.raises(ValueError, match="stress must be a non-empty selection"):
+        StressRollouts.build(tr, tr, stress)
+    with pytest.raises(ValueError, match="stress must be"):
+        sweep(tr, tr, families=["legendre"], p=[2], stress=stress, progress=False)
+
+
+def test_bounded_on_validation_inputs_but_diverging_on_training_inputs_is_rejected() -> None:
+    train = _sine_rollouts([1.0, 0.9], 40)
+    val = _sine_rollouts([0.5], 40)
+    model = ThresholdModel(-0.8, 0.8)  # diverges only on inputs beyond ±0.8: the training ones
+    ok = _verdict(model, train, val, ["validation"])
+    assert ok["status"] == "ok" and ok["stable"] and ok["long_max_dev"] <= 10
+    bad = _verdict(model, train, val, ["validation", "train"])
+    assert bad["status"] == "diverged" and not bad["stable"]
+    assert bad["long_max_dev"] > 10
+    # The deviation is that of the worst training rollout: 10 × 40 steps crossing, gain 1.
+    dev = StressRollouts.build(train, val, ["train"]).deviations(
+        model, np.array([0.0]), np.array([2.0])
+    )
+    assert dev.shape == (2,) and np.all(dev > 50)
+
+
+def test_diverging_on_mirrored_inputs_only_is_rejected_by_default() -> None:
+    # Inputs in [0, 1] in both sets; the model leaves the box on negative inputs only.
+    train = _sine_rollouts([0.5, 0.4], 40, offset=0.5)
+    val = _sine_rollouts([0.3], 40, offset=0.5)
+    model = ThresholdModel(-0.5, 2.0)
+    assert _verdict(model, train, val, ["validation", "train"])["status"] == "ok"
+    assert _verdict(model, train, val, STRESS_SOURCES)["status"] == "diverged"
+
+
+def test_non_finite_rollout_is_infinite_deviation_but_padding_is_ignored() -> None:
+    train = _sine_rollouts([1.0], 10) + _sine_rollouts([1.0], 30)
+
+    class NanAfter:  # finite for 100 steps (the short rollout's 10×), nan afterwards
+        predictor = "relifted"
+
+        def spectral_radius(self):
+            return 0.5
+
+        def predict(self, x0, u):
+            x = np.zeros((u.shape[0], u.shape[1] + 1, 1))
+            x[:, 101:] = np.nan
+            return x
+
+    st = StressRollouts.build(train[:1], train[:1], ["train"])  # one rollout of 100 steps
+    assert np.isfinite(st.deviations(NanAfter(), np.zeros(1), np.ones(1))).all()
+    st2 = StressRollouts.build(train, train, ["train"])  # the 300-step one sees the nan
+    dev = st2.deviations(NanAfter(), np.zeros(1), np.ones(1))
+    assert np.isfinite(dev[0]) and dev[1] == math.inf
+
+
+@pytest.fixture(scope="module")
+def data() -> dict:
+    return make_dataset(0)
+
+
+GRID = dict(families=["legendre", "hermite"], p=[2, 3, 4], q=[0.7, 1.1], trig=[2])
+
+
+@pytest.fixture(scope="module")
+def lazy_and_full(data):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        lazy = sweep(data["train"], data["validation"], progress=False, **GRID)
+        full = sweep(data["train"], data["validation"], check_all=True, progress=False, **GRID)
+    return lazy, full
+
+
+def test_checks_in_order_select_what_checking_every_candidate_selects(lazy_and_full) -> None:
+    lazy, full = lazy_and_full
+    assert lazy.best_row["id"] == full.best_row["id"]
+    assert lazy.best_row["selected_as"] == full.best_row["selected_as"] == "stable"
+    np.testing.assert_array_equal(lazy.best.A, full.best.A)
+    assert lazy.best.relift_margin == full.best.relift_margin
+    statuses = {r["status"] for r in lazy.table}
+    assert "unchecked" in statuses and "unchecked" not in {r["status"] for r in full.table}
+    best_val = lazy.best_row["val_mean_abs"]
+    for lz, fu in zip(lazy.table, full.table, strict=True):
+        assert lz["val_mean_abs"] == fu["val_mean_abs"] and lz["fit_time"] >= 0
+        if lz["status"] == "unchecked":  # never checked: ranked after the selected one
+            assert (lz["val_mean_abs"], lz["id"]) > (best_val, lazy.best_row["id"])
+            assert not lz["stable"] and math.isnan(lz["long_max_dev"])
+        else:  # checked or unstable by its spectrum: the same verdict as the full check
+            assert lz["status"] == fu["status"]
+            assert lz["long_max_dev"] == pytest.approx(fu["long_max_dev"], nan_ok=True)
+    # every candidate better on validation than the selected one failed the rule
+    better = [r for r in full.table if r["val_mean_abs"] < best_val]
+    assert all(not r["stable"] for r in better)
+
+
+def test_margins_share_one_fit(data, lazy_and_full) -> None:
+    _, full = lazy_and_full
+    tr, va = data["train"], data["validation"]
+    rows = [r for r in full.table if r["predictor"] == "relifted" and r["relift_margin"] == 3.0]
+    assert rows
+    for row in rows[:3]:  # a separate fit with that margin gives the row's numbers
+        model = make_model(full.configs[row["id"]]).fit(tr)
+        assert model.score(va)["mean_abs"] == pytest.approx(row["val_mean_abs"], rel=1e-12)
+        assert model.spectral_radius() == pytest.approx(row["spectral_radius"], rel=1e-9)
+    by_fit: dict = {}
+    for r in full.table:
+        if r["predictor"] == "relifted":
+            key = (r["family"], r["trig_mode"], r["p"] if np.isscalar(r["p"]) else tuple(r["p"]))
+            by_fit.setdefault((*key, str(r["q"])), set()).add(r["fit_time"])
+    assert all(len(times) == 1 for times in by_fit.values())  # one shared fit per group
+
+
+def test_no_candidate_passing_checks_every_candidate(data) -> None:
+    with pytest.warns(UserWarning, match="least diverging"):
+        res = sweep(
+            data["train"], data["validation"], families=["legendre"], p=[2, 3], q=[1.0],
+            trig=[2], divergence_factor=1e-3, progress=False,
+        )  # fmt: skip
+    assert "unchecked" not in {r["status"] for r in res.table}
+    assert res.best_row["selected_as"] == "least_diverging"
+    assert res.settings["stress"] == STRESS_SOURCES and res.settings["check_all"] is False
