@@ -52,6 +52,7 @@ import numpy as np
 
 from koopman_models.blas_threads import single_blas_thread
 from koopman_models.data import Trajectory
+from koopman_models.metrics import trajectory_errors
 from koopman_models.model_factory import make_model
 
 __all__ = [
@@ -281,11 +282,19 @@ def evaluate_group(
     fit_time = time.perf_counter() - t0
     radius = float(fitted.spectral_radius())  # one per fit: the margin does not change A
     results = []
+    unclipped: dict[str, float] | None = None  # the scores of a smaller margin that never clipped
     for config, size in zip(configs, n_initials, strict=True):
         model = _with_margin(fitted, config.get("relift_margin", fitted.relift_margin))
         out = _empty_result(size)
         out["fit_time"] = fit_time
-        _score(model, validation, out)
+        _sizes(model, out)
+        if unclipped is not None and _contains(model.relift_margin, unclipped["margin"]):
+            out["val_mean_abs"], out["val_max_abs"] = unclipped["mean"], unclipped["max"]
+        else:
+            clipped = _score(model, validation, out)
+            if not clipped:
+                m = model.relift_margin
+                unclipped = {"margin": m, "mean": out["val_mean_abs"], "max": out["val_max_abs"]}
         if judge:
             rule.judge(model, out, radius)
         elif not rule.unstable_by_spectrum(model, out, radius):
@@ -353,15 +362,53 @@ def check_group(
     return checked
 
 
-def _score(model: Any, validation: list[Trajectory], out: dict[str, Any]) -> None:
+def _sizes(model: Any, out: dict[str, Any]) -> None:
     sizes = model.basis_size_
     out["n_independent"] = int(sizes["independent"])
     out["n_final"] = int(sizes["final"])
     out["n_dependent"] = len(model.dropped_["dependent"])
     out["n_pruned"] = len(model.dropped_["pruned"])
-    score = model.score(validation)
-    out["val_mean_abs"] = float(score["mean_abs"])
-    out["val_max_abs"] = float(score["max_abs"])
+
+
+def _contains(margin: float | None, smaller: float | None) -> bool:
+    """Whether the clipping box of ``margin`` contains that of ``smaller`` (None: no box)."""
+    return margin is None or (smaller is not None and margin >= smaller)
+
+
+def _score(model: Any, validation: list[Trajectory], out: dict[str, Any]) -> bool:
+    """Set the validation ε / ε_M (``model.score``'s numbers) in ``out``; returns whether the
+    prediction could depend on the clipping margin.
+
+    For a re-lifted model with a clipping box the rollout is computed here, as ``score`` does
+    (one batch, inputs zero-padded, each prediction cut to its trajectory), and checked against
+    the box: when no lifted state ``t = S(E(x̂_k))`` touches the box, clipping never acted and any
+    larger margin gives the same rollout (a tolerance of 1e-9 relative counts touching as
+    clipped).
+    """
+    box = model.relift_box() if model.predictor == "relifted" else None
+    if box is None:
+        score = model.score(validation)
+        out["val_mean_abs"], out["val_max_abs"] = float(score["mean_abs"]), float(score["max_abs"])
+        return model.predictor == "relifted" and model.relift_margin is not None
+    n_max = max(t.n_steps for t in validation)
+    u = np.zeros((len(validation), n_max, model.n_inputs_))
+    for i, t in enumerate(validation):
+        u[i, : t.n_steps] = t.inputs
+    x_hat = model.predict(np.stack([t.states[0] for t in validation]), u)
+    preds = [x_hat[i, : t.n_steps + 1] for i, t in enumerate(validation)]
+    angles = list(model.embedding_.angle_indices) if model.replaces_angles_ else []
+    true = np.concatenate([t.states for t in validation], axis=0)
+    pred = np.concatenate(preds, axis=0)
+    err = trajectory_errors(true, pred, angle_states=angles)
+    out["val_mean_abs"], out["val_max_abs"] = float(err["mean_abs"]), float(err["max_abs"])
+    # The states that were lifted: x̂_0 … x̂_{T-1} of every rollout (x̂_T never is).
+    lifted = np.concatenate([p[:-1] for p in preds], axis=0)
+    with np.errstate(all="ignore"):
+        t_all = model.scaling_.transform(model.embedding_.transform(lifted))
+    lo, hi = box
+    tol = 1e-9 * (1.0 + np.maximum(np.abs(lo), np.abs(hi)))
+    inside = (t_all > lo + tol) & (t_all < hi - tol)
+    return not bool(np.all(inside))
 
 
 def _extra(

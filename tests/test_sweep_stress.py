@@ -192,3 +192,31 @@ def test_no_candidate_passing_checks_every_candidate(data) -> None:
     assert "unchecked" not in {r["status"] for r in res.table}
     assert res.best_row["selected_as"] == "least_diverging"
     assert res.settings["stress"] == STRESS_SOURCES and res.settings["check_all"] is False
+
+
+def test_a_margin_that_never_clipped_gives_its_scores_to_the_larger_ones(data, monkeypatch):
+    from koopman_models import edmd
+    from koopman_models.candidate import evaluate_group
+
+    tr, va = as_trajectories(data["train"]), as_trajectories(data["validation"])
+    base = dict(family="legendre", p=3, q=1.0, trig=[2], trig_mode="replace", inputs="bilinear",
+                predictor="relifted")  # fmt: skip
+    margins = [0.0, 5.0, 8.0, None]
+    configs = [{**base, "relift_margin": mu} for mu in margins]
+    expected = [make_model(c).fit(tr).score(va) for c in configs]
+    calls = []
+    real = edmd.PQEDMD.predict
+    monkeypatch.setattr(
+        edmd.PQEDMD,
+        "predict",
+        lambda self, *a, **k: calls.append(self.relift_margin) or real(self, *a, **k),
+    )
+    rule = StabilityRule.for_data(tr, va)
+    out = evaluate_group(configs, [0] * 4, tr, va, rule, judge=False)
+    # margin 0 clips (the box is the training range itself); 5.0 does not (the scaled sin θ reaches
+    # 7.9 of the box's 11): 8.0 and None reuse its scores
+    assert calls == [0.0, 5.0]
+    for (row, _, _), exp in zip(out, expected, strict=True):
+        assert row["val_mean_abs"] == pytest.approx(exp["mean_abs"], rel=1e-12)
+        assert row["val_max_abs"] == pytest.approx(exp["max_abs"], rel=1e-12)
+    assert out[0][0]["val_mean_abs"] != out[1][0]["val_mean_abs"]
