@@ -12,7 +12,8 @@ rollouts only): :mod:`koopman_pendulum.bench.methods`; scores and the 10× rollo
 
 Resumable: each seed × protocol is written to ``<out>/<protocol>_seed<seed>.json`` (atomic
 writes) and skipped when it exists (``--force`` recomputes). Prints one line per case and the
-summary table (markdown), also written to ``<out>/summary.md``.
+summary tables (markdown: per protocol as selected, per protocol refitted on training +
+validation, and one row per case), also written to ``<out>/summary.md``.
 """
 
 from __future__ import annotations
@@ -30,25 +31,37 @@ import sys  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 from koopman_pendulum.bench.protocols import PROTOCOLS, protocol_data  # noqa: E402
-from koopman_pendulum.bench.pykoop_compare import METHODS, run_case, summary_markdown  # noqa: E402
+from koopman_pendulum.bench.pykoop_compare import (  # noqa: E402
+    METHODS,
+    REFIT_METHODS,
+    cell_markdown,
+    run_case,
+    summary_markdown,
+)
 from koopman_pendulum.reporting import write_json, write_text  # noqa: E402
 
 DEFAULT_SEEDS = (7, 8, 9, 10, 11)
+#: Version of a cached case's layout (older files are recomputed): 2 adds the refitted methods.
+CASE_FORMAT = 2
 
 
 def case_line(case: dict) -> str:
-    """One printed line: per method test ε / ε_M, bounded, time; then the ratios."""
-    parts = [f"{case['protocol']:>8} seed {case['seed']:>3}"]
-    for name in METHODS:
-        r = case["methods"][name]
-        parts.append(
-            f"{name} ε {r['test_mean_abs']:.3g} ε_M {r['test_max_abs']:.3g} "
-            f"{'bounded' if r['bounded_10x'] else 'OUT'} {r['fit_time']:.1f}s"
-        )
-    ratio = case["ratio"]
-    parts.append(f"ours/pykoop {ratio:.2f}" if ratio is not None else "ours/pykoop —")
-    parts.append(f"ours/dmd {case['ratio_dmd']:.2f}")
-    return " | ".join(parts)
+    """Printed lines: per method test ε / ε_M, bounded, time; then the ratios (as selected, and
+    refitted on training + validation)."""
+    lines = []
+    for names, suffix in ((METHODS, ""), (REFIT_METHODS, "_refit")):
+        parts = [f"{case['protocol']:>8} seed {case['seed']:>3}{suffix:>6}"]
+        for name in names:
+            r = case["methods"][name]
+            parts.append(
+                f"{name} ε {r['test_mean_abs']:.3g} ε_M {r['test_max_abs']:.3g} "
+                f"{'bounded' if r['bounded_10x'] else 'OUT'} {r['fit_time']:.1f}s"
+            )
+        ratio = case["ratio" + suffix]
+        parts.append(f"ours/pykoop {ratio:.2f}" if ratio is not None else "ours/pykoop —")
+        parts.append(f"ours/dmd {case['ratio_dmd' + suffix]:.2f}")
+        lines.append(" | ".join(parts))
+    return "\n".join(lines)
 
 
 def run(seeds, protocols, out: Path, *, quick: bool, force: bool, n_jobs: int) -> list[dict]:
@@ -59,15 +72,16 @@ def run(seeds, protocols, out: Path, *, quick: bool, force: bool, n_jobs: int) -
             path = out / f"{proto}_seed{seed}.json"
             if path.exists() and not force:
                 case = json.loads(path.read_text())
-                if case.get("quick") == quick:
+                if case.get("quick") == quick and case.get("format") == CASE_FORMAT:
                     cases.append(case)
-                    print(case_line(case), "(cached)", flush=True)
+                    print(case_line_safe(case), "(cached)", flush=True)
                     continue
             data = protocol_data(proto, seed, quick=quick)
             case = {
                 "protocol": proto,
                 "seed": seed,
                 "quick": quick,
+                "format": CASE_FORMAT,
                 **run_case(data, quick=quick, n_jobs=n_jobs),
             }
             write_json(path, case)
@@ -83,8 +97,9 @@ def case_line_safe(case: dict) -> str:
         for k in ("test_mean_abs", "test_max_abs", "long_max_dev", "val_mean_abs"):
             if r.get(k) is None:
                 r[k] = float("inf")
-    if case.get("ratio_dmd") is None:
-        case["ratio_dmd"] = float("nan")
+    for k in ("ratio_dmd", "ratio_dmd_refit"):
+        if case.get(k) is None:
+            case[k] = float("nan")
     return case_line(case)
 
 
@@ -102,7 +117,16 @@ def main(argv: list[str] | None = None) -> int:
     )
     for c in cases:
         case_line_safe(c)
-    table = summary_markdown(cases)
+    table = "\n".join(
+        [
+            "As selected (every method fitted on the training rollouts):\n",
+            summary_markdown(cases),
+            "Refitted on training + validation after the selection:\n",
+            summary_markdown(cases, refit=True),
+            "Per case:\n",
+            cell_markdown(cases),
+        ]
+    )
     write_text(args.out / "summary.md", table)
     print()
     print(table)

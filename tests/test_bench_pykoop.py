@@ -13,7 +13,7 @@ import pytest
 pytest.importorskip("pykoop")
 
 from koopman_pendulum.bench.protocols import LARGE_SWING_LIMIT, protocol_data
-from koopman_pendulum.bench.pykoop_compare import METHODS, run_case
+from koopman_pendulum.bench.pykoop_compare import METHODS, REFIT_METHODS, run_case
 
 pytestmark = pytest.mark.slow
 
@@ -51,7 +51,7 @@ def quick_case(tmp_path_factory):
 def test_json_shape(quick_case):
     out, case = quick_case
     assert (case["protocol"], case["seed"], case["quick"]) == ("paper", 0, True)
-    assert set(case["methods"]) == set(METHODS)
+    assert set(case["methods"]) == set(METHODS + REFIT_METHODS)
     for name, rec in case["methods"].items():
         assert RECORD_KEYS <= set(rec), name
         assert isinstance(rec["bounded_10x"], bool)
@@ -62,6 +62,11 @@ def test_json_shape(quick_case):
     ours = case["methods"]["ours"]["test_mean_abs"]
     pk = min(case["methods"][k]["test_mean_abs"] for k in ("pykoop_relifted", "pykoop_lifted"))
     assert case["ratio"] == pytest.approx(ours / pk)
+    for name in REFIT_METHODS:  # refitted on train + validation (ours: if it passes the rule)
+        refit = case["methods"][name]["config"]["refit"]
+        assert refit == "train+validation" or (name == "ours_refit" and refit.startswith("train"))
+    assert case["methods"]["ours_refit"]["bounded_10x"] or refit != "train+validation"
+    assert case["methods"]["ours"]["n_checked"] >= 1
     assert case["data"]["train"]["n_rollouts"] == 3
     assert "| paper | 1 |" in (out / "summary.md").read_text()
 
@@ -82,7 +87,7 @@ def test_selection_uses_validation_only(quick_case):
         for s, u, dt in data["test"]
     ]
     noisy = json.loads(json.dumps(run_case(data, quick=True, n_jobs=1)))
-    for name in METHODS:
+    for name in METHODS + REFIT_METHODS:
         want, got = case["methods"][name], noisy["methods"][name]
         assert got["config"] == want["config"], name
         assert got["val_mean_abs"] == pytest.approx(want["val_mean_abs"], rel=1e-9), name

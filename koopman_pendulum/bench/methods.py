@@ -11,6 +11,12 @@
 - **dmd**: linear DMD, ``x⁺ = W [1, x, u]`` by (ridge) least squares, alpha {0, 1e-6, 1e-3}
   selected by validation ε.
 
+Each method also gives its **refit**: the selected configuration fitted again on the training
+and validation rollouts together (the validation data then informs the fit, not only the choice;
+the test set is still never seen). For ours the refit must pass the sweep's stability rule (its
+stress rollouts of the training and validation inputs), otherwise the training-only fit stays
+(``config["refit"]`` says which).
+
 Every predictor maps ``(x0 (n,), u (T, r))`` to ``x̂_0 … x̂_T`` of shape ``(T+1, n)``. pykoop is
 imported inside :func:`fit_pykoop` only (an optional dependency).
 """
@@ -26,12 +32,16 @@ from typing import Any
 import numpy as np
 
 from koopman_models.basis_sweep import sweep
+from koopman_models.candidate import StabilityRule
+from koopman_models.data import as_trajectories
 from koopman_models.metrics import trajectory_errors
+from koopman_models.model_factory import make_model
 
 __all__ = [
     "ANGLE_STATES",
     "PYKOOP_ALPHAS",
     "PYKOOP_ORDERS",
+    "REFIT_SUFFIX",
     "Fitted",
     "fit_dmd",
     "fit_ours",
@@ -44,6 +54,9 @@ ANGLE_STATES: tuple[int, ...] = (2,)
 PYKOOP_ORDERS: tuple[int, ...] = (1, 2, 3)
 PYKOOP_ALPHAS: tuple[float, ...] = (0.0, 1e-6, 1e-3)
 DMD_ALPHAS: tuple[float, ...] = (0.0, 1e-6, 1e-3)
+
+#: Name of a method's refit on training + validation: ``<method>_refit``.
+REFIT_SUFFIX = "_refit"
 
 Predictor = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
@@ -81,8 +94,9 @@ def rollout_errors(predict: Predictor, rollouts: Sequence[Any]) -> dict[str, flo
 
 def fit_ours(
     train: Sequence[Any], validation: Sequence[Any], *, quick: bool = False, n_jobs: int = 2
-) -> Fitted:
-    """The default sweep (``trig=[2]``; ``quick``: legendre, p 2-3, q 1 only, same variants)."""
+) -> tuple[Fitted, Fitted]:
+    """The default sweep (``trig=[2]``; ``quick``: legendre, p 2-3, q 1 only, same variants),
+    and its refit on ``train + validation`` (module doc)."""
     kw: dict[str, Any] = {"families": ["legendre"], "p": [2, 3], "q": [1.0]} if quick else {}
     t0 = time.perf_counter()
     with warnings.catch_warnings(record=True) as caught:
@@ -103,10 +117,12 @@ def fit_ours(
         "status",
         "selected_as",
         "spectral_radius",
+        "long_max_dev",
     )
     config = {k: row.get(k) for k in keys}
     model = res.best
-    return Fitted(
+    statuses = [r["status"] for r in res.table]
+    ours = Fitted(
         name="ours",
         predict=lambda x0, u: model.predict(x0, u),
         config=config,
@@ -114,9 +130,32 @@ def fit_ours(
         fit_time=elapsed,
         extra={
             "n_candidates": len(res.table),
+            "n_checked": sum(s in ("ok", "diverged") for s in statuses),
             "warnings": [str(w.message) for w in caught if issubclass(w.category, UserWarning)],
         },
     )
+    t0 = time.perf_counter()
+    both = as_trajectories(list(train) + list(validation))
+    refit = make_model(res.configs[row["id"]]).fit(both)
+    verdict = {"val_mean_abs": 0.0, "val_max_abs": 0.0}  # fitted on validation: not a score
+    rule = StabilityRule.for_data(
+        as_trajectories(train), as_trajectories(validation), stress=res.settings["stress"]
+    )
+    rule.judge(refit, verdict)
+    kept = refit if verdict["stable"] else model
+    refit_config = {
+        **config,
+        "refit": "train+validation" if verdict["stable"] else "train (refit diverged)",
+        "refit_long_max_dev": verdict["long_max_dev"],
+    }
+    refitted = Fitted(
+        name="ours" + REFIT_SUFFIX,
+        predict=lambda x0, u: kept.predict(x0, u),
+        config=refit_config,
+        val_mean_abs=float(row["val_mean_abs"]),
+        fit_time=elapsed + time.perf_counter() - t0,
+    )
+    return ours, refitted
 
 
 def _pykoop_matrix(rollouts: Sequence[Any]) -> np.ndarray:
@@ -136,6 +175,23 @@ def _pykoop_predictor(kp: Any, relift: bool) -> Predictor:
     return predict
 
 
+def _pykoop_fit(rollouts: Sequence[Any], order: int, alpha: float) -> Any:
+    """pykoop's ``KoopmanPipeline`` (angle preprocessing, polynomial lifting) fitted."""
+    import pykoop  # optional dependency, only here
+
+    kp = pykoop.KoopmanPipeline(
+        lifting_functions=[
+            ("angle", pykoop.AnglePreprocessor(angle_features=np.array(ANGLE_STATES))),
+            ("poly", pykoop.PolynomialLiftingFn(order=int(order))),
+        ],
+        regressor=pykoop.Edmd(alpha=float(alpha)),
+    )
+    with np.errstate(all="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        kp.fit(_pykoop_matrix(rollouts), n_inputs=rollouts[0][1].shape[1], episode_feature=True)
+    return kp
+
+
 def fit_pykoop(
     train: Sequence[Any],
     validation: Sequence[Any],
@@ -143,28 +199,17 @@ def fit_pykoop(
     orders: Sequence[int] = PYKOOP_ORDERS,
     alphas: Sequence[float] = PYKOOP_ALPHAS,
 ) -> dict[str, Fitted]:
-    """pykoop's best per predictor: ``{"pykoop_relifted": ..., "pykoop_lifted": ...}``.
+    """pykoop's best per predictor: ``{"pykoop_relifted", "pykoop_lifted"}``, and their refits
+    on ``train + validation`` (``"<name>_refit"``).
 
-    ``fit_time`` of each: all fits plus that predictor's validation rollouts.
+    ``fit_time`` of each: all fits plus that predictor's validation rollouts (plus the refit).
     """
-    import pykoop  # optional dependency, only here
-
-    X = _pykoop_matrix(train)
     fit_total = 0.0
     cands: list[tuple[dict[str, Any], Any]] = []
     for order in orders:
         for alpha in alphas:
-            kp = pykoop.KoopmanPipeline(
-                lifting_functions=[
-                    ("angle", pykoop.AnglePreprocessor(angle_features=np.array(ANGLE_STATES))),
-                    ("poly", pykoop.PolynomialLiftingFn(order=int(order))),
-                ],
-                regressor=pykoop.Edmd(alpha=float(alpha)),
-            )
             t0 = time.perf_counter()
-            with np.errstate(all="ignore"), warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                kp.fit(X, n_inputs=train[0][1].shape[1], episode_feature=True)
+            kp = _pykoop_fit(train, order, alpha)
             fit_total += time.perf_counter() - t0
             cfg = {
                 "order": int(order),
@@ -183,12 +228,17 @@ def fit_pykoop(
                 best = (v, cfg, kp)
         assert best is not None
         v, cfg, kp = best
-        out[name] = Fitted(
-            name=name,
-            predict=_pykoop_predictor(kp, relift),
-            config={**cfg, "relift_state": relift},
-            val_mean_abs=v,
-            fit_time=fit_total + time.perf_counter() - t0,
+        elapsed = fit_total + time.perf_counter() - t0
+        config = {**cfg, "relift_state": relift}
+        out[name] = Fitted(name, _pykoop_predictor(kp, relift), config, v, elapsed)
+        t0 = time.perf_counter()
+        kp_all = _pykoop_fit(list(train) + list(validation), cfg["order"], cfg["alpha"])
+        out[name + REFIT_SUFFIX] = Fitted(
+            name + REFIT_SUFFIX,
+            _pykoop_predictor(kp_all, relift),
+            {**config, "refit": "train+validation"},
+            v,
+            elapsed + time.perf_counter() - t0,
         )
     return out
 
@@ -206,27 +256,37 @@ def _dmd_predictor(W: np.ndarray) -> Predictor:
     return predict
 
 
+def _dmd_fit(rollouts: Sequence[Any], alpha: float) -> np.ndarray:
+    """``W`` of ``min ‖Y - W Φ‖² / N + alpha ‖W‖²`` with ``Φ = [1; x; u]``."""
+    phi = np.vstack([np.column_stack([np.ones(len(u)), s[:-1], u]) for s, u, _ in rollouts])
+    y = np.vstack([s[1:] for s, _, _ in rollouts])
+    if alpha == 0:
+        return np.linalg.lstsq(phi, y, rcond=None)[0].T
+    G = phi.T @ phi / len(y) + alpha * np.eye(phi.shape[1])
+    return np.linalg.solve(G, phi.T @ y / len(y)).T
+
+
 def fit_dmd(
     train: Sequence[Any], validation: Sequence[Any], *, alphas: Sequence[float] = DMD_ALPHAS
-) -> Fitted:
-    """Linear DMD with a constant: ``x⁺ = A x + B u + c``, ridge ``alpha`` selected on validation.
-
-    The least-squares problem ``min ‖Y - W Φ‖² / N + alpha ‖W‖²`` with ``Φ = [1; x; u]``.
-    """
+) -> tuple[Fitted, Fitted]:
+    """Linear DMD with a constant: ``x⁺ = A x + B u + c``, ridge ``alpha`` selected on validation
+    (the least-squares problem of :func:`_dmd_fit`), and its refit on ``train + validation``."""
     t0 = time.perf_counter()
-    phi = np.vstack([np.column_stack([np.ones(len(u)), s[:-1], u]) for s, u, _ in train])
-    y = np.vstack([s[1:] for s, _, _ in train])
-    N = len(y)
     best: tuple[float, float, np.ndarray] | None = None
     for alpha in alphas:
-        if alpha == 0:
-            W = np.linalg.lstsq(phi, y, rcond=None)[0].T
-        else:
-            G = phi.T @ phi / N + alpha * np.eye(phi.shape[1])
-            W = np.linalg.solve(G, phi.T @ y / N).T
+        W = _dmd_fit(train, alpha)
         v = rollout_errors(_dmd_predictor(W), validation)["mean_abs"]
         if best is None or v < best[0]:
             best = (v, float(alpha), W)
     assert best is not None
     v, alpha, W = best
-    return Fitted("dmd", _dmd_predictor(W), {"alpha": alpha}, v, time.perf_counter() - t0)
+    dmd = Fitted("dmd", _dmd_predictor(W), {"alpha": alpha}, v, time.perf_counter() - t0)
+    W_all = _dmd_fit(list(train) + list(validation), alpha)
+    refit = Fitted(
+        "dmd" + REFIT_SUFFIX,
+        _dmd_predictor(W_all),
+        {"alpha": alpha, "refit": "train+validation"},
+        v,
+        time.perf_counter() - t0,
+    )
+    return dmd, refit

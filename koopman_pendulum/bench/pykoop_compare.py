@@ -8,6 +8,10 @@ each test rollout predicted from its first state with its inputs repeated 10 tim
 centre and width of each state over the training and validation states (the sweep's rule,
 applied to the test inputs). ``ratio`` = ours / the better of pykoop's two predictors.
 
+Every method is recorded twice: as selected (fitted on the training rollouts, :data:`METHODS`)
+and refitted on training + validation after the selection (:data:`REFIT_METHODS`, ratios
+``ratio_refit`` / ``ratio_dmd_refit``; :mod:`koopman_pendulum.bench.methods`).
+
 :func:`run_case` returns a JSON-ready dict; :func:`summary_markdown` turns a list of them into
 the per-protocol table (median and range over seeds).
 """
@@ -20,11 +24,28 @@ from typing import Any
 
 import numpy as np
 
-from koopman_pendulum.bench.methods import Fitted, fit_dmd, fit_ours, fit_pykoop, rollout_errors
+from koopman_pendulum.bench.methods import (
+    REFIT_SUFFIX,
+    Fitted,
+    fit_dmd,
+    fit_ours,
+    fit_pykoop,
+    rollout_errors,
+)
 
-__all__ = ["LONG_FACTOR", "METHODS", "bounded_long_rollout", "run_case", "summary_markdown"]
+__all__ = [
+    "LONG_FACTOR",
+    "METHODS",
+    "REFIT_METHODS",
+    "bounded_long_rollout",
+    "cell_markdown",
+    "run_case",
+    "summary_markdown",
+]
 
 METHODS: tuple[str, ...] = ("ours", "pykoop_relifted", "pykoop_lifted", "dmd")
+#: The same methods refitted on training + validation after their selection.
+REFIT_METHODS: tuple[str, ...] = tuple(m + REFIT_SUFFIX for m in METHODS)
 #: Length of the long rollout (multiple of each test rollout) and the allowed deviation (widths).
 LONG_FACTOR = 10
 
@@ -67,22 +88,34 @@ def _method_record(fitted: Fitted, data: Mapping[str, Any], box: tuple[Any, Any]
     }
 
 
+def _ratios(methods: Mapping[str, Mapping[str, Any]], suffix: str) -> tuple[Any, float]:
+    """(ours / better pykoop, ours / DMD) of the methods with the name ``suffix``."""
+    ours = methods["ours" + suffix]["test_mean_abs"]
+    pk = min(methods[f"pykoop_{p}{suffix}"]["test_mean_abs"] for p in ("relifted", "lifted"))
+    # ours / inf = 0 when pykoop diverged
+    return (ours / pk if pk > 0 else None), ours / methods["dmd" + suffix]["test_mean_abs"]
+
+
 def run_case(data: Mapping[str, Sequence[Any]], *, quick: bool = False, n_jobs: int = 2) -> dict:
     """Fit every method on ``data["train"]``, select on ``data["validation"]``, score on
-    ``data["test"]``; returns ``{"methods": {name: record}, "ratio", "ratio_dmd", "data"}``."""
+    ``data["test"]``; returns ``{"methods": {name: record}, "ratio", "ratio_dmd",
+    "ratio_refit", "ratio_dmd_refit", "data", "theta_range"}``."""
     train, val = list(data["train"]), list(data["validation"])
-    fitted: dict[str, Fitted] = {"ours": fit_ours(train, val, quick=quick, n_jobs=n_jobs)}
+    fitted: dict[str, Fitted] = {}
+    fitted["ours"], fitted["ours" + REFIT_SUFFIX] = fit_ours(train, val, quick=quick, n_jobs=n_jobs)
     fitted.update(fit_pykoop(train, val, orders=(1, 2) if quick else (1, 2, 3)))
-    fitted["dmd"] = fit_dmd(train, val)
+    fitted["dmd"], fitted["dmd" + REFIT_SUFFIX] = fit_dmd(train, val)
     box = _box(train + val)
-    methods = {name: _method_record(fitted[name], data, box) for name in METHODS}
-    ours = methods["ours"]["test_mean_abs"]
-    pk = min(methods["pykoop_relifted"]["test_mean_abs"], methods["pykoop_lifted"]["test_mean_abs"])
+    methods = {name: _method_record(fitted[name], data, box) for name in METHODS + REFIT_METHODS}
+    ratio, ratio_dmd = _ratios(methods, "")
+    ratio_refit, ratio_dmd_refit = _ratios(methods, REFIT_SUFFIX)
     theta = np.concatenate([s[:, 2] for s, _, _ in train + val])
     return {
         "methods": methods,
-        "ratio": ours / pk if pk > 0 else None,  # ours / inf = 0 when pykoop diverged
-        "ratio_dmd": ours / methods["dmd"]["test_mean_abs"],
+        "ratio": ratio,
+        "ratio_dmd": ratio_dmd,
+        "ratio_refit": ratio_refit,
+        "ratio_dmd_refit": ratio_dmd_refit,
         "data": {
             split: {
                 "n_rollouts": len(data[split]),
@@ -107,9 +140,12 @@ def _med_range(values: Sequence[float | None]) -> str:
     return f"{_fmt(float(np.median(v)))} [{_fmt(min(v))}–{_fmt(max(v))}]"
 
 
-def summary_markdown(cases: Sequence[Mapping[str, Any]]) -> str:
+def summary_markdown(cases: Sequence[Mapping[str, Any]], *, refit: bool = False) -> str:
     """Per protocol: median [min–max] over seeds of the test ε of every method, the ratios,
-    the fraction of seeds whose 10× rollout stays bounded, and the median fit time of ours."""
+    the fraction of seeds whose 10× rollout stays bounded, and the median fit time of ours.
+    ``refit``: the methods refitted on training + validation (:data:`REFIT_METHODS`)."""
+    names = REFIT_METHODS if refit else METHODS
+    suffix = REFIT_SUFFIX if refit else ""
     header = [
         "protocol",
         "seeds",
@@ -126,15 +162,59 @@ def summary_markdown(cases: Sequence[Mapping[str, Any]]) -> str:
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for proto in dict.fromkeys(c["protocol"] for c in cases):
         cs = [c for c in cases if c["protocol"] == proto]
-        m = {k: [c["methods"][k] for c in cs] for k in METHODS}
-        bounded = ", ".join(f"{sum(r['bounded_10x'] for r in m[k])}/{len(cs)}" for k in METHODS)
+        m = {k: [c["methods"][k] for c in cs] for k in names}
+        bounded = ", ".join(f"{sum(r['bounded_10x'] for r in m[k])}/{len(cs)}" for k in names)
         cells = [proto, str(len(cs))]
-        cells += [_med_range([r["test_mean_abs"] for r in m[k]]) for k in METHODS]
-        cells += [_med_range([c["ratio"] for c in cs]), _med_range([c["ratio_dmd"] for c in cs])]
+        cells += [_med_range([r["test_mean_abs"] for r in m[k]]) for k in names]
+        cells += [
+            _med_range([c["ratio" + suffix] for c in cs]),
+            _med_range([c["ratio_dmd" + suffix] for c in cs]),
+        ]
         cells += [
             bounded,
-            f"{np.median([r['fit_time'] for r in m['ours']]):.0f}",
-            f"{np.median([r['fit_time'] for r in m['pykoop_relifted']]):.1f}",
+            f"{np.median([r['fit_time'] for r in m[names[0]]]):.0f}",
+            f"{np.median([r['fit_time'] for r in m[names[1]]]):.1f}",
         ]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
+
+
+def cell_markdown(cases: Sequence[Mapping[str, Any]]) -> str:
+    """One row per case (protocol × seed): test ε of ours, the better pykoop and DMD, the
+    ratios, ours' 10× bound, as selected and refitted."""
+    header = [
+        "protocol",
+        "seed",
+        "ours ε",
+        "pykoop ε",
+        "DMD ε",
+        "ours / pykoop",
+        "ours / DMD",
+        "ours bounded",
+        "refit: ours ε",
+        "pykoop ε",
+        "DMD ε",
+        "ours / pykoop",
+        "ours bounded",
+    ]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for c in cases:
+        cells = [c["protocol"], str(c["seed"])]
+        for suffix in ("", REFIT_SUFFIX):
+            m = c["methods"]
+            pk = min(
+                _num(m[f"pykoop_{p}{suffix}"]["test_mean_abs"]) for p in ("relifted", "lifted")
+            )
+            cells += [_fmt(_num(m["ours" + suffix]["test_mean_abs"])), _fmt(pk)]
+            cells += [_fmt(_num(m["dmd" + suffix]["test_mean_abs"]))]
+            cells += [_fmt(c.get("ratio" + suffix))]
+            if not suffix:
+                cells += [_fmt(c.get("ratio_dmd"))]
+            cells += ["yes" if m["ours" + suffix]["bounded_10x"] else "**no**"]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def _num(x: float | None) -> float:
+    """JSON's None (a non-finite number) as inf."""
+    return math.inf if x is None else float(x)
