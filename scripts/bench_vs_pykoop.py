@@ -36,13 +36,15 @@ from koopman_pendulum.bench.pykoop_compare import (  # noqa: E402
     REFIT_METHODS,
     cell_markdown,
     run_case,
+    subgrid_markdown,
     summary_markdown,
 )
 from koopman_pendulum.reporting import write_json, write_text  # noqa: E402
 
 DEFAULT_SEEDS = (7, 8, 9, 10, 11)
-#: Version of a cached case's layout (older files are recomputed): 2 adds the refitted methods.
-CASE_FORMAT = 2
+#: Version of a cached case's layout (older files are recomputed): 2 adds the refitted methods,
+#: 3 the sub-grids.
+CASE_FORMAT = 3
 
 
 def case_line(case: dict) -> str:
@@ -125,6 +127,8 @@ def main(argv: list[str] | None = None) -> int:
             summary_markdown(cases, refit=True),
             "Per case:\n",
             cell_markdown(cases),
+            "Smaller grids (the sweep's rule on a subset of the default grid's rows):\n",
+            subgrid_markdown(cases),
         ]
     )
     write_text(args.out / "summary.md", table)

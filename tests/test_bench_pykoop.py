@@ -14,6 +14,7 @@ pytest.importorskip("pykoop")
 
 from koopman_pendulum.bench.protocols import LARGE_SWING_LIMIT, protocol_data
 from koopman_pendulum.bench.pykoop_compare import METHODS, REFIT_METHODS, run_case
+from koopman_pendulum.bench.subgrids import SUBGRIDS
 
 pytestmark = pytest.mark.slow
 
@@ -67,6 +68,11 @@ def test_json_shape(quick_case):
         assert refit == "train+validation" or (name == "ours_refit" and refit.startswith("train"))
     assert case["methods"]["ours_refit"]["bounded_10x"] or refit != "train+validation"
     assert case["methods"]["ours"]["n_checked"] >= 1
+    assert set(case["subgrids"]) == set(SUBGRIDS)
+    legendre = case["subgrids"]["legendre"]  # the quick grid is legendre only: the same model
+    assert legendre["same_as_default"]
+    assert legendre["selected"]["test_mean_abs"] == case["methods"]["ours"]["test_mean_abs"]
+    assert "| default |" in (out / "summary.md").read_text()
     assert case["data"]["train"]["n_rollouts"] == 3
     assert "| paper | 1 |" in (out / "summary.md").read_text()
 

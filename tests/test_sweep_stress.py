@@ -220,3 +220,55 @@ def test_a_margin_that_never_clipped_gives_its_scores_to_the_larger_ones(data, m
         assert row["val_mean_abs"] == pytest.approx(exp["mean_abs"], rel=1e-12)
         assert row["val_max_abs"] == pytest.approx(exp["max_abs"], rel=1e-12)
     assert out[0][0]["val_mean_abs"] != out[1][0]["val_mean_abs"]
+
+
+def test_bench_subgrid_selection_is_the_sweep_of_the_subgrid(data) -> None:
+    from koopman_pendulum.bench.subgrids import SUBGRIDS, subgrid_selections
+
+    tr, va = data["train"], data["validation"]
+    grid = dict(families=["legendre", "laguerre", "hermite"], p=[2, 3], q=[0.7, 1.1], trig=[2])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        full = sweep(tr, va, progress=False, **grid)
+        rule = StabilityRule.for_data(as_trajectories(tr), as_trajectories(va))
+        sel = subgrid_selections(full, tr, rule)
+        assert set(sel) == set(SUBGRIDS)
+        relifted = dict(trig_mode=["append", "replace"], inputs="bilinear", predictor="relifted")
+        direct = {
+            "legendre": sweep(tr, va, progress=False, **{**grid, "families": ["legendre"]}),
+            "no plain fits": sweep(tr, va, progress=False, **relifted, **grid),
+        }
+    for name, res in direct.items():
+        row, model, n_rows = sel[name]
+        assert n_rows == len(res.table)
+        keys = ("family", "p", "q", "trig_mode", "inputs", "predictor", "relift_margin")
+        assert {k: row[k] for k in keys} == {k: res.best_row[k] for k in keys}, name
+        assert row["val_mean_abs"] == res.best_row["val_mean_abs"]
+        np.testing.assert_array_equal(model.A, res.best.A)
+
+
+def test_bench_refit_tries_the_passing_candidates_in_order(data) -> None:
+    from koopman_pendulum.bench.methods import refit_ours, selected_fitted
+    from koopman_pendulum.bench.subgrids import passing_in_order
+
+    tr, va = data["train"], data["validation"]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = sweep(tr, va, progress=False, families=["legendre"], p=[2, 3], q=[1.0], trig=[2])
+    ours = selected_fitted("ours", res.best_row, res.best, 1.0, {})
+    trajs = (as_trajectories(tr), as_trajectories(va))
+    rule = StabilityRule.for_data(*trajs)
+    refit = refit_ours(ours, res.best, passing_in_order(res, tr, rule), res.configs, tr, va, rule)
+    assert refit.config["refit"] == "train+validation"
+    rank = refit.config["refit_rank"]
+    assert len(refit.config["refit_long_max_dev"]) == rank + 1
+    assert all(d > 10 for d in refit.config["refit_long_max_dev"][:rank])
+    x0, u = va[0][0][0], va[0][1]
+    expected = make_model(res.configs[res.best_row["id"]]).fit(as_trajectories(tr + va))
+    if rank == 0:  # the selected configuration, refitted on both sets
+        np.testing.assert_allclose(refit.predict(x0, u), expected.predict(x0, u))
+    # a rule nothing passes: the training-only model stays
+    strict = StabilityRule.for_data(*trajs, divergence_factor=1e-6)
+    kept = refit_ours(ours, res.best, passing_in_order(res, tr, rule), res.configs, tr, va, strict)
+    assert kept.config["refit"].startswith("train (no refit")
+    np.testing.assert_array_equal(kept.predict(x0, u), res.best.predict(x0, u))

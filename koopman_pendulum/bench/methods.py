@@ -14,8 +14,8 @@
 Each method also gives its **refit**: the selected configuration fitted again on the training
 and validation rollouts together (the validation data then informs the fit, not only the choice;
 the test set is still never seen). For ours the refit must pass the sweep's stability rule (its
-stress rollouts of the training and validation inputs), otherwise the training-only fit stays
-(``config["refit"]`` says which).
+stress rollouts of the training and validation inputs): the candidates passing the rule are
+refitted in the selection's order until one refit passes too (:func:`refit_ours`).
 
 Every predictor maps ``(x0 (n,), u (T, r))`` to ``x̂_0 … x̂_T`` of shape ``(T+1, n)``. pykoop is
 imported inside :func:`fit_pykoop` only (an optional dependency).
@@ -23,9 +23,10 @@ imported inside :func:`fit_pykoop` only (an optional dependency).
 
 from __future__ import annotations
 
+import itertools
 import time
 import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -36,17 +37,21 @@ from koopman_models.candidate import StabilityRule
 from koopman_models.data import as_trajectories
 from koopman_models.metrics import trajectory_errors
 from koopman_models.model_factory import make_model
+from koopman_pendulum.bench.subgrids import passing_in_order
 
 __all__ = [
     "ANGLE_STATES",
     "PYKOOP_ALPHAS",
     "PYKOOP_ORDERS",
     "REFIT_SUFFIX",
+    "REFIT_TRIES",
     "Fitted",
     "fit_dmd",
     "fit_ours",
     "fit_pykoop",
+    "refit_ours",
     "rollout_errors",
+    "selected_fitted",
 ]
 
 #: The angle θ (wrapped in every error).
@@ -92,70 +97,107 @@ def rollout_errors(predict: Predictor, rollouts: Sequence[Any]) -> dict[str, flo
     return {"mean_abs": float(e["mean_abs"]), "max_abs": float(e["max_abs"])}
 
 
+#: Columns of the sweep's row kept in the benchmark's record of ours.
+OURS_KEYS: tuple[str, ...] = (
+    "family",
+    "p",
+    "q",
+    "trig_mode",
+    "inputs",
+    "predictor",
+    "relift_margin",
+    "alpha",
+    "n_final",
+    "status",
+    "selected_as",
+    "spectral_radius",
+    "long_max_dev",
+)
+
+
 def fit_ours(
     train: Sequence[Any], validation: Sequence[Any], *, quick: bool = False, n_jobs: int = 2
-) -> tuple[Fitted, Fitted]:
+) -> tuple[Fitted, Fitted, Any]:
     """The default sweep (``trig=[2]``; ``quick``: legendre, p 2-3, q 1 only, same variants),
-    and its refit on ``train + validation`` (module doc)."""
+    its refit on ``train + validation`` (module doc), and the :class:`SweepResult`."""
     kw: dict[str, Any] = {"families": ["legendre"], "p": [2, 3], "q": [1.0]} if quick else {}
     t0 = time.perf_counter()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         res = sweep(train, validation, trig=[2], n_jobs=n_jobs, progress=False, **kw)
     elapsed = time.perf_counter() - t0
-    row = res.best_row
-    keys = (
-        "family",
-        "p",
-        "q",
-        "trig_mode",
-        "inputs",
-        "predictor",
-        "relift_margin",
-        "alpha",
-        "n_final",
-        "status",
-        "selected_as",
-        "spectral_radius",
-        "long_max_dev",
-    )
-    config = {k: row.get(k) for k in keys}
-    model = res.best
     statuses = [r["status"] for r in res.table]
-    ours = Fitted(
-        name="ours",
-        predict=lambda x0, u: model.predict(x0, u),
-        config=config,
-        val_mean_abs=float(row["val_mean_abs"]),
-        fit_time=elapsed,
-        extra={
-            "n_candidates": len(res.table),
-            "n_checked": sum(s in ("ok", "diverged") for s in statuses),
-            "warnings": [str(w.message) for w in caught if issubclass(w.category, UserWarning)],
-        },
-    )
-    t0 = time.perf_counter()
-    both = as_trajectories(list(train) + list(validation))
-    refit = make_model(res.configs[row["id"]]).fit(both)
-    verdict = {"val_mean_abs": 0.0, "val_max_abs": 0.0}  # fitted on validation: not a score
+    extra = {
+        "n_candidates": len(res.table),
+        "n_checked": sum(s in ("ok", "diverged") for s in statuses),
+        "warnings": [str(w.message) for w in caught if issubclass(w.category, UserWarning)],
+    }
+    ours = selected_fitted("ours", res.best_row, res.best, elapsed, extra)
     rule = StabilityRule.for_data(
         as_trajectories(train), as_trajectories(validation), stress=res.settings["stress"]
     )
-    rule.judge(refit, verdict)
-    kept = refit if verdict["stable"] else model
-    refit_config = {
-        **config,
-        "refit": "train+validation" if verdict["stable"] else "train (refit diverged)",
-        "refit_long_max_dev": verdict["long_max_dev"],
-    }
-    refitted = Fitted(
-        name="ours" + REFIT_SUFFIX,
-        predict=lambda x0, u: kept.predict(x0, u),
-        config=refit_config,
+    passing = passing_in_order(res, list(train), rule)
+    refitted = refit_ours(ours, res.best, passing, res.configs, train, validation, rule)
+    return ours, refitted, res
+
+
+def selected_fitted(
+    name: str, row: Mapping[str, Any], model: Any, elapsed: float, extra: Mapping[str, Any]
+) -> Fitted:
+    """The :class:`Fitted` record of a sweep's selected ``row`` and its ``model``."""
+    return Fitted(
+        name=name,
+        predict=lambda x0, u: model.predict(x0, u),
+        config={k: row.get(k) for k in OURS_KEYS},
         val_mean_abs=float(row["val_mean_abs"]),
-        fit_time=elapsed + time.perf_counter() - t0,
+        fit_time=elapsed,
+        extra=dict(extra),
     )
-    return ours, refitted
+
+
+#: How many candidates (in the selection's order) the refit of ours tries.
+REFIT_TRIES = 10
+
+
+def refit_ours(
+    selected: Fitted,
+    model: Any,
+    passing: Iterable[tuple[Mapping[str, Any], Any]],
+    configs: Sequence[Mapping[str, Any]],
+    train: Sequence[Any],
+    validation: Sequence[Any],
+    rule: StabilityRule,
+) -> Fitted:
+    """The refit of ours on ``train + validation``: the candidates that pass the sweep's rule,
+    in the selection's order (``passing``: ``(row, model)``, the selected one first; at most
+    :data:`REFIT_TRIES`), each refitted until a refit passes ``rule`` too; if none does, the
+    training-only ``model`` stays. Training and validation data only."""
+    t0 = time.perf_counter()
+    both = as_trajectories(list(train) + list(validation))
+    devs = []
+    for rank, (row, _) in enumerate(itertools.islice(passing, REFIT_TRIES)):
+        refit = make_model(configs[row["id"]]).fit(both)
+        verdict = {"val_mean_abs": 0.0, "val_max_abs": 0.0}  # fitted on validation: no score
+        rule.judge(refit, verdict)
+        devs.append(verdict["long_max_dev"])
+        if verdict["stable"]:
+            config = {k: row.get(k) for k in OURS_KEYS}
+            info = {"refit": "train+validation", "refit_rank": rank, "refit_long_max_dev": devs}
+            return Fitted(
+                name=selected.name + REFIT_SUFFIX,
+                predict=refit.predict,
+                config={**config, **info},
+                val_mean_abs=float(row["val_mean_abs"]),
+                fit_time=selected.fit_time + time.perf_counter() - t0,
+            )
+    info = {"refit": "train (no refit passed the rule)", "refit_long_max_dev": devs}
+    return Fitted(
+        name=selected.name + REFIT_SUFFIX,
+        predict=lambda x0, u: model.predict(x0, u),
+        config={**selected.config, **info},
+        val_mean_abs=selected.val_mean_abs,
+        fit_time=selected.fit_time + time.perf_counter() - t0,
+    )
 
 
 def _pykoop_matrix(rollouts: Sequence[Any]) -> np.ndarray:

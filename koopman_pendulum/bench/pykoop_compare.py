@@ -24,14 +24,19 @@ from typing import Any
 
 import numpy as np
 
+from koopman_models.candidate import StabilityRule
+from koopman_models.data import as_trajectories
 from koopman_pendulum.bench.methods import (
     REFIT_SUFFIX,
     Fitted,
     fit_dmd,
     fit_ours,
     fit_pykoop,
+    refit_ours,
     rollout_errors,
+    selected_fitted,
 )
+from koopman_pendulum.bench.subgrids import SUBGRIDS, passing_in_order, subgrid_selections
 
 __all__ = [
     "LONG_FACTOR",
@@ -40,6 +45,7 @@ __all__ = [
     "bounded_long_rollout",
     "cell_markdown",
     "run_case",
+    "subgrid_markdown",
     "summary_markdown",
 ]
 
@@ -88,6 +94,40 @@ def _method_record(fitted: Fitted, data: Mapping[str, Any], box: tuple[Any, Any]
     }
 
 
+def _subgrid_records(
+    res: Any,
+    train: list[Any],
+    val: list[Any],
+    data: Mapping[str, Any],
+    box: tuple[Any, Any],
+    methods: Mapping[str, Mapping[str, Any]],
+) -> dict[str, Any]:
+    """Test scores of the selections of :data:`koopman_pendulum.bench.subgrids.SUBGRIDS`
+    (as selected and refitted), with their ratios to the same pykoop / DMD records."""
+    rule = StabilityRule.for_data(
+        as_trajectories(train), as_trajectories(val), stress=res.settings["stress"]
+    )
+    out: dict[str, Any] = {}
+    for name, sel in subgrid_selections(res, train, rule).items():
+        if sel is None:
+            out[name] = None
+            continue
+        row, model, n_rows = sel
+        chosen = selected_fitted("ours", row, model, math.nan, {"n_candidates": n_rows})
+        passing = passing_in_order(res, train, rule, SUBGRIDS[name])
+        refit = refit_ours(chosen, model, passing, res.configs, train, val, rule)
+        rec = {"id": row["id"], "same_as_default": row["id"] == res.best_row["id"]}
+        for key, fit in (("selected", chosen), ("refit", refit)):
+            r = _method_record(fit, data, box)
+            sfx = REFIT_SUFFIX if key == "refit" else ""
+            pk = min(methods[f"pykoop_{p}{sfx}"]["test_mean_abs"] for p in ("relifted", "lifted"))
+            r["ratio"] = r["test_mean_abs"] / pk if pk > 0 else None
+            r["ratio_dmd"] = r["test_mean_abs"] / methods["dmd" + sfx]["test_mean_abs"]
+            rec[key] = r
+        out[name] = rec
+    return out
+
+
 def _ratios(methods: Mapping[str, Mapping[str, Any]], suffix: str) -> tuple[Any, float]:
     """(ours / better pykoop, ours / DMD) of the methods with the name ``suffix``."""
     ours = methods["ours" + suffix]["test_mean_abs"]
@@ -102,13 +142,16 @@ def run_case(data: Mapping[str, Sequence[Any]], *, quick: bool = False, n_jobs: 
     "ratio_refit", "ratio_dmd_refit", "data", "theta_range"}``."""
     train, val = list(data["train"]), list(data["validation"])
     fitted: dict[str, Fitted] = {}
-    fitted["ours"], fitted["ours" + REFIT_SUFFIX] = fit_ours(train, val, quick=quick, n_jobs=n_jobs)
+    fitted["ours"], fitted["ours" + REFIT_SUFFIX], res = fit_ours(
+        train, val, quick=quick, n_jobs=n_jobs
+    )
     fitted.update(fit_pykoop(train, val, orders=(1, 2) if quick else (1, 2, 3)))
     fitted["dmd"], fitted["dmd" + REFIT_SUFFIX] = fit_dmd(train, val)
     box = _box(train + val)
     methods = {name: _method_record(fitted[name], data, box) for name in METHODS + REFIT_METHODS}
     ratio, ratio_dmd = _ratios(methods, "")
     ratio_refit, ratio_dmd_refit = _ratios(methods, REFIT_SUFFIX)
+    subgrids = _subgrid_records(res, train, val, data, box, methods)
     theta = np.concatenate([s[:, 2] for s, _, _ in train + val])
     return {
         "methods": methods,
@@ -116,6 +159,7 @@ def run_case(data: Mapping[str, Sequence[Any]], *, quick: bool = False, n_jobs: 
         "ratio_dmd": ratio_dmd,
         "ratio_refit": ratio_refit,
         "ratio_dmd_refit": ratio_dmd_refit,
+        "subgrids": subgrids,
         "data": {
             split: {
                 "n_rollouts": len(data[split]),
@@ -212,6 +256,57 @@ def cell_markdown(cases: Sequence[Mapping[str, Any]]) -> str:
                 cells += [_fmt(c.get("ratio_dmd"))]
             cells += ["yes" if m["ours" + suffix]["bounded_10x"] else "**no**"]
         lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def subgrid_markdown(cases: Sequence[Mapping[str, Any]]) -> str:
+    """Per sub-grid (:data:`koopman_pendulum.bench.subgrids.SUBGRIDS`): over all cases, how often
+    it selects the default grid's model, the median and largest ours / pykoop (as selected and
+    refitted), the cases above 0.8 or above DMD, the bounded count, and its size."""
+    n = len(cases)
+    rows: list[tuple[str, Any, int, list[Any], list[Any]]] = []
+    default_sel = [
+        {**c["methods"]["ours"], "ratio": c["ratio"], "ratio_dmd": c["ratio_dmd"]} for c in cases
+    ]
+    default_refit = [
+        {**c["methods"]["ours" + REFIT_SUFFIX], "ratio": c["ratio_refit"]} for c in cases
+    ]
+    size = cases[0]["methods"]["ours"].get("n_candidates", "")
+    rows.append(("default", size, n, default_sel, default_refit))
+    names = list(dict.fromkeys(k for c in cases for k in c.get("subgrids", {})))
+    missing = []
+    for name in names:
+        recs = [c["subgrids"].get(name) for c in cases]
+        if any(r is None for r in recs):
+            missing.append(name)
+            continue
+        size = recs[0]["selected"].get("n_candidates", "")
+        same = sum(bool(r["same_as_default"]) for r in recs)
+        rows.append((name, size, same, [r["selected"] for r in recs], [r["refit"] for r in recs]))
+    header = [
+        "grid",
+        "candidates",
+        "same model",
+        "ours / pykoop median [max]",
+        "> 0.8× pykoop",
+        "> DMD",
+        "bounded",
+        "refit: ours / pykoop median [max]",
+        "> 0.8×",
+        "bounded",
+    ]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for name, size, same, sel, ref in rows:
+        cells = [name, str(size), f"{same}/{n}"]
+        for recs, with_dmd in ((sel, True), (ref, False)):
+            r = [_num(m["ratio"]) for m in recs]
+            cells += [f"{_fmt(float(np.median(r)))} [{_fmt(max(r))}]", str(sum(x > 0.8 for x in r))]
+            if with_dmd:
+                cells.append(str(sum(_num(m["ratio_dmd"]) > 1 for m in recs)))
+            cells.append(f"{sum(bool(m['bounded_10x']) for m in recs)}/{n}")
+        lines.append("| " + " | ".join(cells) + " |")
+    if missing:
+        lines.append(f"\nNo selection in some cases: {', '.join(missing)}.")
     return "\n".join(lines) + "\n"
 
 
