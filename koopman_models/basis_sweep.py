@@ -143,7 +143,7 @@ def sweep(
     long_horizon: int = 10,
     divergence_factor: float = 10.0,
     radius_tol: float = 1e-3,
-    stress: Sequence[str] | str = DEFAULT_STRESS,
+    stress: Sequence[str] | str | None = None,
     check_all: bool | None = None,
     max_observables: int | None = None,
     n_jobs: int = 1,
@@ -197,11 +197,15 @@ def sweep(
         Stress rollouts must stay within this many state widths of the data's centre.
     radius_tol : float, default 1e-3
         Spectral radii up to ``1 + radius_tol`` count as stable.
-    stress : str or sequence of str, default ("validation", "train", "mirrored")
+    stress : str or sequence of str, optional
         Sources of the stress rollouts of the stability rule
         (:data:`koopman_models.candidate.STRESS_SOURCES`): the validation and training
         trajectories' first states with their inputs repeated ``long_horizon`` times, and both
-        with the inputs' sign flipped. Training and validation data only.
+        with the inputs' sign flipped. Training and validation data only. None (default): all
+        three for the recommended grid (no option dimension given, see ``trig_mode``), the
+        validation trajectories alone for an explicit grid (the rule as it was, e.g. for data of
+        an open-loop unstable plant, whose faithful models leave the box under the training
+        inputs repeated).
     check_all : bool, optional
         True: every candidate gets the stability verdict (``status`` ``"ok"`` / ``"diverged"``
         / ``"unstable"``). False: the stress rollouts run in the order of the validation error
@@ -263,10 +267,12 @@ def sweep(
         )
     if check_all is None:
         check_all = extra_scores is not None
-    stress_sources = grid_values(stress)
 
     fams = grid_values(families)
     recommended = all(v is None for v in (trig_mode, inputs, predictor, prune, stabilize))
+    if stress is None:
+        stress = DEFAULT_STRESS if recommended else ("validation",)
+    stress_sources = grid_values(stress)
     variants = _variants(trig_mode, inputs, predictor, relift_margin, recommended)
     grid = Grid(
         families=fams,

@@ -30,6 +30,7 @@ from koopman_models import PQEDMD, count_pq_indices, stability  # noqa: E402
 from koopman_models.basis_sweep import DEFAULT_P, DEFAULT_Q, FAMILIES, sweep  # noqa: E402
 from koopman_models.data import as_trajectories, snapshot_pairs  # noqa: E402
 from koopman_models.rollout import linear_rollout  # noqa: E402
+from koopman_models.sweep_run import fit_key  # noqa: E402
 from koopman_pendulum.constants import PAPER_AMPLITUDE, PAPER_OMEGA, PAPER_PHASE  # noqa: E402
 from pendulum_env.dynamics import rk4_step  # noqa: E402
 
@@ -106,11 +107,14 @@ def full_sweep(train: list, val: list, test: list, n_jobs: int) -> None:
         wall = time.perf_counter() - t0
         status = {
             s: sum(r["status"] == s for r in res.table)
-            for s in ("ok", "unstable", "diverged", "error")
+            for s in ("ok", "unstable", "diverged", "unchecked", "error")
         }
+        n_fit = len({fit_key(i, c) for i, c in enumerate(res.configs)})
         print(
-            f"\nstabilize={stab!r}: {len(res.rows)} grid points, {res.n_fits} distinct fits, "
-            f"wall {wall:.2f} s; status {status}"
+            f"\nstabilize={stab!r}: {len(res.rows)} grid points, {res.n_fits} candidates "
+            f"({n_fit} fits: the clipping margins share one), wall {wall:.2f} s; status {status} "
+            "(unchecked: the stress rollouts run in the order of the validation error until one "
+            "passes)"
         )
         if res.best is None:
             print("no stable model")
@@ -123,19 +127,19 @@ def full_sweep(train: list, val: list, test: list, n_jobs: int) -> None:
             f"ε_M={b['val_max_abs']:.4f}; held-out test ε={sc['mean_abs']:.4f} "
             f"ε_M={sc['max_abs']:.4f}"
         )
-        per_family = {}
+        per_family = {}  # best validation ε per family among the rows not rejected
         for r in res.table:
-            if r["stable"] and (
+            if r["status"] in ("ok", "unchecked") and (
                 r["family"] not in per_family
                 or r["val_mean_abs"] < per_family[r["family"]]["val_mean_abs"]
             ):
                 per_family[r["family"]] = r
-        print("\n| family | p | q | d | validation ε | ε_M | ρ |")
-        print("| --- | --- | --- | --- | --- | --- | --- |")
+        print("\n| family | p | q | d | validation ε | ε_M | ρ | status |")
+        print("| --- | --- | --- | --- | --- | --- | --- | --- |")
         for fam, r in per_family.items():
             print(
                 f"| {fam} | {r['p']} | {r['q']} | {r['n_final']} | {r['val_mean_abs']:.4f} | "
-                f"{r['val_max_abs']:.4f} | {r['spectral_radius']:.4f} |"
+                f"{r['val_max_abs']:.4f} | {r['spectral_radius']:.4f} | {r['status']} |"
             )
 
 

@@ -233,7 +233,10 @@ def test_bench_subgrid_selection_is_the_sweep_of_the_subgrid(data) -> None:
         rule = StabilityRule.for_data(as_trajectories(tr), as_trajectories(va))
         sel = subgrid_selections(full, tr, rule)
         assert set(sel) == set(SUBGRIDS)
-        relifted = dict(trig_mode=["append", "replace"], inputs="bilinear", predictor="relifted")
+        relifted = dict(  # an explicit grid: the default grid's stress rollouts, given
+            trig_mode=["append", "replace"], inputs="bilinear", predictor="relifted",
+            stress=STRESS_SOURCES,
+        )  # fmt: skip
         direct = {
             "legendre": sweep(tr, va, progress=False, **{**grid, "families": ["legendre"]}),
             "no plain fits": sweep(tr, va, progress=False, **relifted, **grid),
@@ -272,3 +275,10 @@ def test_bench_refit_tries_the_passing_candidates_in_order(data) -> None:
     kept = refit_ours(ours, res.best, passing_in_order(res, tr, rule), res.configs, tr, va, strict)
     assert kept.config["refit"].startswith("train (no refit")
     np.testing.assert_array_equal(kept.predict(x0, u), res.best.predict(x0, u))
+
+
+def test_an_explicit_grid_keeps_the_validation_stress_unless_told(data) -> None:
+    tr, va = data["train"], data["validation"]
+    kw = dict(families=["legendre"], p=[2], q=[1.0], trig=[2], inputs="linear", progress=False)
+    assert sweep(tr, va, **kw).settings["stress"] == ("validation",)
+    assert sweep(tr, va, stress="train", **kw).settings["stress"] == ("train",)
