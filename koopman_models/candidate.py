@@ -54,6 +54,7 @@ from koopman_models.blas_threads import single_blas_thread
 from koopman_models.data import Trajectory
 from koopman_models.metrics import trajectory_errors
 from koopman_models.model_factory import make_model
+from koopman_models.rollout import trajectory_predictions
 
 __all__ = [
     "DEFAULT_STRESS",
@@ -390,12 +391,7 @@ def _score(model: Any, validation: list[Trajectory], out: dict[str, Any]) -> boo
         score = model.score(validation)
         out["val_mean_abs"], out["val_max_abs"] = float(score["mean_abs"]), float(score["max_abs"])
         return model.predictor == "relifted" and model.relift_margin is not None
-    n_max = max(t.n_steps for t in validation)
-    u = np.zeros((len(validation), n_max, model.n_inputs_))
-    for i, t in enumerate(validation):
-        u[i, : t.n_steps] = t.inputs
-    x_hat = model.predict(np.stack([t.states[0] for t in validation]), u)
-    preds = [x_hat[i, : t.n_steps + 1] for i, t in enumerate(validation)]
+    preds = trajectory_predictions(model, validation)
     angles = list(model.embedding_.angle_indices) if model.replaces_angles_ else []
     true = np.concatenate([t.states for t in validation], axis=0)
     pred = np.concatenate(preds, axis=0)

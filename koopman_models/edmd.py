@@ -83,7 +83,7 @@ from koopman_models.params import (
 from koopman_models.prune_step import prune_and_refit
 from koopman_models.recovery import recovery_matrix, state_rows
 from koopman_models.relift import StepLifter, clipping_box, relifted_rollout
-from koopman_models.rollout import batched_inputs, linear_rollout
+from koopman_models.rollout import batched_inputs, linear_rollout, trajectory_predictions
 from koopman_models.stability import eigenvalues, spectral_radius
 from koopman_models.stabilize_step import stabilized
 from koopman_models.statespace import operating_point_matrices
@@ -577,17 +577,7 @@ class PQEDMD(ParamsMixin):
                     f"trajectory {i} has dt={t.dt} s, the model was fitted with dt={self.dt_} s"
                 )
         angles = list(self.embedding_.angle_indices) if self.replaces_angles_ else []
-        if self.predictor == "relifted":
-            # One batched rollout (per-step cost is overhead-bound): inputs padded at the end
-            # to the longest trajectory, each prediction cut to its own length (causal).
-            n_max = max(t.n_steps for t in trajs)
-            u = np.zeros((len(trajs), n_max, self.n_inputs_))
-            for i, t in enumerate(trajs):
-                u[i, : t.n_steps] = t.inputs
-            xh = self.predict(np.stack([t.states[0] for t in trajs]), u)
-            preds = [xh[i, : t.n_steps + 1] for i, t in enumerate(trajs)]
-        else:
-            preds = [self.predict(t.states[0], t.inputs) for t in trajs]
+        preds = trajectory_predictions(self, trajs)
         true = np.concatenate([t.states for t in trajs], axis=0)
         res = trajectory_errors(true, np.concatenate(preds, axis=0), angle_states=angles)
         res["per_trajectory"] = [

@@ -14,7 +14,7 @@ import numpy as np
 
 from koopman_models.checks import as_float_array
 
-__all__ = ["batched_inputs", "linear_rollout"]
+__all__ = ["batched_inputs", "linear_rollout", "trajectory_predictions"]
 
 
 def batched_inputs(x0: np.ndarray, inputs: Any, r: int) -> tuple[np.ndarray, np.ndarray, bool]:
@@ -91,3 +91,22 @@ def linear_rollout(
             else:
                 np.add(z[:, k] @ a_t, bu[:, k], out=z[:, k + 1])
         return z @ c.T
+
+
+def trajectory_predictions(model: Any, trajectories: Any) -> list[np.ndarray]:
+    """Open-loop predictions of ``model`` along each trajectory: from its first state under its
+    inputs, ``(n_steps + 1, n_states)`` each (``model``: a fitted ``PQEDMD``).
+
+    A re-lifted model runs one batched rollout (its per-step cost is overhead-bound): the inputs
+    are padded at the end to the longest trajectory and each prediction is cut to its own length
+    (the rollout is causal, so the padding changes nothing). Other models predict one trajectory
+    at a time.
+    """
+    if model.predictor != "relifted":
+        return [model.predict(t.states[0], t.inputs) for t in trajectories]
+    n_max = max(t.n_steps for t in trajectories)
+    u = np.zeros((len(trajectories), n_max, model.n_inputs_))
+    for i, t in enumerate(trajectories):
+        u[i, : t.n_steps] = t.inputs
+    x_hat = model.predict(np.stack([t.states[0] for t in trajectories]), u)
+    return [x_hat[i, : t.n_steps + 1] for i, t in enumerate(trajectories)]

@@ -31,7 +31,7 @@ from koopman_models.candidate import (
 )
 from koopman_models.data import Trajectory
 
-__all__ = ["check_in_order", "evaluate_all", "fit_key"]
+__all__ = ["check_in_order", "evaluate_all", "fit_key", "score_value"]
 
 
 def fit_key(cid: int, config: Mapping[str, Any]) -> Hashable:
@@ -98,7 +98,9 @@ def evaluate_all(
     return results
 
 
-def _value(row: Mapping[str, Any], column: str) -> float:
+def score_value(row: Mapping[str, Any], column: str) -> float:
+    """``row[column]`` as a float, ``inf`` when missing, not a number or not finite (a table
+    cell read for ordering: a failed candidate sorts last)."""
     try:
         v = float(row.get(column, math.inf))
     except (TypeError, ValueError):
@@ -126,10 +128,10 @@ def check_in_order(
     column = "val_" + criterion
     pending = [r for r in table if r["status"] == "unchecked"]
     finite = sorted(
-        (r for r in pending if _value(r, column) < math.inf),
-        key=lambda r: (_value(r, column), r["id"]),
+        (r for r in pending if score_value(r, column) < math.inf),
+        key=lambda r: (score_value(r, column), r["id"]),
     )
-    order = finite + [r for r in pending if _value(r, column) == math.inf]
+    order = finite + [r for r in pending if score_value(r, column) == math.inf]
     width = 1 if n_jobs == 1 else max(1, int(effective_n_jobs(n_jobs)))
     checked: dict[int, Any] = {}
     cache: dict[Hashable, Any] = {}  # the last batch's fitted models, by fit key

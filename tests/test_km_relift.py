@@ -10,6 +10,7 @@ from _pendulum_data import make_dataset
 
 from koopman_models import PQEDMD
 from koopman_models.basis_sweep import sweep
+from koopman_models.candidate import STRESS_SOURCES
 from koopman_models.data import as_trajectories
 
 
@@ -146,6 +147,9 @@ def test_sweep_always_selects_the_least_diverging_model(data) -> None:
             trig=[2], divergence_factor=1e-3, progress=False,
         )  # fmt: skip
     assert not any(r["stable"] for r in res.table)
+    # no candidate passes, so every candidate was checked (none left "unchecked")
+    assert "unchecked" not in {r["status"] for r in res.table}
+    assert res.settings["stress"] == STRESS_SOURCES and res.settings["check_all"] is False
     best = res.best_row
     assert res.best is not None and best["selected"] and best["selected_as"] == "least_diverging"
     assert best["status"] in ("diverged", "unstable")

@@ -183,17 +183,6 @@ def test_margins_share_one_fit(data, lazy_and_full) -> None:
     assert all(len(times) == 1 for times in by_fit.values())  # one shared fit per group
 
 
-def test_no_candidate_passing_checks_every_candidate(data) -> None:
-    with pytest.warns(UserWarning, match="least diverging"):
-        res = sweep(
-            data["train"], data["validation"], families=["legendre"], p=[2, 3], q=[1.0],
-            trig=[2], divergence_factor=1e-3, progress=False,
-        )  # fmt: skip
-    assert "unchecked" not in {r["status"] for r in res.table}
-    assert res.best_row["selected_as"] == "least_diverging"
-    assert res.settings["stress"] == STRESS_SOURCES and res.settings["check_all"] is False
-
-
 def test_a_margin_that_never_clipped_gives_its_scores_to_the_larger_ones(data, monkeypatch):
     from koopman_models import edmd
     from koopman_models.candidate import evaluate_group

@@ -16,6 +16,7 @@ from collections.abc import Callable, Iterator, Mapping
 from typing import Any
 
 from koopman_models.candidate import StabilityRule, check_group
+from koopman_models.sweep_run import score_value
 
 __all__ = ["SUBGRIDS", "passing_in_order", "subgrid_selections"]
 
@@ -53,14 +54,6 @@ SUBGRIDS: dict[str, Callable[[Row], bool]] = {
 }
 
 
-def _value(row: Row, column: str) -> float:
-    try:
-        v = float(row.get(column, math.inf))
-    except (TypeError, ValueError):
-        return math.inf
-    return v if math.isfinite(v) else math.inf
-
-
 def passing_in_order(
     result: Any,
     train: list[Any],
@@ -76,8 +69,8 @@ def passing_in_order(
     column = "val_" + criterion
     models = {} if models is None else models
     models.setdefault(result.best_row["id"], result.best)
-    finite = (r for r in result.table if keep(r) and _value(r, column) < math.inf)
-    for row in sorted(finite, key=lambda r: (_value(r, column), r["id"])):
+    finite = (r for r in result.table if keep(r) and score_value(r, column) < math.inf)
+    for row in sorted(finite, key=lambda r: (score_value(r, column), r["id"])):
         cid = row["id"]
         if row["status"] == "unchecked" or (row["stable"] and cid not in models):
             ((upd, model),) = check_group([result.configs[cid]], [row], train, rule)
