@@ -69,7 +69,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from koopman_models.candidate import DEFAULT_STRESS, ExtraScores, StabilityRule
-from koopman_models.checks import is_integer
+from koopman_models.checks import check_choice, is_integer
 from koopman_models.data import as_trajectories
 from koopman_models.model_factory import make_model
 from koopman_models.params import (
@@ -253,8 +253,7 @@ def sweep(
     """
     t_start = time.perf_counter()
     tr, va = _checked_data(train, validation)
-    if criterion not in CRITERIA:
-        raise ValueError(f"unknown criterion {criterion!r}; choose one of {CRITERIA}")
+    check_choice(criterion, CRITERIA, "criterion")
     if not is_integer(long_horizon) or long_horizon < 1:
         raise ValueError(f"long_horizon must be an integer >= 1, got {long_horizon!r}")
     if not divergence_factor > 0 or not radius_tol >= 0:

@@ -14,12 +14,28 @@ from __future__ import annotations
 
 import math
 import numbers
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["as_2d", "as_float_array", "finite_real", "is_integer", "nonnegative_int_rows"]
+__all__ = [
+    "as_2d",
+    "as_float_array",
+    "check_choice",
+    "finite_real",
+    "is_integer",
+    "nonnegative_int_rows",
+]
+
+
+def check_choice(value: Any, choices: Sequence[Any], what: str) -> Any:
+    """Return ``value`` if it is one of ``choices``, else raise a ``ValueError`` naming ``what``
+    (``"unknown criterion 'x'; choose one of (...)"``)."""
+    if value not in choices:
+        raise ValueError(f"unknown {what} {value!r}; choose one of {tuple(choices)}")
+    return value
 
 
 def is_integer(value: Any, *, strict: bool = False) -> bool:

@@ -56,7 +56,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from koopman_models.checks import as_2d
+from koopman_models.checks import as_2d, check_choice
 
 __all__ = [
     "PAPER_EPS",
@@ -138,8 +138,7 @@ def accuracy_errors(
     numpy.ndarray, shape (d,)
         :math:`ε_l`, finite and non-negative for finite inputs.
     """
-    if variant not in VARIANTS:
-        raise ValueError(f"unknown pruning variant {variant!r}; choose one of {VARIANTS}")
+    check_choice(variant, VARIANTS, "pruning variant")
     res = np.abs(one_step_residuals(psi_x, psi_y, u, A, B))
     py = as_2d(psi_y, "psi_y")
     if res.shape[0] == 0:

@@ -20,6 +20,8 @@ import math
 from collections.abc import Mapping, Sequence
 from typing import Any, TypeVar
 
+from koopman_models.checks import check_choice
+
 __all__ = ["CRITERIA", "select_best", "select_least_diverging"]
 
 #: Validation errors the selection can minimise: ε (``"mean_abs"``) or ε_M (``"max_abs"``).
@@ -52,8 +54,7 @@ def select_best(
     ValueError
         For an unknown criterion.
     """
-    if criterion not in CRITERIA:
-        raise ValueError(f"unknown criterion {criterion!r}; choose one of {CRITERIA}")
+    check_choice(criterion, CRITERIA, "criterion")
     column = "val_" + criterion
     pools = [[r for r in rows if r.get("stable")]]
     if fallback_unstable:
@@ -71,8 +72,7 @@ def select_least_diverging(rows: Sequence[Row], criterion: str = "mean_abs") -> 
     ``val_<criterion>``; rows that failed with an error (``status == "error"``) never. None when
     every row failed.
     """
-    if criterion not in CRITERIA:
-        raise ValueError(f"unknown criterion {criterion!r}; choose one of {CRITERIA}")
+    check_choice(criterion, CRITERIA, "criterion")
     pool = [r for r in rows if r.get("status") != "error"]
     if not pool:
         return None

@@ -97,7 +97,7 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
 
-from koopman_models.checks import as_2d
+from koopman_models.checks import as_2d, check_choice
 
 __all__ = [
     "METHODS",
@@ -422,8 +422,7 @@ def stable_fit(
     ValueError
         Unknown method, inconsistent shapes, non-finite data, ``max_radius <= 0``.
     """
-    if method not in METHODS:
-        raise ValueError(f"unknown stabilisation method {method!r}; choose one of {METHODS}")
+    check_choice(method, METHODS, "stabilisation method")
     if not max_radius > 0:
         raise ValueError(f"max_radius must be > 0, got {max_radius}")
     if not 0 <= margin < 1:

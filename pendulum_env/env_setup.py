@@ -28,6 +28,7 @@ from pendulum_env.constants import DT
 from pendulum_env.dynamics import CartPendulumParams
 from pendulum_env.tasks import Task, make_task
 from pendulum_env.validation import check_integer
+from pendulum_env.views import read_only
 
 __all__ = [
     "ActionBox",
@@ -186,15 +187,8 @@ class TaskViews:
     _task: Task
     _dt: float
 
-    @property
-    def task(self) -> Task:
-        """The task: start distribution, reward, termination (shared by all envs of a batch)."""
-        return self._task
-
-    @property
-    def dt(self) -> float:
-        """Time step [s]."""
-        return self._dt
+    task = read_only("_task", "The task: start distribution, reward, termination (shared by all).")
+    dt = read_only("_dt", "Time step [s].")
 
     @property
     def track_limit(self) -> float:
@@ -209,15 +203,8 @@ class SimulatorViews(TaskViews):
     _params: CartPendulumParams
     _substeps: int
 
-    @property
-    def params(self) -> CartPendulumParams:
-        """Physical parameters (frozen)."""
-        return self._params
-
-    @property
-    def substeps(self) -> int:
-        """RK4 sub-steps per ``dt``."""
-        return self._substeps
+    params = read_only("_params", "Physical parameters (frozen).")
+    substeps = read_only("_substeps", "RK4 sub-steps per ``dt``.")
 
 
 def start_option(options: Mapping[str, Any] | None) -> Any:

@@ -57,6 +57,7 @@ import scipy.signal
 from numpy.typing import ArrayLike, NDArray
 
 from pendulum_env.constants import DEFAULT_ENCODER_NOISE_STD, DEFAULT_ENCODER_RESOLUTION
+from pendulum_env.views import copied_view
 
 __all__ = [
     "DEFAULT_INITIAL_STD",
@@ -322,13 +323,10 @@ class ConstantAccelerationKalman:
         self._P = self._steady_post.copy() if self.steady_state else P0.copy()
         self._started = False
 
-    @property
-    def estimate(self) -> NDArray[np.float64]:
-        return self._z.copy()
-
-    @property
-    def covariance(self) -> NDArray[np.float64]:
-        return self._P.copy()
+    estimate = copied_view(
+        "_z", "The current estimates ``(channels, 3)``: position, velocity, acceleration."
+    )
+    covariance = copied_view("_P", "Their covariances ``(channels, 3, 3)``.")
 
     def _measurement(self, value: ArrayLike, where: str) -> NDArray[np.float64]:
         y = np.asarray(value, dtype=float)

@@ -59,6 +59,7 @@ from pendulum_env.env_setup import (
 )
 from pendulum_env.tasks import REASONS, Task
 from pendulum_env.validation import check_integer
+from pendulum_env.views import copied_view
 
 __all__ = ["DEFAULT_MAX_LIFTED_NORM", "KoopmanSurrogateEnv"]
 
@@ -164,15 +165,8 @@ class KoopmanSurrogateEnv(TaskViews, gym.Env[NDArray[np.float64], NDArray[np.flo
         self._terminated = False  # for the warning on a step after termination
 
     # --- views ----------------------------------------------------------------------------------
-    @property
-    def state(self) -> NDArray[np.float64]:
-        """A copy of the recovered state ``x̂``."""
-        return self._x.copy()
-
-    @property
-    def lifted_state(self) -> NDArray[np.float64]:
-        """A copy of the lifted state ``z``."""
-        return self._z.copy()
+    state = copied_view("_x", "A copy of the recovered state ``x̂``.")
+    lifted_state = copied_view("_z", "A copy of the lifted state ``z``.")
 
     @property
     def time(self) -> float:

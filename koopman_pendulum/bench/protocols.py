@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from koopman_models.checks import check_choice
 from pendulum_env.control_data import upright_rollouts
 from pendulum_env.datasets import collect_excitation_rollouts
 from pendulum_env.rollouts import as_tuples, split_rollouts
@@ -55,8 +56,7 @@ def protocol_data(protocol: str, seed: int, *, quick: bool = False) -> dict[str,
     ValueError
         On an unknown protocol.
     """
-    if protocol not in PROTOCOLS:
-        raise ValueError(f"unknown protocol {protocol!r}; choose among {PROTOCOLS}")
+    check_choice(protocol, PROTOCOLS, "protocol")
     if protocol == "upright":
         rolls = as_tuples(upright_rollouts(12 if quick else 40, seed=seed))
         tr, va, te = split_rollouts(rolls, (0.5, 0.25, 0.25))
