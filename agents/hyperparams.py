@@ -49,12 +49,13 @@ Sources (rl-baselines3-zoo, ``hyperparams/ppo.yml`` and ``hyperparams/sac.yml``)
   in the zoo's SAC entries.
 * SAC balance: ``gamma 0.995`` instead of 0.98. SAC with the zoo's γ learns to hold the rod
   upright within 5 k steps but lets the cart drift: measured over 30 k steps (seeds 0-1,
-  evaluation every 1.5 k on 5 episodes), 80-100 % of its evaluation episodes end at the track
-  end with the rod upright all along (``koopman-pendulum rl`` writes this as
-  ``balance_failures.png``); the drift takes seconds, and a termination 3 s ahead weighs
-  0.98^300 ≈ 0.002 in the value (a 0.5 s horizon) against 0.995^300 ≈ 0.22. First checkpoint at
-  1000: γ = 0.98 never (best 912) and 18 k; γ = 0.99 27 k (seed 0); γ = 0.995 16.5 k and
-  19.5 k. The drift still costs some checkpoints after that (the return falls back to 450-600).
+  evaluation every 1.5 k on 5 episodes), in most checkpoints short of 1000, 60-100 % of its
+  evaluation episodes end at the track end with the rod upright all along
+  (``koopman-pendulum rl`` writes this as ``balance_failures.png``). The drift takes seconds,
+  and a termination 3 s ahead weighs 0.98^300 ≈ 0.002 in the value (a 0.5 s horizon) against
+  0.995^300 ≈ 0.22. First checkpoint at 1000: γ = 0.98 never (best 912) and 18 k; γ = 0.99
+  27 k (seed 0); γ = 0.995 16.5 k and 19.5 k. The drift still costs some checkpoints after
+  that (the return falls back to 450-600).
 
 The budgets (how many steps each agent trains) are not here but in ``scripts/rl_compare.py``,
 which sizes the experiment.
