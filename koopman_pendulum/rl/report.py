@@ -145,7 +145,7 @@ def _ratio_line(route: str, res: dict[str, Any]) -> str:
             head + f"the model-free runs do not reach it within {free['max_real_steps']:.0f} real "
             f"steps, so the ratio is < **{cell(bound, '.3g')}**: {shown}."
         )
-    low, high = res["ratio_ci"]
+    low, high = (math.nan if v is None else v for v in res["ratio_ci"])  # null from JSON
     if high < 1.0:
         verdict = "fewer real steps, the interval excludes 1"
     elif low > 1.0:
