@@ -19,14 +19,20 @@ never an argument (held-out scores can be added to the rows with ``extra_scores`
 
 The default grid (:data:`DEFAULT_VARIANTS`)
 -------------------------------------------
-Besides the plain fits (``inputs="linear"``, lifted predictor, append mode) the default grid
-holds bilinear fits with the re-lifted predictor in append and replace mode, each with the
+The default grid holds bilinear fits with the re-lifted predictor in append and replace mode, each
+with the
 clipping margins :data:`DEFAULT_RELIFT_MARGINS` (0.25, 1.0, 3.0): the cart's force enters
 :math:`\dot\omega` through :math:`\cos\theta`, which only the bilinear terms represent, and
 re-lifting with clipping bounds every rollout (the lifted rollouts of the bilinear fits diverge,
 :math:`\rho(A) \approx 1.4`); the larger margins let rollouts that leave the training range be
-predicted there, and the 10× rule rejects those whose bound lies outside the box. 7 variants,
-119 distinct bases each with ``trig=[2]`` (833 candidates).
+predicted there, and the 10× rule rejects those whose bound lies outside the box. 6 variants,
+17 distinct bases each with ``trig=[2]`` in one family (:data:`DEFAULT_FAMILIES`: without pruning
+every family gives the same model): 102 candidates, 34 fits (the margins share one fit).
+The plain fits (``inputs="linear"``, lifted predictor) are no longer in it: in the 20 cells of
+the benchmark below they were selected in none, the sweep without them selects the same model
+in all 20, and they made up most of the stability checks (their lifted 10× rollouts diverge
+slowly); dropped, the default grid took 20-22 s against 112 s back to back on a loaded machine.
+An explicit ``inputs`` / ``predictor`` grid (e.g. ``inputs=["linear"]``) still fits them.
 
 Measured by ``scripts/bench_vs_pykoop.py`` (5 seeds 7-11 per protocol, every method selected on
 validation rollouts only, test ε over all states with θ wrapped; median [range]):
@@ -89,6 +95,7 @@ from koopman_models.sweep_run import check_in_order, evaluate_all
 
 __all__ = [
     "CRITERIA",
+    "DEFAULT_FAMILIES",
     "DEFAULT_P",
     "DEFAULT_Q",
     "DEFAULT_RELIFT_MARGINS",
@@ -102,6 +109,12 @@ __all__ = [
     "sweep",
 ]
 
+#: Families of the recommended grid. Without pruning the families span the same functions (a
+#: p-q set is downward closed) and the least squares give the same model in every family; the
+#: re-lifted clipping acts on the scaled states, the same for all. Measured on the resonant
+#: benchmark data, seed 11: the seven families' validation ε agree to 4 digits in every
+#: candidate, so the seven-family grid cost 7x the time for the same selection.
+DEFAULT_FAMILIES: tuple[str, ...] = ("legendre",)
 DEFAULT_P: tuple[int, ...] = (2, 3, 4, 5)
 DEFAULT_Q: tuple[float, ...] = (0.3, 0.5, 0.7, 0.9, 1.1, 1.3)
 #: Clipping margins of the re-lifted candidates (in units of the scaled training range, which is
@@ -113,10 +126,9 @@ DEFAULT_Q: tuple[float, ...] = (0.3, 0.5, 0.7, 0.9, 1.1, 1.3)
 #: the rule checks (resonant seed 7: 0.76 / 155 widths at 0.25 / 1, so 0.25 is kept there).
 DEFAULT_RELIFT_MARGINS: tuple[float, ...] = (0.25, 1.0, 3.0)
 #: ``(trig_mode, inputs, predictor)`` of the default grid (``trig_mode``, ``inputs`` and
-#: ``predictor`` all left None): today's plain fit, and the bilinear re-lifted fits in both trig
-#: modes (measurements in the :func:`sweep` docstring).
+#: ``predictor`` all left None): the bilinear re-lifted fits in both trig modes (measurements in
+#: the module docstring; the plain fits are left out there).
 DEFAULT_VARIANTS: tuple[tuple[str, str, str], ...] = (
-    ("append", "linear", "lifted"),
     ("append", "bilinear", "relifted"),
     ("replace", "bilinear", "relifted"),
 )
@@ -125,7 +137,7 @@ DEFAULT_VARIANTS: tuple[tuple[str, str, str], ...] = (
 def sweep(
     train: Any,
     validation: Any,
-    families: Sequence[str] | str = FAMILIES,
+    families: Sequence[str] | str | None = None,
     p: Sequence[int] | int = DEFAULT_P,
     q: Sequence[float] | float = DEFAULT_Q,
     trig: Sequence[int] | None = None,
@@ -159,7 +171,9 @@ def sweep(
     train, validation : trajectories
         Anything :func:`koopman_models.data.as_trajectories` accepts (same ``n``, ``r``, ``dt``).
         Selection uses ``validation`` only.
-    families : sequence of str, default all seven
+    families : sequence of str, optional
+        None (default): :data:`DEFAULT_FAMILIES` (Legendre) for the recommended grid (see
+        ``trig_mode``), all seven for an explicit grid (e.g. the paper's sweep with pruning).
     p : sequence of int, default (2, 3, 4, 5)
     q : sequence of float, default (0.3, 0.5, 0.7, 0.9, 1.1, 1.3)
         Ignored with ``full_tensor=True``.
@@ -170,11 +184,11 @@ def sweep(
         ``"linear"`` / ``"bilinear"``, ``"lifted"`` / ``"relifted"``). When none of the option
         dimensions ``trig_mode``, ``inputs``, ``predictor``, ``prune``, ``stabilize`` is given
         (all None, the default), the grid is the recommended one: the :data:`DEFAULT_VARIANTS`
-        (plain append-mode fits, and bilinear re-lifted fits in append and replace mode), without
-        pruning or stabilisation. A caller who gives any of them gets exactly the product of the
-        given dimensions, the others at the plain values ``"append"``, ``"linear"``,
-        ``"lifted"``, no pruning, no stabilisation (so ``stabilize=[None, "clip"]`` sweeps plain
-        lifted fits only, as before; add ``inputs=["linear", "bilinear"]`` etc. to widen it).
+        (bilinear re-lifted fits in append and replace mode), without pruning or stabilisation.
+        A caller who gives any of them gets exactly the product of the given dimensions, the
+        others at the plain values ``"append"``, ``"linear"``, ``"lifted"``, no pruning, no
+        stabilisation (so ``stabilize=[None, "clip"]`` sweeps plain lifted fits only, as before;
+        add ``inputs=["linear", "bilinear"]`` etc. to widen it).
     relift_margin : value or sequence of values, default (0.25, 1.0, 3.0)
         Clipping margins of the re-lifted candidates (None: no clipping); lifted candidates do
         not depend on it (fitted once). Both defaults bound every rollout; the validation rule
@@ -267,8 +281,10 @@ def sweep(
     if check_all is None:
         check_all = extra_scores is not None
 
-    fams = grid_values(families)
     recommended = all(v is None for v in (trig_mode, inputs, predictor, prune, stabilize))
+    if families is None:
+        families = DEFAULT_FAMILIES if recommended else FAMILIES
+    fams = grid_values(families)
     if stress is None:
         stress = DEFAULT_STRESS if recommended else ("validation",)
     stress_sources = grid_values(stress)

@@ -69,9 +69,9 @@ def test_json_shape(quick_case):
     assert case["methods"]["ours_refit"]["bounded_10x"] or refit != "train+validation"
     assert case["methods"]["ours"]["n_checked"] >= 1
     assert set(case["subgrids"]) == set(SUBGRIDS)
-    legendre = case["subgrids"]["legendre"]  # the quick grid is legendre only: the same model
-    assert legendre["same_as_default"]
-    assert legendre["selected"]["test_mean_abs"] == case["methods"]["ours"]["test_mean_abs"]
+    low_p = case["subgrids"]["p <= 3"]  # the quick grid has p <= 3 only: the same model
+    assert low_p["same_as_default"]
+    assert low_p["selected"]["test_mean_abs"] == case["methods"]["ours"]["test_mean_abs"]
     assert "| default |" in (out / "summary.md").read_text()
     assert case["data"]["train"]["n_rollouts"] == 3
     assert "| paper | 1 |" in (out / "summary.md").read_text()

@@ -165,7 +165,6 @@ def test_default_sweep_variants_and_bad_sweep_input(data) -> None:
         res = sweep(tr, va, families=["legendre"], p=[3], q=[1.0], trig=[2], progress=False)
     combos = {(r["trig_mode"], r["inputs"], r["predictor"]) for r in res.table}
     assert combos == {
-        ("append", "linear", "lifted"),
         ("append", "bilinear", "relifted"),
         ("replace", "bilinear", "relifted"),
     }

@@ -215,20 +215,28 @@ def test_bench_subgrid_selection_is_the_sweep_of_the_subgrid(data) -> None:
     from koopman_pendulum.bench.subgrids import SUBGRIDS, subgrid_selections
 
     tr, va = data["train"], data["validation"]
-    grid = dict(families=["legendre", "laguerre", "hermite"], p=[2, 3], q=[0.7, 1.1], trig=[2])
+    grid = dict(p=[2, 3, 4], q=[0.7, 1.1], trig=[2])
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         full = sweep(tr, va, progress=False, **grid)
         rule = StabilityRule.for_data(as_trajectories(tr), as_trajectories(va))
         sel = subgrid_selections(full, tr, rule)
         assert set(sel) == set(SUBGRIDS)
-        relifted = dict(  # an explicit grid: the default grid's stress rollouts, given
-            trig_mode=["append", "replace"], inputs="bilinear", predictor="relifted",
-            stress=STRESS_SOURCES,
+        explicit = dict(  # an explicit grid: the default grid's family and stress rollouts
+            families=["legendre"], inputs="bilinear", predictor="relifted", stress=STRESS_SOURCES
         )  # fmt: skip
         direct = {
-            "legendre": sweep(tr, va, progress=False, **{**grid, "families": ["legendre"]}),
-            "no plain fits": sweep(tr, va, progress=False, **relifted, **grid),
+            "replace mode only": sweep(
+                tr, va, progress=False, trig_mode="replace", **explicit, **grid
+            ),
+            "p <= 3": sweep(
+                tr,
+                va,
+                progress=False,
+                trig_mode=["append", "replace"],
+                **explicit,
+                **{**grid, "p": [2, 3]},
+            ),
         }
     for name, res in direct.items():
         row, model, n_rows = sel[name]

@@ -118,9 +118,9 @@ OURS_KEYS: tuple[str, ...] = (
 def fit_ours(
     train: Sequence[Any], validation: Sequence[Any], *, quick: bool = False, n_jobs: int = 2
 ) -> tuple[Fitted, Fitted, Any]:
-    """The default sweep (``trig=[2]``; ``quick``: legendre, p 2-3, q 1 only, same variants),
+    """The default sweep (``trig=[2]``; ``quick``: p 2-3, q 1 only, same variants),
     its refit on ``train + validation`` (module doc), and the :class:`SweepResult`."""
-    kw: dict[str, Any] = {"families": ["legendre"], "p": [2, 3], "q": [1.0]} if quick else {}
+    kw: dict[str, Any] = {"p": [2, 3], "q": [1.0]} if quick else {}
     t0 = time.perf_counter()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")

@@ -23,34 +23,26 @@ __all__ = ["SUBGRIDS", "passing_in_order", "subgrid_selections"]
 Row = Mapping[str, Any]
 
 
-def _families(*names: str) -> Callable[[Row], bool]:
-    return lambda r: r["family"] in names
+def _mode(mode: str) -> Callable[[Row], bool]:
+    return lambda r: r["trig_mode"] == mode
 
 
-def _both(*preds: Callable[[Row], bool]) -> Callable[[Row], bool]:
-    return lambda r: all(p(r) for p in preds)
+def _margins(*values: float) -> Callable[[Row], bool]:
+    return lambda r: r["relift_margin"] in (None, *values)
 
 
-def _relifted(r: Row) -> bool:
-    return r["predictor"] == "relifted"
-
-
-def _not_append_relifted(r: Row) -> bool:
-    return not (r["predictor"] == "relifted" and r["trig_mode"] == "append")
+def _max_p(limit: int) -> Callable[[Row], bool]:
+    return lambda r: max(r["p"] if isinstance(r["p"], list) else [r["p"]]) <= limit
 
 
 #: name -> which rows of the default grid the sub-grid keeps.
 SUBGRIDS: dict[str, Callable[[Row], bool]] = {
-    "legendre": _families("legendre"),
-    "legendre+laguerre": _families("legendre", "laguerre"),
-    "legendre+laguerre+hermite": _families("legendre", "laguerre", "hermite"),
-    "no plain fits": _relifted,
-    "no append-mode re-lifted": _not_append_relifted,
-    "margins 0.25, 1": lambda r: r["relift_margin"] in (None, 0.25, 1.0),
-    "legendre+laguerre, re-lifted only": _both(_families("legendre", "laguerre"), _relifted),
-    "legendre+laguerre+hermite, re-lifted only": _both(
-        _families("legendre", "laguerre", "hermite"), _relifted
-    ),
+    "replace mode only": _mode("replace"),
+    "append mode only": _mode("append"),
+    "margins 0.25, 1": _margins(0.25, 1.0),
+    "margin 1 only": _margins(1.0),
+    "p <= 4": _max_p(4),
+    "p <= 3": _max_p(3),
 }
 
 
