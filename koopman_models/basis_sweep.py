@@ -26,8 +26,8 @@ clipping margins :data:`DEFAULT_RELIFT_MARGINS` (0.25, 1.0, 3.0): the cart's for
 re-lifting with clipping bounds every rollout (the lifted rollouts of the bilinear fits diverge,
 :math:`\rho(A) \approx 1.4`); the larger margins let rollouts that leave the training range be
 predicted there, and the 10× rule rejects those whose bound lies outside the box. 6 variants,
-17 distinct bases each with ``trig=[2]`` in one family (:data:`DEFAULT_FAMILIES`: without pruning
-every family gives the same model): 102 candidates, 34 fits (the margins share one fit).
+119 distinct bases each with ``trig=[2]`` over the seven families (:data:`DEFAULT_FAMILIES`):
+714 candidates, 238 fits (the margins share one fit).
 The plain fits (``inputs="linear"``, lifted predictor) are no longer in it: in the 20 cells of
 the benchmark below they were selected in none, the sweep without them selects the same model
 in all 20, and they made up most of the stability checks (their lifted 10× rollouts diverge
@@ -109,12 +109,14 @@ __all__ = [
     "sweep",
 ]
 
-#: Families of the recommended grid. Without pruning the families span the same functions (a
-#: p-q set is downward closed) and the least squares give the same model in every family; the
-#: re-lifted clipping acts on the scaled states, the same for all. Measured on the resonant
-#: benchmark data, seed 11: the seven families' validation ε agree to 4 digits in every
-#: candidate, so the seven-family grid cost 7x the time for the same selection.
-DEFAULT_FAMILIES: tuple[str, ...] = ("legendre",)
+#: Families of the recommended grid: all seven. Without pruning they span the same functions
+#: (a p-q set is downward closed), yet their fits differ where the embedding is nearly
+#: collinear (append mode on small swings: θ, sin θ, cos θ), through the dependent-column
+#: detection and the conditioning of each basis. Measured on the paper protocol, seed 10:
+#: Hermite and Laguerre p = 4, q = 0.9, append mode reach validation ε 0.0064 where the other
+#: five give 0.0152 (test 0.0006 against 0.0014), and Legendre alone selects a model with test
+#: ε 0.0075 (1.23x pykoop) against 0.0006 for the seven.
+DEFAULT_FAMILIES: tuple[str, ...] = FAMILIES
 DEFAULT_P: tuple[int, ...] = (2, 3, 4, 5)
 DEFAULT_Q: tuple[float, ...] = (0.3, 0.5, 0.7, 0.9, 1.1, 1.3)
 #: Clipping margins of the re-lifted candidates (in units of the scaled training range, which is
@@ -172,8 +174,8 @@ def sweep(
         Anything :func:`koopman_models.data.as_trajectories` accepts (same ``n``, ``r``, ``dt``).
         Selection uses ``validation`` only.
     families : sequence of str, optional
-        None (default): :data:`DEFAULT_FAMILIES` (Legendre) for the recommended grid (see
-        ``trig_mode``), all seven for an explicit grid (e.g. the paper's sweep with pruning).
+        None (default): :data:`DEFAULT_FAMILIES` for the recommended grid (see ``trig_mode``),
+        all seven for an explicit grid (e.g. the paper's sweep with pruning).
     p : sequence of int, default (2, 3, 4, 5)
     q : sequence of float, default (0.3, 0.5, 0.7, 0.9, 1.1, 1.3)
         Ignored with ``full_tensor=True``.

@@ -5,7 +5,7 @@ Two savings that leave the sweep's table and selection as they were:
 - **Shared fits.** Re-lifted candidates that differ only in ``relift_margin`` (without
   ``multistep``, whose acceptance test uses the margin) have the same fitted matrices: the
   margin only acts in the prediction. One fit serves the group (:func:`fit_key`,
-  :func:`koopman_models.candidate.evaluate_group`); the default grid's 102 candidates are 34
+  :func:`koopman_models.candidate.evaluate_group`); the default grid's 714 candidates are 238
   fits.
 - **Checks in order** (:func:`check_in_order`). The selection needs the stability rule's
   verdict of the best candidate that passes it, not of every candidate: the stress rollouts

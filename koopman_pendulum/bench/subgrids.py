@@ -23,6 +23,10 @@ __all__ = ["SUBGRIDS", "passing_in_order", "subgrid_selections"]
 Row = Mapping[str, Any]
 
 
+def _families(*names: str) -> Callable[[Row], bool]:
+    return lambda r: r["family"] in names
+
+
 def _mode(mode: str) -> Callable[[Row], bool]:
     return lambda r: r["trig_mode"] == mode
 
@@ -37,6 +41,9 @@ def _max_p(limit: int) -> Callable[[Row], bool]:
 
 #: name -> which rows of the default grid the sub-grid keeps.
 SUBGRIDS: dict[str, Callable[[Row], bool]] = {
+    "legendre": _families("legendre"),
+    "legendre+hermite": _families("legendre", "hermite"),
+    "legendre+hermite+laguerre": _families("legendre", "hermite", "laguerre"),
     "replace mode only": _mode("replace"),
     "append mode only": _mode("append"),
     "margins 0.25, 1": _margins(0.25, 1.0),
