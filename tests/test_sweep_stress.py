@@ -215,17 +215,18 @@ def test_bench_subgrid_selection_is_the_sweep_of_the_subgrid(data) -> None:
     from koopman_pendulum.bench.subgrids import SUBGRIDS, subgrid_selections
 
     tr, va = data["train"], data["validation"]
-    grid = dict(p=[2, 3, 4], q=[0.7, 1.1], trig=[2])
+    grid = dict(families=["legendre", "hermite"], p=[2, 3, 4], q=[0.7, 1.1], trig=[2])
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         full = sweep(tr, va, progress=False, **grid)
         rule = StabilityRule.for_data(as_trajectories(tr), as_trajectories(va))
         sel = subgrid_selections(full, tr, rule)
         assert set(sel) == set(SUBGRIDS)
-        explicit = dict(  # an explicit grid: the default grid's family and stress rollouts
-            families=["legendre"], inputs="bilinear", predictor="relifted", stress=STRESS_SOURCES
+        explicit = dict(  # an explicit grid: the default grid's stress rollouts, given
+            inputs="bilinear", predictor="relifted", stress=STRESS_SOURCES
         )  # fmt: skip
         direct = {
+            "legendre": sweep(tr, va, progress=False, **{**grid, "families": ["legendre"]}),
             "replace mode only": sweep(
                 tr, va, progress=False, trig_mode="replace", **explicit, **grid
             ),
