@@ -20,8 +20,7 @@ never an argument (held-out scores can be added to the rows with ``extra_scores`
 The default grid (:data:`DEFAULT_VARIANTS`)
 -------------------------------------------
 The default grid holds bilinear fits with the re-lifted predictor in append and replace mode, each
-with the
-clipping margins :data:`DEFAULT_RELIFT_MARGINS` (0.25, 1.0, 3.0): the cart's force enters
+with the clipping margins :data:`DEFAULT_RELIFT_MARGINS` (0.25, 1.0, 3.0): the cart's force enters
 :math:`\dot\omega` through :math:`\cos\theta`, which only the bilinear terms represent, and
 re-lifting with clipping bounds every rollout (the lifted rollouts of the bilinear fits diverge,
 :math:`\rho(A) \approx 1.4`); the larger margins let rollouts that leave the training range be
@@ -35,22 +34,24 @@ slowly); dropped, the default grid took 20-22 s against 112 s back to back on a 
 An explicit ``inputs`` / ``predictor`` grid (e.g. ``inputs=["linear"]``) still fits them.
 
 Measured by ``scripts/bench_vs_pykoop.py`` (5 seeds 7-11 per protocol, every method selected on
-validation rollouts only, test ε over all states with θ wrapped; median [range]):
+validation rollouts only, test ε over all states with θ wrapped; median [range]; 2026-12-20):
 
 =========  ========================  ============================  ==========================
-protocol   default grid (ours)       pykoop best (re-lifted)       ours / pykoop
+protocol   default grid (ours)       pykoop best                   ours / pykoop
 =========  ========================  ============================  ==========================
-paper      0.0035 [0.00024-0.021]    0.0066 [0.0034-0.035]         0.49 [0.07-0.59]
-resonant   0.0059 [0.0026-0.27]      0.051 [0.022-0.27]            0.21 [0.05-1.02]
+paper      0.0032 [0.00024-0.021]    0.0066 [0.0034-0.035]         0.32 [0.07-0.59]
+resonant   0.0074 [0.0026-0.27]      0.051 [0.022-0.27]            0.15 [0.05-1.02]
+large      0.045 [0.003-0.07]        0.11 [0.039-0.14]             0.32 [0.08-0.81]
+upright    1.3e-05 [7.4e-06-2.1e-05] 4.4e-05 [2.7e-05-0.00022]     0.30 [0.08-0.41]
 =========  ========================  ============================  ==========================
 
-With the margin 0.25 only (the previous default), the paper seeds 7 and 11 gave 0.0128 and
+With the margin 0.25 only (an earlier default), the paper seeds 7 and 11 gave 0.0128 and
 0.095 (ours / pykoop 1.95 and 2.7): their validation rollouts swing beyond the training range
 (seed 11: training ≤ 0.52 rad, validation 1.2 rad from hanging) and the tight clipping cut them
 off. The plain grid alone (before the bilinear variants) returned no stable model on most of
-these data sets. Cost of the default grid (``n_jobs=2``, machine shared with other jobs, load
-2-6 on 2 cores): 50-140 s on the paper data, 70-190 s on the resonant data; the plain grid alone
-takes 2.2 s on an idle machine (9-11 s at load 5-8).
+these data sets. Cost of the default grid (``n_jobs=1``, four jobs on the 2 cores): 9-39 s per
+data set, pykoop's grid 7-28 s beside it; the plain paper grid alone takes 2.2 s on an idle
+machine (9-11 s at load 5-8).
 Re-lifted candidates whose bilinear regressors outnumber the snapshot pairs (large ``d``) are
 error rows ("too few snapshot pairs"), refused before any allocation.
 
