@@ -100,3 +100,20 @@ def test_results_are_deterministic_per_seed_through_the_encoders():
     a, b, c = sweep(3), sweep(3), sweep(4)
     assert a.success.all() and a.rows() == b.rows()
     assert not np.array_equal(a.max_abs_x, c.max_abs_x)  # other encoder noise, other run
+
+
+@pytest.mark.slow
+def test_the_learned_controller_recovers_from_hanging_the_side_and_near_upright():
+    # The loop's final controller (data only, one basis) from the exact hanging rest, from the
+    # side, and from near the upright: beyond the LQR's 0.27 rad from rest and inside it.
+    from agents.swingup_learning import learn_swingup
+
+    res = learn_swingup(
+        gym.make(SWINGUP), max_real_steps=5000, seed=0, grid_p=(3,), grid_alpha=(1e-4,)
+    )
+    assert res.success
+    starts = [np.pi, -2.0, 0.5, -0.1]
+    rec = recovery_sweep(res.controller, _env(), starts, time_limit=10.0, hold_time=3.0)
+    assert rec.success.tolist() == [True] * 4, rec.rows()
+    assert rec.time_to_catch[0] > 1.0  # from hanging it swings up first
+    assert np.all(rec.max_abs_x <= res.track_limit - res.controller.margin + 0.02)
