@@ -187,3 +187,23 @@ def test_start_input_starts_the_swing_from_rest_hanging() -> None:
     # u = 0 is a stationary plan there (zero gradient, curvature clipped to 0): no swing at all.
     assert swing(0.0) < 1e-6
     assert swing(0.2) > 0.1  # the tilted first linearisation starts the pumping
+
+
+def test_swingup_options_turn_the_offset_correction_off(lin: PQEDMD) -> None:
+    # The measured states carry noise (as through encoders + Kalman): the correction filters the
+    # noise into a nonzero offset added to every predicted step; with gain 0 it stays zero.
+    from agents.swingup_learning import SWINGUP_MPC_OPTIONS
+
+    def offsets(**kw: object) -> np.ndarray:
+        mpc = ConstrainedKoopmanMPC(lin, track_limit=0.5, horizon=30, block=5, **kw)
+        rng = np.random.default_rng(0)
+        x, plan, seen = np.array([0.0, 0.0, 0.1, 0.0]), None, []
+        for k in range(40):
+            u, plan = mpc.predict(x + rng.normal(0, 0.01, 4), plan, np.array([k == 0]))
+            x = F @ x + G * float(u[0])
+            seen.append(plan[0].disturbance.copy())
+        return np.array(seen)
+
+    assert np.abs(offsets()).max() > 1e-3  # the default gain 0.1 adapts near the upright
+    assert SWINGUP_MPC_OPTIONS["disturbance_gain"] == 0.0
+    assert not np.any(offsets(**SWINGUP_MPC_OPTIONS))
