@@ -93,15 +93,16 @@ EXCITATION_RANGES = ((0.1, 1.0), (math.pi, 3.0 * math.pi), (0.0, 2.0 * math.pi))
 #: catch with the cart near the track end, where the data hold no example, fails and leaves the
 #: rod spinning; ``start_input`` breaks the stationary plan at rest hanging. Measured on the five
 #: nominal final models: recovery from rest 146 of 150 starts with the defaults, 150 of 150 with
-#: these (:func:`agents.recovery.recovery_sweep`). ``disturbance_gain = 0`` (default 0.1): no
-#: offset-free correction. Through encoders + Kalman the one-step prediction error it filters is
-#: mostly estimation noise and model error along the swing, and the correction it adds to every
-#: predicted step pushes a near-upright plan off the rod: measured on the final model of seed 0
-#: with ``--encoder`` (val ε 0.60), recovery from rest 19 of 30 start angles with the correction
-#: (the rod goes round and round, even from 0.1 rad, where the model's own LQR holds it), 30 of
-#: 30 without.
+#: these (:func:`agents.recovery.recovery_sweep`). ``disturbance_gain = 0.02`` (default 0.1):
+#: a slower offset-free correction. Through encoders + Kalman the one-step prediction error it
+#: filters is mostly estimation noise, and at 0.1 the filtered noise, added to every predicted
+#: step, pushes a near-upright plan off the rod (the rod goes round and round, even from 0.1 rad,
+#: where the model's own LQR holds it); without any correction a model with a steady bias at the
+#: upright lets the cart drift to the track constraint. Measured on the final model of seed 0
+#: with ``--encoder``: recovery from rest 19 of 30 start angles at 0.1, 30 of 30 at 0; its 11
+#: failed starts all recovered at 0.02, as did 7 starts on the nominal model of seed 2.
 SWINGUP_MPC_OPTIONS: dict[str, Any] = {
-    "state_weights": (3.0, 0.1, 2.0, 0.01), "start_input": 0.2, "disturbance_gain": 0.0,
+    "state_weights": (3.0, 0.1, 2.0, 0.01), "start_input": 0.2, "disturbance_gain": 0.02,
 }  # fmt: skip
 
 

@@ -189,21 +189,23 @@ def test_start_input_starts_the_swing_from_rest_hanging() -> None:
     assert swing(0.2) > 0.1  # the tilted first linearisation starts the pumping
 
 
-def test_swingup_options_turn_the_offset_correction_off(lin: PQEDMD) -> None:
-    # The measured states carry noise (as through encoders + Kalman): the correction filters the
-    # noise into a nonzero offset added to every predicted step; with gain 0 it stays zero.
+def test_swingup_options_slow_the_offset_correction(lin: PQEDMD) -> None:
+    # The measured states carry noise (as through encoders + Kalman) and the model is exact: the
+    # correction can only filter noise into an offset added to every predicted step. The swing-up
+    # options' slower gain keeps it smaller; gain 0 keeps it zero.
     from agents.swingup_learning import SWINGUP_MPC_OPTIONS
 
     def offsets(**kw: object) -> np.ndarray:
         mpc = ConstrainedKoopmanMPC(lin, track_limit=0.5, horizon=30, block=5, **kw)
         rng = np.random.default_rng(0)
         x, plan, seen = np.array([0.0, 0.0, 0.1, 0.0]), None, []
-        for k in range(40):
+        for k in range(200):
             u, plan = mpc.predict(x + rng.normal(0, 0.01, 4), plan, np.array([k == 0]))
             x = F @ x + G * float(u[0])
             seen.append(plan[0].disturbance.copy())
-        return np.array(seen)
+        return np.abs(np.array(seen)[50:]).max(axis=0)
 
-    assert np.abs(offsets()).max() > 1e-3  # the default gain 0.1 adapts near the upright
-    assert SWINGUP_MPC_OPTIONS["disturbance_gain"] == 0.0
-    assert not np.any(offsets(**SWINGUP_MPC_OPTIONS))
+    default, swing = offsets(), offsets(**SWINGUP_MPC_OPTIONS)
+    assert 0 < SWINGUP_MPC_OPTIONS["disturbance_gain"] < 0.1
+    assert np.all(swing < 0.6 * default), (swing, default)
+    assert not np.any(offsets(disturbance_gain=0.0))
