@@ -37,15 +37,18 @@ judge success (``max |θ|`` and the hold are reported on it), never for learning
 Deterministic per ``seed`` (the env is reset with seeds derived from it; the fits and OSQP are
 deterministic).
 
-Measured (defaults, 5 seeds each, real env steps to success; 2026-12-15):
+Measured (defaults, 5 seeds each, real env steps to success and recovery from rest of the final
+controller, :func:`agents.recovery.recovery_sweep` over its 30 default angles; 2026-12-20,
+``koopman-pendulum swingup --seed N [--encoder | --env-kwargs ...]``; other rig: pole 0.25 m,
+0.06 kg, cart friction 9 N·s/m):
 
-=============================================  =========================  =========  ========
-rig                                            steps per seed 0-4         median     success
-=============================================  =========================  =========  ========
-nominal (budget 5000)                          2312 2438 1947 2112 2113   2113       5/5
-encoders + Kalman (8000)                       3122 2823 4697 3546 5616   3546       5/5
-pole 0.25 m, 0.06 kg, friction 9 N·s/m (8000)  2359 2378 1846 1810 1937   1937       5/5
-=============================================  =========================  =========  ========
+==========================  ========================  ======  =======  ================
+rig                         steps per seed 0-4        median  success  recovery (of 30)
+==========================  ========================  ======  =======  ================
+nominal (target 5000)       2798 2581 2800 2959 2458  2798    5/5      30 30 30 30 30
+encoders + Kalman (8000)    4546 3179 5683 5819 3448  4546    5/5      0 4 11 0 0
+other rig (8000)            1717 1650 1893 1823 1741  1741    5/5      29 25 30 21 28
+==========================  ========================  ======  =======  ================
 
 One successful episode costs about 800 steps by itself (about 3 s of swing-up, then the 5 s
 hold) and the excitation 400, so PILCO's 1750 leaves room for at most one short failed catch;
@@ -100,7 +103,9 @@ EXCITATION_RANGES = ((0.1, 1.0), (math.pi, 3.0 * math.pi), (0.0, 2.0 * math.pi))
 #: where the model's own LQR holds it); without any correction a model with a steady bias at the
 #: upright lets the cart drift to the track constraint. Measured on the final model of seed 0
 #: with ``--encoder``: recovery from rest 19 of 30 start angles at 0.1, 30 of 30 at 0; its 11
-#: failed starts all recovered at 0.02, as did 7 starts on the nominal model of seed 2.
+#: failed starts all recovered at 0.02, as did 7 starts on the nominal model of seed 2. The
+#: benchmark of the module docstring (all at 0.02): nominal 150 of 150, other rig 133 of 150;
+#: the encoder runs' own final models still fail (15 of 150: cart drift, rod going round).
 SWINGUP_MPC_OPTIONS: dict[str, Any] = {
     "state_weights": (3.0, 0.1, 2.0, 0.01), "start_input": 0.2, "disturbance_gain": 0.02,
 }  # fmt: skip
