@@ -110,8 +110,8 @@ __all__ = [
     "sweep",
 ]
 
-#: Families of the recommended grid: all seven. Without pruning they span the same functions
-#: (a p-q set is downward closed), yet their fits differ where the embedding is nearly
+#: Families of a sweep: all seven. Without pruning (the default grid) they span the same
+#: functions (a p-q set is downward closed), yet their fits differ where the embedding is nearly
 #: collinear (append mode on small swings: θ, sin θ, cos θ), through the dependent-column
 #: detection and the conditioning of each basis. Measured on the paper protocol, seed 10:
 #: Hermite and Laguerre p = 4, q = 0.9, append mode reach validation ε 0.0064 where the other
@@ -140,7 +140,7 @@ DEFAULT_VARIANTS: tuple[tuple[str, str, str], ...] = (
 def sweep(
     train: Any,
     validation: Any,
-    families: Sequence[str] | str | None = None,
+    families: Sequence[str] | str = DEFAULT_FAMILIES,
     p: Sequence[int] | int = DEFAULT_P,
     q: Sequence[float] | float = DEFAULT_Q,
     trig: Sequence[int] | None = None,
@@ -174,9 +174,7 @@ def sweep(
     train, validation : trajectories
         Anything :func:`koopman_models.data.as_trajectories` accepts (same ``n``, ``r``, ``dt``).
         Selection uses ``validation`` only.
-    families : sequence of str, optional
-        None (default): :data:`DEFAULT_FAMILIES` for the recommended grid (see ``trig_mode``),
-        all seven for an explicit grid (e.g. the paper's sweep with pruning).
+    families : sequence of str, default all seven (:data:`DEFAULT_FAMILIES`)
     p : sequence of int, default (2, 3, 4, 5)
     q : sequence of float, default (0.3, 0.5, 0.7, 0.9, 1.1, 1.3)
         Ignored with ``full_tensor=True``.
@@ -285,8 +283,6 @@ def sweep(
         check_all = extra_scores is not None
 
     recommended = all(v is None for v in (trig_mode, inputs, predictor, prune, stabilize))
-    if families is None:
-        families = DEFAULT_FAMILIES if recommended else FAMILIES
     fams = grid_values(families)
     if stress is None:
         stress = DEFAULT_STRESS if recommended else ("validation",)
