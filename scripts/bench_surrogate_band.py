@@ -14,15 +14,15 @@ from __future__ import annotations
 
 import sys
 import time
-import warnings
 
 import gymnasium as gym
 
 import pendulum_env  # noqa: F401  (registers the ids)
-from koopman_models import PQEDMD
-from koopman_pendulum.bench.surrogate_band import fit_upright_model, steps_in_band
-from pendulum_env.control_data import upright_rollouts
-from pendulum_env.rollouts import as_tuples, split_rollouts
+from koopman_pendulum.bench.surrogate_band import (
+    fit_plain_upright_model,
+    fit_upright_model,
+    steps_in_band,
+)
 from pendulum_env.surrogate import KoopmanSurrogateEnv
 
 STARTS = ([0.0, 0.0, 0.02, 0.0], [0.0, 0.0, -0.03, 0.0], [0.1, 0.0, 0.05, 0.1])
@@ -35,10 +35,7 @@ def main() -> int:
     print(f"default sweep: {row['family']} p={row['p']} q={row['q']} {row['trig_mode']} "
           f"{row['inputs']} {row['predictor']} margin {row['relift_margin']} "
           f"({time.perf_counter() - t0:.1f} s)")  # fmt: skip
-    train, _ = split_rollouts(as_tuples(upright_rollouts(40, seed=0)), (0.5, 0.5))
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        plain = PQEDMD(family="chebyshev_t", p=3, q=0.7, trig=[2]).fit(train)
+    plain = fit_plain_upright_model(40, 0)
     print("| start [x, v, θ, ω] | real env | surrogate, default sweep | surrogate, plain fit |")
     print("| --- | --- | --- | --- |")
     for start in STARTS:

@@ -8,17 +8,16 @@ plain lifted trig fit (the issue's example) falls 15-40 steps early at 20-33 rad
 
 from __future__ import annotations
 
-import warnings
-
 import gymnasium as gym
 import numpy as np
 import pytest
 
 import pendulum_env  # noqa: F401  (registers the ids)
-from koopman_models import PQEDMD
-from koopman_pendulum.bench.surrogate_band import fit_upright_model, steps_in_band
-from pendulum_env.control_data import upright_rollouts
-from pendulum_env.rollouts import as_tuples, split_rollouts
+from koopman_pendulum.bench.surrogate_band import (
+    fit_plain_upright_model,
+    fit_upright_model,
+    steps_in_band,
+)
 from pendulum_env.surrogate import KoopmanSurrogateEnv
 
 STARTS = ([0.0, 0.0, 0.02, 0.0], [0.0, 0.0, -0.03, 0.0])
@@ -27,11 +26,7 @@ STARTS = ([0.0, 0.0, 0.02, 0.0], [0.0, 0.0, -0.03, 0.0])
 @pytest.fixture(scope="module")
 def models():
     model, res = fit_upright_model(40, 0, families=["hermite", "laguerre"], p=[3, 4])
-    train, _ = split_rollouts(as_tuples(upright_rollouts(40, seed=0)), (0.5, 0.5))
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        plain = PQEDMD(family="chebyshev_t", p=3, q=0.7, trig=[2]).fit(train)
-    return model, res, plain
+    return model, res, fit_plain_upright_model(40, 0)
 
 
 @pytest.mark.parametrize("start", STARTS)
@@ -53,3 +48,5 @@ def test_steps_in_band_counts_a_run_without_termination() -> None:
     env = gym.make("pendulum_env/CartPendulumBalance-v0")
     out = steps_in_band(env, [0.0, 0.0, 0.0, 0.0], amplitude=0.0, max_steps=5)
     assert out.steps == 5 and out.reason == "none"  # exactly upright, no input: stays
+    with pytest.raises(ValueError, match="max_steps"):
+        steps_in_band(env, [0.0, 0.0, 0.0, 0.0], max_steps=0)

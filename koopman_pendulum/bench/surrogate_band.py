@@ -21,7 +21,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-__all__ = ["BandResult", "fit_upright_model", "steps_in_band"]
+__all__ = [
+    "BandResult",
+    "fit_plain_upright_model",
+    "fit_upright_model",
+    "steps_in_band",
+    "upright_split",
+]
 
 #: The input of the check: ``0.3 sin(2π t)`` (1 Hz, the issue's 0.3 amplitude).
 SINE_AMPLITUDE = 0.3
@@ -46,7 +52,15 @@ def steps_in_band(
     max_steps: int = 1000,
 ) -> BandResult:
     """Run ``env`` open loop from ``start`` under ``u = amplitude · sin(omega · t)`` [t in s];
-    returns the step of termination (``max_steps`` if none) and the last observed state."""
+    returns the step of termination (``max_steps`` if none) and the last observed state.
+
+    Raises
+    ------
+    ValueError
+        For ``max_steps`` < 1.
+    """
+    if int(max_steps) < 1:
+        raise ValueError(f"max_steps must be >= 1, got {max_steps!r}")
     obs, _ = env.reset(seed=0, options={"state": np.asarray(start, dtype=float)})
     dt = float(env.unwrapped.dt)
     reason = "none"
@@ -59,16 +73,34 @@ def steps_in_band(
     return BandResult(int(max_steps), reason, np.asarray(obs, dtype=float))
 
 
-def fit_upright_model(n_rollouts: int = 40, seed: int = 0, **sweep_kw: Any) -> tuple[Any, Any]:
-    """The default sweep's model (``trig=[2]``) of ``upright_rollouts(n_rollouts, seed=seed)``
-    split 50 / 50 into training and validation. Returns ``(model, SweepResult)``."""
-    from koopman_models.basis_sweep import sweep
+def upright_split(n_rollouts: int = 40, seed: int = 0) -> tuple[list[Any], list[Any]]:
+    """``upright_rollouts(n_rollouts, seed=seed)`` as tuples, split 50 / 50 into training and
+    validation."""
     from pendulum_env.control_data import upright_rollouts
     from pendulum_env.rollouts import as_tuples, split_rollouts
 
-    rolls = as_tuples(upright_rollouts(n_rollouts, seed=seed))
-    train, val = split_rollouts(rolls, (0.5, 0.5))
+    train, val = split_rollouts(as_tuples(upright_rollouts(n_rollouts, seed=seed)), (0.5, 0.5))
+    return train, val
+
+
+def fit_upright_model(n_rollouts: int = 40, seed: int = 0, **sweep_kw: Any) -> tuple[Any, Any]:
+    """The default sweep's model (``trig=[2]``) of :func:`upright_split`. Returns
+    ``(model, SweepResult)``."""
+    from koopman_models.basis_sweep import sweep
+
+    train, val = upright_split(n_rollouts, seed)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         res = sweep(train, val, trig=[2], progress=False, **sweep_kw)
     return res.best, res
+
+
+def fit_plain_upright_model(n_rollouts: int = 40, seed: int = 0) -> Any:
+    """The issue's plain lifted trig fit, ``PQEDMD("chebyshev_t", 3, 0.7, trig=[2])``, on the
+    training half of :func:`upright_split` (the reference that falls early)."""
+    from koopman_models.edmd import PQEDMD
+
+    train, _ = upright_split(n_rollouts, seed)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return PQEDMD(family="chebyshev_t", p=3, q=0.7, trig=[2]).fit(train)
