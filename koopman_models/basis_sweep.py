@@ -209,7 +209,9 @@ def sweep(
     long_horizon : int, default 10
         Stress rollout length as a multiple of its trajectory's length (inputs repeated).
     divergence_factor : float, default 10
-        Stress rollouts must stay within this many state widths of the data's centre.
+        Stress rollouts must stay within this many state widths of the data's centre; the
+        ``trig`` states count as angles, their distance taken on the circle
+        (:mod:`koopman_models.candidate`).
     radius_tol : float, default 1e-3
         Spectral radii up to ``1 + radius_tol`` count as stable.
     stress : str or sequence of str, optional
@@ -330,6 +332,7 @@ def sweep(
         long_horizon=int(long_horizon),
         divergence_factor=float(divergence_factor),
         radius_tol=float(radius_tol),
+        angles=tuple(grid.trig or ()),  # the trig states are angles: deviations on the circle
     )
     results = evaluate_all(
         configs, [c.n_initial for c in candidates], tr, va, rule, keep_models=bool(keep_models),
@@ -390,6 +393,7 @@ def sweep(
         "divergence_factor": float(divergence_factor),
         "radius_tol": float(radius_tol),
         "stress": stress_sources,
+        "angles": rule.angles,
         "check_all": bool(check_all),
         "n_jobs": int(n_jobs),
         "model_kw": mkw,

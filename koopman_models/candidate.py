@@ -9,7 +9,14 @@ A fitted model is *unstable* and can never be selected when either
    mode may grow by at most ``e^{10^{-3} T}``, ×11 over a 2450-step horizon), or
 2. one of its *stress rollouts* becomes non-finite or leaves the box
    ``|x̂_j - c_j| ≤ divergence_factor · w_j`` (``c_j``, ``w_j``: centre and width of state ``j``
-   over the training and validation states; default ``divergence_factor = 10``).
+   over the training and validation states; default ``divergence_factor = 10``). For an
+   angle state (``angles``; the sweep passes its ``trig`` states) the distance is taken on the
+   circle, ``|wrap(x̂_j - c_j)|``: a rollout that goes over the top keeps turning, which is
+   what the plant does too. Measured (``scripts/bench_vs_pykoop.py`` large-swing protocol,
+   the plant itself under the stress inputs): its unwrapped θ reaches 1.9-6.9 widths of the
+   data range (seeds 7-11), so a faithful model that turns once more than the plant left the
+   box; seed 9's bilinear Legendre p = 3, q = 1.1 replace-mode model (validation ε 0.057, half
+   the selected one's) was rejected at 104 widths of θ while x, v, ω stayed within 0.8.
 
 The stress rollouts (:class:`StressRollouts`) are open-loop rollouts from the first state of a
 recorded trajectory, *extended* to ``long_horizon`` × its own length by repeating its input
@@ -65,6 +72,7 @@ __all__ = [
     "check_group",
     "evaluate_candidate",
     "evaluate_group",
+    "state_deviations",
 ]
 
 #: ``extra_scores(model, row) -> Mapping[str, Any]``: further columns of a candidate's row.
@@ -75,6 +83,18 @@ ExtraScores = Callable[[Any, Mapping[str, Any]], Mapping[str, Any]]
 STRESS_SOURCES: tuple[str, ...] = ("validation", "train", "mirrored")
 #: The sweep's default: all of them.
 DEFAULT_STRESS: tuple[str, ...] = STRESS_SOURCES
+
+
+def state_deviations(
+    x: np.ndarray, center: np.ndarray, width: np.ndarray, angles: Sequence[int] = ()
+) -> np.ndarray:
+    """``|x - center| / width`` per state (any leading shape), the ``angles`` columns
+    wrapped to ``[-π, π)`` first (a distance on the circle); non-finite stays non-finite."""
+    diff = np.asarray(x, dtype=float) - center
+    if len(angles):
+        idx = list(angles)
+        diff[..., idx] = (diff[..., idx] + np.pi) % (2 * np.pi) - np.pi
+    return np.abs(diff) / width
 
 
 @dataclass(frozen=True)
@@ -140,12 +160,15 @@ class StressRollouts:
         x0 = np.stack([x for _, x, _ in items])
         return cls(x0=x0, inputs=inputs, n_steps=n_steps, labels=tuple(s for s, _, _ in items))
 
-    def deviations(self, model: Any, center: np.ndarray, width: np.ndarray) -> np.ndarray:
+    def deviations(
+        self, model: Any, center: np.ndarray, width: np.ndarray, angles: Sequence[int] = ()
+    ) -> np.ndarray:
         """Largest ``|x̂_j - c_j| / w_j`` of every rollout over its own length, shape (B,);
-        inf where a rollout is non-finite."""
+        inf where a rollout is non-finite; for the states ``angles`` the difference is wrapped
+        to ``[-π, π)``."""
         with np.errstate(all="ignore"):
             x_hat = np.asarray(model.predict(self.x0, self.inputs), dtype=float)
-            dev = np.abs(x_hat - center) / width  # (B, T+1, n)
+            dev = state_deviations(x_hat, center, width, angles)  # (B, T+1, n)
         valid = np.arange(x_hat.shape[1])[None, :] <= self.n_steps[:, None]  # (B, T+1)
         dev = np.where(valid[:, :, None], dev, 0.0)
         dev = np.where(np.isfinite(dev), dev, np.inf)
@@ -166,6 +189,8 @@ class StabilityRule:
         Largest deviation of a stress rollout from ``center``, in units of ``width``.
     radius_tol : float
         Spectral radii up to ``1 + radius_tol`` count as stable.
+    angles : tuple of int
+        Angle states [rad], whose deviation is measured on the circle (module docstring).
     """
 
     center: np.ndarray
@@ -173,6 +198,7 @@ class StabilityRule:
     stress: StressRollouts
     divergence_factor: float = 10.0
     radius_tol: float = 1e-3
+    angles: tuple[int, ...] = ()
 
     @classmethod
     def for_data(
@@ -182,16 +208,27 @@ class StabilityRule:
         *,
         stress: Sequence[str] = DEFAULT_STRESS,
         long_horizon: int = 10,
+        angles: Sequence[int] = (),
         **kw: Any,
     ) -> StabilityRule:
         """The rule with the box of the training and validation states, and the stress
-        rollouts of ``stress`` repeated ``long_horizon`` times."""
+        rollouts of ``stress`` repeated ``long_horizon`` times; ``angles``: the angle states.
+
+        Raises
+        ------
+        ValueError
+            For an angle index that is not a state.
+        """
+        n = train[0].n_states
+        ang = tuple(sorted({int(i) for i in angles}))
+        if any(not 0 <= i < n for i in ang):
+            raise ValueError(f"angles must be state indices in [0, {n}), got {list(angles)}")
         all_states = np.concatenate([t.states for t in [*train, *validation]], axis=0)
         lo, hi = all_states.min(axis=0), all_states.max(axis=0)
         center = 0.5 * (lo + hi)
         width = np.maximum(hi - lo, 1e-12 * np.maximum(1.0, np.abs(center)))
         rollouts = StressRollouts.build(train, validation, stress, long_horizon)
-        return cls(center=center, width=width, stress=rollouts, **kw)
+        return cls(center=center, width=width, stress=rollouts, angles=ang, **kw)
 
     def unstable_by_spectrum(
         self, model: Any, out: dict[str, Any], radius: float | None = None
@@ -216,7 +253,7 @@ class StabilityRule:
         """
         if self.unstable_by_spectrum(model, out, radius):
             return
-        dev = float(self.stress.deviations(model, self.center, self.width).max())
+        dev = float(self.stress.deviations(model, self.center, self.width, self.angles).max())
         out["long_max_dev"] = dev
         finite = bool(np.isfinite(out["val_mean_abs"]) and np.isfinite(out["val_max_abs"]))
         out["status"] = "ok" if finite and dev <= self.divergence_factor else "diverged"

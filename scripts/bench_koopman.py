@@ -84,12 +84,18 @@ def timing_table(train: list, test: list) -> None:
 
 
 def full_sweep(train: list, val: list, test: list, n_jobs: int) -> None:
-    """The paper's trig sweep: 7 families × p ∈ {2..5} × q ∈ {0.3..1.3}, n = 6 embedded."""
+    """The paper's trig sweep: 7 families × p ∈ {2..5} × q ∈ {0.3..1.3}, n = 6 embedded; plain
+    fits (``stabilize=[None]``), clipped ones, and the default grid (bilinear re-lifted).
+
+    Times: wall, and with ``n_jobs=1`` the CPU time of this process (the whole sweep runs in
+    it), which is the time on an idle core whatever else the machine runs."""
     sizes = sorted({count_pq_indices(6, p, q) for p in DEFAULT_P for q in DEFAULT_Q})
     print(f"\n## Full trig sweep (n_jobs={n_jobs}, cores available: {os.cpu_count()})\n")
     print(f"distinct index-set sizes per family: {sizes}")
-    for stab in (None, "clip"):
-        t0 = time.perf_counter()
+    # [None], not None: None means "not given", which is the default grid
+    grids = {"plain": {"stabilize": [None]}, "clip": {"stabilize": ["clip"]}, "default grid": {}}
+    for label, grid_kw in grids.items():
+        t0, c0 = time.perf_counter(), time.process_time()
         res = sweep(
             train,
             val,
@@ -98,19 +104,21 @@ def full_sweep(train: list, val: list, test: list, n_jobs: int) -> None:
             q=DEFAULT_Q,
             trig=[2],
             family_params={"jacobi": {"a": 5, "b": 3}},
-            stabilize=stab,
             n_jobs=n_jobs,
             progress=False,
+            **grid_kw,
         )
         wall = time.perf_counter() - t0
+        cpu = f", CPU {time.process_time() - c0:.2f} s" if n_jobs == 1 else ""
         status = {
             s: sum(r["status"] == s for r in res.table)
             for s in ("ok", "unstable", "diverged", "unchecked", "error")
         }
         n_fit = len({fit_key(i, c) for i, c in enumerate(res.configs)})
         print(
-            f"\nstabilize={stab!r}: {len(res.rows)} grid points, {res.n_fits} candidates "
-            f"({n_fit} fits: the clipping margins share one), wall {wall:.2f} s; status {status} "
+            f"\n{label}: {len(res.rows)} grid points, {res.n_fits} candidates "
+            f"({n_fit} fits: the clipping margins share one), wall {wall:.2f} s{cpu}; "
+            f"status {status} "
             "(unchecked: the stress rollouts run in the order of the validation error until one "
             "passes)"
         )

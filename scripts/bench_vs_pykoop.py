@@ -43,8 +43,8 @@ from koopman_pendulum.reporting import write_json, write_text  # noqa: E402
 
 DEFAULT_SEEDS = (7, 8, 9, 10, 11)
 #: Version of a cached case's layout (older files are recomputed): 2 adds the refitted methods,
-#: 3 the sub-grids.
-CASE_FORMAT = 3
+#: 3 the sub-grids, 4 angles on the circle in the 10× rule (θ wrapped).
+CASE_FORMAT = 4
 
 
 def case_line(case: dict) -> str:

@@ -280,3 +280,83 @@ def test_an_explicit_grid_keeps_the_validation_stress_unless_told(data) -> None:
     kw = dict(families=["legendre"], p=[2], q=[1.0], trig=[2], inputs="linear", progress=False)
     assert sweep(tr, va, **kw).settings["stress"] == ("validation",)
     assert sweep(tr, va, stress="train", **kw).settings["stress"] == ("train",)
+
+
+class TurningModel:
+    """Duck-typed model of a pendulum that goes over the top: its angle (state 0) grows by
+    ``rate`` rad per step, its velocity (state 1) stays where it starts (bounded)."""
+
+    predictor = "relifted"
+
+    def __init__(self, rate: float) -> None:
+        self.rate = rate
+
+    def spectral_radius(self) -> float:
+        return 1.0
+
+    def predict(self, x0, u):
+        x0, u = np.asarray(x0, float), np.asarray(u, float)
+        x = np.repeat(x0[:, None, :], u.shape[1] + 1, axis=1)
+        x[:, :, 0] += self.rate * np.arange(u.shape[1] + 1)
+        return x
+
+
+def _angle_rollouts(n_steps: int = 40) -> list:
+    """2-state rollouts: an angle swinging ±1 rad around π and a velocity in [-1, 1]."""
+    t = np.linspace(0.0, 6.0, n_steps + 1)
+    s = np.stack([np.pi + np.sin(t), np.cos(t)], axis=1)
+    return as_trajectories([(s, np.sin(t[:-1])[:, None], 0.01)])
+
+
+def test_an_angle_that_keeps_turning_is_bounded_on_the_circle() -> None:
+    tr, va = _angle_rollouts(), _angle_rollouts(30)
+    turning = TurningModel(rate=0.3)  # 0.3 rad per step: 120 rad over the longest 10x rollout
+    out = {"val_mean_abs": 0.1, "val_max_abs": 0.2}
+    StabilityRule.for_data(tr, va).judge(turning, out)
+    assert out["status"] == "diverged" and out["long_max_dev"] > 50  # unwrapped: 400 steps x 0.3
+    out = {"val_mean_abs": 0.1, "val_max_abs": 0.2}
+    StabilityRule.for_data(tr, va, angles=[0]).judge(turning, out)
+    # on the circle the angle is at most π from the centre: π / width(2 rad) < 1.6 widths
+    assert out["status"] == "ok" and out["long_max_dev"] <= np.pi / 2 + 1e-9
+
+
+def test_a_narrow_angle_range_still_rejects_a_model_that_turns() -> None:
+    """With data of a tiny angle range a turning model is far outside it even on the circle."""
+    t = np.linspace(0.0, 6.0, 41)
+    s = np.stack([np.pi + 0.05 * np.sin(t), np.cos(t)], axis=1)
+    tr = as_trajectories([(s, np.sin(t[:-1])[:, None], 0.01)])
+    out = {"val_mean_abs": 0.1, "val_max_abs": 0.2}
+    StabilityRule.for_data(tr, tr, angles=[0]).judge(TurningModel(rate=0.3), out)
+    assert out["status"] == "diverged" and out["long_max_dev"] > 10
+
+
+def test_angle_indices_outside_the_state_are_refused() -> None:
+    tr = _angle_rollouts()
+    with pytest.raises(ValueError, match=r"angles must be state indices in \[0, 2\)"):
+        StabilityRule.for_data(tr, tr, angles=[2])
+
+
+def test_the_sweep_measures_its_trig_states_on_the_circle(data) -> None:
+    tr, va = data["train"], data["validation"]
+    kw = dict(families=["legendre"], p=[2], q=[1.0], inputs="linear", progress=False)
+    assert sweep(tr, va, trig=[2], **kw).settings["angles"] == (2,)
+    assert sweep(tr, va, **kw).settings["angles"] == ()
+
+
+def test_the_bench_10x_check_measures_theta_on_the_circle() -> None:
+    from koopman_pendulum.bench.methods import Fitted
+    from koopman_pendulum.bench.pykoop_compare import bounded_long_rollout
+
+    def turning(x0, u):  # θ (state 2) turns 0.1 rad per step, the rest stays
+        x = np.repeat(np.asarray(x0, float)[None], len(u) + 1, axis=0)
+        x[:, 2] += 0.1 * np.arange(len(u) + 1)
+        return x
+
+    fitted = Fitted("turning", turning, {}, 0.0, 0.0)
+    test = [(np.tile([0.0, 0.0, np.pi, 0.0], (51, 1)), np.zeros((50, 1)), 0.01)]
+    center, width = np.array([0.0, 0.0, np.pi, 0.0]), np.ones(4)
+    bounded, dev, dev_unwrapped = bounded_long_rollout(fitted, test, center, width)
+    assert bounded and dev <= np.pi + 1e-9
+    np.testing.assert_allclose(dev_unwrapped, 0.1 * 500)  # 10 x 50 steps
+    bounded, dev, _ = bounded_long_rollout(fitted, test, center, width, angles=())
+    assert not bounded and dev == pytest.approx(50.0)

@@ -134,7 +134,10 @@ def fit_ours(
     }
     ours = selected_fitted("ours", res.best_row, res.best, elapsed, extra)
     rule = StabilityRule.for_data(
-        as_trajectories(train), as_trajectories(validation), stress=res.settings["stress"]
+        as_trajectories(train),
+        as_trajectories(validation),
+        stress=res.settings["stress"],
+        angles=res.settings["angles"],
     )
     passing = passing_in_order(res, list(train), rule)
     refitted = refit_ours(ours, res.best, passing, res.configs, train, validation, rule)

@@ -5,8 +5,9 @@ only) the case records the selected configuration, validation ε, test ε and ε
 all samples, θ wrapped), the fit + selection time, and whether the **10× rollout** stays bounded:
 each test rollout predicted from its first state with its inputs repeated 10 times
 (``numpy.tile``) must be finite and stay within ``|x̂_j - c_j| ≤ 10 w_j``, with ``c``, ``w`` the
-centre and width of each state over the training and validation states (the sweep's rule,
-applied to the test inputs). ``ratio`` = ours / the better of pykoop's two predictors.
+centre and width of each state over the training and validation states, θ's distance taken on
+the circle (the sweep's rule, applied to the test inputs; the deviation with θ unwrapped is
+recorded too, ``long_max_dev_unwrapped``). ``ratio`` = ours / the better of pykoop's two predictors.
 
 Every method is recorded twice: as selected (fitted on the training rollouts, :data:`METHODS`)
 and refitted on training + validation after the selection (:data:`REFIT_METHODS`, ratios
@@ -24,9 +25,10 @@ from typing import Any
 
 import numpy as np
 
-from koopman_models.candidate import StabilityRule
+from koopman_models.candidate import StabilityRule, state_deviations
 from koopman_models.data import as_trajectories
 from koopman_pendulum.bench.methods import (
+    ANGLE_STATES,
     REFIT_SUFFIX,
     Fitted,
     fit_dmd,
@@ -63,25 +65,32 @@ def _box(rollouts: Sequence[Any]) -> tuple[np.ndarray, np.ndarray]:
 
 
 def bounded_long_rollout(
-    fitted: Fitted, test: Sequence[Any], center: np.ndarray, width: np.ndarray
-) -> tuple[bool, float]:
-    """(bounded, largest deviation in widths) of the 10× rollouts of the test inputs."""
-    dev = 0.0
+    fitted: Fitted,
+    test: Sequence[Any],
+    center: np.ndarray,
+    width: np.ndarray,
+    angles: Sequence[int] = ANGLE_STATES,
+) -> tuple[bool, float, float]:
+    """(bounded, largest deviation in widths, the same with θ unwrapped) of the 10× rollouts of
+    the test inputs; θ's deviation is measured on the circle (a rollout that goes over the top
+    keeps turning, as the plant does; :mod:`koopman_models.candidate`)."""
+    dev = dev_unwrapped = 0.0
     for s, u, _ in test:
         try:
             with np.errstate(all="ignore"):
                 x = np.asarray(fitted.predict(s[0], np.tile(u, (LONG_FACTOR, 1))), dtype=float)
         except (ValueError, FloatingPointError, np.linalg.LinAlgError, OverflowError):
-            return False, math.inf
+            return False, math.inf, math.inf
         if not np.all(np.isfinite(x)):
-            return False, math.inf
-        dev = max(dev, float(np.max(np.abs(x - center) / width)))
-    return dev <= LONG_FACTOR, dev
+            return False, math.inf, math.inf
+        dev = max(dev, float(np.max(state_deviations(x, center, width, angles))))
+        dev_unwrapped = max(dev_unwrapped, float(np.max(np.abs(x - center) / width)))
+    return dev <= LONG_FACTOR, dev, dev_unwrapped
 
 
 def _method_record(fitted: Fitted, data: Mapping[str, Any], box: tuple[Any, Any]) -> dict:
     test = rollout_errors(fitted.predict, data["test"])
-    bounded, dev = bounded_long_rollout(fitted, data["test"], *box)
+    bounded, dev, dev_unwrapped = bounded_long_rollout(fitted, data["test"], *box)
     return {
         "config": fitted.config,
         "val_mean_abs": fitted.val_mean_abs,
@@ -89,6 +98,7 @@ def _method_record(fitted: Fitted, data: Mapping[str, Any], box: tuple[Any, Any]
         "test_max_abs": test["max_abs"],
         "bounded_10x": bounded,
         "long_max_dev": dev,
+        "long_max_dev_unwrapped": dev_unwrapped,
         "fit_time": fitted.fit_time,
         **fitted.extra,
     }
@@ -105,7 +115,10 @@ def _subgrid_records(
     """Test scores of the selections of :data:`koopman_pendulum.bench.subgrids.SUBGRIDS`
     (as selected and refitted), with their ratios to the same pykoop / DMD records."""
     rule = StabilityRule.for_data(
-        as_trajectories(train), as_trajectories(val), stress=res.settings["stress"]
+        as_trajectories(train),
+        as_trajectories(val),
+        stress=res.settings["stress"],
+        angles=res.settings["angles"],
     )
     out: dict[str, Any] = {}
     for name, sel in subgrid_selections(res, train, rule).items():
