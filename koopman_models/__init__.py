@@ -23,6 +23,7 @@ from koopman_models.loading import load_model
 from koopman_models.model_factory import make_model
 from koopman_models.polynomials import FAMILIES, get_family
 from koopman_models.selection import select_best
+from koopman_models.sweep_cv import CrossValidatedSweep, cross_validated_sweep
 from koopman_models.version import VERSION
 
 __version__ = VERSION
@@ -31,6 +32,7 @@ __all__ = [
     "FAMILIES",
     "PQEDMD",
     "AffineScaling",
+    "CrossValidatedSweep",
     "FunctionEmbedding",
     "NotFittedError",
     "PolynomialBasis",
@@ -40,6 +42,7 @@ __all__ = [
     "as_trajectories",
     "build_embedding",
     "count_pq_indices",
+    "cross_validated_sweep",
     "full_tensor_indices",
     "get_family",
     "load_model",

@@ -5,6 +5,7 @@ Usage::
     python scripts/bench_vs_pykoop.py                        # 5 seeds × 4 protocols
     python scripts/bench_vs_pykoop.py --seeds 7 8 --protocols paper resonant
     python scripts/bench_vs_pykoop.py --quick --seeds 0      # tiny problem (the tests)
+    python scripts/bench_vs_pykoop.py --cv 4                 # also 4-fold cross-validated
 
 Protocols: :mod:`koopman_pendulum.bench.protocols`; methods and their selection (validation
 rollouts only): :mod:`koopman_pendulum.bench.methods`; scores and the 10× rollout rule:
@@ -14,6 +15,10 @@ Resumable: each seed × protocol is written to ``<out>/<protocol>_seed<seed>.jso
 writes) and skipped when it exists (``--force`` recomputes). Prints one line per case and the
 summary tables (markdown: per protocol as selected, per protocol refitted on training +
 validation, and one row per case), also written to ``<out>/summary.md``.
+
+``--cv K`` adds every method selected by K-fold cross-validation over the training + validation
+rollouts and refitted on all of them (:mod:`koopman_pendulum.bench.cross_validation`), cached
+in ``<out>/<protocol>_seed<seed>_cv<K>.json``, with its own table and ratios.
 """
 
 from __future__ import annotations
@@ -30,10 +35,10 @@ import json  # noqa: E402
 import sys  # noqa: E402
 from pathlib import Path  # noqa: E402
 
+from koopman_pendulum.bench.cross_validation import CV_SUFFIX, run_cv_case  # noqa: E402
 from koopman_pendulum.bench.protocols import PROTOCOLS, protocol_data  # noqa: E402
 from koopman_pendulum.bench.pykoop_compare import (  # noqa: E402
     METHODS,
-    REFIT_METHODS,
     cell_markdown,
     run_case,
     subgrid_markdown,
@@ -47,11 +52,12 @@ DEFAULT_SEEDS = (7, 8, 9, 10, 11)
 CASE_FORMAT = 4
 
 
-def case_line(case: dict) -> str:
+def case_line(case: dict, suffixes: tuple[str, ...] = ("", "_refit")) -> str:
     """Printed lines: per method test ε / ε_M, bounded, time; then the ratios (as selected, and
-    refitted on training + validation)."""
+    refitted on training + validation; ``suffixes``: which of them, e.g. ``("_cv",)``)."""
     lines = []
-    for names, suffix in ((METHODS, ""), (REFIT_METHODS, "_refit")):
+    for suffix in suffixes:
+        names = tuple(m + suffix for m in METHODS)
         parts = [f"{case['protocol']:>8} seed {case['seed']:>3}{suffix:>6}"]
         for name in names:
             r = case["methods"][name]
@@ -66,43 +72,69 @@ def case_line(case: dict) -> str:
     return "\n".join(lines)
 
 
-def run(seeds, protocols, out: Path, *, quick: bool, force: bool, n_jobs: int) -> list[dict]:
-    """Run (or load) every case; returns them in protocol, seed order."""
+def _cached(path: Path, quick: bool, force: bool) -> dict | None:
+    if path.exists() and not force:
+        case = json.loads(path.read_text())
+        if case.get("quick") == quick and case.get("format") == CASE_FORMAT:
+            return case
+    return None
+
+
+def run(
+    seeds, protocols, out: Path, *, quick: bool, force: bool, n_jobs: int, cv: int = 0
+) -> list[dict]:
+    """Run (or load) every case; returns them in protocol, seed order (with ``cv``: the
+    cross-validated records merged into each case)."""
     cases = []
     for proto in protocols:
         for seed in seeds:
             path = out / f"{proto}_seed{seed}.json"
-            if path.exists() and not force:
-                case = json.loads(path.read_text())
-                if case.get("quick") == quick and case.get("format") == CASE_FORMAT:
-                    cases.append(case)
-                    print(case_line_safe(case), "(cached)", flush=True)
-                    continue
-            data = protocol_data(proto, seed, quick=quick)
-            case = {
-                "protocol": proto,
-                "seed": seed,
-                "quick": quick,
-                "format": CASE_FORMAT,
-                **run_case(data, quick=quick, n_jobs=n_jobs),
-            }
-            write_json(path, case)
-            case = json.loads(path.read_text())  # the stored form (inf -> None)
+            case = _cached(path, quick, force)
+            data = None
+            if case is None:
+                data = protocol_data(proto, seed, quick=quick)
+                case = {
+                    "protocol": proto,
+                    "seed": seed,
+                    "quick": quick,
+                    "format": CASE_FORMAT,
+                    **run_case(data, quick=quick, n_jobs=n_jobs),
+                }
+                write_json(path, case)
+                case = json.loads(path.read_text())  # the stored form (inf -> None)
+                print(case_line_safe(case), flush=True)
+            else:
+                print(case_line_safe(case), "(cached)", flush=True)
+            if cv:
+                cv_path = out / f"{proto}_seed{seed}_cv{cv}.json"
+                cv_case = _cached(cv_path, quick, force)
+                if cv_case is None:
+                    data = data or protocol_data(proto, seed, quick=quick)
+                    cv_case = {
+                        "quick": quick,
+                        "format": CASE_FORMAT,
+                        **run_cv_case(data, folds=cv, quick=quick, n_jobs=n_jobs),
+                    }
+                    write_json(cv_path, cv_case)
+                    cv_case = json.loads(cv_path.read_text())
+                case["methods"].update(cv_case["methods"])
+                case["ratio" + CV_SUFFIX] = cv_case["ratio" + CV_SUFFIX]
+                case["ratio_dmd" + CV_SUFFIX] = cv_case["ratio_dmd" + CV_SUFFIX]
+                print(case_line_safe(case, suffixes=(CV_SUFFIX,)), flush=True)
             cases.append(case)
-            print(case_line_safe(case), flush=True)
     return cases
 
 
-def case_line_safe(case: dict) -> str:
+def case_line_safe(case: dict, suffixes: tuple[str, ...] = ("", "_refit")) -> str:
     """:func:`case_line` with JSON's None (non-finite) shown as inf."""
     for r in case["methods"].values():
         for k in ("test_mean_abs", "test_max_abs", "long_max_dev", "val_mean_abs"):
             if r.get(k) is None:
                 r[k] = float("inf")
-    for k in ("ratio_dmd", "ratio_dmd_refit"):
-        if case.get(k) is None:
+    for k in ("ratio_dmd", "ratio_dmd_refit", "ratio_dmd_cv"):
+        if k in case and case[k] is None:
             case[k] = float("nan")
-    return case_line(case)
+    return case_line(case, suffixes)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -113,9 +145,20 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="tiny data and grids (tests)")
     ap.add_argument("--force", action="store_true", help="recompute cached cases")
     ap.add_argument("--n-jobs", type=int, default=2)
+    ap.add_argument(
+        "--cv", type=int, default=0, metavar="K", help="also K-fold cross-validated (0: off)"
+    )
     args = ap.parse_args(argv)
+    if args.cv and args.cv < 2:
+        ap.error(f"--cv must be 0 (off) or at least 2 folds, got {args.cv}")
     cases = run(
-        args.seeds, args.protocols, args.out, quick=args.quick, force=args.force, n_jobs=args.n_jobs
+        args.seeds,
+        args.protocols,
+        args.out,
+        quick=args.quick,
+        force=args.force,
+        n_jobs=args.n_jobs,
+        cv=args.cv,
     )
     for c in cases:
         case_line_safe(c)
@@ -125,6 +168,15 @@ def main(argv: list[str] | None = None) -> int:
             summary_markdown(cases),
             "Refitted on training + validation after the selection:\n",
             summary_markdown(cases, refit=True),
+            *(
+                [
+                    f"Selected by {args.cv}-fold cross-validation over training + validation "
+                    "(folds by rollout), refitted on all of it:\n",
+                    summary_markdown(cases, suffix=CV_SUFFIX),
+                ]
+                if args.cv
+                else []
+            ),
             "Per case:\n",
             cell_markdown(cases),
             "Smaller grids (the sweep's rule on a subset of the default grid's rows):\n",

@@ -197,12 +197,15 @@ def _med_range(values: Sequence[float | None]) -> str:
     return f"{_fmt(float(np.median(v)))} [{_fmt(min(v))}–{_fmt(max(v))}]"
 
 
-def summary_markdown(cases: Sequence[Mapping[str, Any]], *, refit: bool = False) -> str:
+def summary_markdown(
+    cases: Sequence[Mapping[str, Any]], *, refit: bool = False, suffix: str = ""
+) -> str:
     """Per protocol: median [min–max] over seeds of the test ε of every method, the ratios,
     the fraction of seeds whose 10× rollout stays bounded, and the median fit time of ours.
-    ``refit``: the methods refitted on training + validation (:data:`REFIT_METHODS`)."""
-    names = REFIT_METHODS if refit else METHODS
-    suffix = REFIT_SUFFIX if refit else ""
+    ``refit``: the methods refitted on training + validation (:data:`REFIT_METHODS`); ``suffix``:
+    the methods named ``<method><suffix>`` (e.g. ``"_cv"``, the cross-validated ones)."""
+    suffix = REFIT_SUFFIX if refit else suffix
+    names = tuple(m + suffix for m in METHODS)
     header = [
         "protocol",
         "seeds",

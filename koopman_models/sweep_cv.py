@@ -1,0 +1,256 @@
+r"""K-fold cross-validation of the sweep over rollouts: every rollout held out once, refit on all.
+
+:func:`~koopman_models.basis_sweep.sweep` selects on one held-out set. With a handful of
+rollouts that set may not reach the range the model will later see, and a basis that
+extrapolates badly wins. :func:`cross_validated_sweep` is scikit-learn's ``GridSearchCV`` with
+``GroupKFold`` (a group = a rollout) and ``refit=True`` for the sweep's grid:
+
+1. The rollouts are split into ``folds`` folds, round robin (fold ``k`` holds rollouts
+   ``k, k + K, k + 2K, …``; :func:`rollout_folds`), so each fold mixes the order they came in.
+2. For each fold the sweep fits every candidate of the grid on the other folds and scores it
+   on this one (validation ε, or ε_M with ``criterion="max_abs"``); the score of a candidate
+   is the mean over the folds (infinite if it failed on any).
+3. In the order of that score every candidate is refitted on *all* rollouts and judged by the
+   sweep's stability rule (stress rollouts of all rollouts and their mirror, angles on the
+   circle; :mod:`koopman_models.candidate`); the first that passes is returned. If none
+   passes, the least diverging one is, with a warning (as the sweep does).
+
+Cost: ``folds`` sweeps (each on ``(K-1)/K`` of the data) plus one refit and stress check per
+candidate tried.
+
+Measured (``scripts/bench_vs_pykoop.py --cv 4``, resonant protocol seed 11, where one test
+rollout swings to 2.60 rad from hanging against ≤ 1.44 rad in the training and ≤ 2.13 rad in the
+validation rollouts): the plain sweep (train / validation) selects a model at test ε 0.272 and
+pykoop's best selected the same way is at 0.266; with 4 folds over training + validation the
+selection is at 0.042 (pykoop cross-validated the same way: 0.280). The folds that hold out the
+widest validation rollout reward the bases that extrapolate, and the refit sees that rollout.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import warnings
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from koopman_models.basis_sweep import sweep
+from koopman_models.candidate import StabilityRule
+from koopman_models.checks import is_integer
+from koopman_models.data import Trajectory, as_trajectories
+from koopman_models.model_factory import make_model
+from koopman_models.selection import CRITERIA
+
+__all__ = ["CrossValidatedSweep", "cross_validated_sweep", "rollout_folds"]
+
+#: Keys of a candidate's configuration copied into its :attr:`CrossValidatedSweep.table` row.
+_CONFIG_KEYS = (
+    "family", "trig_mode", "inputs", "predictor", "relift_margin", "alpha", "prune", "stabilize",
+)  # fmt: skip
+
+
+def rollout_folds(n_rollouts: int, folds: int) -> list[list[int]]:
+    """Rollout indices of each fold, round robin: fold ``k`` = ``k, k + folds, …``.
+
+    Raises
+    ------
+    ValueError
+        Unless ``2 <= folds <= n_rollouts`` (an integer).
+
+    >>> rollout_folds(5, 2)
+    [[0, 2, 4], [1, 3]]
+    """
+    if not is_integer(folds) or not 2 <= int(folds) <= int(n_rollouts):
+        raise ValueError(
+            f"folds must be an integer in [2, {n_rollouts}] (one rollout at least per fold), "
+            f"got {folds!r}"
+        )
+    k = int(folds)
+    return [list(range(i, int(n_rollouts), k)) for i in range(k)]
+
+
+@dataclass
+class CrossValidatedSweep:
+    """Outcome of :func:`cross_validated_sweep`.
+
+    Attributes
+    ----------
+    best : PQEDMD
+        The selected configuration refitted on all rollouts.
+    best_row : dict
+        Its row of :attr:`table`, with ``long_max_dev``, ``status``, ``selected_as``
+        (``"stable"`` or ``"least_diverging"``) and ``rank`` (its place in the score order).
+    table : list of dict
+        One row per candidate (by ``id``, as in the fold sweeps): configuration, ``p``, ``q``,
+        ``fold_<criterion>`` (the K validation errors), ``cv_mean_abs`` / ``cv_max_abs`` (means
+        over the folds), and for the candidates refitted on all rollouts their ``long_max_dev``
+        and ``status``.
+    folds : list of list of int
+        Rollout indices held out in each fold.
+    fold_results : list of SweepResult
+        The K sweeps (train = the other folds, validation = this fold).
+    configs : list of dict
+        Model configuration of every candidate: ``make_model(configs[i]).fit(rollouts)``.
+    criterion : str
+    n_checked : int
+        Candidates refitted on all rollouts and judged before one passed.
+    elapsed : float
+        Wall seconds.
+    """
+
+    best: Any
+    best_row: dict[str, Any]
+    table: list[dict[str, Any]]
+    folds: list[list[int]]
+    fold_results: list[Any] = field(repr=False)
+    configs: list[dict[str, Any]] = field(repr=False)
+    criterion: str = "mean_abs"
+    n_checked: int = 0
+    elapsed: float = 0.0
+
+
+def _fold_sweeps(trajs: list[Trajectory], folds: list[list[int]], kw: dict[str, Any]) -> list[Any]:
+    results = []
+    for k, held in enumerate(folds):
+        held_set = set(held)
+        train = [t for i, t in enumerate(trajs) if i not in held_set]
+        with warnings.catch_warnings():
+            # A fold's own selection (e.g. "no stable candidate") is not this function's: the
+            # candidates are judged again after the refit on all rollouts.
+            warnings.simplefilter("ignore", UserWarning)
+            res = sweep(train, [trajs[i] for i in held], **kw)
+        if results and res.configs != results[0].configs:
+            raise RuntimeError(f"fold {k} expanded a different grid than fold 0")
+        results.append(res)
+    return results
+
+
+def _scores(results: list[Any], criterion: str) -> tuple[np.ndarray, np.ndarray]:
+    """Per fold and candidate validation ε and ε_M, shape (K, n_candidates); inf on failure."""
+    n = len(results[0].table)
+    out = {c: np.full((len(results), n), math.inf) for c in CRITERIA}
+    for k, res in enumerate(results):
+        for row in res.table:
+            for c in CRITERIA:
+                v = row.get("val_" + c)
+                if row.get("status") != "error" and v is not None and math.isfinite(v):
+                    out[c][k, row["id"]] = float(v)
+    return out["mean_abs"], out["max_abs"]
+
+
+def _all_data_rule(trajs: list[Trajectory], settings: dict[str, Any]) -> StabilityRule:
+    """The sweep's rule with every rollout in the training role (stress: all of them, and
+    mirrored when the sweep's stress includes it)."""
+    stress = ("train", "mirrored") if "mirrored" in settings["stress"] else ("train",)
+    return StabilityRule.for_data(
+        trajs,
+        [],
+        stress=stress,
+        long_horizon=settings["long_horizon"],
+        divergence_factor=settings["divergence_factor"],
+        radius_tol=settings["radius_tol"],
+        angles=settings.get("angles", ()),
+    )
+
+
+def cross_validated_sweep(
+    rollouts: Any,
+    folds: int = 4,
+    *,
+    criterion: str = "mean_abs",
+    progress: bool = False,
+    **sweep_kw: Any,
+) -> CrossValidatedSweep:
+    """Select a configuration of the sweep's grid by K-fold cross-validation over rollouts and
+    refit it on all of them (module docstring).
+
+    Parameters
+    ----------
+    rollouts : trajectories
+        All the data for fitting and selection (anything
+        :func:`koopman_models.data.as_trajectories` accepts), at least ``folds`` rollouts.
+    folds : int, default 4
+        Number of folds (2 … number of rollouts).
+    criterion : {"mean_abs", "max_abs"}, default "mean_abs"
+        The validation error averaged over the folds.
+    progress : bool, default False
+        The fold sweeps' progress bars.
+    **sweep_kw
+        The grid and rule of :func:`koopman_models.basis_sweep.sweep` (``families``, ``p``,
+        ``q``, ``trig``, …, ``n_jobs``), the same for every fold.
+
+    Raises
+    ------
+    ValueError
+        For an invalid ``folds`` or ``criterion``, a keyword the folds set themselves
+        (``validation``, ``keep_models``, ``check_all``), and what :func:`sweep` refuses.
+    """
+    t0 = time.perf_counter()
+    if criterion not in CRITERIA:
+        raise ValueError(f"criterion must be one of {CRITERIA}, got {criterion!r}")
+    fixed = sorted({"validation", "keep_models", "check_all"} & set(sweep_kw))
+    if fixed:
+        raise ValueError(f"cross_validated_sweep sets {fixed} itself; remove them")
+    trajs = as_trajectories(rollouts)
+    split = rollout_folds(len(trajs), folds)
+    kw = {**sweep_kw, "criterion": criterion, "progress": progress}
+    results = _fold_sweeps(trajs, split, kw)
+    mean_abs, max_abs = _scores(results, criterion)
+    cv = {c: s.mean(axis=0) for c, s in (("mean_abs", mean_abs), ("max_abs", max_abs))}
+    fold_scores = mean_abs if criterion == "mean_abs" else max_abs
+    configs = results[0].configs
+    by_id: dict[int, dict[str, Any]] = {}
+    for row in results[0].table:
+        i = row["id"]
+        by_id[i] = {
+            "id": i,
+            **{key: configs[i].get(key) for key in _CONFIG_KEYS},
+            "p": row["p"],
+            "q": row["q"],
+            f"fold_{criterion}": [float(v) for v in fold_scores[:, i]],
+            "cv_mean_abs": float(cv["mean_abs"][i]),
+            "cv_max_abs": float(cv["max_abs"][i]),
+        }
+    table = [by_id[i] for i in sorted(by_id)]
+    rule = _all_data_rule(trajs, results[0].settings)
+    order = [
+        int(i) for i in np.argsort(cv[criterion], kind="stable") if np.isfinite(cv[criterion][i])
+    ]
+    if not order:
+        raise ValueError("every candidate failed on some fold; see fold_results for the errors")
+    tried: list[tuple[dict[str, Any], Any]] = []
+    chosen = None
+    for rank, i in enumerate(order):
+        model = make_model(configs[i]).fit(trajs)
+        verdict = {"val_mean_abs": cv["mean_abs"][i], "val_max_abs": cv["max_abs"][i]}
+        rule.judge(model, verdict)
+        row = by_id[i]
+        row.update(long_max_dev=verdict["long_max_dev"], status=verdict["status"], rank=rank)
+        tried.append((row, model))
+        if verdict["stable"]:
+            chosen = (row, model, "stable")
+            break
+    if chosen is None:
+        row, model = min(tried, key=lambda rm: (rm[0]["long_max_dev"], rm[0]["cv_" + criterion]))
+        warnings.warn(
+            f"no candidate refitted on all rollouts passed the stability rule; returning the "
+            f"least diverging one (id {row['id']}, {row['long_max_dev']:.3g} state widths)",
+            UserWarning,
+            stacklevel=2,
+        )
+        chosen = (row, model, "least_diverging")
+    row, model, how = chosen
+    row["selected_as"] = how
+    return CrossValidatedSweep(
+        best=model,
+        best_row=row,
+        table=table,
+        folds=split,
+        fold_results=results,
+        configs=configs,
+        criterion=criterion,
+        n_checked=len(tried),
+        elapsed=time.perf_counter() - t0,
+    )

@@ -1,0 +1,93 @@
+"""K-fold cross-validated sweep: folds by rollout, selection by the mean fold error, refit."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+from koopman_models import Trajectory, cross_validated_sweep, make_model, sweep
+from koopman_models.sweep_cv import rollout_folds
+
+
+def bilinear_rollout(x0, u) -> Trajectory:
+    """x1+ = 0.9 x1 + 0.1 u,  x2+ = 0.8 x2 + 0.3 u x1 + 0.05 u (bilinear in Ψ = [1, x1, x2])."""
+    xs = [np.asarray(x0, float)]
+    for uk in u:
+        x1, x2 = xs[-1]
+        xs.append(np.array([0.9 * x1 + 0.1 * uk, 0.8 * x2 + 0.3 * uk * x1 + 0.05 * uk]))
+    return Trajectory(np.array(xs), np.asarray(u)[:, None], dt=0.1)
+
+
+@pytest.fixture(scope="module")
+def rollouts() -> list[Trajectory]:
+    rng = np.random.default_rng(3)
+    return [bilinear_rollout(rng.uniform(-1, 1, 2), rng.uniform(-1, 1, 50)) for _ in range(6)]
+
+
+GRID = dict(families=["legendre"], p=[1, 2], q=[1.0], inputs=["linear", "bilinear"])
+
+
+def test_folds_are_round_robin_and_checked() -> None:
+    assert rollout_folds(7, 3) == [[0, 3, 6], [1, 4], [2, 5]]
+    for bad in (1, 8, 2.5, "2"):
+        with pytest.raises(ValueError, match=r"folds must be an integer in \[2, 7\]"):
+            rollout_folds(7, bad)
+
+
+def test_a_system_in_the_model_class_is_recovered_exactly(rollouts) -> None:
+    res = cross_validated_sweep(rollouts, 3, **GRID)
+    row = res.best_row
+    assert row["inputs"] == "bilinear" and row["p"] == 2 and row["selected_as"] == "stable"
+    assert max(row["fold_mean_abs"]) < 1e-8 and row["cv_mean_abs"] < 1e-8
+    # the linear-in-u candidates cannot represent u·x1: their cross-validated error is large
+    linear = [r for r in res.table if r["inputs"] == "linear"]
+    assert min(r["cv_mean_abs"] for r in linear) > 1e-4
+    rng = np.random.default_rng(9)
+    test = bilinear_rollout(rng.uniform(-1, 1, 2), rng.uniform(-1, 1, 300))
+    assert np.abs(res.best.predict(test.states[0], test.inputs) - test.states).max() < 1e-8
+
+
+def test_selection_is_the_best_mean_over_folds_and_the_refit_uses_all(rollouts) -> None:
+    """The same numbers from plain sweeps on each fold, and the model refitted on every rollout."""
+    noisy = [
+        Trajectory(t.states + 1e-3 * np.random.default_rng(i).standard_normal(t.states.shape),
+                   t.inputs, t.dt)
+        for i, t in enumerate(rollouts)
+    ]  # fmt: skip
+    res = cross_validated_sweep(noisy, 2, **GRID)
+    folds = rollout_folds(len(noisy), 2)
+    assert res.folds == folds
+    by_fold = []
+    for held in folds:
+        train = [t for i, t in enumerate(noisy) if i not in held]
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            table = sweep(train, [noisy[i] for i in held], progress=False, **GRID).table
+        by_fold.append({r["id"]: r["val_mean_abs"] for r in table})
+    mean = {i: np.mean([f[i] for f in by_fold]) for i in by_fold[0]}
+    for r in res.table:
+        np.testing.assert_allclose(r["cv_mean_abs"], mean[r["id"]], rtol=1e-12)
+    assert res.best_row["id"] == min(mean, key=mean.get)  # it passes the rule: ranked first
+    refit = make_model(res.configs[res.best_row["id"]]).fit(noisy)
+    x0, u = noisy[0].states[0], noisy[0].inputs
+    np.testing.assert_allclose(res.best.predict(x0, u), refit.predict(x0, u))
+
+
+def test_without_a_passing_candidate_the_least_diverging_is_returned(rollouts) -> None:
+    with pytest.warns(UserWarning, match="least diverging"):
+        res = cross_validated_sweep(rollouts, 2, divergence_factor=1e-9, **GRID)
+    assert res.best_row["selected_as"] == "least_diverging"
+    assert res.n_checked == len(res.table)  # every candidate was tried
+    tried = [r for r in res.table if "long_max_dev" in r]
+    assert res.best_row["long_max_dev"] == min(r["long_max_dev"] for r in tried)
+
+
+def test_bad_arguments_are_refused(rollouts) -> None:
+    with pytest.raises(ValueError, match="sets \\['validation'\\] itself"):
+        cross_validated_sweep(rollouts, 2, validation=rollouts, **GRID)
+    with pytest.raises(ValueError, match="criterion must be one of"):
+        cross_validated_sweep(rollouts, 2, criterion="median", **GRID)
+    with pytest.raises(ValueError, match=r"folds must be an integer in \[2, 6\]"):
+        cross_validated_sweep(rollouts, 7, **GRID)
