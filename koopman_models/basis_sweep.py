@@ -34,14 +34,15 @@ slowly); dropped, the default grid took 20-22 s against 112 s back to back on a 
 An explicit ``inputs`` / ``predictor`` grid (e.g. ``inputs=["linear"]``) still fits them.
 
 Measured by ``scripts/bench_vs_pykoop.py`` (5 seeds 7-11 per protocol, every method selected on
-validation rollouts only, test ε over all states with θ wrapped; median [range]; 2026-12-20):
+validation rollouts only, test ε over all states with θ wrapped; median [range]; 2026-12-20,
+angles measured on the circle in the stability rule):
 
 =========  ========================  ============================  ==========================
 protocol   default grid (ours)       pykoop best                   ours / pykoop
 =========  ========================  ============================  ==========================
 paper      0.0032 [0.00024-0.021]    0.0066 [0.0034-0.035]         0.32 [0.07-0.59]
-resonant   0.0074 [0.0026-0.27]      0.051 [0.022-0.27]            0.15 [0.05-1.02]
-large      0.045 [0.003-0.07]        0.11 [0.039-0.14]             0.32 [0.08-0.81]
+resonant   0.0059 [0.0026-0.27]      0.051 [0.022-0.27]            0.21 [0.05-1.02]
+large      0.034 [0.0053-0.076]      0.11 [0.039-0.14]             0.46 [0.14-0.60]
 upright    1.3e-05 [7.4e-06-2.1e-05] 4.4e-05 [2.7e-05-0.00022]     0.30 [0.08-0.41]
 =========  ========================  ============================  ==========================
 
@@ -50,8 +51,8 @@ With the margin 0.25 only (an earlier default), the paper seeds 7 and 11 gave 0.
 (seed 11: training ≤ 0.52 rad, validation 1.2 rad from hanging) and the tight clipping cut them
 off. The plain grid alone (before the bilinear variants) returned no stable model on most of
 these data sets. Cost of the default grid (``n_jobs=1``, four jobs on the 2 cores): 9-39 s per
-data set, pykoop's grid 7-28 s beside it; the plain paper grid alone takes 2.2 s on an idle
-machine (9-11 s at load 5-8).
+data set, pykoop's grid 7-28 s beside it. CPU time on one core (``scripts/bench_koopman.py
+--n-jobs 1``, the paper's data): the plain paper trig grid 3.6 s, the default grid 12.3 s.
 Re-lifted candidates whose bilinear regressors outnumber the snapshot pairs (large ``d``) are
 error rows ("too few snapshot pairs"), refused before any allocation.
 
