@@ -10,10 +10,13 @@ extrapolates badly wins. :func:`cross_validated_sweep` is scikit-learn's ``GridS
 2. For each fold the sweep fits every candidate of the grid on the other folds and scores it
    on this one (validation ε, or ε_M with ``criterion="max_abs"``); the score of a candidate
    is the mean over the folds (infinite if it failed on any).
-3. In the order of that score every candidate is refitted on *all* rollouts and judged by the
-   sweep's stability rule (stress rollouts of all rollouts and their mirror, angles on the
-   circle; :mod:`koopman_models.candidate`); the first that passes is returned. If none
-   passes, the least diverging one is, with a warning (as the sweep does).
+3. In the order of that score every candidate is judged by the sweep's stability rule
+   (:mod:`koopman_models.candidate`): with ``fold_check=True`` (default) first its model of
+   every fold on that fold's data (the fold sweeps' verdicts where they ran, else the model is
+   refitted on the fold), then refitted on *all* rollouts (stress rollouts of all rollouts and
+   their mirror, angles on the circle). The first that passes all is returned. If none passes,
+   the least diverging refit is, with a warning (as the sweep does; when no candidate passed
+   every fold, all are refitted for that).
 
 Cost: ``folds`` sweeps (each on ``(K-1)/K`` of the data) plus one refit and stress check per
 candidate tried.
@@ -85,8 +88,9 @@ class CrossValidatedSweep:
     table : list of dict
         One row per candidate (by ``id``, as in the fold sweeps): configuration, ``p``, ``q``,
         ``fold_<criterion>`` (the K validation errors), ``cv_mean_abs`` / ``cv_max_abs`` (means
-        over the folds), and for the candidates refitted on all rollouts their ``long_max_dev``
-        and ``status``.
+        over the folds); for the candidates visited in score order their ``rank``, with
+        ``fold_check`` ``folds_ok`` (whether every fold's model passed), and for those refitted
+        on all rollouts ``long_max_dev`` and ``status``.
     folds : list of list of int
         Rollout indices held out in each fold.
     fold_results : list of SweepResult
@@ -140,6 +144,51 @@ def _scores(results: list[Any], criterion: str) -> tuple[np.ndarray, np.ndarray]
     return out["mean_abs"], out["max_abs"]
 
 
+def _fold_rules(
+    trajs: list[Trajectory], split: list[list[int]], settings: dict[str, Any]
+) -> list[StabilityRule]:
+    """The rule each fold's sweep applied (its training and held-out rollouts)."""
+    rules = []
+    for held in split:
+        train = [t for i, t in enumerate(trajs) if i not in set(held)]
+        rules.append(
+            StabilityRule.for_data(
+                train,
+                [trajs[i] for i in held],
+                stress=settings["stress"],
+                long_horizon=settings["long_horizon"],
+                divergence_factor=settings["divergence_factor"],
+                radius_tol=settings["radius_tol"],
+                angles=settings.get("angles", ()),
+            )
+        )
+    return rules
+
+
+def _passes_folds(
+    i: int,
+    configs: list[dict[str, Any]],
+    rows: list[dict[int, dict[str, Any]]],
+    rules: list[StabilityRule],
+    trajs: list[Trajectory],
+    split: list[list[int]],
+) -> bool:
+    """Whether candidate ``i``'s model of every fold passes that fold's rule (the fold sweep's
+    verdict where it has one; else refitted and judged here)."""
+    for k, held in enumerate(split):
+        row = rows[k][i]
+        if row["status"] == "ok":
+            continue
+        if row["status"] != "unchecked":  # unstable, diverged or error
+            return False
+        train = [t for j, t in enumerate(trajs) if j not in set(held)]
+        out = {"val_mean_abs": row["val_mean_abs"], "val_max_abs": row["val_max_abs"]}
+        rules[k].judge(make_model(configs[i]).fit(train), out)
+        if not out["stable"]:
+            return False
+    return True
+
+
 def _all_data_rule(trajs: list[Trajectory], settings: dict[str, Any]) -> StabilityRule:
     """The sweep's rule with every rollout in the training role (stress: all of them, and
     mirrored when the sweep's stress includes it)."""
@@ -160,6 +209,7 @@ def cross_validated_sweep(
     folds: int = 4,
     *,
     criterion: str = "mean_abs",
+    fold_check: bool = True,
     progress: bool = False,
     **sweep_kw: Any,
 ) -> CrossValidatedSweep:
@@ -175,6 +225,9 @@ def cross_validated_sweep(
         Number of folds (2 … number of rollouts).
     criterion : {"mean_abs", "max_abs"}, default "mean_abs"
         The validation error averaged over the folds.
+    fold_check : bool, default True
+        Also require every fold's model to pass that fold's stability rule (step 3); False:
+        only the refit on all rollouts is judged (fewer fits).
     progress : bool, default False
         The fold sweeps' progress bars.
     **sweep_kw
@@ -220,18 +273,32 @@ def cross_validated_sweep(
     ]
     if not order:
         raise ValueError("every candidate failed on some fold; see fold_results for the errors")
+    fold_rows = [{r["id"]: r for r in res.table} for res in results]
+    fold_rules = _fold_rules(trajs, split, results[0].settings) if fold_check else []
     tried: list[tuple[dict[str, Any], Any]] = []
-    chosen = None
-    for rank, i in enumerate(order):
+
+    def refit_and_judge(rank: int, i: int) -> bool:
         model = make_model(configs[i]).fit(trajs)
         verdict = {"val_mean_abs": cv["mean_abs"][i], "val_max_abs": cv["max_abs"][i]}
         rule.judge(model, verdict)
         row = by_id[i]
         row.update(long_max_dev=verdict["long_max_dev"], status=verdict["status"], rank=rank)
         tried.append((row, model))
-        if verdict["stable"]:
-            chosen = (row, model, "stable")
+        return bool(verdict["stable"])
+
+    chosen = None
+    for rank, i in enumerate(order):
+        by_id[i]["rank"] = rank
+        if fold_check:
+            by_id[i]["folds_ok"] = _passes_folds(i, configs, fold_rows, fold_rules, trajs, split)
+            if not by_id[i]["folds_ok"]:
+                continue
+        if refit_and_judge(rank, i):
+            chosen = (tried[-1][0], tried[-1][1], "stable")
             break
+    if chosen is None and not tried:  # no candidate passed every fold: judge the refits alone
+        for rank, i in enumerate(order):
+            refit_and_judge(rank, i)
     if chosen is None:
         row, model = min(tried, key=lambda rm: (rm[0]["long_max_dev"], rm[0]["cv_" + criterion]))
         warnings.warn(

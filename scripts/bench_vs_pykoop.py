@@ -18,7 +18,8 @@ validation, and one row per case), also written to ``<out>/summary.md``.
 
 ``--cv K`` adds every method selected by K-fold cross-validation over the training + validation
 rollouts and refitted on all of them (:mod:`koopman_pendulum.bench.cross_validation`), cached
-in ``<out>/<protocol>_seed<seed>_cv<K>.json``, with its own table and ratios.
+in ``<out>/<protocol>_seed<seed>_cv<K>.json``, with its own table and ratios
+(``--cv-refit-only``: the cross-validated sweep judges only its refit, ``..._cv<K>r.json``).
 """
 
 from __future__ import annotations
@@ -81,7 +82,15 @@ def _cached(path: Path, quick: bool, force: bool) -> dict | None:
 
 
 def run(
-    seeds, protocols, out: Path, *, quick: bool, force: bool, n_jobs: int, cv: int = 0
+    seeds,
+    protocols,
+    out: Path,
+    *,
+    quick: bool,
+    force: bool,
+    n_jobs: int,
+    cv: int = 0,
+    fold_check: bool = True,
 ) -> list[dict]:
     """Run (or load) every case; returns them in protocol, seed order (with ``cv``: the
     cross-validated records merged into each case)."""
@@ -106,14 +115,17 @@ def run(
             else:
                 print(case_line_safe(case), "(cached)", flush=True)
             if cv:
-                cv_path = out / f"{proto}_seed{seed}_cv{cv}.json"
+                tag = "" if fold_check else "r"  # r: only the refit on all rollouts judged
+                cv_path = out / f"{proto}_seed{seed}_cv{cv}{tag}.json"
                 cv_case = _cached(cv_path, quick, force)
                 if cv_case is None:
                     data = data or protocol_data(proto, seed, quick=quick)
                     cv_case = {
                         "quick": quick,
                         "format": CASE_FORMAT,
-                        **run_cv_case(data, folds=cv, quick=quick, n_jobs=n_jobs),
+                        **run_cv_case(
+                            data, folds=cv, quick=quick, n_jobs=n_jobs, fold_check=fold_check
+                        ),
                     }
                     write_json(cv_path, cv_case)
                     cv_case = json.loads(cv_path.read_text())
@@ -148,6 +160,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--cv", type=int, default=0, metavar="K", help="also K-fold cross-validated (0: off)"
     )
+    ap.add_argument(
+        "--cv-refit-only",
+        action="store_true",
+        help="cross-validated sweep without its per-fold stability check (fold_check=False)",
+    )
     args = ap.parse_args(argv)
     if args.cv and args.cv < 2:
         ap.error(f"--cv must be 0 (off) or at least 2 folds, got {args.cv}")
@@ -159,6 +176,7 @@ def main(argv: list[str] | None = None) -> int:
         force=args.force,
         n_jobs=args.n_jobs,
         cv=args.cv,
+        fold_check=not args.cv_refit_only,
     )
     for c in cases:
         case_line_safe(c)

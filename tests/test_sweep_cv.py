@@ -91,3 +91,34 @@ def test_bad_arguments_are_refused(rollouts) -> None:
         cross_validated_sweep(rollouts, 2, criterion="median", **GRID)
     with pytest.raises(ValueError, match=r"folds must be an integer in \[2, 6\]"):
         cross_validated_sweep(rollouts, 7, **GRID)
+
+
+def test_the_selected_configuration_passes_every_fold_and_the_refit() -> None:
+    """On pendulum data: the candidates ranked before the selected one each failed a fold's
+    rule or the refit's; the selected one's fold models pass their folds' rules (refitted and
+    judged here independently)."""
+    from _pendulum_data import make_dataset
+
+    from koopman_models.candidate import StabilityRule
+    from koopman_models.data import as_trajectories
+
+    d = make_dataset(0)
+    rollouts = as_trajectories(list(d["train"]) + list(d["validation"]))
+    grid = dict(families=["legendre"], p=[2, 3, 4], q=[0.7, 1.3], trig=[2], relift_margin=[3.0])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = cross_validated_sweep(rollouts, 3, **grid)
+    best = res.best_row
+    assert best["selected_as"] == "stable" and best["folds_ok"] is True
+    for r in res.table:
+        if r.get("rank", len(res.table)) < best["rank"]:  # visited before it
+            assert r["folds_ok"] is False or r["status"] != "ok"
+    for held in res.folds:
+        train = [t for i, t in enumerate(rollouts) if i not in held]
+        val = [rollouts[i] for i in held]
+        rule = StabilityRule.for_data(train, val, angles=[2])
+        out = {"val_mean_abs": 0.0, "val_max_abs": 0.0}
+        rule.judge(make_model(res.configs[best["id"]]).fit(train), out)
+        assert out["stable"], held
+    visited = [r for r in res.table if "rank" in r]
+    assert sorted(r["rank"] for r in visited) == list(range(best["rank"] + 1))

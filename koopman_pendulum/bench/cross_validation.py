@@ -3,7 +3,8 @@ over the training + validation rollouts (folds by rollout), then refitted on all
 
 The same folds (:func:`koopman_models.sweep_cv.rollout_folds`, round robin) for every method:
 
-* ours: :func:`koopman_models.sweep_cv.cross_validated_sweep` on the default grid;
+* ours: :func:`koopman_models.sweep_cv.cross_validated_sweep` on the default grid (with its
+  ``fold_check``: every fold's model must pass that fold's stability rule, then the refit);
 * pykoop: each (order, α) of :data:`~koopman_pendulum.bench.methods.PYKOOP_ORDERS` ×
   :data:`~koopman_pendulum.bench.methods.PYKOOP_ALPHAS` fitted on K-1 folds and scored on the
   held-out one, per predictor (re-lifted, lifted); the best mean refitted on all rollouts —
@@ -80,6 +81,7 @@ def fit_cv_methods(
     folds: int = 4,
     quick: bool = False,
     n_jobs: int = 1,
+    fold_check: bool = True,
 ) -> dict[str, Fitted]:
     """Every method of :data:`CV_METHODS`, selected by ``folds``-fold cross-validation over
     ``train + validation`` and refitted on all of it (module docstring)."""
@@ -91,10 +93,12 @@ def fit_cv_methods(
     kw: dict[str, Any] = {"p": [2, 3], "q": [1.0]} if quick else {}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        res = cross_validated_sweep(rollouts, folds, trig=[2], n_jobs=n_jobs, **kw)
+        res = cross_validated_sweep(
+            rollouts, folds, trig=[2], n_jobs=n_jobs, fold_check=fold_check, **kw
+        )
     row = res.best_row
     config = {k: row.get(k) for k in OURS_KEYS if k in row}
-    config.update(folds=folds, rank=row["rank"], n_checked=res.n_checked)
+    config.update(folds=folds, fold_check=fold_check, rank=row["rank"], n_checked=res.n_checked)
     model = res.best
     out["ours" + CV_SUFFIX] = Fitted(
         "ours" + CV_SUFFIX,
@@ -139,7 +143,12 @@ def fit_cv_methods(
 
 
 def run_cv_case(
-    data: Mapping[str, Sequence[Any]], *, folds: int = 4, quick: bool = False, n_jobs: int = 1
+    data: Mapping[str, Sequence[Any]],
+    *,
+    folds: int = 4,
+    quick: bool = False,
+    n_jobs: int = 1,
+    fold_check: bool = True,
 ) -> dict[str, Any]:
     """The cross-validated methods of one case, scored on ``data["test"]`` as
     :func:`koopman_pendulum.bench.pykoop_compare.run_case` scores the others: ``{"folds",
@@ -147,8 +156,16 @@ def run_cv_case(
     from koopman_pendulum.bench.pykoop_compare import _box, _method_record, _ratios
 
     train, val = list(data["train"]), list(data["validation"])
-    fitted = fit_cv_methods(train, val, folds=folds, quick=quick, n_jobs=n_jobs)
+    fitted = fit_cv_methods(
+        train, val, folds=folds, quick=quick, n_jobs=n_jobs, fold_check=fold_check
+    )
     box = _box(train + val)
     methods = {name: _method_record(fitted[name], data, box) for name in CV_METHODS}
     ratio, ratio_dmd = _ratios(methods, CV_SUFFIX)
-    return {"folds": folds, "methods": methods, "ratio_cv": ratio, "ratio_dmd_cv": ratio_dmd}
+    return {
+        "folds": folds,
+        "fold_check": fold_check,
+        "methods": methods,
+        "ratio_cv": ratio,
+        "ratio_dmd_cv": ratio_dmd,
+    }
