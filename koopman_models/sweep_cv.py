@@ -25,8 +25,12 @@ Measured (``scripts/bench_vs_pykoop.py --cv 4``, resonant protocol seed 11, wher
 rollout swings to 2.60 rad from hanging against ≤ 1.44 rad in the training and ≤ 2.13 rad in the
 validation rollouts): the plain sweep (train / validation) selects a model at test ε 0.272 and
 pykoop's best selected the same way is at 0.266; with 4 folds over training + validation the
-selection is at 0.042 (pykoop cross-validated the same way: 0.280). The folds that hold out the
+selection is at 0.042 (pykoop cross-validated the same way: 0.279). The folds that hold out the
 widest validation rollout reward the bases that extrapolate, and the refit sees that rollout.
+Without ``fold_check`` the top-ranked candidate's refit passed the rule on the training inputs
+and was selected, at 0.237 and unbounded over 10× the test inputs. Over the benchmark's 20 cells
+(4 protocols × seeds 7-11) ours / pykoop, both cross-validated: median 0.40 / 0.085 / 0.084 /
+0.098 per protocol, ≤ 0.8 in 19 (paper seed 10: 0.83, where the single split gives 0.09).
 """
 
 from __future__ import annotations

@@ -109,3 +109,24 @@ def test_protocols():
     assert max(abs(s[0, 2]) for s, _, _ in up["train"]) <= 0.25
     with pytest.raises(ValueError, match="unknown protocol"):
         protocol_data("nope", 0)
+
+
+def test_cross_validated_methods_ignore_the_test_rollouts():
+    """Every method cross-validated on the same folds; the test rollouts enter only the scores."""
+    from koopman_pendulum.bench.cross_validation import CV_METHODS, run_cv_case
+
+    data = protocol_data("upright", 0, quick=True)
+    case = run_cv_case(data, folds=2, quick=True)
+    assert set(case["methods"]) == set(CV_METHODS) and case["fold_check"] is True
+    ours = case["methods"]["ours_cv"]
+    assert ours["config"]["folds"] == 2 and ours["config"]["selected_as"] == "stable"
+    pk = min(
+        case["methods"][k]["test_mean_abs"] for k in ("pykoop_relifted_cv", "pykoop_lifted_cv")
+    )
+    assert case["ratio_cv"] == pytest.approx(ours["test_mean_abs"] / pk)
+    rng = np.random.default_rng(2)
+    data["test"] = [(s + rng.normal(0, 1, s.shape), u, dt) for s, u, dt in data["test"]]
+    noisy = run_cv_case(data, folds=2, quick=True)
+    for name in CV_METHODS:
+        assert noisy["methods"][name]["config"] == case["methods"][name]["config"], name
+        assert noisy["methods"][name]["test_mean_abs"] != case["methods"][name]["test_mean_abs"]

@@ -31,10 +31,10 @@ from koopman_pendulum.bench.methods import (
     PYKOOP_ALPHAS,
     PYKOOP_ORDERS,
     Fitted,
-    _dmd_fit,
-    _dmd_predictor,
-    _pykoop_fit,
-    _pykoop_predictor,
+    dmd_fit,
+    dmd_predictor,
+    pykoop_fit,
+    pykoop_predictor,
     rollout_errors,
 )
 
@@ -112,14 +112,14 @@ def fit_cv_methods(
     orders = (1, 2) if quick else PYKOOP_ORDERS
     options = [(o, a) for o in orders for a in PYKOOP_ALPHAS]
     preds = {
-        "pykoop_relifted": lambda kp: _pykoop_predictor(kp, True),
-        "pykoop_lifted": lambda kp: _pykoop_predictor(kp, False),
+        "pykoop_relifted": lambda kp: pykoop_predictor(kp, True),
+        "pykoop_lifted": lambda kp: pykoop_predictor(kp, False),
     }
-    best = _cv_best(options, lambda r, oa: _pykoop_fit(r, *oa), preds, splits)
+    best = _cv_best(options, lambda r, oa: pykoop_fit(r, *oa), preds, splits)
     elapsed = time.perf_counter() - t0
     for name, (score, (order, alpha)) in best.items():
         t1 = time.perf_counter()
-        kp = _pykoop_fit(rollouts, order, alpha)
+        kp = pykoop_fit(rollouts, order, alpha)
         cfg = {"order": order, "alpha": alpha, "relift_state": name == "pykoop_relifted"}
         out[name + CV_SUFFIX] = Fitted(
             name + CV_SUFFIX,
@@ -130,11 +130,11 @@ def fit_cv_methods(
         )
 
     t0 = time.perf_counter()
-    dmd = _cv_best(list(DMD_ALPHAS), _dmd_fit, {"dmd": _dmd_predictor}, splits)
+    dmd = _cv_best(list(DMD_ALPHAS), dmd_fit, {"dmd": dmd_predictor}, splits)
     score, alpha = dmd["dmd"]
     out["dmd" + CV_SUFFIX] = Fitted(
         "dmd" + CV_SUFFIX,
-        _dmd_predictor(_dmd_fit(rollouts, alpha)),
+        dmd_predictor(dmd_fit(rollouts, alpha)),
         {"alpha": float(alpha), "folds": folds},
         score,
         time.perf_counter() - t0,
@@ -153,15 +153,15 @@ def run_cv_case(
     """The cross-validated methods of one case, scored on ``data["test"]`` as
     :func:`koopman_pendulum.bench.pykoop_compare.run_case` scores the others: ``{"folds",
     "methods": {name: record}, "ratio_cv", "ratio_dmd_cv"}``."""
-    from koopman_pendulum.bench.pykoop_compare import _box, _method_record, _ratios
+    from koopman_pendulum.bench.pykoop_compare import data_box, method_record, ratios_to_references
 
     train, val = list(data["train"]), list(data["validation"])
     fitted = fit_cv_methods(
         train, val, folds=folds, quick=quick, n_jobs=n_jobs, fold_check=fold_check
     )
-    box = _box(train + val)
-    methods = {name: _method_record(fitted[name], data, box) for name in CV_METHODS}
-    ratio, ratio_dmd = _ratios(methods, CV_SUFFIX)
+    box = data_box(train + val)
+    methods = {name: method_record(fitted[name], data, box) for name in CV_METHODS}
+    ratio, ratio_dmd = ratios_to_references(methods, CV_SUFFIX)
     return {
         "folds": folds,
         "fold_check": fold_check,

@@ -41,14 +41,20 @@ from koopman_pendulum.bench.subgrids import passing_in_order
 
 __all__ = [
     "ANGLE_STATES",
+    "DMD_ALPHAS",
+    "OURS_KEYS",
     "PYKOOP_ALPHAS",
     "PYKOOP_ORDERS",
     "REFIT_SUFFIX",
     "REFIT_TRIES",
     "Fitted",
+    "dmd_fit",
+    "dmd_predictor",
     "fit_dmd",
     "fit_ours",
     "fit_pykoop",
+    "pykoop_fit",
+    "pykoop_predictor",
     "refit_ours",
     "rollout_errors",
     "selected_fitted",
@@ -211,7 +217,7 @@ def _pykoop_matrix(rollouts: Sequence[Any]) -> np.ndarray:
     return np.vstack(rows)
 
 
-def _pykoop_predictor(kp: Any, relift: bool) -> Predictor:
+def pykoop_predictor(kp: Any, relift: bool) -> Predictor:
     def predict(x0: np.ndarray, u: np.ndarray) -> np.ndarray:
         # pykoop returns x̂_0 … x̂_{T-1} for T inputs: one padding input gives x̂_T.
         uu = np.vstack([u, u[-1:]])
@@ -220,7 +226,7 @@ def _pykoop_predictor(kp: Any, relift: bool) -> Predictor:
     return predict
 
 
-def _pykoop_fit(rollouts: Sequence[Any], order: int, alpha: float) -> Any:
+def pykoop_fit(rollouts: Sequence[Any], order: int, alpha: float) -> Any:
     """pykoop's ``KoopmanPipeline`` (angle preprocessing, polynomial lifting) fitted."""
     import pykoop  # optional dependency, only here
 
@@ -254,7 +260,7 @@ def fit_pykoop(
     for order in orders:
         for alpha in alphas:
             t0 = time.perf_counter()
-            kp = _pykoop_fit(train, order, alpha)
+            kp = pykoop_fit(train, order, alpha)
             fit_total += time.perf_counter() - t0
             cfg = {
                 "order": int(order),
@@ -268,19 +274,19 @@ def fit_pykoop(
         t0 = time.perf_counter()
         best: tuple[float, dict[str, Any], Any] | None = None
         for cfg, kp in cands:
-            v = rollout_errors(_pykoop_predictor(kp, relift), validation)["mean_abs"]
+            v = rollout_errors(pykoop_predictor(kp, relift), validation)["mean_abs"]
             if best is None or v < best[0]:  # first in grid order on ties; inf never wins
                 best = (v, cfg, kp)
         assert best is not None
         v, cfg, kp = best
         elapsed = fit_total + time.perf_counter() - t0
         config = {**cfg, "relift_state": relift}
-        out[name] = Fitted(name, _pykoop_predictor(kp, relift), config, v, elapsed)
+        out[name] = Fitted(name, pykoop_predictor(kp, relift), config, v, elapsed)
         t0 = time.perf_counter()
-        kp_all = _pykoop_fit(list(train) + list(validation), cfg["order"], cfg["alpha"])
+        kp_all = pykoop_fit(list(train) + list(validation), cfg["order"], cfg["alpha"])
         out[name + REFIT_SUFFIX] = Fitted(
             name + REFIT_SUFFIX,
-            _pykoop_predictor(kp_all, relift),
+            pykoop_predictor(kp_all, relift),
             {**config, "refit": "train+validation"},
             v,
             elapsed + time.perf_counter() - t0,
@@ -288,7 +294,7 @@ def fit_pykoop(
     return out
 
 
-def _dmd_predictor(W: np.ndarray) -> Predictor:
+def dmd_predictor(W: np.ndarray) -> Predictor:
     A, B, c = W[:, 1 : 1 + W.shape[0]], W[:, 1 + W.shape[0] :], W[:, 0]
 
     def predict(x0: np.ndarray, u: np.ndarray) -> np.ndarray:
@@ -301,7 +307,7 @@ def _dmd_predictor(W: np.ndarray) -> Predictor:
     return predict
 
 
-def _dmd_fit(rollouts: Sequence[Any], alpha: float) -> np.ndarray:
+def dmd_fit(rollouts: Sequence[Any], alpha: float) -> np.ndarray:
     """``W`` of ``min ‖Y - W Φ‖² / N + alpha ‖W‖²`` with ``Φ = [1; x; u]``."""
     phi = np.vstack([np.column_stack([np.ones(len(u)), s[:-1], u]) for s, u, _ in rollouts])
     y = np.vstack([s[1:] for s, _, _ in rollouts])
@@ -315,21 +321,21 @@ def fit_dmd(
     train: Sequence[Any], validation: Sequence[Any], *, alphas: Sequence[float] = DMD_ALPHAS
 ) -> tuple[Fitted, Fitted]:
     """Linear DMD with a constant: ``x⁺ = A x + B u + c``, ridge ``alpha`` selected on validation
-    (the least-squares problem of :func:`_dmd_fit`), and its refit on ``train + validation``."""
+    (the least-squares problem of :func:`dmd_fit`), and its refit on ``train + validation``."""
     t0 = time.perf_counter()
     best: tuple[float, float, np.ndarray] | None = None
     for alpha in alphas:
-        W = _dmd_fit(train, alpha)
-        v = rollout_errors(_dmd_predictor(W), validation)["mean_abs"]
+        W = dmd_fit(train, alpha)
+        v = rollout_errors(dmd_predictor(W), validation)["mean_abs"]
         if best is None or v < best[0]:
             best = (v, float(alpha), W)
     assert best is not None
     v, alpha, W = best
-    dmd = Fitted("dmd", _dmd_predictor(W), {"alpha": alpha}, v, time.perf_counter() - t0)
-    W_all = _dmd_fit(list(train) + list(validation), alpha)
+    dmd = Fitted("dmd", dmd_predictor(W), {"alpha": alpha}, v, time.perf_counter() - t0)
+    W_all = dmd_fit(list(train) + list(validation), alpha)
     refit = Fitted(
         "dmd" + REFIT_SUFFIX,
-        _dmd_predictor(W_all),
+        dmd_predictor(W_all),
         {"alpha": alpha, "refit": "train+validation"},
         v,
         time.perf_counter() - t0,

@@ -46,6 +46,9 @@ __all__ = [
     "REFIT_METHODS",
     "bounded_long_rollout",
     "cell_markdown",
+    "data_box",
+    "method_record",
+    "ratios_to_references",
     "run_case",
     "subgrid_markdown",
     "summary_markdown",
@@ -58,7 +61,8 @@ REFIT_METHODS: tuple[str, ...] = tuple(m + REFIT_SUFFIX for m in METHODS)
 LONG_FACTOR = 10
 
 
-def _box(rollouts: Sequence[Any]) -> tuple[np.ndarray, np.ndarray]:
+def data_box(rollouts: Sequence[Any]) -> tuple[np.ndarray, np.ndarray]:
+    """Centre and width of every state over ``rollouts`` (the 10× rule's box)."""
     states = np.concatenate([s for s, _, _ in rollouts])
     lo, hi = states.min(axis=0), states.max(axis=0)
     return 0.5 * (lo + hi), np.maximum(hi - lo, 1e-12)
@@ -88,7 +92,8 @@ def bounded_long_rollout(
     return dev <= LONG_FACTOR, dev, dev_unwrapped
 
 
-def _method_record(fitted: Fitted, data: Mapping[str, Any], box: tuple[Any, Any]) -> dict:
+def method_record(fitted: Fitted, data: Mapping[str, Any], box: tuple[Any, Any]) -> dict:
+    """A method's record of one case: configuration, validation and test ε, the 10× check."""
     test = rollout_errors(fitted.predict, data["test"])
     bounded, dev, dev_unwrapped = bounded_long_rollout(fitted, data["test"], *box)
     return {
@@ -131,7 +136,7 @@ def _subgrid_records(
         refit = refit_ours(chosen, model, passing, res.configs, train, val, rule)
         rec = {"id": row["id"], "same_as_default": row["id"] == res.best_row["id"]}
         for key, fit in (("selected", chosen), ("refit", refit)):
-            r = _method_record(fit, data, box)
+            r = method_record(fit, data, box)
             sfx = REFIT_SUFFIX if key == "refit" else ""
             pk = min(methods[f"pykoop_{p}{sfx}"]["test_mean_abs"] for p in ("relifted", "lifted"))
             r["ratio"] = r["test_mean_abs"] / pk if pk > 0 else None
@@ -141,7 +146,9 @@ def _subgrid_records(
     return out
 
 
-def _ratios(methods: Mapping[str, Mapping[str, Any]], suffix: str) -> tuple[Any, float]:
+def ratios_to_references(
+    methods: Mapping[str, Mapping[str, Any]], suffix: str
+) -> tuple[Any, float]:
     """(ours / better pykoop, ours / DMD) of the methods with the name ``suffix``."""
     ours = methods["ours" + suffix]["test_mean_abs"]
     pk = min(methods[f"pykoop_{p}{suffix}"]["test_mean_abs"] for p in ("relifted", "lifted"))
@@ -160,10 +167,10 @@ def run_case(data: Mapping[str, Sequence[Any]], *, quick: bool = False, n_jobs: 
     )
     fitted.update(fit_pykoop(train, val, orders=(1, 2) if quick else (1, 2, 3)))
     fitted["dmd"], fitted["dmd" + REFIT_SUFFIX] = fit_dmd(train, val)
-    box = _box(train + val)
-    methods = {name: _method_record(fitted[name], data, box) for name in METHODS + REFIT_METHODS}
-    ratio, ratio_dmd = _ratios(methods, "")
-    ratio_refit, ratio_dmd_refit = _ratios(methods, REFIT_SUFFIX)
+    box = data_box(train + val)
+    methods = {name: method_record(fitted[name], data, box) for name in METHODS + REFIT_METHODS}
+    ratio, ratio_dmd = ratios_to_references(methods, "")
+    ratio_refit, ratio_dmd_refit = ratios_to_references(methods, REFIT_SUFFIX)
     subgrids = _subgrid_records(res, train, val, data, box, methods)
     theta = np.concatenate([s[:, 2] for s, _, _ in train + val])
     return {
