@@ -8,20 +8,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 from _pendulum_data import make_dataset
+from _toy_systems import bilinear_rollout
 
-from koopman_models import PQEDMD, Trajectory
+from koopman_models import PQEDMD
 from koopman_models.data import as_trajectories
 
 FIXTURE_V1 = Path(__file__).parent / "fixtures" / "pqedmd_format_v1.npz"
-
-
-def bilinear_rollout(x0, u) -> Trajectory:
-    """x1+ = 0.9 x1 + 0.1 u,  x2+ = 0.8 x2 + 0.3 u x1 + 0.05 u (bilinear in Ψ = [1, x1, x2])."""
-    xs = [np.asarray(x0, float)]
-    for uk in u:
-        x1, x2 = xs[-1]
-        xs.append(np.array([0.9 * x1 + 0.1 * uk, 0.8 * x2 + 0.3 * uk * x1 + 0.05 * uk]))
-    return Trajectory(np.array(xs), np.asarray(u)[:, None], dt=0.1)
 
 
 @pytest.fixture(scope="module")
