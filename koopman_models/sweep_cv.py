@@ -38,6 +38,7 @@ from __future__ import annotations
 import math
 import time
 import warnings
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -50,7 +51,7 @@ from koopman_models.data import Trajectory, as_trajectories
 from koopman_models.model_factory import make_model
 from koopman_models.selection import CRITERIA
 
-__all__ = ["CrossValidatedSweep", "cross_validated_sweep", "rollout_folds"]
+__all__ = ["CrossValidatedSweep", "cross_validated_sweep", "fold_splits", "rollout_folds"]
 
 #: Keys of a candidate's configuration copied into its :attr:`CrossValidatedSweep.table` row.
 _CONFIG_KEYS = (
@@ -76,6 +77,20 @@ def rollout_folds(n_rollouts: int, folds: int) -> list[list[int]]:
         )
     k = int(folds)
     return [list(range(i, int(n_rollouts), k)) for i in range(k)]
+
+
+def fold_splits(rollouts: Sequence[Any], folds: int) -> list[tuple[list[Any], list[Any]]]:
+    """``(training, held_out)`` rollouts of each fold of :func:`rollout_folds`.
+
+    >>> [(len(tr), len(ho)) for tr, ho in fold_splits(list("abcde"), 2)]
+    [(2, 3), (3, 2)]
+    """
+    out = []
+    for held in rollout_folds(len(rollouts), folds):
+        keep = set(held)
+        train = [r for i, r in enumerate(rollouts) if i not in keep]
+        out.append((train, [rollouts[i] for i in held]))
+    return out
 
 
 @dataclass
@@ -119,16 +134,16 @@ class CrossValidatedSweep:
     elapsed: float = 0.0
 
 
-def _fold_sweeps(trajs: list[Trajectory], folds: list[list[int]], kw: dict[str, Any]) -> list[Any]:
+def _fold_sweeps(
+    splits: list[tuple[list[Trajectory], list[Trajectory]]], kw: dict[str, Any]
+) -> list[Any]:
     results = []
-    for k, held in enumerate(folds):
-        held_set = set(held)
-        train = [t for i, t in enumerate(trajs) if i not in held_set]
+    for k, (train, held) in enumerate(splits):
         with warnings.catch_warnings():
             # A fold's own selection (e.g. "no stable candidate") is not this function's: the
             # candidates are judged again after the refit on all rollouts.
             warnings.simplefilter("ignore", UserWarning)
-            res = sweep(train, [trajs[i] for i in held], **kw)
+            res = sweep(train, held, **kw)
         if results and res.configs != results[0].configs:
             raise RuntimeError(f"fold {k} expanded a different grid than fold 0")
         results.append(res)
@@ -148,25 +163,19 @@ def _scores(results: list[Any], criterion: str) -> tuple[np.ndarray, np.ndarray]
     return out["mean_abs"], out["max_abs"]
 
 
-def _fold_rules(
-    trajs: list[Trajectory], split: list[list[int]], settings: dict[str, Any]
-) -> list[StabilityRule]:
-    """The rule each fold's sweep applied (its training and held-out rollouts)."""
-    rules = []
-    for held in split:
-        train = [t for i, t in enumerate(trajs) if i not in set(held)]
-        rules.append(
-            StabilityRule.for_data(
-                train,
-                [trajs[i] for i in held],
-                stress=settings["stress"],
-                long_horizon=settings["long_horizon"],
-                divergence_factor=settings["divergence_factor"],
-                radius_tol=settings["radius_tol"],
-                angles=settings.get("angles", ()),
-            )
-        )
-    return rules
+def _rule(
+    train: list[Trajectory], held: list[Trajectory], settings: dict[str, Any], stress: Any
+) -> StabilityRule:
+    """The sweep's stability rule (its ``settings``) on ``train`` and ``held``."""
+    return StabilityRule.for_data(
+        train,
+        held,
+        stress=stress,
+        long_horizon=settings["long_horizon"],
+        divergence_factor=settings["divergence_factor"],
+        radius_tol=settings["radius_tol"],
+        angles=settings.get("angles", ()),
+    )
 
 
 def _passes_folds(
@@ -174,38 +183,21 @@ def _passes_folds(
     configs: list[dict[str, Any]],
     rows: list[dict[int, dict[str, Any]]],
     rules: list[StabilityRule],
-    trajs: list[Trajectory],
-    split: list[list[int]],
+    splits: list[tuple[list[Trajectory], list[Trajectory]]],
 ) -> bool:
     """Whether candidate ``i``'s model of every fold passes that fold's rule (the fold sweep's
     verdict where it has one; else refitted and judged here)."""
-    for k, held in enumerate(split):
+    for k, (train, _) in enumerate(splits):
         row = rows[k][i]
         if row["status"] == "ok":
             continue
         if row["status"] != "unchecked":  # unstable, diverged or error
             return False
-        train = [t for j, t in enumerate(trajs) if j not in set(held)]
         out = {"val_mean_abs": row["val_mean_abs"], "val_max_abs": row["val_max_abs"]}
         rules[k].judge(make_model(configs[i]).fit(train), out)
         if not out["stable"]:
             return False
     return True
-
-
-def _all_data_rule(trajs: list[Trajectory], settings: dict[str, Any]) -> StabilityRule:
-    """The sweep's rule with every rollout in the training role (stress: all of them, and
-    mirrored when the sweep's stress includes it)."""
-    stress = ("train", "mirrored") if "mirrored" in settings["stress"] else ("train",)
-    return StabilityRule.for_data(
-        trajs,
-        [],
-        stress=stress,
-        long_horizon=settings["long_horizon"],
-        divergence_factor=settings["divergence_factor"],
-        radius_tol=settings["radius_tol"],
-        angles=settings.get("angles", ()),
-    )
 
 
 def cross_validated_sweep(
@@ -251,9 +243,9 @@ def cross_validated_sweep(
     if fixed:
         raise ValueError(f"cross_validated_sweep sets {fixed} itself; remove them")
     trajs = as_trajectories(rollouts)
-    split = rollout_folds(len(trajs), folds)
+    splits = fold_splits(trajs, folds)
     kw = {**sweep_kw, "criterion": criterion, "progress": progress}
-    results = _fold_sweeps(trajs, split, kw)
+    results = _fold_sweeps(splits, kw)
     mean_abs, max_abs = _scores(results, criterion)
     cv = {c: s.mean(axis=0) for c, s in (("mean_abs", mean_abs), ("max_abs", max_abs))}
     fold_scores = mean_abs if criterion == "mean_abs" else max_abs
@@ -271,14 +263,19 @@ def cross_validated_sweep(
             "cv_max_abs": float(cv["max_abs"][i]),
         }
     table = [by_id[i] for i in sorted(by_id)]
-    rule = _all_data_rule(trajs, results[0].settings)
+    settings = results[0].settings
+    # every rollout in the training role: stress on all of them (and mirrored, as the sweep's)
+    stress = ("train", "mirrored") if "mirrored" in settings["stress"] else ("train",)
+    rule = _rule(trajs, [], settings, stress)
     order = [
         int(i) for i in np.argsort(cv[criterion], kind="stable") if np.isfinite(cv[criterion][i])
     ]
     if not order:
         raise ValueError("every candidate failed on some fold; see fold_results for the errors")
     fold_rows = [{r["id"]: r for r in res.table} for res in results]
-    fold_rules = _fold_rules(trajs, split, results[0].settings) if fold_check else []
+    fold_rules = (
+        [_rule(tr, ho, settings, settings["stress"]) for tr, ho in splits] if fold_check else []
+    )
     tried: list[tuple[dict[str, Any], Any]] = []
 
     def refit_and_judge(rank: int, i: int) -> bool:
@@ -294,7 +291,7 @@ def cross_validated_sweep(
     for rank, i in enumerate(order):
         by_id[i]["rank"] = rank
         if fold_check:
-            by_id[i]["folds_ok"] = _passes_folds(i, configs, fold_rows, fold_rules, trajs, split)
+            by_id[i]["folds_ok"] = _passes_folds(i, configs, fold_rows, fold_rules, splits)
             if not by_id[i]["folds_ok"]:
                 continue
         if refit_and_judge(rank, i):
@@ -318,7 +315,7 @@ def cross_validated_sweep(
         best=model,
         best_row=row,
         table=table,
-        folds=split,
+        folds=rollout_folds(len(trajs), folds),
         fold_results=results,
         configs=configs,
         criterion=criterion,

@@ -1,7 +1,7 @@
 """The benchmark's cross-validated protocol: every method selected by K-fold cross-validation
 over the training + validation rollouts (folds by rollout), then refitted on all of them.
 
-The same folds (:func:`koopman_models.sweep_cv.rollout_folds`, round robin) for every method:
+The same folds (:func:`koopman_models.sweep_cv.fold_splits`, round robin) for every method:
 
 * ours: :func:`koopman_models.sweep_cv.cross_validated_sweep` on the default grid (with its
   ``fold_check``: every fold's model must pass that fold's stability rule, then the refit);
@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from koopman_models.sweep_cv import cross_validated_sweep, rollout_folds
+from koopman_models.sweep_cv import cross_validated_sweep, fold_splits
 from koopman_pendulum.bench.methods import (
     DMD_ALPHAS,
     OURS_KEYS,
@@ -38,24 +38,13 @@ from koopman_pendulum.bench.methods import (
     rollout_errors,
 )
 
-__all__ = ["CV_METHODS", "CV_SUFFIX", "fit_cv_methods", "fold_splits", "run_cv_case"]
+__all__ = ["CV_METHODS", "CV_SUFFIX", "fit_cv_methods", "run_cv_case"]
 
 #: Name of a method's cross-validated version: ``<method>_cv``.
 CV_SUFFIX = "_cv"
 CV_METHODS: tuple[str, ...] = tuple(
     m + CV_SUFFIX for m in ("ours", "pykoop_relifted", "pykoop_lifted", "dmd")
 )
-
-
-def fold_splits(rollouts: Sequence[Any], folds: int) -> list[tuple[list[Any], list[Any]]]:
-    """``(train, held_out)`` rollouts of each fold (:func:`rollout_folds`)."""
-    out = []
-    for held in rollout_folds(len(rollouts), folds):
-        keep = set(held)
-        out.append(
-            ([r for i, r in enumerate(rollouts) if i not in keep], [rollouts[i] for i in held])
-        )
-    return out
 
 
 def _cv_best(
