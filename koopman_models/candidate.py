@@ -230,6 +230,27 @@ class StabilityRule:
         rollouts = StressRollouts.build(train, validation, stress, long_horizon)
         return cls(center=center, width=width, stress=rollouts, angles=ang, **kw)
 
+    @classmethod
+    def for_sweep(
+        cls,
+        settings: Mapping[str, Any],
+        train: Sequence[Trajectory],
+        validation: Sequence[Trajectory],
+        *,
+        stress: Sequence[str] | None = None,
+    ) -> StabilityRule:
+        """The rule of a sweep whose ``settings`` (``SweepResult.settings``) these are, on
+        ``train`` and ``validation`` (``stress``: other stress sources than the sweep's)."""
+        return cls.for_data(
+            train,
+            validation,
+            stress=settings["stress"] if stress is None else stress,
+            long_horizon=settings["long_horizon"],
+            divergence_factor=settings["divergence_factor"],
+            radius_tol=settings["radius_tol"],
+            angles=settings.get("angles", ()),
+        )
+
     def unstable_by_spectrum(
         self, model: Any, out: dict[str, Any], radius: float | None = None
     ) -> bool:

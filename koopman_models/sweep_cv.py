@@ -51,7 +51,18 @@ from koopman_models.data import Trajectory, as_trajectories
 from koopman_models.model_factory import make_model
 from koopman_models.selection import CRITERIA
 
-__all__ = ["CrossValidatedSweep", "cross_validated_sweep", "fold_splits", "rollout_folds"]
+__all__ = [
+    "AGGREGATES",
+    "CrossValidatedSweep",
+    "aggregate_fold_errors",
+    "cross_validated_sweep",
+    "fold_splits",
+    "rollout_folds",
+]
+
+#: How a candidate's K fold errors become its score (lower is better), see
+#: :func:`aggregate_fold_errors`.
+AGGREGATES = ("mean", "log_mean", "median", "mean_rank")
 
 #: Keys of a candidate's configuration copied into its :attr:`CrossValidatedSweep.table` row.
 _CONFIG_KEYS = (
@@ -93,6 +104,56 @@ def fold_splits(rollouts: Sequence[Any], folds: int) -> list[tuple[list[Any], li
     return out
 
 
+def aggregate_fold_errors(errors: np.ndarray, aggregate: str = "mean") -> np.ndarray:
+    """Score per candidate from its fold errors ``errors`` (K, n_candidates); inf where a
+    candidate failed (an infinite or non-finite error) on any fold.
+
+    ``"mean"``
+        The arithmetic mean (scikit-learn's ``GridSearchCV``). The hardest fold dominates: with
+        fold errors a decade apart it ranks the candidates by that fold alone.
+    ``"log_mean"``
+        The mean of ``log ε`` (the geometric mean): a candidate's relative change on every fold
+        counts the same, whatever that fold's scale.
+    ``"median"``
+        The median over the folds.
+    ``"mean_rank"``
+        The mean over the folds of the candidate's rank among the candidates finite on every
+        fold (ties share their mean rank), as Demšar (JMLR 2006) compares methods across data
+        sets: scale-free like ``"log_mean"``, and a fold where all are close weighs as much as
+        one where they are far apart.
+
+    Raises
+    ------
+    ValueError
+        For an unknown ``aggregate`` or ``errors`` that is not 2-D.
+
+    >>> aggregate_fold_errors(np.array([[1.0, 2.0], [0.01, 0.001]]), "log_mean").round(4)
+    array([0.1   , 0.0447])
+    """
+    if aggregate not in AGGREGATES:
+        raise ValueError(f"aggregate must be one of {AGGREGATES}, got {aggregate!r}")
+    e = np.asarray(errors, dtype=float)
+    if e.ndim != 2:
+        raise ValueError(f"errors must have shape (folds, candidates), got {e.shape}")
+    ok = np.all(np.isfinite(e), axis=0)
+    out = np.full(e.shape[1], math.inf)
+    if not ok.any():
+        return out
+    good = e[:, ok]
+    if aggregate == "mean":
+        out[ok] = good.mean(axis=0)
+    elif aggregate == "log_mean":
+        # a zero error (exact fit) stays the best: floor at the smallest positive double
+        out[ok] = np.exp(np.log(np.maximum(good, np.finfo(float).tiny)).mean(axis=0))
+    elif aggregate == "median":
+        out[ok] = np.median(good, axis=0)
+    else:
+        from scipy.stats import rankdata
+
+        out[ok] = rankdata(good, axis=1).mean(axis=0)
+    return out
+
+
 @dataclass
 class CrossValidatedSweep:
     """Outcome of :func:`cross_validated_sweep`.
@@ -107,7 +168,8 @@ class CrossValidatedSweep:
     table : list of dict
         One row per candidate (by ``id``, as in the fold sweeps): configuration, ``p``, ``q``,
         ``fold_<criterion>`` (the K validation errors), ``cv_mean_abs`` / ``cv_max_abs`` (means
-        over the folds); for the candidates visited in score order their ``rank``, with
+        over the folds), ``cv_score`` (the ranking score, :func:`aggregate_fold_errors`); for
+        the candidates visited in score order their ``rank``, with
         ``fold_check`` ``folds_ok`` (whether every fold's model passed), and for those refitted
         on all rollouts ``long_max_dev`` and ``status``.
     folds : list of list of int
@@ -130,6 +192,7 @@ class CrossValidatedSweep:
     fold_results: list[Any] = field(repr=False)
     configs: list[dict[str, Any]] = field(repr=False)
     criterion: str = "mean_abs"
+    aggregate: str = "mean"
     n_checked: int = 0
     elapsed: float = 0.0
 
@@ -163,21 +226,6 @@ def _scores(results: list[Any], criterion: str) -> tuple[np.ndarray, np.ndarray]
     return out["mean_abs"], out["max_abs"]
 
 
-def _rule(
-    train: list[Trajectory], held: list[Trajectory], settings: dict[str, Any], stress: Any
-) -> StabilityRule:
-    """The sweep's stability rule (its ``settings``) on ``train`` and ``held``."""
-    return StabilityRule.for_data(
-        train,
-        held,
-        stress=stress,
-        long_horizon=settings["long_horizon"],
-        divergence_factor=settings["divergence_factor"],
-        radius_tol=settings["radius_tol"],
-        angles=settings.get("angles", ()),
-    )
-
-
 def _passes_folds(
     i: int,
     configs: list[dict[str, Any]],
@@ -205,6 +253,7 @@ def cross_validated_sweep(
     folds: int = 4,
     *,
     criterion: str = "mean_abs",
+    aggregate: str = "mean",
     fold_check: bool = True,
     progress: bool = False,
     **sweep_kw: Any,
@@ -220,7 +269,9 @@ def cross_validated_sweep(
     folds : int, default 4
         Number of folds (2 … number of rollouts).
     criterion : {"mean_abs", "max_abs"}, default "mean_abs"
-        The validation error averaged over the folds.
+        The validation error aggregated over the folds.
+    aggregate : {"mean", "log_mean", "median", "mean_rank"}, default "mean"
+        How the K fold errors of a candidate become its score (:func:`aggregate_fold_errors`).
     fold_check : bool, default True
         Also require every fold's model to pass that fold's stability rule (step 3); False:
         only the refit on all rollouts is judged (fewer fits).
@@ -233,12 +284,14 @@ def cross_validated_sweep(
     Raises
     ------
     ValueError
-        For an invalid ``folds`` or ``criterion``, a keyword the folds set themselves
+        For an invalid ``folds``, ``criterion`` or ``aggregate``, a keyword the folds set themselves
         (``validation``, ``keep_models``, ``check_all``), and what :func:`sweep` refuses.
     """
     t0 = time.perf_counter()
     if criterion not in CRITERIA:
         raise ValueError(f"criterion must be one of {CRITERIA}, got {criterion!r}")
+    if aggregate not in AGGREGATES:
+        raise ValueError(f"aggregate must be one of {AGGREGATES}, got {aggregate!r}")
     fixed = sorted({"validation", "keep_models", "check_all"} & set(sweep_kw))
     if fixed:
         raise ValueError(f"cross_validated_sweep sets {fixed} itself; remove them")
@@ -249,6 +302,7 @@ def cross_validated_sweep(
     mean_abs, max_abs = _scores(results, criterion)
     cv = {c: s.mean(axis=0) for c, s in (("mean_abs", mean_abs), ("max_abs", max_abs))}
     fold_scores = mean_abs if criterion == "mean_abs" else max_abs
+    score = aggregate_fold_errors(fold_scores, aggregate)
     configs = results[0].configs
     by_id: dict[int, dict[str, Any]] = {}
     for row in results[0].table:
@@ -261,20 +315,19 @@ def cross_validated_sweep(
             f"fold_{criterion}": [float(v) for v in fold_scores[:, i]],
             "cv_mean_abs": float(cv["mean_abs"][i]),
             "cv_max_abs": float(cv["max_abs"][i]),
+            "cv_score": float(score[i]),
         }
     table = [by_id[i] for i in sorted(by_id)]
     settings = results[0].settings
     # every rollout in the training role: stress on all of them (and mirrored, as the sweep's)
     stress = ("train", "mirrored") if "mirrored" in settings["stress"] else ("train",)
-    rule = _rule(trajs, [], settings, stress)
-    order = [
-        int(i) for i in np.argsort(cv[criterion], kind="stable") if np.isfinite(cv[criterion][i])
-    ]
+    rule = StabilityRule.for_sweep(settings, trajs, [], stress=stress)
+    order = [int(i) for i in np.argsort(score, kind="stable") if np.isfinite(score[i])]
     if not order:
         raise ValueError("every candidate failed on some fold; see fold_results for the errors")
     fold_rows = [{r["id"]: r for r in res.table} for res in results]
     fold_rules = (
-        [_rule(tr, ho, settings, settings["stress"]) for tr, ho in splits] if fold_check else []
+        [StabilityRule.for_sweep(settings, tr, ho) for tr, ho in splits] if fold_check else []
     )
     tried: list[tuple[dict[str, Any], Any]] = []
 
@@ -301,7 +354,7 @@ def cross_validated_sweep(
         for rank, i in enumerate(order):
             refit_and_judge(rank, i)
     if chosen is None:
-        row, model = min(tried, key=lambda rm: (rm[0]["long_max_dev"], rm[0]["cv_" + criterion]))
+        row, model = min(tried, key=lambda rm: (rm[0]["long_max_dev"], rm[0]["cv_score"]))
         warnings.warn(
             f"no candidate refitted on all rollouts passed the stability rule; returning the "
             f"least diverging one (id {row['id']}, {row['long_max_dev']:.3g} state widths)",
@@ -319,6 +372,7 @@ def cross_validated_sweep(
         fold_results=results,
         configs=configs,
         criterion=criterion,
+        aggregate=aggregate,
         n_checked=len(tried),
         elapsed=time.perf_counter() - t0,
     )

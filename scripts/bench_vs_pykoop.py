@@ -19,7 +19,10 @@ validation, and one row per case), also written to ``<out>/summary.md``.
 ``--cv K`` adds every method selected by K-fold cross-validation over the training + validation
 rollouts and refitted on all of them (:mod:`koopman_pendulum.bench.cross_validation`), cached
 in ``<out>/<protocol>_seed<seed>_cv<K>.json``, with its own table and ratios
-(``--cv-refit-only``: the cross-validated sweep judges only its refit, ``..._cv<K>r.json``).
+(``--cv-refit-only``: the cross-validated sweep judges only its refit, ``..._cv<K>r.json``;
+``--cv-aggregate A``: every method's fold errors combined by ``A`` instead of their mean,
+``..._cv<K>_<A>.json``). The baselines' fold errors, which depend on neither, are cached once
+per case in ``..._cv<K>_folds.json``.
 """
 
 from __future__ import annotations
@@ -36,7 +39,12 @@ import json  # noqa: E402
 import sys  # noqa: E402
 from pathlib import Path  # noqa: E402
 
-from koopman_pendulum.bench.cross_validation import CV_SUFFIX, run_cv_case  # noqa: E402
+from koopman_models.sweep_cv import AGGREGATES  # noqa: E402
+from koopman_pendulum.bench.cross_validation import (  # noqa: E402
+    CV_SUFFIX,
+    baseline_fold_errors,
+    run_cv_case,
+)
 from koopman_pendulum.bench.protocols import PROTOCOLS, protocol_data  # noqa: E402
 from koopman_pendulum.bench.pykoop_compare import (  # noqa: E402
     METHODS,
@@ -91,6 +99,7 @@ def run(
     n_jobs: int,
     cv: int = 0,
     fold_check: bool = True,
+    aggregate: str = "mean",
 ) -> list[dict]:
     """Run (or load) every case; returns them in protocol, seed order (with ``cv``: the
     cross-validated records merged into each case)."""
@@ -115,18 +124,27 @@ def run(
             else:
                 print(case_line_safe(case), "(cached)", flush=True)
             if cv:
-                tag = "" if fold_check else "r"  # r: only the refit on all rollouts judged
-                cv_path = out / f"{proto}_seed{seed}_cv{cv}{tag}.json"
+                cv_path = out / f"{proto}_seed{seed}_{cv_tag(cv, fold_check, aggregate)}.json"
                 cv_case = _cached(cv_path, quick, force)
                 if cv_case is None:
                     data = data or protocol_data(proto, seed, quick=quick)
+                    reuse = baseline_folds(
+                        out, proto, seed, cv, quick=quick, force=force, data=data
+                    )
                     cv_case = {
                         "quick": quick,
                         "format": CASE_FORMAT,
                         **run_cv_case(
-                            data, folds=cv, quick=quick, n_jobs=n_jobs, fold_check=fold_check
+                            data,
+                            folds=cv,
+                            quick=quick,
+                            n_jobs=n_jobs,
+                            fold_check=fold_check,
+                            aggregate=aggregate,
+                            reuse=reuse,
                         ),
                     }
+                    cv_case.pop("fold_errors")  # kept once, in folds_path
                     write_json(cv_path, cv_case)
                     cv_case = json.loads(cv_path.read_text())
                 case["methods"].update(cv_case["methods"])
@@ -135,6 +153,33 @@ def run(
                 print(case_line_safe(case, suffixes=(CV_SUFFIX,)), flush=True)
             cases.append(case)
     return cases
+
+
+def cv_tag(cv: int, fold_check: bool = True, aggregate: str = "mean") -> str:
+    """File tag of a cross-validated case: ``cv<K>`` (+ ``r``: only the refit on all rollouts
+    judged; + ``_<aggregate>`` unless the mean)."""
+    return f"cv{cv}{'' if fold_check else 'r'}{'' if aggregate == 'mean' else '_' + aggregate}"
+
+
+def folds_path(out: Path, proto: str, seed: int, cv: int) -> Path:
+    """Cache of the baselines' fold errors of a case (:func:`baseline_fold_errors`): they depend
+    on neither the aggregate nor the per-fold check, so every ``cv<K>*`` case shares them."""
+    return out / f"{proto}_seed{seed}_cv{cv}_folds.json"
+
+
+def baseline_folds(
+    out: Path, proto: str, seed: int, cv: int, *, quick: bool, force: bool = False, data=None
+) -> dict:
+    """The baselines' fold errors of a case, read from :func:`folds_path` or computed there."""
+    path = folds_path(out, proto, seed, cv)
+    cached = _cached(path, quick, force)
+    if cached is not None and cached.get("folds") == cv:
+        return cached["fold_errors"]
+    data = data or protocol_data(proto, seed, quick=quick)
+    rollouts = list(data["train"]) + list(data["validation"])
+    errors = baseline_fold_errors(rollouts, cv, quick=quick)
+    write_json(path, {"quick": quick, "format": CASE_FORMAT, "folds": cv, "fold_errors": errors})
+    return json.loads(path.read_text())["fold_errors"]
 
 
 def case_line_safe(case: dict, suffixes: tuple[str, ...] = ("", "_refit")) -> str:
@@ -165,6 +210,12 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="cross-validated sweep without its per-fold stability check (fold_check=False)",
     )
+    ap.add_argument(
+        "--cv-aggregate",
+        choices=AGGREGATES,
+        default="mean",
+        help="how every method's fold errors are combined (koopman_models.sweep_cv)",
+    )
     args = ap.parse_args(argv)
     if args.cv and args.cv < 2:
         ap.error(f"--cv must be 0 (off) or at least 2 folds, got {args.cv}")
@@ -177,6 +228,7 @@ def main(argv: list[str] | None = None) -> int:
         n_jobs=args.n_jobs,
         cv=args.cv,
         fold_check=not args.cv_refit_only,
+        aggregate=args.cv_aggregate,
     )
     for c in cases:
         case_line_safe(c)
@@ -189,7 +241,8 @@ def main(argv: list[str] | None = None) -> int:
             *(
                 [
                     f"Selected by {args.cv}-fold cross-validation over training + validation "
-                    "(folds by rollout), refitted on all of it:\n",
+                    f"(folds by rollout, fold errors combined by {args.cv_aggregate}), "
+                    "refitted on all of it:\n",
                     summary_markdown(cases, suffix=CV_SUFFIX),
                 ]
                 if args.cv

@@ -130,3 +130,30 @@ def test_cross_validated_methods_ignore_the_test_rollouts():
     for name in CV_METHODS:
         assert noisy["methods"][name]["config"] == case["methods"][name]["config"], name
         assert noisy["methods"][name]["test_mean_abs"] != case["methods"][name]["test_mean_abs"]
+
+
+def test_cv_aggregate_selects_every_method_from_the_same_fold_errors():
+    """Another aggregate re-selects the baselines from their recorded fold errors (reused, not
+    recomputed) and ranks ours the same way."""
+    from koopman_models.sweep_cv import aggregate_fold_errors
+    from koopman_pendulum.bench.cross_validation import run_cv_case
+
+    data = protocol_data("upright", 0, quick=True)
+    base = run_cv_case(data, folds=2, quick=True)
+    rec = base["fold_errors"]["pykoop"]
+    assert np.array(rec["errors"]["pykoop_relifted"]).shape == (2, len(rec["options"]))
+    case = run_cv_case(data, folds=2, quick=True, aggregate="log_mean", reuse=base["fold_errors"])
+    assert case["fold_errors"] == base["fold_errors"]  # the same seconds: reused
+    for name in ("pykoop_relifted", "pykoop_lifted"):
+        score = aggregate_fold_errors(np.array(rec["errors"][name]), "log_mean")
+        cfg = case["methods"][name + "_cv"]["config"]
+        assert [cfg["order"], cfg["alpha"]] == rec["options"][int(np.argmin(score))]
+        assert cfg["aggregate"] == "log_mean"
+    dmd = base["fold_errors"]["dmd"]
+    score = aggregate_fold_errors(np.array(dmd["errors"]["dmd"]), "log_mean")
+    assert case["methods"]["dmd_cv"]["config"]["alpha"] == dmd["options"][int(np.argmin(score))]
+    assert case["methods"]["ours_cv"]["config"]["aggregate"] == "log_mean"
+    # fold errors of other options are not taken: computed again
+    other = {"pykoop": {**rec, "options": rec["options"][:1]}}
+    again = run_cv_case(data, folds=2, quick=True, reuse=other)
+    assert again["fold_errors"]["pykoop"]["options"] == rec["options"]

@@ -1,4 +1,4 @@
-"""K-fold cross-validated sweep: folds by rollout, selection by the mean fold error, refit."""
+"""K-fold cross-validated sweep: folds by rollout, selection by the aggregated fold error, refit."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import pytest
 from _toy_systems import bilinear_rollout
 
 from koopman_models import Trajectory, cross_validated_sweep, make_model, sweep
-from koopman_models.sweep_cv import rollout_folds
+from koopman_models.sweep_cv import aggregate_fold_errors, rollout_folds
 
 
 @pytest.fixture(scope="module")
@@ -65,6 +65,43 @@ def test_selection_is_the_best_mean_over_folds_and_the_refit_uses_all(rollouts) 
     refit = make_model(res.configs[res.best_row["id"]]).fit(noisy)
     x0, u = noisy[0].states[0], noisy[0].inputs
     np.testing.assert_allclose(res.best.predict(x0, u), refit.predict(x0, u))
+
+
+def test_fold_error_aggregates_by_hand() -> None:
+    e = np.array([[0.1, 0.2, 0.4, np.inf], [0.001, 0.004, 0.002, 0.001], [1.0, 0.5, 0.9, 0.1]])
+    got = {a: aggregate_fold_errors(e, a) for a in ("mean", "log_mean", "median", "mean_rank")}
+    np.testing.assert_allclose(got["mean"][:3], [1.101 / 3, 0.704 / 3, 1.302 / 3])
+    np.testing.assert_allclose(got["log_mean"][:3], np.cbrt([1e-4, 4e-4, 7.2e-4]))
+    np.testing.assert_allclose(got["median"][:3], [0.1, 0.2, 0.4])
+    # ranks among the first three (the fourth failed a fold): (1,1,3), (2,3,1), (3,2,2)
+    np.testing.assert_allclose(got["mean_rank"][:3], [5 / 3, 2.0, 7 / 3])
+    for a, v in got.items():
+        assert v[3] == np.inf, a  # a failed fold excludes the candidate whatever the rest
+    # the hardest fold decides the mean; the scale-free scores see the other folds too
+    assert np.argmin(got["mean"]) == 1 and np.argmin(got["log_mean"]) == 0
+    np.testing.assert_array_equal(aggregate_fold_errors(np.full((2, 3), np.nan)), np.inf)
+    with pytest.raises(ValueError, match="aggregate must be one of"):
+        aggregate_fold_errors(e, "max")
+    with pytest.raises(ValueError, match=r"shape \(folds, candidates\)"):
+        aggregate_fold_errors(e[0])
+
+
+def test_the_ranking_follows_the_aggregate(rollouts) -> None:
+    noisy = [
+        Trajectory(t.states + 1e-3 * np.random.default_rng(i).standard_normal(t.states.shape),
+                   t.inputs, t.dt)
+        for i, t in enumerate(rollouts)
+    ]  # fmt: skip
+    for agg in ("log_mean", "mean_rank"):
+        res = cross_validated_sweep(noisy, 3, aggregate=agg, **GRID)
+        assert res.aggregate == agg
+        errors = np.array([r["fold_mean_abs"] for r in res.table]).T
+        np.testing.assert_allclose([r["cv_score"] for r in res.table],
+                                   aggregate_fold_errors(errors, agg))  # fmt: skip
+        first = min(res.table, key=lambda r: r["cv_score"])
+        assert res.best_row["rank"] == 0 and res.best_row["id"] == first["id"]
+    with pytest.raises(ValueError, match="aggregate must be one of"):
+        cross_validated_sweep(rollouts, 2, aggregate="max", **GRID)
 
 
 def test_without_a_passing_candidate_the_least_diverging_is_returned(rollouts) -> None:

@@ -12,6 +12,9 @@ The same folds (:func:`koopman_models.sweep_cv.fold_splits`, round robin) for ev
   estimators are scikit-learn estimators) does it;
 * DMD: α of :data:`~koopman_pendulum.bench.methods.DMD_ALPHAS` the same way.
 
+The fold errors of every option are combined by the same ``aggregate`` for every method
+(:func:`koopman_models.sweep_cv.aggregate_fold_errors`; "mean" is scikit-learn's).
+
 The test rollouts enter nothing but the scores (:func:`run_cv_case`).
 """
 
@@ -24,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from koopman_models.sweep_cv import cross_validated_sweep, fold_splits
+from koopman_models.sweep_cv import aggregate_fold_errors, cross_validated_sweep, fold_splits
 from koopman_pendulum.bench.methods import (
     DMD_ALPHAS,
     OURS_KEYS,
@@ -38,7 +41,14 @@ from koopman_pendulum.bench.methods import (
     rollout_errors,
 )
 
-__all__ = ["CV_METHODS", "CV_SUFFIX", "fit_cv_methods", "run_cv_case"]
+__all__ = [
+    "CV_METHODS",
+    "CV_SUFFIX",
+    "baseline_fold_errors",
+    "fit_cv_methods",
+    "fold_errors",
+    "run_cv_case",
+]
 
 #: Name of a method's cross-validated version: ``<method>_cv``.
 CV_SUFFIX = "_cv"
@@ -47,20 +57,86 @@ CV_METHODS: tuple[str, ...] = tuple(
 )
 
 
-def _cv_best(
+def fold_errors(
     options: Sequence[Any],
     fit: Callable[[Sequence[Any], Any], Any],
     predictors: Mapping[str, Callable[[Any], Any]],
     splits: Sequence[tuple[list[Any], list[Any]]],
-) -> dict[str, tuple[float, Any]]:
-    """Per predictor name: (mean held-out ε, option) of the best option; ties: the first."""
-    scores = {name: np.zeros(len(options)) for name in predictors}
+) -> dict[str, np.ndarray]:
+    """Per predictor name: held-out ε of every option on every fold, shape (K, n_options)."""
+    errors = {name: np.full((len(splits), len(options)), np.inf) for name in predictors}
     for j, opt in enumerate(options):
-        for train, held in splits:
+        for k, (train, held) in enumerate(splits):
             model = fit(train, opt)
             for name, make in predictors.items():
-                scores[name][j] += rollout_errors(make(model), held)["mean_abs"] / len(splits)
-    return {name: (float(s.min()), options[int(np.argmin(s))]) for name, s in scores.items()}
+                errors[name][k, j] = rollout_errors(make(model), held)["mean_abs"]
+    return errors
+
+
+def _cv_best(errors: np.ndarray, options: Sequence[Any], aggregate: str) -> tuple[float, Any]:
+    """(score, option) of the best option by ``aggregate`` of its fold errors; ties: the first.
+    An option that failed a fold (non-finite ε) never wins unless all did."""
+    score = aggregate_fold_errors(np.asarray(errors, dtype=float), aggregate)
+    j = int(np.argmin(score))
+    return float(score[j]), options[j]
+
+
+def _reused(
+    rec: Mapping[str, Any] | None, options: Sequence[Any], n_folds: int
+) -> dict[str, np.ndarray] | None:
+    """The fold errors of ``rec`` if it holds them for exactly these options and folds."""
+    if not rec or rec.get("options") != _stored(options):
+        return None
+    errs = {k: np.array(v, dtype=float) for k, v in rec["errors"].items()}
+    if not all(e.shape == (n_folds, len(options)) for e in errs.values()):
+        return None
+    return errs
+
+
+def _stored(options: Sequence[Any]) -> list[Any]:
+    return [list(o) if isinstance(o, (list, tuple)) else o for o in options]
+
+
+def _baseline_options(quick: bool) -> dict[str, list[Any]]:
+    """The baselines' options: pykoop (order, α) and DMD α (``quick``: pykoop orders 1-2)."""
+    orders = (1, 2) if quick else PYKOOP_ORDERS
+    return {"pykoop": [(o, a) for o in orders for a in PYKOOP_ALPHAS], "dmd": list(DMD_ALPHAS)}
+
+
+_PYKOOP_PREDICTORS: dict[str, Callable[[Any], Any]] = {
+    "pykoop_relifted": lambda kp: pykoop_predictor(kp, True),
+    "pykoop_lifted": lambda kp: pykoop_predictor(kp, False),
+}
+
+
+def baseline_fold_errors(
+    rollouts: Sequence[Any],
+    folds: int,
+    *,
+    quick: bool = False,
+    reuse: Mapping[str, Any] | None = None,
+) -> dict[str, dict[str, Any]]:
+    """The baselines' held-out ε of every option on every fold: ``{"pykoop" | "dmd":
+    {"options", "errors": {predictor: (K, n_options) as lists}, "seconds"}}``. They depend on
+    neither the aggregate nor ours: a ``reuse``d record of the same options and folds is taken
+    as it is (the costly part of the baselines' cross-validation, 36 pykoop fits per fold)."""
+    splits = fold_splits(list(rollouts), folds)
+    fits = {"pykoop": lambda r, oa: pykoop_fit(r, *oa), "dmd": dmd_fit}
+    preds = {"pykoop": _PYKOOP_PREDICTORS, "dmd": {"dmd": dmd_predictor}}
+    out = {}
+    for name, options in _baseline_options(quick).items():
+        old = (reuse or {}).get(name)
+        if _reused(old, options, len(splits)) is not None:
+            out[name] = dict(old)
+            continue
+        t0 = time.perf_counter()
+        errs = fold_errors(options, fits[name], preds[name], splits)
+        out[name] = {
+            "options": _stored(options),
+            "errors": {k: v.tolist() for k, v in errs.items()},
+            "seconds": time.perf_counter() - t0,
+        }
+    return out
 
 
 def fit_cv_methods(
@@ -71,11 +147,15 @@ def fit_cv_methods(
     quick: bool = False,
     n_jobs: int = 1,
     fold_check: bool = True,
-) -> dict[str, Fitted]:
+    aggregate: str = "mean",
+    reuse: Mapping[str, Any] | None = None,
+) -> tuple[dict[str, Fitted], dict[str, Any]]:
     """Every method of :data:`CV_METHODS`, selected by ``folds``-fold cross-validation over
-    ``train + validation`` and refitted on all of it (module docstring)."""
+    ``train + validation`` (the fold errors combined by ``aggregate``, see
+    :func:`koopman_models.sweep_cv.aggregate_fold_errors`) and refitted on all of it (module
+    docstring); and the baselines' fold errors (:func:`baseline_fold_errors`, which takes
+    ``reuse``)."""
     rollouts = list(train) + list(validation)
-    splits = fold_splits(rollouts, folds)
     out: dict[str, Fitted] = {}
 
     t0 = time.perf_counter()
@@ -83,11 +163,23 @@ def fit_cv_methods(
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         res = cross_validated_sweep(
-            rollouts, folds, trig=[2], n_jobs=n_jobs, fold_check=fold_check, **kw
+            rollouts,
+            folds,
+            trig=[2],
+            n_jobs=n_jobs,
+            fold_check=fold_check,
+            aggregate=aggregate,
+            **kw,
         )
     row = res.best_row
     config = {k: row.get(k) for k in OURS_KEYS if k in row}
-    config.update(folds=folds, fold_check=fold_check, rank=row["rank"], n_checked=res.n_checked)
+    config.update(
+        folds=folds,
+        fold_check=fold_check,
+        aggregate=aggregate,
+        rank=row["rank"],
+        n_checked=res.n_checked,
+    )
     model = res.best
     out["ours" + CV_SUFFIX] = Fitted(
         "ours" + CV_SUFFIX,
@@ -97,38 +189,32 @@ def fit_cv_methods(
         time.perf_counter() - t0,
     )
 
-    t0 = time.perf_counter()
-    orders = (1, 2) if quick else PYKOOP_ORDERS
-    options = [(o, a) for o in orders for a in PYKOOP_ALPHAS]
-    preds = {
-        "pykoop_relifted": lambda kp: pykoop_predictor(kp, True),
-        "pykoop_lifted": lambda kp: pykoop_predictor(kp, False),
-    }
-    best = _cv_best(options, lambda r, oa: pykoop_fit(r, *oa), preds, splits)
-    elapsed = time.perf_counter() - t0
-    for name, (score, (order, alpha)) in best.items():
+    record = baseline_fold_errors(rollouts, folds, quick=quick, reuse=reuse)
+    options = _baseline_options(quick)
+    for name, predictor in _PYKOOP_PREDICTORS.items():
+        errors = np.array(record["pykoop"]["errors"][name], dtype=float)
+        score, (order, alpha) = _cv_best(errors, options["pykoop"], aggregate)
         t1 = time.perf_counter()
         kp = pykoop_fit(rollouts, order, alpha)
         cfg = {"order": order, "alpha": alpha, "relift_state": name == "pykoop_relifted"}
         out[name + CV_SUFFIX] = Fitted(
             name + CV_SUFFIX,
-            preds[name](kp),
-            {**cfg, "folds": folds},
+            predictor(kp),
+            {**cfg, "folds": folds, "aggregate": aggregate},
             score,
-            elapsed + time.perf_counter() - t1,
+            record["pykoop"]["seconds"] + time.perf_counter() - t1,
         )
-
-    t0 = time.perf_counter()
-    dmd = _cv_best(list(DMD_ALPHAS), dmd_fit, {"dmd": dmd_predictor}, splits)
-    score, alpha = dmd["dmd"]
+    errors = np.array(record["dmd"]["errors"]["dmd"], dtype=float)
+    score, alpha = _cv_best(errors, options["dmd"], aggregate)
+    t1 = time.perf_counter()
     out["dmd" + CV_SUFFIX] = Fitted(
         "dmd" + CV_SUFFIX,
         dmd_predictor(dmd_fit(rollouts, alpha)),
-        {"alpha": float(alpha), "folds": folds},
+        {"alpha": float(alpha), "folds": folds, "aggregate": aggregate},
         score,
-        time.perf_counter() - t0,
+        record["dmd"]["seconds"] + time.perf_counter() - t1,
     )
-    return out
+    return out, record
 
 
 def run_cv_case(
@@ -138,15 +224,26 @@ def run_cv_case(
     quick: bool = False,
     n_jobs: int = 1,
     fold_check: bool = True,
+    aggregate: str = "mean",
+    reuse: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """The cross-validated methods of one case, scored on ``data["test"]`` as
     :func:`koopman_pendulum.bench.pykoop_compare.run_case` scores the others: ``{"folds",
-    "methods": {name: record}, "ratio_cv", "ratio_dmd_cv"}``."""
+    "fold_check", "aggregate", "methods": {name: record}, "ratio_cv", "ratio_dmd_cv",
+    "fold_errors"}`` (``reuse``: the ``fold_errors`` of an earlier case of the same data and
+    folds, taken instead of being computed again)."""
     from koopman_pendulum.bench.pykoop_compare import data_box, method_record, ratios_to_references
 
     train, val = list(data["train"]), list(data["validation"])
-    fitted = fit_cv_methods(
-        train, val, folds=folds, quick=quick, n_jobs=n_jobs, fold_check=fold_check
+    fitted, record = fit_cv_methods(
+        train,
+        val,
+        folds=folds,
+        quick=quick,
+        n_jobs=n_jobs,
+        fold_check=fold_check,
+        aggregate=aggregate,
+        reuse=reuse,
     )
     box = data_box(train + val)
     methods = {name: method_record(fitted[name], data, box) for name in CV_METHODS}
@@ -154,7 +251,9 @@ def run_cv_case(
     return {
         "folds": folds,
         "fold_check": fold_check,
+        "aggregate": aggregate,
         "methods": methods,
         "ratio_cv": ratio,
         "ratio_dmd_cv": ratio_dmd,
+        "fold_errors": record,
     }

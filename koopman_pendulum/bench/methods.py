@@ -123,9 +123,10 @@ OURS_KEYS: tuple[str, ...] = (
 
 def fit_ours(
     train: Sequence[Any], validation: Sequence[Any], *, quick: bool = False, n_jobs: int = 2
-) -> tuple[Fitted, Fitted, Any]:
+) -> tuple[Fitted, Fitted, Any, StabilityRule]:
     """The default sweep (``trig=[2]``; ``quick``: p 2-3, q 1 only, same variants),
-    its refit on ``train + validation`` (module doc), and the :class:`SweepResult`."""
+    its refit on ``train + validation`` (module doc), the :class:`SweepResult` and its
+    stability rule."""
     kw: dict[str, Any] = {"p": [2, 3], "q": [1.0]} if quick else {}
     t0 = time.perf_counter()
     with warnings.catch_warnings(record=True) as caught:
@@ -139,15 +140,12 @@ def fit_ours(
         "warnings": [str(w.message) for w in caught if issubclass(w.category, UserWarning)],
     }
     ours = selected_fitted("ours", res.best_row, res.best, elapsed, extra)
-    rule = StabilityRule.for_data(
-        as_trajectories(train),
-        as_trajectories(validation),
-        stress=res.settings["stress"],
-        angles=res.settings["angles"],
+    rule = StabilityRule.for_sweep(
+        res.settings, as_trajectories(train), as_trajectories(validation)
     )
     passing = passing_in_order(res, list(train), rule)
     refitted = refit_ours(ours, res.best, passing, res.configs, train, validation, rule)
-    return ours, refitted, res
+    return ours, refitted, res, rule
 
 
 def selected_fitted(

@@ -26,7 +26,6 @@ from typing import Any
 import numpy as np
 
 from koopman_models.candidate import StabilityRule, state_deviations
-from koopman_models.data import as_trajectories
 from koopman_pendulum.bench.methods import (
     ANGLE_STATES,
     REFIT_SUFFIX,
@@ -111,6 +110,7 @@ def method_record(fitted: Fitted, data: Mapping[str, Any], box: tuple[Any, Any])
 
 def _subgrid_records(
     res: Any,
+    rule: StabilityRule,
     train: list[Any],
     val: list[Any],
     data: Mapping[str, Any],
@@ -118,13 +118,8 @@ def _subgrid_records(
     methods: Mapping[str, Mapping[str, Any]],
 ) -> dict[str, Any]:
     """Test scores of the selections of :data:`koopman_pendulum.bench.subgrids.SUBGRIDS`
-    (as selected and refitted), with their ratios to the same pykoop / DMD records."""
-    rule = StabilityRule.for_data(
-        as_trajectories(train),
-        as_trajectories(val),
-        stress=res.settings["stress"],
-        angles=res.settings["angles"],
-    )
+    (as selected and refitted under the sweep's ``rule``), with their ratios to the same
+    pykoop / DMD records."""
     out: dict[str, Any] = {}
     for name, sel in subgrid_selections(res, train, rule).items():
         if sel is None:
@@ -162,7 +157,7 @@ def run_case(data: Mapping[str, Sequence[Any]], *, quick: bool = False, n_jobs: 
     "ratio_refit", "ratio_dmd_refit", "data", "theta_range"}``."""
     train, val = list(data["train"]), list(data["validation"])
     fitted: dict[str, Fitted] = {}
-    fitted["ours"], fitted["ours" + REFIT_SUFFIX], res = fit_ours(
+    fitted["ours"], fitted["ours" + REFIT_SUFFIX], res, rule = fit_ours(
         train, val, quick=quick, n_jobs=n_jobs
     )
     fitted.update(fit_pykoop(train, val, orders=(1, 2) if quick else (1, 2, 3)))
@@ -171,7 +166,7 @@ def run_case(data: Mapping[str, Sequence[Any]], *, quick: bool = False, n_jobs: 
     methods = {name: method_record(fitted[name], data, box) for name in METHODS + REFIT_METHODS}
     ratio, ratio_dmd = ratios_to_references(methods, "")
     ratio_refit, ratio_dmd_refit = ratios_to_references(methods, REFIT_SUFFIX)
-    subgrids = _subgrid_records(res, train, val, data, box, methods)
+    subgrids = _subgrid_records(res, rule, train, val, data, box, methods)
     theta = np.concatenate([s[:, 2] for s, _, _ in train + val])
     return {
         "methods": methods,
