@@ -306,13 +306,15 @@ def dmd_predictor(W: np.ndarray) -> Predictor:
 
 
 def dmd_fit(rollouts: Sequence[Any], alpha: float) -> np.ndarray:
-    """``W`` of ``min ‖Y - W Φ‖² / N + alpha ‖W‖²`` with ``Φ = [1; x; u]``."""
+    """``W`` of ``min ‖Y - W Φ‖² / N + alpha ‖W‖²`` with ``Φ = [1; x; u]``: least squares on
+    the ridge-augmented rows ``[Φ; √(N alpha) I]`` (no normal equations)."""
     phi = np.vstack([np.column_stack([np.ones(len(u)), s[:-1], u]) for s, u, _ in rollouts])
     y = np.vstack([s[1:] for s, _, _ in rollouts])
-    if alpha == 0:
-        return np.linalg.lstsq(phi, y, rcond=None)[0].T
-    G = phi.T @ phi / len(y) + alpha * np.eye(phi.shape[1])
-    return np.linalg.solve(G, phi.T @ y / len(y)).T
+    if alpha > 0:
+        d = phi.shape[1]
+        phi = np.vstack([phi, np.sqrt(len(y) * alpha) * np.eye(d)])
+        y = np.vstack([y, np.zeros((d, y.shape[1]))])
+    return np.linalg.lstsq(phi, y, rcond=None)[0].T
 
 
 def fit_dmd(

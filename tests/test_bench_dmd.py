@@ -1,0 +1,38 @@
+"""The benchmark's linear DMD baseline: exact on a linear system, ridge as its closed form."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from koopman_pendulum.bench.methods import dmd_fit, dmd_predictor
+
+
+def _linear_rollouts(rng, A, B, c, n=4, T=60):
+    out = []
+    for _ in range(n):
+        u = rng.uniform(-1, 1, (T, B.shape[1]))
+        x = np.empty((T + 1, A.shape[0]))
+        x[0] = rng.uniform(-1, 1, A.shape[0])
+        for k in range(T):
+            x[k + 1] = A @ x[k] + B @ u[k] + c
+        out.append((x, u, 0.01))
+    return out
+
+
+def test_dmd_recovers_a_linear_system_and_its_ridge_is_the_closed_form():
+    rng = np.random.default_rng(0)
+    A = np.array([[0.9, 0.1], [-0.2, 0.8]])
+    B = np.array([[0.0], [0.5]])
+    c = np.array([0.01, -0.02])
+    rolls = _linear_rollouts(rng, A, B, c)
+    W = dmd_fit(rolls, 0.0)
+    np.testing.assert_allclose(W, np.column_stack([c, A, B]), atol=1e-12)
+    x, u, _ = rolls[0]
+    np.testing.assert_allclose(dmd_predictor(W)(x[0], u), x, atol=1e-10)
+    phi = np.vstack([np.column_stack([np.ones(len(u)), s[:-1], u]) for s, u, _ in rolls])
+    y = np.vstack([s[1:] for s, _, _ in rolls])
+    for alpha in (1e-6, 1e-2, 10.0):
+        G = phi.T @ phi / len(y) + alpha * np.eye(phi.shape[1])
+        ref = np.linalg.solve(G, phi.T @ y / len(y)).T  # the reference the fit must equal
+        np.testing.assert_allclose(dmd_fit(rolls, alpha), ref, rtol=1e-9, atol=1e-12)
+    assert np.abs(dmd_fit(rolls, 10.0)).sum() < np.abs(W).sum()  # the ridge shrinks
