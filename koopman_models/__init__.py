@@ -23,7 +23,7 @@ from koopman_models.loading import load_model
 from koopman_models.model_factory import make_model
 from koopman_models.polynomials import FAMILIES, get_family
 from koopman_models.selection import select_best
-from koopman_models.sweep_cv import CrossValidatedSweep, cross_validated_sweep
+from koopman_models.sweep_cv import CrossValidatedSweep, cross_validated_sweep, reselect
 from koopman_models.version import VERSION
 
 __version__ = VERSION
@@ -48,6 +48,7 @@ __all__ = [
     "load_model",
     "make_model",
     "pq_indices",
+    "reselect",
     "select_best",
     "sweep",
 ]

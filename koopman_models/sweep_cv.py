@@ -35,6 +35,7 @@ and was selected, at 0.237 and unbounded over 10× the test inputs. Over the ben
 
 from __future__ import annotations
 
+import hashlib
 import math
 import time
 import warnings
@@ -57,6 +58,7 @@ __all__ = [
     "aggregate_fold_errors",
     "cross_validated_sweep",
     "fold_splits",
+    "reselect",
     "rollout_folds",
 ]
 
@@ -178,11 +180,14 @@ class CrossValidatedSweep:
         The K sweeps (train = the other folds, validation = this fold).
     configs : list of dict
         Model configuration of every candidate: ``make_model(configs[i]).fit(rollouts)``.
-    criterion : str
+    criterion, aggregate : str
+    fold_check : bool
     n_checked : int
         Candidates refitted on all rollouts and judged before one passed.
     elapsed : float
         Wall seconds.
+    data_digest : str
+        SHA-256 of the rollouts (states, inputs, dt), which :func:`reselect` checks.
     """
 
     best: Any
@@ -193,8 +198,10 @@ class CrossValidatedSweep:
     configs: list[dict[str, Any]] = field(repr=False)
     criterion: str = "mean_abs"
     aggregate: str = "mean"
+    fold_check: bool = True
     n_checked: int = 0
     elapsed: float = 0.0
+    data_digest: str = ""
 
 
 def _fold_sweeps(
@@ -288,10 +295,7 @@ def cross_validated_sweep(
         (``validation``, ``keep_models``, ``check_all``), and what :func:`sweep` refuses.
     """
     t0 = time.perf_counter()
-    if criterion not in CRITERIA:
-        raise ValueError(f"criterion must be one of {CRITERIA}, got {criterion!r}")
-    if aggregate not in AGGREGATES:
-        raise ValueError(f"aggregate must be one of {AGGREGATES}, got {aggregate!r}")
+    _check_rule_options(criterion, aggregate)
     fixed = sorted({"validation", "keep_models", "check_all"} & set(sweep_kw))
     if fixed:
         raise ValueError(f"cross_validated_sweep sets {fixed} itself; remove them")
@@ -299,6 +303,72 @@ def cross_validated_sweep(
     splits = fold_splits(trajs, folds)
     kw = {**sweep_kw, "criterion": criterion, "progress": progress}
     results = _fold_sweeps(splits, kw)
+    return _select(trajs, splits, results, criterion, aggregate, fold_check, t0)
+
+
+def reselect(
+    cv: CrossValidatedSweep,
+    rollouts: Any,
+    *,
+    criterion: str | None = None,
+    aggregate: str | None = None,
+    fold_check: bool | None = None,
+) -> CrossValidatedSweep:
+    """The selection of ``cv``'s fold sweeps under another ``criterion``, ``aggregate`` or
+    ``fold_check`` (None: as in ``cv``), without sweeping again: the ranking, the checks and
+    the refit of :func:`cross_validated_sweep` on the same ``rollouts``.
+
+    Raises
+    ------
+    ValueError
+        If ``rollouts`` are not the data ``cv`` was computed on (their digest differs), or for
+        an invalid ``criterion`` or ``aggregate``.
+
+    >>> # res = cross_validated_sweep(rollouts, 4, trig=[2])
+    >>> # by_rank = reselect(res, rollouts, aggregate="mean_rank")
+    """
+    t0 = time.perf_counter()
+    criterion = cv.criterion if criterion is None else criterion
+    aggregate = cv.aggregate if aggregate is None else aggregate
+    fold_check = cv.fold_check if fold_check is None else bool(fold_check)
+    _check_rule_options(criterion, aggregate)
+    trajs = as_trajectories(rollouts)
+    if _digest(trajs) != cv.data_digest:
+        raise ValueError(
+            "rollouts differ from the data of this cross-validated sweep (digest mismatch): "
+            "pass the same rollouts, in the same order"
+        )
+    splits = fold_splits(trajs, len(cv.folds))
+    return _select(trajs, splits, cv.fold_results, criterion, aggregate, fold_check, t0)
+
+
+def _check_rule_options(criterion: str, aggregate: str) -> None:
+    if criterion not in CRITERIA:
+        raise ValueError(f"criterion must be one of {CRITERIA}, got {criterion!r}")
+    if aggregate not in AGGREGATES:
+        raise ValueError(f"aggregate must be one of {AGGREGATES}, got {aggregate!r}")
+
+
+def _digest(trajs: Sequence[Trajectory]) -> str:
+    h = hashlib.sha256()
+    for t in trajs:
+        for a in (t.states, t.inputs, np.float64(t.dt)):
+            arr = np.ascontiguousarray(a, dtype=np.float64)
+            h.update(str(arr.shape).encode())
+            h.update(arr.tobytes())
+    return h.hexdigest()
+
+
+def _select(
+    trajs: list[Trajectory],
+    splits: list[tuple[list[Trajectory], list[Trajectory]]],
+    results: list[Any],
+    criterion: str,
+    aggregate: str,
+    fold_check: bool,
+    t0: float,
+) -> CrossValidatedSweep:
+    """Steps 2-3 of the module docstring on the fold sweeps ``results``."""
     mean_abs, max_abs = _scores(results, criterion)
     cv = {c: s.mean(axis=0) for c, s in (("mean_abs", mean_abs), ("max_abs", max_abs))}
     fold_scores = mean_abs if criterion == "mean_abs" else max_abs
@@ -368,11 +438,13 @@ def cross_validated_sweep(
         best=model,
         best_row=row,
         table=table,
-        folds=rollout_folds(len(trajs), folds),
+        folds=rollout_folds(len(trajs), len(splits)),
         fold_results=results,
         configs=configs,
         criterion=criterion,
         aggregate=aggregate,
+        fold_check=fold_check,
         n_checked=len(tried),
         elapsed=time.perf_counter() - t0,
+        data_digest=_digest(trajs),
     )

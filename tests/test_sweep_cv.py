@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from _toy_systems import bilinear_rollout
 
-from koopman_models import Trajectory, cross_validated_sweep, make_model, sweep
+from koopman_models import Trajectory, cross_validated_sweep, make_model, reselect, sweep
 from koopman_models.sweep_cv import aggregate_fold_errors, rollout_folds
 
 
@@ -102,6 +102,31 @@ def test_the_ranking_follows_the_aggregate(rollouts) -> None:
         assert res.best_row["rank"] == 0 and res.best_row["id"] == first["id"]
     with pytest.raises(ValueError, match="aggregate must be one of"):
         cross_validated_sweep(rollouts, 2, aggregate="max", **GRID)
+
+
+def test_reselect_equals_a_fresh_cross_validated_sweep(rollouts) -> None:
+    """Ranking the kept fold sweeps another way gives what sweeping again with that rule gives."""
+    noisy = [
+        Trajectory(t.states + 1e-3 * np.random.default_rng(i).standard_normal(t.states.shape),
+                   t.inputs, t.dt)
+        for i, t in enumerate(rollouts)
+    ]  # fmt: skip
+    base = cross_validated_sweep(noisy, 3, **GRID)
+    same = reselect(base, noisy)
+    assert same.best_row["id"] == base.best_row["id"] and same.fold_check is True
+    for kw in ({"aggregate": "median"}, {"criterion": "max_abs"}, {"fold_check": False}):
+        fresh = cross_validated_sweep(noisy, 3, **kw, **GRID)
+        again = reselect(base, noisy, **kw)
+        assert again.best_row["id"] == fresh.best_row["id"], kw
+        assert [r["cv_score"] for r in again.table] == [r["cv_score"] for r in fresh.table]
+        x0, u = noisy[1].states[0], noisy[1].inputs
+        np.testing.assert_allclose(again.best.predict(x0, u), fresh.best.predict(x0, u))
+    with pytest.raises(ValueError, match="digest mismatch"):
+        reselect(base, rollouts)  # not the data it was computed on
+    with pytest.raises(ValueError, match="digest mismatch"):
+        reselect(base, noisy[::-1])  # same rollouts, other order: other folds
+    with pytest.raises(ValueError, match="aggregate must be one of"):
+        reselect(base, noisy, aggregate="max")
 
 
 def test_without_a_passing_candidate_the_least_diverging_is_returned(rollouts) -> None:

@@ -1,0 +1,41 @@
+"""scripts/bench_cv_selection.py on a tiny problem: every rule scored, cached cells read back."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+pytestmark = pytest.mark.slow
+
+SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "bench_cv_selection.py"
+
+
+def _script():
+    spec = importlib.util.spec_from_file_location("bench_cv_selection", SCRIPT)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_every_selection_rule_is_scored_and_the_cell_is_cached(tmp_path, capsys):
+    mod = _script()
+    argv = ["--quick", "--seeds", "0", "--protocols", "upright", "--out", str(tmp_path)]
+    assert mod.main(argv) == 0
+    cell = json.loads((tmp_path / "upright_seed0.json").read_text())
+    assert set(mod.METHODS) <= set(cell) and cell["folds"] == 4
+    for m in mod.METHODS:
+        assert cell[m]["test_mean_abs"] > 0 and isinstance(cell[m]["bounded_10x"], bool), m
+    assert cell["cv_mean_rank"]["config"]["rank"] >= 0
+    summary = (tmp_path / "summary.md").read_text()
+    assert "| cv_mean | 1.000 | 0 | 0 | 1/1 |" in summary  # the reference against itself
+    capsys.readouterr()
+    cell["cv_mean"]["test_mean_abs"] = 123.0  # a cached cell is read, not recomputed
+    (tmp_path / "upright_seed0.json").write_text(json.dumps(cell))
+    assert mod.main(argv) == 0
+    assert "cv_mean 123" in capsys.readouterr().out
+    with pytest.raises(SystemExit) as exc:
+        mod.main([*argv, "--folds", "1"])
+    assert exc.value.code == 2
