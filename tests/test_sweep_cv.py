@@ -18,6 +18,16 @@ def rollouts() -> list[Trajectory]:
     return [bilinear_rollout(rng.uniform(-1, 1, 2), rng.uniform(-1, 1, 50)) for _ in range(6)]
 
 
+@pytest.fixture(scope="module")
+def noisy(rollouts) -> list[Trajectory]:
+    """The rollouts with 1e-3 noise on the states: the candidates' fold errors differ."""
+    return [
+        Trajectory(t.states + 1e-3 * np.random.default_rng(i).standard_normal(t.states.shape),
+                   t.inputs, t.dt)
+        for i, t in enumerate(rollouts)
+    ]  # fmt: skip
+
+
 GRID = dict(families=["legendre"], p=[1, 2], q=[1.0], inputs=["linear", "bilinear"])
 
 
@@ -41,13 +51,8 @@ def test_a_system_in_the_model_class_is_recovered_exactly(rollouts) -> None:
     assert np.abs(res.best.predict(test.states[0], test.inputs) - test.states).max() < 1e-8
 
 
-def test_selection_is_the_best_mean_over_folds_and_the_refit_uses_all(rollouts) -> None:
+def test_selection_is_the_best_mean_over_folds_and_the_refit_uses_all(noisy) -> None:
     """The same numbers from plain sweeps on each fold, and the model refitted on every rollout."""
-    noisy = [
-        Trajectory(t.states + 1e-3 * np.random.default_rng(i).standard_normal(t.states.shape),
-                   t.inputs, t.dt)
-        for i, t in enumerate(rollouts)
-    ]  # fmt: skip
     res = cross_validated_sweep(noisy, 2, **GRID)
     folds = rollout_folds(len(noisy), 2)
     assert res.folds == folds
@@ -86,12 +91,7 @@ def test_fold_error_aggregates_by_hand() -> None:
         aggregate_fold_errors(e[0])
 
 
-def test_the_ranking_follows_the_aggregate(rollouts) -> None:
-    noisy = [
-        Trajectory(t.states + 1e-3 * np.random.default_rng(i).standard_normal(t.states.shape),
-                   t.inputs, t.dt)
-        for i, t in enumerate(rollouts)
-    ]  # fmt: skip
+def test_the_ranking_follows_the_aggregate(rollouts, noisy) -> None:
     for agg in ("log_mean", "mean_rank"):
         res = cross_validated_sweep(noisy, 3, aggregate=agg, **GRID)
         assert res.aggregate == agg
@@ -104,13 +104,8 @@ def test_the_ranking_follows_the_aggregate(rollouts) -> None:
         cross_validated_sweep(rollouts, 2, aggregate="max", **GRID)
 
 
-def test_reselect_equals_a_fresh_cross_validated_sweep(rollouts) -> None:
+def test_reselect_equals_a_fresh_cross_validated_sweep(rollouts, noisy) -> None:
     """Ranking the kept fold sweeps another way gives what sweeping again with that rule gives."""
-    noisy = [
-        Trajectory(t.states + 1e-3 * np.random.default_rng(i).standard_normal(t.states.shape),
-                   t.inputs, t.dt)
-        for i, t in enumerate(rollouts)
-    ]  # fmt: skip
     base = cross_validated_sweep(noisy, 3, **GRID)
     same = reselect(base, noisy)
     assert same.best_row["id"] == base.best_row["id"] and same.fold_check is True
