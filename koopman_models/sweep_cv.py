@@ -9,7 +9,8 @@ extrapolates badly wins. :func:`cross_validated_sweep` is scikit-learn's ``GridS
    ``k, k + K, k + 2K, …``; :func:`rollout_folds`), so each fold mixes the order they came in.
 2. For each fold the sweep fits every candidate of the grid on the other folds and scores it
    on this one (validation ε, or ε_M with ``criterion="max_abs"``); the score of a candidate
-   is the mean over the folds (infinite if it failed on any).
+   is the mean over the folds (or another ``aggregate``, :func:`aggregate_fold_errors`;
+   infinite if it failed on any).
 3. In the order of that score every candidate is judged by the sweep's stability rule
    (:mod:`koopman_models.candidate`): with ``fold_check=True`` (default) first its model of
    every fold on that fold's data (the fold sweeps' verdicts where they ran, else the model is
@@ -19,7 +20,8 @@ extrapolates badly wins. :func:`cross_validated_sweep` is scikit-learn's ``GridS
    every fold, all are refitted for that).
 
 Cost: ``folds`` sweeps (each on ``(K-1)/K`` of the data) plus one refit and stress check per
-candidate tried.
+candidate tried. :func:`reselect` ranks the kept fold sweeps another way (criterion,
+aggregate, fold check) at the cost of the checks and refits alone.
 
 Measured (``scripts/bench_vs_pykoop.py --cv 4``, resonant protocol seed 11, where one test
 rollout swings to 2.60 rad from hanging against ≤ 1.44 rad in the training and ≤ 2.13 rad in the
@@ -324,8 +326,8 @@ def reselect(
         If ``rollouts`` are not the data ``cv`` was computed on (their digest differs), or for
         an invalid ``criterion`` or ``aggregate``.
 
-    >>> # res = cross_validated_sweep(rollouts, 4, trig=[2])
-    >>> # by_rank = reselect(res, rollouts, aggregate="mean_rank")
+    Usage: ``res = cross_validated_sweep(rollouts, 4, trig=[2])``, then
+    ``reselect(res, rollouts, aggregate="mean_rank")``.
     """
     t0 = time.perf_counter()
     criterion = cv.criterion if criterion is None else criterion

@@ -81,16 +81,11 @@ def _cv_best(errors: np.ndarray, options: Sequence[Any], aggregate: str) -> tupl
     return float(score[j]), options[j]
 
 
-def _reused(
-    rec: Mapping[str, Any] | None, options: Sequence[Any], n_folds: int
-) -> dict[str, np.ndarray] | None:
-    """The fold errors of ``rec`` if it holds them for exactly these options and folds."""
+def _reusable(rec: Mapping[str, Any] | None, options: Sequence[Any], n_folds: int) -> bool:
+    """Whether ``rec`` holds fold errors for exactly these options and ``n_folds`` folds."""
     if not rec or rec.get("options") != _stored(options):
-        return None
-    errs = {k: np.array(v, dtype=float) for k, v in rec["errors"].items()}
-    if not all(e.shape == (n_folds, len(options)) for e in errs.values()):
-        return None
-    return errs
+        return False
+    return all(np.shape(v) == (n_folds, len(options)) for v in rec["errors"].values())
 
 
 def _stored(options: Sequence[Any]) -> list[Any]:
@@ -126,7 +121,7 @@ def baseline_fold_errors(
     out = {}
     for name, options in _baseline_options(quick).items():
         old = (reuse or {}).get(name)
-        if _reused(old, options, len(splits)) is not None:
+        if _reusable(old, options, len(splits)):
             out[name] = dict(old)
             continue
         t0 = time.perf_counter()
