@@ -53,23 +53,45 @@ __all__ = [
 UPRIGHT_BAND: float = SWINGUP_CAUGHT.settle_angle
 
 
-def make_eval_env(task: str, n_envs: int, seed: int, *, stress: bool = False) -> Any:
+def make_eval_env(
+    task: str,
+    n_envs: int,
+    seed: int,
+    *,
+    stress: bool = False,
+    surrogate_model: Any = None,
+    surrogate_mode: str = "lifted",
+) -> Any:
     """``DummyVecEnv`` of ``n_envs`` real envs of ``task`` (``Monitor`` outermost), seeded.
 
     With ``stress=True`` each env is ``KalmanVelocityEstimator(EncoderNoise(env))`` (defaults of
     the wrappers): the agent sees estimated states, ``info["state"]`` stays the true one.
+    With ``surrogate_model`` (a ``PQEDMD`` or a saved path) the envs are the Koopman surrogate
+    of the task stepping that model as :func:`agents.rl.make_train_env` builds it for training
+    (``surrogate_mode`` "lifted" or "relift"): the same starts, reward and termination, on the
+    model's state.
     """
     import gymnasium as gym
     from stable_baselines3.common.monitor import Monitor
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     import pendulum_env
-    from agents.rl import real_env_id
+    from agents.rl import SURROGATE_MODES, real_env_id
 
-    env_id = real_env_id(task)
+    if surrogate_model is None:
+        env_id, kwargs = real_env_id(task), {}
+    else:
+        if surrogate_mode not in SURROGATE_MODES:
+            raise ValueError(
+                f"unknown surrogate_mode {surrogate_mode!r}; expected one of {SURROGATE_MODES}"
+            )
+        env_id = pendulum_env.SURROGATE_ENV_ID
+        kwargs = {"model": surrogate_model, "task": task}
+        if surrogate_mode == "relift":
+            kwargs["relift"] = True
 
     def factory() -> gym.Env:
-        env = gym.make(env_id)
+        env = gym.make(env_id, **kwargs)
         if stress:
             env = pendulum_env.KalmanVelocityEstimator(pendulum_env.EncoderNoise(env))
         return Monitor(env)
@@ -176,8 +198,11 @@ def evaluate_agent(
     stress: bool = False,
     deterministic: bool = True,
     criterion: SuccessCriterion | None = None,
+    surrogate_model: Any = None,
+    surrogate_mode: str = "lifted",
 ) -> EvaluationResult:
-    """Evaluate any :class:`~agents.policy.Policy` on the real env of ``task``.
+    """Evaluate any :class:`~agents.policy.Policy` on the real env of ``task`` (or on its
+    Koopman surrogate: ``surrogate_model``, ``surrogate_mode`` of :func:`make_eval_env`).
 
     Parameters
     ----------
@@ -194,6 +219,8 @@ def evaluate_agent(
         Passed to ``predict``.
     criterion : SuccessCriterion, optional
         Success rule (default :data:`agents.success.TASK_CRITERIA` of ``task``).
+    surrogate_model, surrogate_mode : optional
+        Evaluate on the Koopman surrogate stepping this model instead (:func:`make_eval_env`).
 
     Returns
     -------
@@ -205,7 +232,14 @@ def evaluate_agent(
     if isinstance(n_episodes, bool) or int(n_episodes) != n_episodes or n_episodes < 1:
         raise ValueError(f"n_episodes must be an integer >= 1, got {n_episodes!r}")
     t0 = time.perf_counter()
-    env = make_eval_env(task, int(n_episodes), seed, stress=stress)
+    env = make_eval_env(
+        task,
+        int(n_episodes),
+        seed,
+        stress=stress,
+        surrogate_model=surrogate_model,
+        surrogate_mode=surrogate_mode,
+    )
     dt = float(env.envs[0].unwrapped.dt)
     tracker = _EpisodeJudge(criterion or TASK_CRITERIA[task], int(n_episodes), dt)
     returns, lengths = evaluate_policy(

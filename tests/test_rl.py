@@ -187,3 +187,82 @@ def test_an_interrupted_save_keeps_the_previous_files(trained_agents, tmp_path, 
     with pytest.raises(OSError, match="No space"):
         agent.save(path)
     assert {p.name: p.read_bytes() for p in path.iterdir()} == before  # no temporary left either
+
+
+@pytest.mark.parametrize("mode", ["lifted", "relift"])
+def test_evaluation_on_the_surrogate_equals_stepping_it_by_hand(balance_model, mode):
+    """evaluate_agent(surrogate_model=...) runs the policy on the surrogate env as training
+    does: the same return as an episode stepped here, on the surrogate's own state."""
+    import gymnasium as gym
+
+    import pendulum_env
+    from agents.lqr import LinearizedLQR
+
+    policy = LinearizedLQR()
+    res = evaluate_agent(
+        policy, "balance", n_episodes=1, seed=77, surrogate_model=balance_model, surrogate_mode=mode
+    )
+    kw = {"relift": True} if mode == "relift" else {}
+    env = gym.make(pendulum_env.SURROGATE_ENV_ID, model=balance_model, task="balance", **kw)
+    obs, _ = env.reset(seed=77)
+    total, done, xs = 0.0, False, []
+    while not done:
+        action, _ = policy.predict(obs[None], deterministic=True)
+        obs, reward, terminated, truncated, info = env.step(action[0])
+        total, done = total + float(reward), terminated or truncated
+        xs.append(info["state"][0])
+    assert res.returns == [pytest.approx(total)] and res.lengths == [len(xs)]
+    assert res.max_abs_x == [pytest.approx(np.max(np.abs(xs)), rel=1e-12)]
+    real = evaluate_agent(policy, "balance", n_episodes=1, seed=77)  # the same start, the plant
+    assert abs(real.max_abs_x[0] - res.max_abs_x[0]) > 1e-9  # a model is not the plant
+    with pytest.raises(ValueError, match="unknown surrogate_mode"):
+        evaluate_agent(policy, "balance", surrogate_model=balance_model, surrogate_mode="x")
+
+
+def test_surrogate_gap_evaluates_the_units_policy_on_its_surrogate_and_the_plant(
+    balance_model, tmp_path
+):
+    import json
+
+    from koopman_pendulum.rl.surrogate_gap import gap_markdown, plot_gap, surrogate_gap
+
+    agent = make_agent(
+        "ppo", "balance", seed=3, n_steps=32, n_envs=2, surrogate_model=balance_model,
+        surrogate_mode="relift",
+    )  # fmt: skip
+    agent.learn(64)
+    name = "balance__koopman_relift_ppo__seed3__N1000"
+    agent.save(tmp_path / "policies" / name)
+    (tmp_path / "models").mkdir()
+    balance_model.save(tmp_path / "models" / "balance_seed3_N1000.npz")
+    (tmp_path / "units").mkdir()
+    (tmp_path / "units" / f"{name}.json").write_text(json.dumps({"final": {"mean_return": 5.0}}))
+    # a unit without its policy is skipped
+    (tmp_path / "units" / "balance__koopman_ppo__seed4__N1000.json").write_text("{}")
+    rows = surrogate_gap(tmp_path, "balance", episodes=2, seed=5)
+    assert [r["unit"] for r in rows] == [name]
+    loaded = RLAgent.load(tmp_path / "policies" / name)
+    sur = evaluate_agent(loaded, "balance", 2, 5, surrogate_model=balance_model,
+                         surrogate_mode="relift")  # fmt: skip
+    real = evaluate_agent(loaded, "balance", 2, 5)
+    assert rows[0]["surrogate_return"] == pytest.approx(sur.mean_return)
+    assert rows[0]["real_return"] == pytest.approx(real.mean_return)
+    assert len(rows[0]["real_terminations"]) == 2 and rows[0]["unit_final_return"] == 5.0
+    assert "| koopman_relift_ppo seed 3 N 1000 |" in gap_markdown(rows)
+    assert plot_gap(rows, tmp_path / "gap.png", task="balance").stat().st_size > 0
+    with pytest.raises(ValueError, match="not surrogate methods"):
+        surrogate_gap(tmp_path, "balance", ["ppo"])
+    with pytest.raises(ValueError, match="has no units folder"):
+        surrogate_gap(tmp_path / "policies", "balance")
+
+
+def test_surrogate_gap_script_refuses_a_folder_without_units(tmp_path, capsys):
+    import importlib.util
+
+    script = Path(__file__).resolve().parents[1] / "scripts" / "rl_surrogate_gap.py"
+    spec = importlib.util.spec_from_file_location("rl_surrogate_gap", script)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    with pytest.raises(SystemExit) as exc:
+        mod.main(["--out", str(tmp_path)])
+    assert exc.value.code == 2 and "has no units folder" in capsys.readouterr().err

@@ -1,0 +1,134 @@
+"""The gap between a surrogate-trained policy's return on its surrogate and on the real env.
+
+A policy trained on the Koopman surrogate that balances there but falls on the plant has learnt
+to exploit where the model is wrong. :func:`surrogate_gap` evaluates the final policy of every
+finished surrogate unit of an ``rl`` output folder on both, from the same seeded starts: the
+surrogate that trained it (the unit's model of budget N, stepped in the unit's mode) and the real
+env. :func:`plot_gap` draws real against surrogate return per unit.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from koopman_pendulum.reporting import agg_pyplot, save_figure
+from koopman_pendulum.rl.config import SURROGATE_METHODS
+
+__all__ = ["gap_markdown", "plot_gap", "surrogate_gap"]
+
+_UNIT = re.compile(r"^(?P<task>\w+?)__(?P<method>\w+?)__seed(?P<seed>\d+)__N(?P<n>\d+)\.json$")
+
+
+def surrogate_gap(
+    out: str | Path,
+    task: str,
+    methods: Sequence[str] = tuple(SURROGATE_METHODS),
+    *,
+    episodes: int = 5,
+    seed: int = 10_000,
+) -> list[dict[str, Any]]:
+    """One row per finished surrogate unit of ``out`` (``units/``, ``policies/``, ``models/``
+    as ``koopman-pendulum rl --out`` writes them) for ``task`` and ``methods``: its final
+    policy's mean return on the surrogate and on the real env over ``episodes`` seeded starts,
+    their success rates and the real episodes' terminations.
+
+    Raises
+    ------
+    ValueError
+        For a method that is not a surrogate method, or ``out`` without a ``units`` folder.
+    """
+    from agents.rl import RLAgent
+    from agents.rl_evaluation import evaluate_agent
+    from koopman_models.loading import load_model
+
+    bad = [m for m in methods if m not in SURROGATE_METHODS]
+    if bad:
+        raise ValueError(
+            f"not surrogate methods: {bad}; expected some of {list(SURROGATE_METHODS)}"
+        )
+    out = Path(out)
+    if not (out / "units").is_dir():
+        raise ValueError(f"{out} has no units folder (the --out of koopman-pendulum rl)")
+    rows = []
+    for path in sorted((out / "units").glob(f"{task}__*__seed*__N*.json")):
+        m = _UNIT.match(path.name)
+        if m is None or m["method"] not in methods or m["task"] != task:
+            continue
+        unit = json.loads(path.read_text())
+        policy = out / "policies" / path.stem
+        model = out / "models" / f"{task}_seed{m['seed']}_N{m['n']}.npz"
+        if "error" in unit or not policy.is_dir() or not model.is_file():
+            continue  # unfinished, failed, or its policy / model not kept here
+        agent = RLAgent.load(policy)
+        _, mode = SURROGATE_METHODS[m["method"]]
+        sur = evaluate_agent(
+            agent, task, episodes, seed, surrogate_model=load_model(model), surrogate_mode=mode
+        )
+        real = evaluate_agent(agent, task, episodes, seed)
+        rows.append(
+            {
+                "unit": path.stem,
+                "method": m["method"],
+                "seed": int(m["seed"]),
+                "n_real": int(m["n"]),
+                "surrogate_return": sur.mean_return,
+                "real_return": real.mean_return,
+                "surrogate_success": sur.success_rate,
+                "real_success": real.success_rate,
+                "real_terminations": real.terminations,
+                "unit_final_return": unit.get("final", {}).get("mean_return"),
+            }
+        )
+    return rows
+
+
+def gap_markdown(rows: Sequence[dict[str, Any]]) -> str:
+    """The rows as a markdown table."""
+    lines = [
+        "| unit | return on its surrogate | return on the real env | real terminations |",
+        "| --- | --- | --- | --- |",
+    ]
+    for r in rows:
+        ends = ", ".join(t or "time limit" for t in r["real_terminations"])
+        lines.append(
+            f"| {r['method']} seed {r['seed']} N {r['n_real']} | {r['surrogate_return']:.1f} | "
+            f"{r['real_return']:.1f} | {ends} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def plot_gap(rows: Sequence[dict[str, Any]], path: str | Path, *, task: str) -> Path:
+    """Real-env return against surrogate return, one marker per unit (colour: method, marker:
+    N); the diagonal is no gap."""
+    plt = agg_pyplot()
+    fig, ax = plt.subplots(figsize=(5.5, 5))
+    methods = sorted({r["method"] for r in rows})
+    budgets = sorted({r["n_real"] for r in rows})
+    markers = "os^Dv"
+    for i, method in enumerate(methods):
+        for j, n in enumerate(budgets):
+            pts = [r for r in rows if r["method"] == method and r["n_real"] == n]
+            if pts:
+                ax.scatter(
+                    [r["surrogate_return"] for r in pts],
+                    [r["real_return"] for r in pts],
+                    color=f"C{i}",
+                    marker=markers[j % len(markers)],
+                    label=f"{method}, N = {n}",
+                    alpha=0.8,
+                )
+    lim = max([1.0] + [max(r["surrogate_return"], r["real_return"]) for r in rows]) * 1.05
+    ax.plot([0, lim], [0, lim], "k:", lw=1, label="no gap")
+    ax.set(
+        xlim=(0, lim),
+        ylim=(0, lim),
+        xlabel="return on its surrogate",
+        ylabel="return on the real env",
+        title=f"{task}: surrogate-trained final policies",
+    )
+    ax.legend(fontsize=8, loc="lower right")
+    return save_figure(fig, path, dpi=110)
