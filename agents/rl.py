@@ -445,6 +445,7 @@ def make_agent(
     seed: int = 0,
     surrogate_model: Any = None,
     surrogate_mode: str = "lifted",
+    surrogate_kwargs: dict[str, Any] | None = None,
     tensorboard_log: str | Path | None = None,
     verbose: int = 0,
     env_factory: Callable[..., Any] | None = None,
@@ -463,6 +464,9 @@ def make_agent(
         Train on the Koopman surrogate of this model instead of the real env.
     surrogate_mode : {"lifted", "relift"}
         See the module docstring.
+    surrogate_kwargs : dict, optional
+        Further keywords of the surrogate env (e.g. ``{"data_margin": 0.25}``,
+        :class:`pendulum_env.surrogate.KoopmanSurrogateEnv`); only with ``surrogate_model``.
     tensorboard_log : str or Path, optional
         TensorBoard folder; ignored (silently) when ``tensorboard`` is not installed.
     verbose : int
@@ -482,6 +486,9 @@ def make_agent(
         Unknown algorithm, task or features.
     """
     params = get_hyperparams(task, algorithm, **overrides)
+    if surrogate_kwargs and surrogate_model is None:
+        raise ValueError("surrogate_kwargs need a surrogate_model")
+    env_kw = {"env_kwargs": dict(surrogate_kwargs)} if surrogate_kwargs else {}
     env = (env_factory or make_train_env)(
         task,
         n_envs=params["n_envs"],
@@ -490,6 +497,7 @@ def make_agent(
         seed=seed,
         surrogate_model=surrogate_model,
         surrogate_mode=surrogate_mode,
+        **env_kw,
     )
     sb3_kwargs = {k: v for k, v in params.items() if k not in NON_SB3_KEYS}
     policy = sb3_kwargs.pop("policy")

@@ -32,6 +32,18 @@ Episode end
     observation that leaves the observation box, ends the episode (``terminated=True``) with
     ``info["diverged"] = True`` and ``info["termination"] = "diverged"``; the last valid
     observation is returned so that it is always inside the space.
+
+Data domain (``data_margin``)
+    With ``data_margin=μ`` (default None: off) a state ``x̂`` whose scaled embedded variables
+    leave the model's data box widened by ``μ`` × its width on each side (the box the
+    re-lifted predictor clips to with ``relift_margin=μ``) also ends the episode, with
+    ``info["termination"] = "outside_data"``: the agent is kept where the model was fitted,
+    as MOReL's HALT state does (Kidambi et al., NeurIPS 2020). Measured on the balance task:
+    PPO trained on the re-lifted surrogate of 1000 or 5000 real steps of upright data balanced
+    there for the whole episode on 10 of 10 units, but left the real track on 8 of them: that
+    data spans about ±0.25 m of the ±0.5 m track and the re-lifted step clips ``x`` to
+    ±0.26-0.35 m, so the surrogate's cart never reaches the track end
+    (``scripts/rl_surrogate_gap.py``).
 """
 
 from __future__ import annotations
@@ -63,6 +75,18 @@ from pendulum_env.views import copied_view
 
 __all__ = ["DEFAULT_MAX_LIFTED_NORM", "KoopmanSurrogateEnv"]
 
+
+def _check_margin(value: Any) -> float:
+    """A finite ``data_margin`` ≥ 0."""
+    try:
+        mu = float(value)
+    except (TypeError, ValueError):
+        mu = math.nan
+    if isinstance(value, bool) or not (math.isfinite(mu) and mu >= 0):
+        raise ValueError(f"data_margin must be None or a finite number >= 0, got {value!r}")
+    return mu
+
+
 #: Max-norm of the lifted state beyond which the rollout counts as diverged. The observables are
 #: scaled to O(1) on the training data (``|ψ| ≲ 10`` there for degrees up to 5), so 1e6 is far
 #: outside anything meaningful while still far below float overflow.
@@ -86,6 +110,9 @@ class KoopmanSurrogateEnv(TaskViews, gym.Env[NDArray[np.float64], NDArray[np.flo
         Step the re-lifted predictor (module docstring); None: as the model's ``predictor``.
     relift_margin : float or None or "model"
         Clipping margin of the re-lifted step (default: the model's ``relift_margin``).
+    data_margin : float, optional
+        End an episode when ``x̂`` leaves the model's data box widened by this fraction of its
+        width (module docstring, "Data domain"); None: never.
     max_episode_steps : int, optional
         Truncation length [steps]; default: the task's, as the real env is registered with.
     params : CartPendulumParams, optional
@@ -112,6 +139,7 @@ class KoopmanSurrogateEnv(TaskViews, gym.Env[NDArray[np.float64], NDArray[np.flo
         max_lifted_norm: float = DEFAULT_MAX_LIFTED_NORM,
         relift: bool | None = None,
         relift_margin: float | str | None = "model",
+        data_margin: float | None = None,
         max_episode_steps: int | None = None,
         params: CartPendulumParams | None = None,
         render_mode: str | None = None,
@@ -151,6 +179,14 @@ class KoopmanSurrogateEnv(TaskViews, gym.Env[NDArray[np.float64], NDArray[np.flo
             lifter = StepLifter(m.embedding_, m.scaling_, m.basis_, box)
             self._relifter = ReliftedStep(lifter, self._A, self._B, self._N, self._C)
         self._e = np.zeros((0, 1))  # embedded variables of the re-lifted step
+        self.data_margin = None if data_margin is None else _check_margin(data_margin)
+        self._domain: tuple[StepLifter, NDArray[np.float64]] | None = None
+        if self.data_margin is not None:
+            m = self.model
+            box = m.relift_box(self.data_margin)
+            if box is None:
+                raise ValueError("data_margin needs a model that records its data range (t_range_)")
+            self._domain = (StepLifter(m.embedding_, m.scaling_, m.basis_, None), box)
         emb = getattr(self.model, "embedding_", None)
         self._replace = bool(getattr(self.model, "replaces_angles_", False))
         self._angles = tuple(emb.angle_indices) if self._replace else ()
@@ -214,6 +250,13 @@ class KoopmanSurrogateEnv(TaskViews, gym.Env[NDArray[np.float64], NDArray[np.flo
             z = np.asarray(self._relifter.lifter(e)[:, 0], dtype=np.float64)
         return z, x
 
+    def _inside_data(self, x: NDArray[np.float64]) -> bool:
+        """Whether the scaled embedded variables of ``x`` are inside the data-domain box."""
+        assert self._domain is not None
+        lifter, box = self._domain
+        t = lifter.scale[:, 0] * lifter.embedded(x[:, None])[:, 0] + lifter.offset[:, 0]
+        return bool(np.all((t >= box[0]) & (t <= box[1])))
+
     # --- gymnasium API --------------------------------------------------------------------------
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -264,6 +307,9 @@ class KoopmanSurrogateEnv(TaskViews, gym.Env[NDArray[np.float64], NDArray[np.flo
             terminated = bool(term)
             if terminated:
                 info["termination"] = REASONS[int(code)]
+            elif self._domain is not None and not self._inside_data(x):
+                terminated = True
+                info["termination"] = "outside_data"
         reward = float(self._task.reward(prev, u, self._x))
         info["state"] = self._x.copy()
         truncated = not terminated and self._steps >= self.max_episode_steps

@@ -85,6 +85,9 @@ BAD_VALUES: dict[str, list[list[str]]] = {
     ],
     "must be a non-negative integer": [["rl", "--seeds", "-1"]],
     "must be a finite number > 0": [["rl", "--steps-scale", v] for v in ("0", "nan", "inf")],
+    "must be a finite number >= 0": [
+        ["rl", "--surrogate-data-margin", v] for v in ("-0.1", "nan", "inf")
+    ],
     "must be a positive number of workers": [
         ["lqr", "--n-jobs", "0"],
         ["reproduce", "--n-jobs", "0"],

@@ -266,3 +266,15 @@ def test_surrogate_gap_script_refuses_a_folder_without_units(tmp_path, capsys):
     with pytest.raises(SystemExit) as exc:
         mod.main(["--out", str(tmp_path)])
     assert exc.value.code == 2 and "has no units folder" in capsys.readouterr().err
+
+
+def test_surrogate_kwargs_reach_the_training_env(balance_model):
+    agent = make_agent(
+        "ppo", "balance", seed=0, n_steps=32, n_envs=2, surrogate_model=balance_model,
+        surrogate_mode="relift", surrogate_kwargs={"data_margin": 0.25},
+    )  # fmt: skip
+    envs = agent.model.get_env().envs
+    assert [e.unwrapped.data_margin for e in envs] == [0.25, 0.25]
+    assert all(e.unwrapped.relift for e in envs)
+    with pytest.raises(ValueError, match="surrogate_kwargs need a surrogate_model"):
+        make_agent("ppo", "balance", surrogate_kwargs={"data_margin": 0.25})

@@ -258,3 +258,35 @@ def test_truncation_length_is_the_real_tasks(task, real_id, start, still):
     assert ends[:-1] == [(False, False)] * (steps - 1) and ends[-1] == (False, True)
     with pytest.raises(ValueError, match="max_episode_steps"):
         KoopmanSurrogateEnv(still, max_episode_steps=0)
+
+
+def test_data_margin_ends_an_episode_that_leaves_the_data(data):
+    """data_margin: the episode ends (``"outside_data"``) at the first state whose scaled
+    embedded variables leave the widened data box, checked here from the model's own range."""
+    model = PQEDMD(family="legendre", p=3, q=1.0, inputs="bilinear", predictor="relifted").fit(data)
+    lo, hi = model.t_range_
+    start = [0.0, 0.0, 0.1, 0.0]
+    for margin in (0.0, 0.25):
+        env = KoopmanSurrogateEnv(model, task="identification", data_margin=margin)
+        env.reset(options={"state": start})
+        k, terminated, truncated = 0, False, False
+        while not (terminated or truncated) and k < 400:
+            _, _, terminated, truncated, info = env.step(np.array([1.0], np.float32))
+            k += 1
+        assert terminated and info["termination"] == "outside_data", (margin, k, info)
+        t = model.scaling_.transform(model.embedding_.transform(info["state"][None]))[0]
+        w = hi - lo
+        assert np.any((t < lo - margin * w) | (t > hi + margin * w))  # outside now
+        assert k > 1  # the start and the first step were inside
+    never = KoopmanSurrogateEnv(model, task="identification")
+    never.reset(options={"state": start})
+    ends = set()
+    for _ in range(400):
+        _, _, terminated, truncated, info = never.step(np.array([1.0], np.float32))
+        ends.add(info.get("termination", ""))
+        if terminated or truncated:
+            break
+    assert "outside_data" not in ends
+    for bad in (-0.1, float("nan"), "x", True):
+        with pytest.raises(ValueError, match="data_margin must be None or a finite number"):
+            KoopmanSurrogateEnv(model, data_margin=bad)

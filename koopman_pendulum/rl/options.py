@@ -9,7 +9,12 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from koopman_pendulum.arguments import nonnegative_int, positive_float, positive_int
+from koopman_pendulum.arguments import (
+    nonnegative_float,
+    nonnegative_int,
+    positive_float,
+    positive_int,
+)
 from koopman_pendulum.rl.config import METHODS, TASKS
 
 __all__ = ["add_arguments"]
@@ -45,3 +50,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="Dask scheduler (tcp://host:8786): run the units on that cluster (extra: distributed)",
     )
     parser.add_argument("--torch-threads", type=positive_int, default=1, help="torch CPU threads")
+    parser.add_argument(
+        "--surrogate-data-margin",
+        type=nonnegative_float,
+        metavar="MU",
+        help="surrogate episodes end outside the model's data box widened by MU (MOReL's HALT; "
+        "default: off)",
+    )

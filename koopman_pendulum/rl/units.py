@@ -173,6 +173,11 @@ class Runner:
             "stress": bool(self.args.stress),
             "sweep_kw": self.b.sweep_kw if n_real is not None else None,
         }
+        margin = getattr(self.args, "surrogate_data_margin", None)
+        surrogate_kwargs = None
+        if n_real is not None and margin is not None:  # absent when off: older units stay valid
+            surrogate_kwargs = {"data_margin": float(margin)}
+            sig["surrogate_env"] = surrogate_kwargs
         what = f": {steps} {'surrogate' if n_real else 'real'} training steps"
         unit, done = self.begin(name, sig, (task, method, seed, n_real), what)
         if done:
@@ -194,6 +199,7 @@ class Runner:
             seed=seed,
             surrogate_model=model,
             surrogate_mode=mode or "lifted",
+            surrogate_kwargs=surrogate_kwargs,
             tensorboard_log=tb,
             **overrides,
         )
@@ -252,6 +258,11 @@ class Runner:
             "stress": bool(self.args.stress),
             "sweep_kw": self.b.sweep_kw if n_real is not None else None,
         }
+        margin = getattr(self.args, "surrogate_data_margin", None)
+        surrogate_kwargs = None
+        if n_real is not None and margin is not None:  # absent when off: older units stay valid
+            surrogate_kwargs = {"data_margin": float(margin)}
+            sig["surrogate_env"] = surrogate_kwargs
         unit, done = self.begin(name, sig, (task, method, seed, n_real))
         if done:
             return unit
