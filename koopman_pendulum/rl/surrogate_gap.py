@@ -130,5 +130,5 @@ def plot_gap(rows: Sequence[dict[str, Any]], path: str | Path, *, task: str) -> 
         ylabel="return on the real env",
         title=f"{task}: surrogate-trained final policies",
     )
-    ax.legend(fontsize=8, loc="lower right")
+    ax.legend(fontsize=8, loc="center left")  # the corners hold the points
     return save_figure(fig, path, dpi=110)
