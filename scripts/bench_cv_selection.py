@@ -16,9 +16,10 @@ For each protocol and seed of :mod:`koopman_pendulum.bench.protocols` (the same 
   :func:`koopman_models.sweep_cv.reselect` for the others).
 
 Printed: test ε per method and cell, whether the 10× rollout stays in the box, and per method
-the geometric mean over the cells of its test ε relative to ``cv_mean`` (with the cells where it
-is better / worse). These seeds are where a selection rule is chosen; the benchmark's seeds only
-measure it. Resumable: one ``<out>/<protocol>_seed<seed>.json`` per cell (atomic writes).
+the geometric mean over the cells of its test ε relative to ``cv_mean``, with a 95 % paired
+bootstrap interval over the cells, and the cells where it is better / worse. These seeds are
+where a selection rule is chosen; the benchmark's seeds only measure it. Resumable: one
+``<out>/<protocol>_seed<seed>.json`` per cell (atomic writes).
 """
 
 from __future__ import annotations
@@ -91,13 +92,20 @@ def summary(cells: dict[tuple[str, int], dict]) -> str:
         lines.append(f"| {proto} {seed} | " + " | ".join(vals) + " |")
     logs = np.log([[_eps(rec, m) for m in METHODS] for rec in cells.values()])
     ref = logs[:, METHODS.index("cv_mean")]
-    lines += ["", "| method | test ε / cv_mean's (geometric mean) | better | worse | bounded |"]
-    lines.append("| --- | --- | --- | --- | --- |")
+    lines += [
+        "",
+        "| method | test ε / cv_mean's (geometric mean [95 % CI]) | better | worse | bounded |",
+        "| --- | --- | --- | --- | --- |",
+    ]
+    rng = np.random.default_rng(0)  # paired bootstrap over the cells
+    picks = rng.integers(0, len(cells), (20_000, len(cells)))
     for j, m in enumerate(METHODS):
         d = logs[:, j] - ref
+        with np.errstate(invalid="ignore"):
+            lo, hi = np.exp(np.quantile(d[picks].mean(axis=1), [0.025, 0.975]))
         n_bounded = sum(rec[m]["bounded_10x"] for rec in cells.values())
         lines.append(
-            f"| {m} | {np.exp(d.mean()):.3f} | {int(np.sum(d < -1e-9))} | "
+            f"| {m} | {np.exp(d.mean()):.3f} [{lo:.3f}, {hi:.3f}] | {int(np.sum(d < -1e-9))} | "
             f"{int(np.sum(d > 1e-9))} | {n_bounded}/{len(cells)} |"
         )
     return "\n".join(lines) + "\n"

@@ -30,7 +30,7 @@ def test_every_selection_rule_is_scored_and_the_cell_is_cached(tmp_path, capsys)
         assert cell[m]["test_mean_abs"] > 0 and isinstance(cell[m]["bounded_10x"], bool), m
     assert cell["cv_mean_rank"]["config"]["rank"] >= 0
     summary = (tmp_path / "summary.md").read_text()
-    assert "| cv_mean | 1.000 | 0 | 0 | 1/1 |" in summary  # the reference against itself
+    assert "| cv_mean | 1.000 [1.000, 1.000] | 0 | 0 | 1/1 |" in summary  # against itself
     capsys.readouterr()
     cell["cv_mean"]["test_mean_abs"] = 123.0  # a cached cell is read, not recomputed
     (tmp_path / "upright_seed0.json").write_text(json.dumps(cell))
