@@ -126,6 +126,13 @@ def aggregate_fold_errors(errors: np.ndarray, aggregate: str = "mean") -> np.nda
         sets: scale-free like ``"log_mean"``, and a fold where all are close weighs as much as
         one where they are far apart.
 
+    Measured (``scripts/bench_cv_selection.py``: the default grid on the pendulum benchmark's four
+    protocols, development seeds 1-3, test ε relative to ``"mean"``'s, geometric mean over the
+    12 cells [95 % paired bootstrap]): ``"log_mean"`` 0.93 [0.70, 1.17], ``"median"`` 1.01
+    [0.68, 1.43], ``"mean_rank"`` 1.08 [0.94, 1.28]. None is measurably better, so the default
+    stays ``"mean"``. On the same cells the validation-split selection of
+    :func:`~koopman_models.basis_sweep.sweep` is 2.39 [1.07, 5.24] times the cross-validated one.
+
     Raises
     ------
     ValueError
