@@ -258,11 +258,6 @@ class Runner:
             "stress": bool(self.args.stress),
             "sweep_kw": self.b.sweep_kw if n_real is not None else None,
         }
-        margin = getattr(self.args, "surrogate_data_margin", None)
-        surrogate_kwargs = None
-        if n_real is not None and margin is not None:  # absent when off: older units stay valid
-            surrogate_kwargs = {"data_margin": float(margin)}
-            sig["surrogate_env"] = surrogate_kwargs
         unit, done = self.begin(name, sig, (task, method, seed, n_real))
         if done:
             return unit
