@@ -131,7 +131,7 @@ def aggregate_fold_errors(errors: np.ndarray, aggregate: str = "mean") -> np.nda
     12 cells [95 % paired bootstrap]): ``"log_mean"`` 0.93 [0.70, 1.17], ``"median"`` 1.01
     [0.68, 1.43], ``"mean_rank"`` 1.08 [0.94, 1.28]. None is measurably better, so the default
     stays ``"mean"``. On the same cells the validation-split selection of
-    :func:`~koopman_models.basis_sweep.sweep` is 2.39 [1.07, 5.24] times the cross-validated one.
+    :func:`~koopman_models.basis_sweep.sweep` is 2.39 [1.06, 5.31] times the cross-validated one.
 
     Raises
     ------
