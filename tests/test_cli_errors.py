@@ -93,6 +93,7 @@ BAD_VALUES: dict[str, list[list[str]]] = {
         ["reproduce", "--n-jobs", "0"],
     ],
     "expected an integer": [["rl", "--seeds", "x"], ["reproduce", "--n-jobs", "two"]],
+    "expected a number": [["rl", "--surrogate-data-margin", "of"]],
 }
 
 

@@ -163,17 +163,18 @@ def test_ctrl_c_exits_130_keeps_finished_units_and_resumes(tmp_path):
 
 
 def test_the_data_margin_is_in_the_surrogate_units_signature_only(out, capsys):
-    """--surrogate-data-margin: recorded by (and so re-running) the surrogate-trained units,
-    while the cached classical units of the same folder stay valid."""
+    """The re-lifted surrogate's HALT margin (0.25 by default, --surrogate-data-margin): recorded
+    by (and so re-running) the surrogate-trained units, while the cached classical units of the
+    same folder stay valid."""
     argv = ["rl", "--quick", "--task", "balance", "--method", "koopman_lqr", "koopman_relift_ppo"]
     argv += ["--steps-scale", "0.25", "--eval-points", "1", "--no-progress", "--out", str(out)]
-    assert main([*argv, "--surrogate-data-margin", "0.25"]) == 0
-    printed = capsys.readouterr().out
-    assert f"[cached] {KLQR_UNIT[:-5]}" in printed
-    unit = json.loads(
-        (out / "units" / "balance__koopman_relift_ppo__seed0__N1000.json").read_text()
-    )
-    assert unit["signature"]["surrogate_env"] == {"data_margin": 0.25}
+    relift = out / "units" / "balance__koopman_relift_ppo__seed0__N1000.json"
+    assert main(argv) == 0
+    assert f"[cached] {KLQR_UNIT[:-5]}" in capsys.readouterr().out
+    assert json.loads(relift.read_text())["signature"]["surrogate_env"] == {"data_margin": 0.25}
     assert "surrogate_env" not in json.loads((out / "units" / KLQR_UNIT).read_text())["signature"]
-    assert main(argv) == 0  # without the margin: a different surrogate, so run again
+    assert main([*argv, "--surrogate-data-margin", "0.25"]) == 0  # the default, spelt out
+    assert "[cached] balance__koopman_relift_ppo__seed0__N1000" in capsys.readouterr().out
+    assert main([*argv, "--surrogate-data-margin", "off"]) == 0  # another surrogate: run again
     assert "[run] balance__koopman_relift_ppo__seed0__N1000" in capsys.readouterr().out
+    assert "surrogate_env" not in json.loads(relift.read_text())["signature"]

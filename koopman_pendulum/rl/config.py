@@ -21,6 +21,7 @@ __all__ = [
     "QUICK",
     "RL_METHODS",
     "SEEDLESS_METHODS",
+    "SURROGATE_DATA_MARGIN",
     "SURROGATE_METHODS",
     "TASKS",
     "TASK_METHODS",
@@ -63,6 +64,13 @@ SURROGATE_METHODS: dict[str, tuple[str, str]] = {
     for algo in ("ppo", "sac")
     for mode in ("", "relift_")
 }
+#: Data margin of the surrogate's HALT (``KoopmanSurrogateEnv(data_margin=)``: an episode ends
+#: where the state leaves the model's data box widened by this fraction) per surrogate mode;
+#: ``--surrogate-data-margin`` overrides it. Measured (balance, PPO, 5 seeds x N 1000 / 5000):
+#: on the re-lifted surrogate without it the final policies balanced the plant on 2 of 10 units,
+#: all the others leaving the track the surrogate's clipped cart never reaches; with 0.25 (the
+#: relift margin) on 10 of 10. The lifted surrogate's episodes end by divergence (62-75 steps).
+SURROGATE_DATA_MARGIN: dict[str, float | None] = {"lifted": None, "relift": 0.25}
 #: Methods whose result does not depend on the seed (deterministic design, seeded eval starts).
 SEEDLESS_METHODS = ("lqr", "energy_swingup")
 

@@ -52,8 +52,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--torch-threads", type=positive_int, default=1, help="torch CPU threads")
     parser.add_argument(
         "--surrogate-data-margin",
-        type=nonnegative_float,
-        metavar="MU",
+        type=_margin_or_off,
+        metavar="MU|off",
         help="surrogate episodes end outside the model's data box widened by MU (MOReL's HALT; "
-        "default: off)",
+        "default: 0.25 on the re-lifted surrogate, off on the lifted one)",
     )
+
+
+def _margin_or_off(text: str) -> float | str:
+    """``off`` or a finite number ``>= 0``."""
+    return "off" if text.strip().lower() == "off" else nonnegative_float(text)

@@ -23,7 +23,7 @@ from koopman_pendulum.rl.cache import (
     warn,
     with_digest,
 )
-from koopman_pendulum.rl.config import SURROGATE_METHODS, Budget
+from koopman_pendulum.rl.config import SURROGATE_DATA_MARGIN, SURROGATE_METHODS, Budget
 
 __all__ = ["Runner", "classical_policy", "unit_name"]
 
@@ -174,8 +174,10 @@ class Runner:
             "sweep_kw": self.b.sweep_kw if n_real is not None else None,
         }
         margin = getattr(self.args, "surrogate_data_margin", None)
+        if margin is None and mode is not None:
+            margin = SURROGATE_DATA_MARGIN[mode]
         surrogate_kwargs = None
-        if n_real is not None and margin is not None:  # absent when off: older units stay valid
+        if n_real is not None and margin not in (None, "off"):  # absent when off
             surrogate_kwargs = {"data_margin": float(margin)}
             sig["surrogate_env"] = surrogate_kwargs
         what = f": {steps} {'surrogate' if n_real else 'real'} training steps"
