@@ -61,6 +61,7 @@ def make_eval_env(
     stress: bool = False,
     surrogate_model: Any = None,
     surrogate_mode: str = "lifted",
+    surrogate_kwargs: dict[str, Any] | None = None,
 ) -> Any:
     """``DummyVecEnv`` of ``n_envs`` real envs of ``task`` (``Monitor`` outermost), seeded.
 
@@ -68,8 +69,8 @@ def make_eval_env(
     the wrappers): the agent sees estimated states, ``info["state"]`` stays the true one.
     With ``surrogate_model`` (a ``PQEDMD`` or a saved path) the envs are the Koopman surrogate
     of the task stepping that model as :func:`agents.rl.make_train_env` builds it for training
-    (``surrogate_mode`` "lifted" or "relift"): the same starts, reward and termination, on the
-    model's state.
+    (``surrogate_mode`` "lifted" or "relift", further keywords ``surrogate_kwargs`` such as
+    ``data_margin``): the same starts, reward and termination, on the model's state.
     """
     import gymnasium as gym
     from stable_baselines3.common.monitor import Monitor
@@ -86,7 +87,7 @@ def make_eval_env(
                 f"unknown surrogate_mode {surrogate_mode!r}; expected one of {SURROGATE_MODES}"
             )
         env_id = pendulum_env.SURROGATE_ENV_ID
-        kwargs = {"model": surrogate_model, "task": task}
+        kwargs = {**(surrogate_kwargs or {}), "model": surrogate_model, "task": task}
         if surrogate_mode == "relift":
             kwargs["relift"] = True
 
@@ -200,6 +201,7 @@ def evaluate_agent(
     criterion: SuccessCriterion | None = None,
     surrogate_model: Any = None,
     surrogate_mode: str = "lifted",
+    surrogate_kwargs: dict[str, Any] | None = None,
 ) -> EvaluationResult:
     """Evaluate any :class:`~agents.policy.Policy` on the real env of ``task`` (or on its
     Koopman surrogate: ``surrogate_model``, ``surrogate_mode`` of :func:`make_eval_env`).
@@ -219,7 +221,7 @@ def evaluate_agent(
         Passed to ``predict``.
     criterion : SuccessCriterion, optional
         Success rule (default :data:`agents.success.TASK_CRITERIA` of ``task``).
-    surrogate_model, surrogate_mode : optional
+    surrogate_model, surrogate_mode, surrogate_kwargs : optional
         Evaluate on the Koopman surrogate stepping this model instead (:func:`make_eval_env`).
 
     Returns
@@ -239,6 +241,7 @@ def evaluate_agent(
         stress=stress,
         surrogate_model=surrogate_model,
         surrogate_mode=surrogate_mode,
+        surrogate_kwargs=surrogate_kwargs,
     )
     dt = float(env.envs[0].unwrapped.dt)
     tracker = _EpisodeJudge(criterion or TASK_CRITERIA[task], int(n_episodes), dt)

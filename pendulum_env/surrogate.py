@@ -43,7 +43,7 @@ Data domain (``data_margin``)
     there for the whole episode on 10 of 10 units, but left the real track on 8 of them: that
     data spans about ±0.25 m of the ±0.5 m track and the re-lifted step clips ``x`` to
     ±0.26-0.35 m, so the surrogate's cart never reaches the track end
-    (``scripts/rl_surrogate_gap.py``).
+    (``scripts/rl_surrogate_gap.py``). With ``data_margin=0.25`` all 10 balance the plant.
 """
 
 from __future__ import annotations

@@ -236,18 +236,21 @@ def test_surrogate_gap_evaluates_the_units_policy_on_its_surrogate_and_the_plant
     (tmp_path / "models").mkdir()
     balance_model.save(tmp_path / "models" / "balance_seed3_N1000.npz")
     (tmp_path / "units").mkdir()
-    (tmp_path / "units" / f"{name}.json").write_text(json.dumps({"final": {"mean_return": 5.0}}))
+    unit = {"final": {"mean_return": 5.0}, "signature": {"surrogate_env": {"data_margin": 0.0}}}
+    (tmp_path / "units" / f"{name}.json").write_text(json.dumps(unit))
     # a unit without its policy is skipped
     (tmp_path / "units" / "balance__koopman_ppo__seed4__N1000.json").write_text("{}")
     rows = surrogate_gap(tmp_path, "balance", episodes=2, seed=5)
     assert [r["unit"] for r in rows] == [name]
     loaded = RLAgent.load(tmp_path / "policies" / name)
+    halt = {"data_margin": 0.0}
     sur = evaluate_agent(loaded, "balance", 2, 5, surrogate_model=balance_model,
-                         surrogate_mode="relift")  # fmt: skip
+                         surrogate_mode="relift", surrogate_kwargs=halt)  # fmt: skip
     real = evaluate_agent(loaded, "balance", 2, 5)
     assert rows[0]["surrogate_return"] == pytest.approx(sur.mean_return)
     assert rows[0]["real_return"] == pytest.approx(real.mean_return)
     assert len(rows[0]["real_terminations"]) == 2 and rows[0]["unit_final_return"] == 5.0
+    assert rows[0]["surrogate_env"] == {"data_margin": 0.0}  # evaluated as it was trained
     assert "| koopman_relift_ppo seed 3 N 1000 |" in gap_markdown(rows)
     assert plot_gap(rows, tmp_path / "gap.png", task="balance").stat().st_size > 0
     with pytest.raises(ValueError, match="not surrogate methods"):

@@ -16,7 +16,9 @@ Run as ``koopman-pendulum rl`` or ``python scripts/rl_compare.py``. For the ``ba
     the same with the surrogate re-lifting its state every step
     (``KoopmanSurrogateEnv(relift=True)``, ``x̂⁺ = C (A Ψ(x̂) + B u)``): the lifted surrogate
     carries unstable modes the input cannot reach (see :mod:`agents.rl`), on which not even the
-    LQR that balances the real plant can balance it.
+    LQR that balances the real plant can balance it. Its episodes also end where the state
+    leaves the model's data box widened by 25 % (``data_margin``,
+    :data:`~koopman_pendulum.rl.config.SURROGATE_DATA_MARGIN`; ``--surrogate-data-margin``).
 classical
     ``lqr`` (linearized LQR) and ``koopman_lqr`` (LQR on the model of budget ``N``) for balance;
     ``energy_swingup`` (energy pumping + linearized LQR catch) and ``energy_koopman_lqr`` (the

@@ -3,8 +3,9 @@
 A policy trained on the Koopman surrogate that balances there but falls on the plant has learnt
 to exploit where the model is wrong. :func:`surrogate_gap` evaluates the final policy of every
 finished surrogate unit of an ``rl`` output folder on both, from the same seeded starts: the
-surrogate that trained it (the unit's model of budget N, stepped in the unit's mode) and the real
-env. :func:`plot_gap` draws real against surrogate return per unit.
+surrogate that trained it (the unit's model of budget N, stepped in the unit's mode with the
+surrogate keywords its signature records, such as the data margin) and the real env.
+:func:`plot_gap` draws real against surrogate return per unit.
 """
 
 from __future__ import annotations
@@ -65,8 +66,15 @@ def surrogate_gap(
             continue  # unfinished, failed, or its policy / model not kept here
         agent = RLAgent.load(policy)
         _, mode = SURROGATE_METHODS[m["method"]]
+        env_kw = unit.get("signature", {}).get("surrogate_env")  # e.g. its data margin
         sur = evaluate_agent(
-            agent, task, episodes, seed, surrogate_model=load_model(model), surrogate_mode=mode
+            agent,
+            task,
+            episodes,
+            seed,
+            surrogate_model=load_model(model),
+            surrogate_mode=mode,
+            surrogate_kwargs=env_kw,
         )
         real = evaluate_agent(agent, task, episodes, seed)
         rows.append(
@@ -81,6 +89,7 @@ def surrogate_gap(
                 "real_success": real.success_rate,
                 "real_terminations": real.terminations,
                 "unit_final_return": unit.get("final", {}).get("mean_return"),
+                "surrogate_env": env_kw,
             }
         )
     return rows
