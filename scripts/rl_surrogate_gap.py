@@ -33,7 +33,12 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"--episodes must be at least 1, got {args.episodes}")
     if not (args.out / "units").is_dir():
         ap.error(f"{args.out} has no units folder (the --out of koopman-pendulum rl)")
-    rows = surrogate_gap(args.out, args.task, args.methods, episodes=args.episodes)
+
+    def progress(row: dict) -> None:
+        print(f"{row['unit']}: surrogate {row['surrogate_return']:.1f}, "
+              f"real {row['real_return']:.1f}", flush=True)  # fmt: skip
+
+    rows = surrogate_gap(args.out, args.task, args.methods, episodes=args.episodes, on_row=progress)
     if not rows:
         ap.error(f"no finished surrogate units with policy and model in {args.out}")
     stem = args.out / f"{args.task}_surrogate_gap"
@@ -41,6 +46,7 @@ def main(argv: list[str] | None = None) -> int:
     table = gap_markdown(rows)
     write_text(stem.with_suffix(".md"), table)
     plot_gap(rows, stem.with_suffix(".png"), task=args.task)
+    print()
     print(table)
     return 0
 

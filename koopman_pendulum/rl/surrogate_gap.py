@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import json
 import re
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -31,11 +31,13 @@ def surrogate_gap(
     *,
     episodes: int = 5,
     seed: int = 10_000,
+    on_row: Callable[[dict[str, Any]], None] | None = None,
 ) -> list[dict[str, Any]]:
     """One row per finished surrogate unit of ``out`` (``units/``, ``policies/``, ``models/``
     as ``koopman-pendulum rl --out`` writes them) for ``task`` and ``methods``: its final
     policy's mean return on the surrogate and on the real env over ``episodes`` seeded starts,
-    their success rates and the real episodes' terminations.
+    their success rates and the real episodes' terminations (``on_row``: called with each row
+    as it is done, e.g. to print progress).
 
     Raises
     ------
@@ -92,6 +94,8 @@ def surrogate_gap(
                 "surrogate_env": env_kw,
             }
         )
+        if on_row is not None:
+            on_row(rows[-1])
     return rows
 
 
