@@ -68,6 +68,7 @@ __all__ = [
     "FeatureObservation",
     "RLAgent",
     "algorithm_class",
+    "env_spec",
     "make_agent",
     "make_train_env",
     "observation_features",
@@ -207,29 +208,44 @@ def make_train_env(
     """
     from stable_baselines3.common.monitor import Monitor
 
+    check_task(task)
+    env_id, kwargs = env_spec(task, surrogate_model, surrogate_mode, env_kwargs)
+
+    def factory() -> gym.Env:
+        return Monitor(FeatureObservation(gym.make(env_id, **kwargs), features))
+
+    return vectorize_envs(factory, n_envs, seed=seed, normalize=normalize)
+
+
+def env_spec(
+    task: str,
+    surrogate_model: Any = None,
+    surrogate_mode: str = "lifted",
+    env_kwargs: dict[str, Any] | None = None,
+) -> tuple[str, dict[str, Any]]:
+    """``(id, keywords)`` of ``gym.make`` for the real env of ``task``, or for its Koopman
+    surrogate stepping ``surrogate_model`` in ``surrogate_mode`` (``"relift"``: with
+    ``relift=True``; the surrogate truncates itself at the task's episode length); the one
+    recipe of the training and the evaluation envs.
+
+    Raises
+    ------
+    ValueError
+        For an unknown ``surrogate_mode``.
+    """
     import pendulum_env
 
-    check_task(task)
     if surrogate_mode not in SURROGATE_MODES:
         raise ValueError(
             f"unknown surrogate_mode {surrogate_mode!r}; expected one of {SURROGATE_MODES}"
         )
     kwargs = dict(env_kwargs or {})
-    if surrogate_model is not None:
-        env_id = pendulum_env.SURROGATE_ENV_ID
-        kwargs.update(model=surrogate_model, task=task)
-    else:
-        env_id = real_env_id(task)
-
-    def factory() -> gym.Env:
-        if surrogate_model is not None and surrogate_mode == "relift":
-            # The surrogate truncates itself at the task's episode length.
-            env = gym.make(env_id, relift=True, **kwargs)
-        else:
-            env = gym.make(env_id, **kwargs)
-        return Monitor(FeatureObservation(env, features))
-
-    return vectorize_envs(factory, n_envs, seed=seed, normalize=normalize)
+    if surrogate_model is None:
+        return real_env_id(task), kwargs
+    kwargs.update(model=surrogate_model, task=task)
+    if surrogate_mode == "relift":
+        kwargs["relift"] = True
+    return pendulum_env.SURROGATE_ENV_ID, kwargs
 
 
 def vectorize_envs(

@@ -77,19 +77,9 @@ def make_eval_env(
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     import pendulum_env
-    from agents.rl import SURROGATE_MODES, real_env_id
+    from agents.rl import env_spec
 
-    if surrogate_model is None:
-        env_id, kwargs = real_env_id(task), {}
-    else:
-        if surrogate_mode not in SURROGATE_MODES:
-            raise ValueError(
-                f"unknown surrogate_mode {surrogate_mode!r}; expected one of {SURROGATE_MODES}"
-            )
-        env_id = pendulum_env.SURROGATE_ENV_ID
-        kwargs = {**(surrogate_kwargs or {}), "model": surrogate_model, "task": task}
-        if surrogate_mode == "relift":
-            kwargs["relift"] = True
+    env_id, kwargs = env_spec(task, surrogate_model, surrogate_mode, surrogate_kwargs)
 
     def factory() -> gym.Env:
         env = gym.make(env_id, **kwargs)

@@ -66,14 +66,15 @@ def check_multistep(horizon: Any, options: Any) -> tuple[int | None, dict[str, A
     return (None if horizon is None else int(horizon)), kw
 
 
-def check_relift_margin(value: Any) -> float | None:
-    """``relift_margin``: None (no clipping) or a finite number >= 0; ValueError otherwise."""
+def check_relift_margin(value: Any, name: str = "relift_margin") -> float | None:
+    """A margin of the scaled variables' box (``relift_margin``, or ``name``, e.g. the
+    surrogate's ``data_margin``): None (no box) or a finite number >= 0; ValueError otherwise."""
     if value is None:
         return None
     ok = isinstance(value, numbers.Real) and not isinstance(value, bool)
     if not (ok and math.isfinite(float(value)) and value >= 0):
         raise ValueError(
-            f"relift_margin must be None or a finite number >= 0 (a fraction of the scaled "
+            f"{name} must be None or a finite number >= 0 (a fraction of the scaled "
             f"variables' interval width), got {value!r}"
         )
     return float(value)

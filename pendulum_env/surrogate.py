@@ -57,6 +57,7 @@ from gymnasium import spaces
 from numpy.typing import ArrayLike, NDArray
 
 from koopman_models.loading import load_model
+from koopman_models.params import check_relift_margin
 from koopman_models.relift import ReliftedStep, StepLifter
 from koopman_models.rollout import linear_rollout
 from pendulum_env.dynamics import CartPendulumParams, wrap_angle
@@ -74,18 +75,6 @@ from pendulum_env.validation import check_integer
 from pendulum_env.views import copied_view
 
 __all__ = ["DEFAULT_MAX_LIFTED_NORM", "KoopmanSurrogateEnv"]
-
-
-def _check_margin(value: Any) -> float:
-    """A finite ``data_margin`` ≥ 0."""
-    try:
-        mu = float(value)
-    except (TypeError, ValueError):
-        mu = math.nan
-    if isinstance(value, bool) or not (math.isfinite(mu) and mu >= 0):
-        raise ValueError(f"data_margin must be None or a finite number >= 0, got {value!r}")
-    return mu
-
 
 #: Max-norm of the lifted state beyond which the rollout counts as diverged. The observables are
 #: scaled to O(1) on the training data (``|ψ| ≲ 10`` there for degrees up to 5), so 1e6 is far
@@ -179,7 +168,7 @@ class KoopmanSurrogateEnv(TaskViews, gym.Env[NDArray[np.float64], NDArray[np.flo
             lifter = StepLifter(m.embedding_, m.scaling_, m.basis_, box)
             self._relifter = ReliftedStep(lifter, self._A, self._B, self._N, self._C)
         self._e = np.zeros((0, 1))  # embedded variables of the re-lifted step
-        self.data_margin = None if data_margin is None else _check_margin(data_margin)
+        self.data_margin = check_relift_margin(data_margin, name="data_margin")
         self._domain: tuple[StepLifter, NDArray[np.float64]] | None = None
         if self.data_margin is not None:
             m = self.model
