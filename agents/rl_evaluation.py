@@ -281,6 +281,9 @@ class RealEnvEvalCallback(_callback_base()):  # type: ignore[misc]
         For a surrogate, ``lambda t: n_data`` (the data's cost).
     stress : bool
         Also evaluate through encoder noise + Kalman filter at each checkpoint.
+    on_checkpoint : callable, optional
+        Called with the callback after each evaluation during training (not the first, not the
+        last), e.g. to save a training checkpoint (:func:`agents.rl_checkpoint.save_checkpoint`).
 
     Attributes
     ----------
@@ -300,6 +303,7 @@ class RealEnvEvalCallback(_callback_base()):  # type: ignore[misc]
         seed: int = 10_000,
         real_steps: Callable[[int], int] | None = None,
         stress: bool = False,
+        on_checkpoint: Callable[[RealEnvEvalCallback], None] | None = None,
     ) -> None:
         super().__init__(verbose=0)
         if isinstance(eval_freq, bool) or int(eval_freq) != eval_freq or eval_freq < 1:
@@ -311,10 +315,27 @@ class RealEnvEvalCallback(_callback_base()):  # type: ignore[misc]
         self.seed = int(seed)
         self.real_steps = real_steps or (lambda t: int(t))
         self.stress = bool(stress)
+        self.on_checkpoint = on_checkpoint
         self.records: list[dict[str, Any]] = []
         self._next = 0
         self._t0 = time.perf_counter()
         self._eval_time = 0.0
+        self._restored = False
+
+    def restore(self, records: list[dict[str, Any]], eval_time: float) -> None:
+        """Go on from a resumed run's curve: its ``records`` (the last one at the resumed
+        step, so it is not evaluated again) and ``eval_time``; ``wall_time`` goes on from the
+        last record's."""
+        self.records = [dict(r) for r in records]
+        self._restored = True
+        self._eval_time = float(eval_time)
+        last = self.records[-1]["wall_time"] if self.records else 0.0
+        self._t0 = time.perf_counter() - float(last)
+
+    @property
+    def elapsed(self) -> float:
+        """Wall seconds of the run so far (across resumptions)."""
+        return time.perf_counter() - self._t0
 
     def _evaluate(self) -> None:
         t = int(self.num_timesteps)
@@ -351,12 +372,18 @@ class RealEnvEvalCallback(_callback_base()):  # type: ignore[misc]
 
     def _on_training_start(self) -> None:
         self._evaluate()  # the untrained (or resumed) policy: the curve's first point
-        self._next = int(self.num_timesteps) + self.eval_freq
+        t = int(self.num_timesteps)
+        # a restored run keeps the checkpoint grid of the run it continues (0, f, 2f, ...)
+        self._next = (
+            (t // self.eval_freq + 1) * self.eval_freq if self._restored else t + self.eval_freq
+        )
 
     def _on_step(self) -> bool:
         if self.num_timesteps >= self._next:
             self._evaluate()
             self._next += self.eval_freq
+            if self.on_checkpoint is not None:
+                self.on_checkpoint(self)
         return True
 
     def _on_training_end(self) -> None:

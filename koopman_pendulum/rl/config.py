@@ -116,13 +116,16 @@ class Budget:
 #: The full comparison: 5 seeds (IQM and intervals need them) and 20 checkpoints (the resolution
 #: of the steps to 95 % is a twentieth of the budget). Budgets: balance PPO 200 k (the issue's
 #: ceiling; at 100 k it ended at 599 ± 401 over 2 seeds), SAC 30 k (it balanced at 7.5 k in 15 k,
-#: see agents/hyperparams.py); swing-up PPO 500 k and SAC 100 k (at 100 k / 20 k neither caught
-#: the rod).
+#: see agents/hyperparams.py); swing-up PPO 500 k (the issue's ceiling) and SAC 200 k. Measured at
+#: SAC 100 k (5 seeds, final returns 807, 778, 588, 697, 767) the returns were still rising on
+#: four seeds (mean of the last five checkpoints above the five before by 109-194; seed 2 by 9)
+#: and two seeds had not swung up; at 20 k no agent caught the rod. Every RL unit saves a training checkpoint at each
+#: evaluation (``<out>/checkpoints``) and an interrupted one goes on from it.
 FULL = Budget(
     seeds=(0, 1, 2, 3, 4),
     timesteps={
         "balance": {"ppo": 200_000, "sac": 30_000},
-        "swingup": {"ppo": 500_000, "sac": 100_000},
+        "swingup": {"ppo": 500_000, "sac": 200_000},
     },
     n_real={"balance": (1000, 5000), "swingup": (4000, 20000)},
     eval_points=20,

@@ -15,6 +15,13 @@ import time
 from pathlib import Path
 from typing import Any
 
+from agents.rl_checkpoint import (
+    latest_checkpoint,
+    load_checkpoint,
+    load_state,
+    remove_checkpoints,
+    save_checkpoint,
+)
 from koopman_pendulum.reporting import atomic_path, to_jsonable, write_json
 from koopman_pendulum.rl.cache import (
     read_json,
@@ -45,6 +52,8 @@ class Runner:
         self.units = self.out / "units"
         self.models = self.out / "models"
         self.policies = self.out / "policies"
+        #: training checkpoints of the RL units in progress (removed when a unit is finished)
+        self.checkpoints = self.out / "checkpoints"
         for d in (self.units, self.models, self.policies):
             d.mkdir(parents=True, exist_ok=True)
         self.progress = not args.no_progress
@@ -206,6 +215,17 @@ class Runner:
             **overrides,
         )
         real_cost = None if model is None else int(unit["model"]["real_steps"])
+        ckpt_root = self.checkpoints / name
+        resumed = self.resume(agent, ckpt_root, sig)
+        before = resumed.get("wall_time", 0.0) if resumed else 0.0  # earlier segments' time
+        resumed_at = [*resumed["resumed_at"], agent.num_timesteps] if resumed else []
+
+        def checkpoint(cb: Any) -> None:
+            state = {"signature": to_jsonable(sig), "records": cb.records}
+            state.update(eval_time=cb.eval_time, resumed_at=resumed_at)
+            state["wall_time"] = before + time.perf_counter() - t0
+            save_checkpoint(agent, ckpt_root, to_jsonable(state))
+
         callback = RealEnvEvalCallback(
             agent,
             task,
@@ -213,9 +233,17 @@ class Runner:
             n_episodes=self.b.eval_episodes,
             seed=self.b.eval_seed,
             real_steps=None if real_cost is None else (lambda t: real_cost),
+            on_checkpoint=checkpoint,
         )
-        agent.learn(steps, callback=callback, progress_bar=self.progress, tb_log_name=name)
-        train_time = time.perf_counter() - t0
+        if resumed:
+            callback.restore(resumed["records"], resumed["eval_time"])
+        agent.learn(
+            steps - agent.num_timesteps,
+            callback=callback,
+            progress_bar=self.progress,
+            tb_log_name=name,
+        )
+        train_time = before + time.perf_counter() - t0
         final = callback.records[-1]
         unit.update(
             curve=callback.records,
@@ -226,6 +254,8 @@ class Runner:
             eval_time=callback.eval_time,
             policy=str(agent.save(self.policies / name)),
         )
+        if resumed_at:
+            unit["resumed_at"] = resumed_at
         self.extra_evaluations(unit, agent, task, model)
         print(
             f"  final real-env return {final['mean_return']:.1f} ± {final['std_return']:.1f} "
@@ -233,7 +263,36 @@ class Runner:
             f"success {final['success_rate']:.0%}, {unit['real_steps']} real steps, "
             f"{train_time:.0f} s"
         )
-        return self.store(name, unit)
+        unit = self.store(name, unit)
+        remove_checkpoints(ckpt_root)
+        return unit
+
+    def resume(self, agent: Any, root: Path, sig: dict[str, Any]) -> dict[str, Any] | None:
+        """The state of an interrupted run of this unit restored into ``agent`` (its payload:
+        ``records``, ``eval_time``, ``wall_time``, ``resumed_at``), or ``None`` to start afresh.
+
+        A checkpoint of another signature (the budget changed), one that cannot be loaded
+        (with a warning naming it) and any with ``--force`` are removed.
+        """
+        folder = latest_checkpoint(root)
+        if folder is None:
+            return None
+        state = None
+        if not self.args.force:
+            try:
+                state = load_state(folder)
+                if state.get("signature") != to_jsonable(sig):
+                    state = None
+                else:
+                    load_checkpoint(agent, folder)
+            except (OSError, ValueError) as exc:
+                warn(folder, f"cannot resume from this checkpoint ({exc}); starting afresh")
+                state = None
+        if state is None:
+            remove_checkpoints(root)
+            return None
+        print(f"  [resume] from step {agent.num_timesteps} ({len(state['records'])} checkpoints)")
+        return state
 
     def extra_evaluations(self, unit: dict[str, Any], policy: Any, task: str, model: Any) -> None:
         """Add to ``unit`` the open-loop error of ``model`` under ``policy`` (when there is a
