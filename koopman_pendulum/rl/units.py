@@ -5,7 +5,10 @@ or either on the Koopman model of budget N (fitted once per (task, seed, N), cac
 ``models/``). A rerun with the same signature reads the cached unit instead of recomputing it,
 if it is valid (:mod:`koopman_pendulum.rl.cache`: schema, finite numbers in range, checksum);
 invalid files are recomputed with a warning naming them, and units or models that hold an error
-are never reused. Every file is written atomically, so Ctrl-C keeps the finished units.
+are never reused. Every file is written atomically, so Ctrl-C keeps the finished units. An RL
+unit in progress saves a training checkpoint at each evaluation (``checkpoints/<unit>/``,
+:mod:`agents.rl_checkpoint`); run again with the same signature it goes on from the last one
+(``"resumed_at"`` in the unit), and the checkpoint is removed once the unit is stored.
 """
 
 from __future__ import annotations
