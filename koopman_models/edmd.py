@@ -87,6 +87,7 @@ from koopman_models.rollout import batched_inputs, linear_rollout, trajectory_pr
 from koopman_models.stability import eigenvalues, spectral_radius
 from koopman_models.stabilize_step import stabilized
 from koopman_models.statespace import operating_point_matrices
+from koopman_models.symmetry import check_symmetry, with_mirror_images
 
 __all__ = [
     "DEFAULT_DEPENDENCY_TOL",
@@ -145,6 +146,10 @@ class PQEDMD(ParamsMixin):
         :data:`koopman_models.embeddings.FUNCTION_REGISTRY` (savable) or a callable (not savable).
     scaling : {"domain", "standard", "none"}, default "domain"
         Affine scaling of the embedded variables, fitted on the training data.
+    symmetry : (state_signs, input_signs), optional
+        A mirror symmetry of the dynamics, entries ±1 (the cart-pendulum: ``((-1, -1, -1, -1),
+        (-1,))``): every training rollout is fitted together with its mirror image
+        (:mod:`koopman_models.symmetry`; angles on the branch of the original).
     alpha : float, default 0.0
         Tikhonov regularisation of ``[A B N]`` (augmented least squares).
     inputs : {"linear", "bilinear"}, default "linear"
@@ -256,6 +261,7 @@ class PQEDMD(ParamsMixin):
         trig_mode: str = "append",
         functions: Mapping[str, tuple[int, str | Callable[[np.ndarray], np.ndarray]]] | None = None,
         scaling: str = "domain",
+        symmetry: Any = None,
         alpha: float = 0.0,
         inputs: str = "linear",
         predictor: str = "lifted",
@@ -279,6 +285,7 @@ class PQEDMD(ParamsMixin):
         self.trig_mode = trig_mode
         self.functions = functions
         self.scaling = scaling
+        self.symmetry = symmetry
         self.alpha = alpha
         self.inputs = inputs
         self.predictor = predictor
@@ -319,6 +326,8 @@ class PQEDMD(ParamsMixin):
         trajs = as_trajectories(trajectories)
         n, r, dt = trajs[0].n_states, trajs[0].n_inputs, trajs[0].dt
         cfg = check_params(self.get_params(), n)
+        mirror = check_symmetry(self.symmetry, n, r)
+        trajs = with_mirror_images(trajs, mirror, cfg["trig"])
         family = cfg["family_obj"]
         functions = dict(self.functions) if self.functions else None
         embedding = build_embedding(

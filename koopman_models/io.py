@@ -9,16 +9,18 @@ File layout (``numpy.savez``, every member a plain numeric or string array):
 
 ``__config__``
     0-d unicode array holding a JSON document: ``{"format": "koopman_models.PQEDMD",
-    "version": 2, "package_version": ..., "params": {...}, "embedding": {...}, "family": {...},
+    "version": 3, "package_version": ..., "params": {...}, "embedding": {...}, "family": {...},
     "scaling": {"mode", "interval"}, "attributes": {...}, "arrays": {name: shape}}``.
 ``A``, ``B``, ``C``, ``N``, ``t_range``, ``indices``, ``indices_initial``, ``dropped_dependent``,
 ``dropped_pruned``, ``scale``, ``offset``
     The fitted arrays (float64 / int64), stored bit for bit: ``N`` ``(r, d, d)`` holds the
     bilinear input matrices, ``t_range`` ``(2, m)`` the interval of the scaled variables.
 
-Versions: 2 (this one) added ``N`` and ``t_range``. Version-1 files (no bilinear terms) still
-load: ``N`` is read as zeros of shape ``(r, d, d)`` and ``t_range`` is left out of the state
-(the model derives it from the scaling, see :func:`koopman_models.model_state.restore_state`).
+Versions: 3 (this one) may hold the ``symmetry`` parameter (the arrays are those of version 2,
+whose files load as models without one); 2 added ``N`` and ``t_range``. Version-1 files (no
+bilinear terms) still load: ``N`` is read as zeros of shape ``(r, d, d)`` and ``t_range`` is left
+out of the state (the model derives it from the scaling, see
+:func:`koopman_models.model_state.restore_state`).
 
 :func:`read_state` opens the file with ``allow_pickle=False``, checks the format name, the version,
 the presence, dtype kind and shapes of every array (against each other and against the shapes
@@ -68,9 +70,9 @@ __all__ = [
 ]
 
 FORMAT_NAME = "koopman_models.PQEDMD"
-FORMAT_VERSION = 2
+FORMAT_VERSION = 3
 #: File versions :func:`read_state` reads.
-READABLE_VERSIONS: tuple[int, ...] = (1, 2)
+READABLE_VERSIONS: tuple[int, ...] = (1, 2, 3)
 
 #: Arrays of a state dict, by dtype kind (version 1 had no ``N`` and ``t_range``).
 FLOAT_ARRAYS: tuple[str, ...] = ("A", "B", "C", "N", "t_range", "scale", "offset")

@@ -18,6 +18,7 @@ from koopman_models.basis import AffineScaling, PolynomialBasis
 from koopman_models.embeddings import embedding_from_config
 from koopman_models.io import ATTRIBUTES
 from koopman_models.polynomials import PolynomialFamily
+from koopman_models.symmetry import Reflection
 
 __all__ = ["json_params", "model_state", "restore_state"]
 
@@ -40,6 +41,10 @@ def json_params(params: dict[str, Any]) -> dict[str, Any]:
             }
     if params.get("multistep") is not None:
         params["multistep"] = int(params["multistep"])
+    sym = params.get("symmetry")
+    if sym is not None:  # validated by the fit
+        states, inputs = (sym.states, sym.inputs) if isinstance(sym, Reflection) else sym
+        params["symmetry"] = [np.asarray(v, dtype=float).tolist() for v in (states, inputs)]
     return params
 
 

@@ -16,6 +16,7 @@ import numpy as np
 
 from koopman_models.checks import is_integer
 from koopman_models.polynomials import get_family
+from koopman_models.symmetry import check_symmetry
 
 __all__ = [
     "INPUT_MODELS",
@@ -96,7 +97,8 @@ def check_params(params: Mapping[str, Any], n_states: int) -> dict[str, Any]:
         ``family_obj`` (the :class:`~koopman_models.polynomials.PolynomialFamily`), ``family``
         (its name), ``family_params``, ``p`` (int when integral, else float), ``q`` (float),
         ``trig`` (list of int), ``alpha`` (float), ``bilinear`` (bool), ``predictor``,
-        ``relift_margin`` (float or None), ``multistep`` (int or None) and ``multistep_kw``.
+        ``relift_margin`` (float or None), ``multistep`` (int or None), ``multistep_kw`` and
+        ``symmetry`` (a :class:`~koopman_models.symmetry.Reflection` or None).
 
     Raises
     ------
@@ -162,6 +164,7 @@ def check_params(params: Mapping[str, Any], n_states: int) -> dict[str, Any]:
     out["predictor"] = check_predictor(v.predictor)
     out["relift_margin"] = check_relift_margin(v.relift_margin)
     out["multistep"], out["multistep_kw"] = check_multistep(v.multistep, v.multistep_kw)
+    out["symmetry"] = check_symmetry(getattr(v, "symmetry", None), n_states)
     if v.prune is not None and v.prune not in PRUNE_VARIANTS:
         raise ValueError(f"prune must be None or one of {PRUNE_VARIANTS}, got {v.prune!r}")
     methods = STABLE_FIT_METHODS + STABILIZE_METHODS

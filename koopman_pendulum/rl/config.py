@@ -119,8 +119,9 @@ class Budget:
 #: see agents/hyperparams.py); swing-up PPO 500 k (the issue's ceiling) and SAC 200 k. Measured at
 #: SAC 100 k (5 seeds, final returns 807, 778, 588, 697, 767) the returns were still rising on
 #: four seeds (mean of the last five checkpoints above the five before by 109-194; seed 2 by 9)
-#: and two seeds had not swung up; at 20 k no agent caught the rod. Every RL unit saves a training checkpoint at each
-#: evaluation (``<out>/checkpoints``) and an interrupted one goes on from it.
+#: and two seeds had not swung up; at 20 k no agent caught the rod. Every RL unit saves a
+#: training checkpoint at each evaluation (``<out>/checkpoints``); an interrupted one goes on
+#: from it.
 FULL = Budget(
     seeds=(0, 1, 2, 3, 4),
     timesteps={

@@ -1,0 +1,123 @@
+r"""A mirror symmetry of the dynamics as a prior: fit every rollout together with its mirror image.
+
+A reflection :math:`g = (S, R)`, :math:`S = \operatorname{diag}(s)`, :math:`R =
+\operatorname{diag}(r)` with entries :math:`\pm 1`, is a symmetry of :math:`x_{k+1} = f(x_k,
+u_k)` when
+
+.. math::
+
+    f(S x, R u) = S f(x, u) \quad \text{for all } x, u,
+
+e.g. the cart-pendulum with :math:`\theta = 0` upright under :math:`(x, v, \theta, \omega, F)
+\to -(x, v, \theta, \omega, F)`: the track, the friction and the input bound are symmetric.
+Then every rollout :math:`(x_k, u_k)` has a mirror rollout :math:`(S x_k, R u_k)` that the
+system could have produced, and ``PQEDMD(symmetry=(s, r))`` fits both: twice the snapshot pairs,
+and data that cover both sides of the state space even where the experiment swung to one side
+more than the other. The scaling box (and with it the re-lifted predictor's clipping box) is
+the one of both.
+
+Angles (the ``trig`` states): the mirror :math:`-\theta` of an angle is the same point of the
+circle as :math:`2\pi k - \theta`; each mirrored rollout's angle is put on the branch ``k`` that
+brings its mean closest to the original rollout's mean, so that a variable that reads the angle
+itself (``trig_mode="append"``, a linear model) finds the mirror beside the data: around hanging
+(:math:`\theta \approx \pi`) the mirror of :math:`\theta` is :math:`2\pi - \theta`.
+
+The prior is the user's to state: on a system without the symmetry (a rig with an offset, a
+one-sided friction) it adds rollouts the system cannot produce.
+
+Measured by ``scripts/bench_vs_pykoop.py``: see :data:`koopman_models.basis_sweep` and the README.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from koopman_models.data import Trajectory
+
+__all__ = ["Reflection", "check_symmetry", "mirror_trajectory", "with_mirror_images"]
+
+
+class Reflection:
+    """A reflection ``(state_signs, input_signs)``, every entry +1 or -1 (validated)."""
+
+    __slots__ = ("inputs", "states")
+
+    def __init__(self, states: Sequence[float], inputs: Sequence[float]) -> None:
+        self.states = np.asarray(states, dtype=float)
+        self.inputs = np.asarray(inputs, dtype=float)
+
+    def as_lists(self) -> list[list[float]]:
+        """``[state_signs, input_signs]`` (the JSON form of a saved model's parameter)."""
+        return [self.states.tolist(), self.inputs.tolist()]
+
+    def __repr__(self) -> str:
+        return f"Reflection(states={self.states.tolist()}, inputs={self.inputs.tolist()})"
+
+
+def _signs(value: Any, name: str) -> np.ndarray:
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        arr = None
+    if arr is None or arr.ndim != 1 or arr.size == 0:
+        raise ValueError(f"symmetry {name} must be a non-empty sequence of +1 / -1, got {value!r}")
+    bad = np.flatnonzero(np.abs(arr) != 1.0)
+    if bad.size:
+        raise ValueError(
+            f"symmetry {name} must hold only +1 / -1, got {float(arr[bad[0]]):g} at position "
+            f"{int(bad[0])}"
+        )
+    return arr
+
+
+def check_symmetry(value: Any, n_states: int, n_inputs: int | None = None) -> Reflection | None:
+    """The :class:`Reflection` of ``symmetry`` (``None`` stays ``None``).
+
+    ``value`` is ``(state_signs, input_signs)``; lengths are checked against ``n_states`` and,
+    when given, ``n_inputs``.
+
+    Raises
+    ------
+    ValueError
+        Naming what is wrong (not a pair, an entry other than ±1, a length).
+    """
+    if value is None:
+        return None
+    if isinstance(value, Reflection):
+        states, inputs = value.states, value.inputs
+    elif isinstance(value, (str, bytes)) or not hasattr(value, "__len__") or len(value) != 2:
+        raise ValueError(
+            f"symmetry must be None or (state_signs, input_signs), e.g. "
+            f"((-1, -1, -1, -1), (-1,)); got {value!r}"
+        )
+    else:
+        states, inputs = value
+    s, r = _signs(states, "state_signs"), _signs(inputs, "input_signs")
+    if s.size != n_states:
+        raise ValueError(f"symmetry state_signs has {s.size} entries, the data {n_states} states")
+    if n_inputs is not None and r.size != n_inputs:
+        raise ValueError(f"symmetry input_signs has {r.size} entries, the data {n_inputs} inputs")
+    return Reflection(s, r)
+
+
+def mirror_trajectory(traj: Trajectory, g: Reflection, angles: Sequence[int] = ()) -> Trajectory:
+    """The mirror image ``(S x_k, R u_k)`` of ``traj``, angles on the branch of the original."""
+    states = traj.states * g.states
+    for i in angles:
+        if g.states[i] < 0:  # -θ: shift by the 2π multiple nearest the original's mean
+            k = np.round((traj.states[:, i].mean() - states[:, i].mean()) / (2 * np.pi))
+            states[:, i] += 2 * np.pi * k
+    return Trajectory(states, traj.inputs * g.inputs, dt=traj.dt)
+
+
+def with_mirror_images(
+    trajs: Sequence[Trajectory], g: Reflection | None, angles: Sequence[int] = ()
+) -> list[Trajectory]:
+    """``trajs`` followed by their mirror images (``trajs`` alone when ``g`` is None)."""
+    trajs = list(trajs)
+    if g is None:
+        return trajs
+    return trajs + [mirror_trajectory(t, g, angles) for t in trajs]
