@@ -6,6 +6,7 @@ Usage::
     python scripts/bench_vs_pykoop.py --seeds 7 8 --protocols paper resonant
     python scripts/bench_vs_pykoop.py --quick --seeds 0      # tiny problem (the tests)
     python scripts/bench_vs_pykoop.py --cv 4                 # also 4-fold cross-validated
+    python scripts/bench_vs_pykoop.py --symmetry mirror --out results/bench_mirror
 
 Protocols: :mod:`koopman_pendulum.bench.protocols`; methods and their selection (validation
 rollouts only): :mod:`koopman_pendulum.bench.methods`; scores and the 10× rollout rule:
@@ -23,6 +24,12 @@ in ``<out>/<protocol>_seed<seed>_cv<K>.json``, with its own table and ratios
 ``--cv-aggregate A``: every method's fold errors combined by ``A`` instead of their mean,
 ``..._cv<K>_<A>.json``). The baselines' fold errors, which depend on neither, are cached once
 per case in ``..._cv<K>_folds.json``.
+
+``--symmetry mirror`` gives every method (ours, pykoop, DMD; every fit, the refits and each
+cross-validation fold's training part) the training rollouts together with their mirror images
+(x, v, θ, ω, u) -> -(x, v, θ, ω, u) (:mod:`koopman_models.symmetry`); validation and test
+rollouts stay as they are. Its cases record ``"symmetry": "mirror"`` (keep them in another
+``--out``).
 """
 
 from __future__ import annotations
@@ -45,6 +52,7 @@ from koopman_pendulum.bench.cross_validation import (  # noqa: E402
     baseline_fold_errors,
     run_cv_case,
 )
+from koopman_pendulum.bench.methods import MIRROR  # noqa: E402
 from koopman_pendulum.bench.protocols import PROTOCOLS, protocol_data  # noqa: E402
 from koopman_pendulum.bench.pykoop_compare import (  # noqa: E402
     METHODS,
@@ -56,6 +64,8 @@ from koopman_pendulum.bench.pykoop_compare import (  # noqa: E402
 from koopman_pendulum.reporting import write_json, write_text  # noqa: E402
 
 DEFAULT_SEEDS = (7, 8, 9, 10, 11)
+#: ``--symmetry``: the prior every method's fit is given (the same mirrored data for all).
+SYMMETRIES = {"none": None, "mirror": MIRROR}
 #: Version of a cached case's layout (older files are recomputed): 2 adds the refitted methods,
 #: 3 the sub-grids, 4 angles on the circle in the 10× rule (θ wrapped).
 CASE_FORMAT = 4
@@ -81,10 +91,13 @@ def case_line(case: dict, suffixes: tuple[str, ...] = ("", "_refit")) -> str:
     return "\n".join(lines)
 
 
-def _cached(path: Path, quick: bool, force: bool) -> dict | None:
+def _cached(path: Path, quick: bool, force: bool, symmetry: str = "none") -> dict | None:
+    """The case stored at ``path`` if it was run the same way (files without ``symmetry`` were
+    run without one)."""
     if path.exists() and not force:
         case = json.loads(path.read_text())
-        if case.get("quick") == quick and case.get("format") == CASE_FORMAT:
+        same = case.get("quick") == quick and case.get("format") == CASE_FORMAT
+        if same and case.get("symmetry", "none") == symmetry:
             return case
     return None
 
@@ -100,14 +113,17 @@ def run(
     cv: int = 0,
     fold_check: bool = True,
     aggregate: str = "mean",
+    symmetry: str = "none",
 ) -> list[dict]:
     """Run (or load) every case; returns them in protocol, seed order (with ``cv``: the
-    cross-validated records merged into each case)."""
+    cross-validated records merged into each case; ``symmetry`` "mirror": every method fitted
+    on the training rollouts and their mirror images, :data:`MIRROR`)."""
     cases = []
+    sym = SYMMETRIES[symmetry]
     for proto in protocols:
         for seed in seeds:
             path = out / f"{proto}_seed{seed}.json"
-            case = _cached(path, quick, force)
+            case = _cached(path, quick, force, symmetry)
             data = None
             if case is None:
                 data = protocol_data(proto, seed, quick=quick)
@@ -116,7 +132,8 @@ def run(
                     "seed": seed,
                     "quick": quick,
                     "format": CASE_FORMAT,
-                    **run_case(data, quick=quick, n_jobs=n_jobs),
+                    "symmetry": symmetry,
+                    **run_case(data, quick=quick, n_jobs=n_jobs, symmetry=sym),
                 }
                 write_json(path, case)
                 case = json.loads(path.read_text())  # the stored form (inf -> None)
@@ -125,15 +142,17 @@ def run(
                 print(case_line_safe(case), "(cached)", flush=True)
             if cv:
                 cv_path = out / f"{proto}_seed{seed}_{cv_tag(cv, fold_check, aggregate)}.json"
-                cv_case = _cached(cv_path, quick, force)
+                cv_case = _cached(cv_path, quick, force, symmetry)
                 if cv_case is None:
                     data = data or protocol_data(proto, seed, quick=quick)
                     reuse = baseline_folds(
-                        out, proto, seed, cv, quick=quick, force=force, data=data
-                    )
+                        out, proto, seed, cv, quick=quick, force=force, data=data,
+                        symmetry=symmetry,
+                    )  # fmt: skip
                     cv_case = {
                         "quick": quick,
                         "format": CASE_FORMAT,
+                        "symmetry": symmetry,
                         **run_cv_case(
                             data,
                             folds=cv,
@@ -142,6 +161,7 @@ def run(
                             fold_check=fold_check,
                             aggregate=aggregate,
                             reuse=reuse,
+                            symmetry=sym,
                         ),
                     }
                     cv_case.pop("fold_errors")  # kept once, in folds_path
@@ -168,17 +188,26 @@ def folds_path(out: Path, proto: str, seed: int, cv: int) -> Path:
 
 
 def baseline_folds(
-    out: Path, proto: str, seed: int, cv: int, *, quick: bool, force: bool = False, data=None
+    out: Path,
+    proto: str,
+    seed: int,
+    cv: int,
+    *,
+    quick: bool,
+    force: bool = False,
+    data=None,
+    symmetry: str = "none",
 ) -> dict:
     """The baselines' fold errors of a case, read from :func:`folds_path` or computed there."""
     path = folds_path(out, proto, seed, cv)
-    cached = _cached(path, quick, force)
+    cached = _cached(path, quick, force, symmetry)
     if cached is not None and cached.get("folds") == cv:
         return cached["fold_errors"]
     data = data or protocol_data(proto, seed, quick=quick)
     rollouts = list(data["train"]) + list(data["validation"])
-    errors = baseline_fold_errors(rollouts, cv, quick=quick)
-    write_json(path, {"quick": quick, "format": CASE_FORMAT, "folds": cv, "fold_errors": errors})
+    errors = baseline_fold_errors(rollouts, cv, quick=quick, symmetry=SYMMETRIES[symmetry])
+    record = {"quick": quick, "format": CASE_FORMAT, "symmetry": symmetry, "folds": cv}
+    write_json(path, {**record, "fold_errors": errors})
     return json.loads(path.read_text())["fold_errors"]
 
 
@@ -211,6 +240,13 @@ def main(argv: list[str] | None = None) -> int:
         help="cross-validated sweep without its per-fold stability check (fold_check=False)",
     )
     ap.add_argument(
+        "--symmetry",
+        choices=tuple(SYMMETRIES),
+        default="none",
+        help="mirror: every method fitted on the training rollouts and their mirror images "
+        "(x, v, θ, ω, u) -> -(x, v, θ, ω, u); use another --out",
+    )
+    ap.add_argument(
         "--cv-aggregate",
         choices=AGGREGATES,
         default="mean",
@@ -229,11 +265,17 @@ def main(argv: list[str] | None = None) -> int:
         cv=args.cv,
         fold_check=not args.cv_refit_only,
         aggregate=args.cv_aggregate,
+        symmetry=args.symmetry,
     )
     for c in cases:
         case_line_safe(c)
     table = "\n".join(
         [
+            *(
+                ["Every method fitted on the training rollouts and their mirror images.\n"]
+                if args.symmetry == "mirror"
+                else []
+            ),
             "As selected (every method fitted on the training rollouts):\n",
             summary_markdown(cases),
             "Refitted on training + validation after the selection:\n",

@@ -36,3 +36,24 @@ def test_dmd_recovers_a_linear_system_and_its_ridge_is_the_closed_form():
         ref = np.linalg.solve(G, phi.T @ y / len(y)).T  # the reference the fit must equal
         np.testing.assert_allclose(dmd_fit(rolls, alpha), ref, rtol=1e-9, atol=1e-12)
     assert np.abs(dmd_fit(rolls, 10.0)).sum() < np.abs(W).sum()  # the ridge shrinks
+
+
+def test_mirrored_training_data_keep_the_angle_beside_the_data():
+    """--symmetry mirror: every baseline is fitted on the rollouts and their mirror images, the
+    angle put on the branch of the data, so that a linear DMD around hanging (θ ≈ π) sees the
+    mirror at 2π - θ and comes out symmetric about the hanging rest."""
+    from koopman_pendulum.bench.methods import MIRROR, with_mirrors
+    from koopman_pendulum.bench.protocols import protocol_data
+
+    train = protocol_data("paper", 0, quick=True)["train"]
+    both = with_mirrors(train, MIRROR)
+    assert len(both) == 2 * len(train) and with_mirrors(train, None) == list(train)
+    for (s, u, dt), (sm, um, dtm) in zip(train, both[len(train) :], strict=True):
+        np.testing.assert_allclose(sm[:, [0, 1, 3]], -s[:, [0, 1, 3]])
+        np.testing.assert_allclose(sm[:, 2], 2 * np.pi - s[:, 2])
+        np.testing.assert_allclose(um, -u)
+        assert dtm == dt
+    W = dmd_fit(train, 0.0, MIRROR)
+    np.testing.assert_allclose(W, dmd_fit(both, 0.0), atol=1e-12)
+    rest = np.array([0.0, 0.0, np.pi, 0.0])
+    np.testing.assert_allclose(W[:, 0] + W[:, 1:5] @ rest, rest, atol=1e-9)  # a fixed point

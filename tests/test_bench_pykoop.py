@@ -157,3 +157,29 @@ def test_cv_aggregate_selects_every_method_from_the_same_fold_errors():
     other = {"pykoop": {**rec, "options": rec["options"][:1]}}
     again = run_cv_case(data, folds=2, quick=True, reuse=other)
     assert again["fold_errors"]["pykoop"]["options"] == rec["options"]
+
+
+def test_mirror_cases_are_kept_apart_from_plain_ones(quick_case, tmp_path, capsys):
+    """``--symmetry mirror`` recomputes a case run without it (never reads it from the cache),
+    records the prior, and gives pykoop the same mirrored training data as ours."""
+    import shutil
+
+    from koopman_pendulum.bench.methods import MIRROR, pykoop_fit, pykoop_predictor, with_mirrors
+
+    src, plain = quick_case
+    assert plain["symmetry"] == "none"
+    out = tmp_path / "bench"
+    shutil.copytree(src, out)
+    argv = ["--quick", "--seeds", "0", "--protocols", "paper", "--out", str(out), "--n-jobs", "1"]
+    capsys.readouterr()
+    assert _script().main([*argv, "--symmetry", "mirror"]) == 0
+    assert "(cached)" not in capsys.readouterr().out
+    case = json.loads((out / "paper_seed0.json").read_text())
+    assert case["symmetry"] == "mirror"
+    assert _script().main([*argv, "--symmetry", "mirror"]) == 0
+    assert "(cached)" in capsys.readouterr().out
+    train = protocol_data("paper", 0, quick=True)["train"]
+    x0, u = train[0][0][0], train[0][1]
+    a = pykoop_predictor(pykoop_fit(train, 2, 0.0, MIRROR), True)(x0, u)
+    b = pykoop_predictor(pykoop_fit(with_mirrors(train, MIRROR), 2, 0.0), True)(x0, u)
+    np.testing.assert_allclose(a, b)

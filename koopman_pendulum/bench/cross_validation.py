@@ -110,13 +110,19 @@ def baseline_fold_errors(
     *,
     quick: bool = False,
     reuse: Mapping[str, Any] | None = None,
+    symmetry: Any = None,
 ) -> dict[str, dict[str, Any]]:
     """The baselines' held-out ε of every option on every fold: ``{"pykoop" | "dmd":
-    {"options", "errors": {predictor: (K, n_options) as lists}, "seconds"}}``. They depend on
-    neither the aggregate nor ours: a ``reuse``d record of the same options and folds is taken
-    as it is (the costly part of the baselines' cross-validation, 36 pykoop fits per fold)."""
+    {"options", "errors": {predictor: (K, n_options) as lists}, "seconds"}}`` (each fold's
+    training rollouts with their mirror images under ``symmetry``, never the held-out ones').
+    They depend on neither the aggregate nor ours: a ``reuse``d record of the same options and
+    folds is taken as it is (the costly part of the baselines' cross-validation, 36 pykoop fits
+    per fold); the caller keeps records of another ``symmetry`` apart."""
     splits = fold_splits(list(rollouts), folds)
-    fits = {"pykoop": lambda r, oa: pykoop_fit(r, *oa), "dmd": dmd_fit}
+    fits = {
+        "pykoop": lambda r, oa: pykoop_fit(r, *oa, symmetry=symmetry),
+        "dmd": lambda r, a: dmd_fit(r, a, symmetry),
+    }
     preds = {"pykoop": _PYKOOP_PREDICTORS, "dmd": {"dmd": dmd_predictor}}
     out = {}
     for name, options in _baseline_options(quick).items():
@@ -144,17 +150,20 @@ def fit_cv_methods(
     fold_check: bool = True,
     aggregate: str = "mean",
     reuse: Mapping[str, Any] | None = None,
+    symmetry: Any = None,
 ) -> tuple[dict[str, Fitted], dict[str, Any]]:
     """Every method of :data:`CV_METHODS`, selected by ``folds``-fold cross-validation over
     ``train + validation`` (the fold errors combined by ``aggregate``, see
     :func:`koopman_models.sweep_cv.aggregate_fold_errors`) and refitted on all of it (module
-    docstring); and the baselines' fold errors (:func:`baseline_fold_errors`, which takes
-    ``reuse``)."""
+    docstring), every fit with the mirror images of its rollouts under ``symmetry``; and the
+    baselines' fold errors (:func:`baseline_fold_errors`, which takes ``reuse``)."""
     rollouts = list(train) + list(validation)
     out: dict[str, Fitted] = {}
 
     t0 = time.perf_counter()
     kw: dict[str, Any] = {"p": [2, 3], "q": [1.0]} if quick else {}
+    if symmetry is not None:
+        kw["model_kw"] = {"symmetry": symmetry}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         res = cross_validated_sweep(
@@ -184,13 +193,13 @@ def fit_cv_methods(
         time.perf_counter() - t0,
     )
 
-    record = baseline_fold_errors(rollouts, folds, quick=quick, reuse=reuse)
+    record = baseline_fold_errors(rollouts, folds, quick=quick, reuse=reuse, symmetry=symmetry)
     options = _baseline_options(quick)
     for name, predictor in _PYKOOP_PREDICTORS.items():
         errors = np.array(record["pykoop"]["errors"][name], dtype=float)
         score, (order, alpha) = _cv_best(errors, options["pykoop"], aggregate)
         t1 = time.perf_counter()
-        kp = pykoop_fit(rollouts, order, alpha)
+        kp = pykoop_fit(rollouts, order, alpha, symmetry)
         cfg = {"order": order, "alpha": alpha, "relift_state": name == "pykoop_relifted"}
         out[name + CV_SUFFIX] = Fitted(
             name + CV_SUFFIX,
@@ -204,7 +213,7 @@ def fit_cv_methods(
     t1 = time.perf_counter()
     out["dmd" + CV_SUFFIX] = Fitted(
         "dmd" + CV_SUFFIX,
-        dmd_predictor(dmd_fit(rollouts, alpha)),
+        dmd_predictor(dmd_fit(rollouts, alpha, symmetry)),
         {"alpha": float(alpha), "folds": folds, "aggregate": aggregate},
         score,
         record["dmd"]["seconds"] + time.perf_counter() - t1,
@@ -221,6 +230,7 @@ def run_cv_case(
     fold_check: bool = True,
     aggregate: str = "mean",
     reuse: Mapping[str, Any] | None = None,
+    symmetry: Any = None,
 ) -> dict[str, Any]:
     """The cross-validated methods of one case, scored on ``data["test"]`` as
     :func:`koopman_pendulum.bench.pykoop_compare.run_case` scores the others: ``{"folds",
@@ -239,6 +249,7 @@ def run_cv_case(
         fold_check=fold_check,
         aggregate=aggregate,
         reuse=reuse,
+        symmetry=symmetry,
     )
     box = data_box(train + val)
     methods = {name: method_record(fitted[name], data, box) for name in CV_METHODS}

@@ -37,11 +37,13 @@ from koopman_models.candidate import StabilityRule
 from koopman_models.data import as_trajectories
 from koopman_models.metrics import trajectory_errors
 from koopman_models.model_factory import make_model
+from koopman_models.symmetry import check_symmetry, with_mirror_images
 from koopman_pendulum.bench.subgrids import passing_in_order
 
 __all__ = [
     "ANGLE_STATES",
     "DMD_ALPHAS",
+    "MIRROR",
     "OURS_KEYS",
     "PYKOOP_ALPHAS",
     "PYKOOP_ORDERS",
@@ -58,10 +60,27 @@ __all__ = [
     "refit_ours",
     "rollout_errors",
     "selected_fitted",
+    "with_mirrors",
 ]
 
 #: The angle θ (wrapped in every error).
 ANGLE_STATES: tuple[int, ...] = (2,)
+#: ``--symmetry mirror``: the cart-pendulum's mirror symmetry, (x, v, θ, ω, u) -> -(x, v, θ, ω, u)
+#: (:mod:`koopman_models.symmetry`), given to every method as the same mirrored training data.
+MIRROR: tuple[tuple[float, ...], tuple[float, ...]] = ((-1.0, -1.0, -1.0, -1.0), (-1.0,))
+
+
+def with_mirrors(rollouts: Sequence[Any], symmetry: Any) -> list[Any]:
+    """``rollouts`` (tuples) followed by their mirror images under ``symmetry`` (θ on the branch
+    of the data, as ``PQEDMD(symmetry=)`` makes them); ``rollouts`` alone for ``None``."""
+    if symmetry is None:
+        return list(rollouts)
+    trajs = as_trajectories(list(rollouts))
+    g = check_symmetry(symmetry, trajs[0].n_states, trajs[0].n_inputs)
+    mirrored = with_mirror_images(trajs, g, ANGLE_STATES)[len(trajs) :]
+    return list(rollouts) + [(t.states, t.inputs, t.dt) for t in mirrored]
+
+
 PYKOOP_ORDERS: tuple[int, ...] = (1, 2, 3)
 PYKOOP_ALPHAS: tuple[float, ...] = (0.0, 1e-6, 1e-3)
 DMD_ALPHAS: tuple[float, ...] = (0.0, 1e-6, 1e-3)
@@ -122,12 +141,19 @@ OURS_KEYS: tuple[str, ...] = (
 
 
 def fit_ours(
-    train: Sequence[Any], validation: Sequence[Any], *, quick: bool = False, n_jobs: int = 2
+    train: Sequence[Any],
+    validation: Sequence[Any],
+    *,
+    quick: bool = False,
+    n_jobs: int = 2,
+    symmetry: Any = None,
 ) -> tuple[Fitted, Fitted, Any, StabilityRule]:
-    """The default sweep (``trig=[2]``; ``quick``: p 2-3, q 1 only, same variants),
-    its refit on ``train + validation`` (module doc), the :class:`SweepResult` and its
-    stability rule."""
+    """The default sweep (``trig=[2]``; ``quick``: p 2-3, q 1 only, same variants; every model
+    with ``symmetry``), its refit on ``train + validation`` (module doc), the
+    :class:`SweepResult` and its stability rule."""
     kw: dict[str, Any] = {"p": [2, 3], "q": [1.0]} if quick else {}
+    if symmetry is not None:
+        kw["model_kw"] = {"symmetry": symmetry}
     t0 = time.perf_counter()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
@@ -224,9 +250,12 @@ def pykoop_predictor(kp: Any, relift: bool) -> Predictor:
     return predict
 
 
-def pykoop_fit(rollouts: Sequence[Any], order: int, alpha: float) -> Any:
-    """pykoop's ``KoopmanPipeline`` (angle preprocessing, polynomial lifting) fitted."""
+def pykoop_fit(rollouts: Sequence[Any], order: int, alpha: float, symmetry: Any = None) -> Any:
+    """pykoop's ``KoopmanPipeline`` (angle preprocessing, polynomial lifting) fitted on
+    ``rollouts`` (and their mirror images with ``symmetry``, :func:`with_mirrors`)."""
     import pykoop  # optional dependency, only here
+
+    rollouts = with_mirrors(rollouts, symmetry)
 
     kp = pykoop.KoopmanPipeline(
         lifting_functions=[
@@ -247,9 +276,11 @@ def fit_pykoop(
     *,
     orders: Sequence[int] = PYKOOP_ORDERS,
     alphas: Sequence[float] = PYKOOP_ALPHAS,
+    symmetry: Any = None,
 ) -> dict[str, Fitted]:
     """pykoop's best per predictor: ``{"pykoop_relifted", "pykoop_lifted"}``, and their refits
-    on ``train + validation`` (``"<name>_refit"``).
+    on ``train + validation`` (``"<name>_refit"``); every fit on the mirrored data too with
+    ``symmetry``.
 
     ``fit_time`` of each: all fits plus that predictor's validation rollouts (plus the refit).
     """
@@ -258,7 +289,7 @@ def fit_pykoop(
     for order in orders:
         for alpha in alphas:
             t0 = time.perf_counter()
-            kp = pykoop_fit(train, order, alpha)
+            kp = pykoop_fit(train, order, alpha, symmetry)
             fit_total += time.perf_counter() - t0
             cfg = {
                 "order": int(order),
@@ -281,7 +312,7 @@ def fit_pykoop(
         config = {**cfg, "relift_state": relift}
         out[name] = Fitted(name, pykoop_predictor(kp, relift), config, v, elapsed)
         t0 = time.perf_counter()
-        kp_all = pykoop_fit(list(train) + list(validation), cfg["order"], cfg["alpha"])
+        kp_all = pykoop_fit(list(train) + list(validation), cfg["order"], cfg["alpha"], symmetry)
         out[name + REFIT_SUFFIX] = Fitted(
             name + REFIT_SUFFIX,
             pykoop_predictor(kp_all, relift),
@@ -305,9 +336,11 @@ def dmd_predictor(W: np.ndarray) -> Predictor:
     return predict
 
 
-def dmd_fit(rollouts: Sequence[Any], alpha: float) -> np.ndarray:
+def dmd_fit(rollouts: Sequence[Any], alpha: float, symmetry: Any = None) -> np.ndarray:
     """``W`` of ``min ‖Y - W Φ‖² / N + alpha ‖W‖²`` with ``Φ = [1; x; u]``: least squares on
-    the ridge-augmented rows ``[Φ; √(N alpha) I]`` (no normal equations)."""
+    the ridge-augmented rows ``[Φ; √(N alpha) I]`` (no normal equations); on the mirrored data
+    too with ``symmetry``."""
+    rollouts = with_mirrors(rollouts, symmetry)
     phi = np.vstack([np.column_stack([np.ones(len(u)), s[:-1], u]) for s, u, _ in rollouts])
     y = np.vstack([s[1:] for s, _, _ in rollouts])
     if alpha > 0:
@@ -318,21 +351,25 @@ def dmd_fit(rollouts: Sequence[Any], alpha: float) -> np.ndarray:
 
 
 def fit_dmd(
-    train: Sequence[Any], validation: Sequence[Any], *, alphas: Sequence[float] = DMD_ALPHAS
+    train: Sequence[Any],
+    validation: Sequence[Any],
+    *,
+    alphas: Sequence[float] = DMD_ALPHAS,
+    symmetry: Any = None,
 ) -> tuple[Fitted, Fitted]:
     """Linear DMD with a constant: ``x⁺ = A x + B u + c``, ridge ``alpha`` selected on validation
     (the least-squares problem of :func:`dmd_fit`), and its refit on ``train + validation``."""
     t0 = time.perf_counter()
     best: tuple[float, float, np.ndarray] | None = None
     for alpha in alphas:
-        W = dmd_fit(train, alpha)
+        W = dmd_fit(train, alpha, symmetry)
         v = rollout_errors(dmd_predictor(W), validation)["mean_abs"]
         if best is None or v < best[0]:
             best = (v, float(alpha), W)
     assert best is not None
     v, alpha, W = best
     dmd = Fitted("dmd", dmd_predictor(W), {"alpha": alpha}, v, time.perf_counter() - t0)
-    W_all = dmd_fit(list(train) + list(validation), alpha)
+    W_all = dmd_fit(list(train) + list(validation), alpha, symmetry)
     refit = Fitted(
         "dmd" + REFIT_SUFFIX,
         dmd_predictor(W_all),

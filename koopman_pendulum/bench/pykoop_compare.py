@@ -151,17 +151,25 @@ def ratios_to_references(
     return (ours / pk if pk > 0 else None), ours / methods["dmd" + suffix]["test_mean_abs"]
 
 
-def run_case(data: Mapping[str, Sequence[Any]], *, quick: bool = False, n_jobs: int = 2) -> dict:
-    """Fit every method on ``data["train"]``, select on ``data["validation"]``, score on
-    ``data["test"]``; returns ``{"methods": {name: record}, "ratio", "ratio_dmd",
-    "ratio_refit", "ratio_dmd_refit", "data", "theta_range"}``."""
+def run_case(
+    data: Mapping[str, Sequence[Any]],
+    *,
+    quick: bool = False,
+    n_jobs: int = 2,
+    symmetry: Any = None,
+) -> dict:
+    """Fit every method on ``data["train"]`` (with its mirror images under ``symmetry``, the
+    same for every method), select on ``data["validation"]``, score on ``data["test"]``;
+    returns ``{"methods": {name: record}, "ratio", "ratio_dmd", "ratio_refit",
+    "ratio_dmd_refit", "data", "theta_range"}``."""
     train, val = list(data["train"]), list(data["validation"])
     fitted: dict[str, Fitted] = {}
     fitted["ours"], fitted["ours" + REFIT_SUFFIX], res, rule = fit_ours(
-        train, val, quick=quick, n_jobs=n_jobs
+        train, val, quick=quick, n_jobs=n_jobs, symmetry=symmetry
     )
-    fitted.update(fit_pykoop(train, val, orders=(1, 2) if quick else (1, 2, 3)))
-    fitted["dmd"], fitted["dmd" + REFIT_SUFFIX] = fit_dmd(train, val)
+    orders = (1, 2) if quick else (1, 2, 3)
+    fitted.update(fit_pykoop(train, val, orders=orders, symmetry=symmetry))
+    fitted["dmd"], fitted["dmd" + REFIT_SUFFIX] = fit_dmd(train, val, symmetry=symmetry)
     box = data_box(train + val)
     methods = {name: method_record(fitted[name], data, box) for name in METHODS + REFIT_METHODS}
     ratio, ratio_dmd = ratios_to_references(methods, "")
