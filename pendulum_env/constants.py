@@ -16,6 +16,7 @@ __all__ = [
     "DEFAULT_ENCODER_RESOLUTION",
     "DT",
     "HANGING_STATE",
+    "MIRROR_SYMMETRY",
     "OMEGA",
     "PAPER_AMPLITUDE",
     "PAPER_OMEGA",
@@ -36,6 +37,11 @@ TRACK_LIMIT = 0.5
 
 #: Indices of the state ``s = [x, v, θ, ω]``.
 X, V, THETA, OMEGA = 0, 1, 2, 3
+#: The set-up's mirror symmetry ``(state_signs, input_signs)``: ``(x, v, θ, ω, u) -> -(x, v, θ,
+#: ω, u)`` maps a motion onto a motion (the equations of motion are odd in it: sin θ, viscous
+#: friction, a track and an input bound symmetric about 0), the form ``PQEDMD(symmetry=)``
+#: takes. A rig with a track offset or one-sided friction breaks it.
+MIRROR_SYMMETRY: tuple[tuple[float, ...], tuple[float, ...]] = ((-1.0, -1.0, -1.0, -1.0), (-1.0,))
 #: Short names of the state components, in state order.
 STATE_LABELS: tuple[str, str, str, str] = ("x", "v", "theta", "omega")
 #: Units of the state components, in state order.

@@ -240,3 +240,18 @@ def test_linearization_equals_jacobian_at_upright(params):
     # The upright is an equilibrium with one unstable mode.
     np.testing.assert_allclose(derivatives(x0, 0.0, params), 0.0, atol=1e-15)
     assert (np.linalg.eigvals(A).real > 1e-9).sum() == 1
+
+
+def test_the_mirror_symmetry_holds_for_the_equations_of_motion():
+    """MIRROR_SYMMETRY (the prior of PQEDMD(symmetry=)): f(S s, R u) = S f(s, u) for random
+    states and inputs, to rounding; a state sign left out breaks it."""
+    from pendulum_env.constants import MIRROR_SYMMETRY
+
+    rng = np.random.default_rng(5)
+    s = rng.uniform([-0.4, -2, -np.pi, -8], [0.4, 2, np.pi, 8], (64, 4))
+    u = rng.uniform(-1, 1, 64)
+    S, R = np.asarray(MIRROR_SYMMETRY[0]), MIRROR_SYMMETRY[1][0]
+    step = rk4_step(s, u, 0.01, substeps=4)
+    np.testing.assert_allclose(rk4_step(s * S, R * u, 0.01, substeps=4), step * S, atol=1e-12)
+    wrong = np.array([1.0, -1.0, -1.0, -1.0])  # x kept: not a symmetry (x⁺ = x + v dt)
+    assert np.abs(rk4_step(s * wrong, R * u, 0.01) - rk4_step(s, u, 0.01) * wrong).max() > 1e-3
