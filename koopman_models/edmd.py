@@ -149,7 +149,8 @@ class PQEDMD(ParamsMixin):
     symmetry : (state_signs, input_signs), optional
         A mirror symmetry of the dynamics, entries ±1 (the cart-pendulum: ``((-1, -1, -1, -1),
         (-1,))``): every training rollout is fitted together with its mirror image
-        (:mod:`koopman_models.symmetry`; angles on the branch of the original).
+        (:mod:`koopman_models.symmetry`; angles on the branch of the original; ``n_samples_``
+        counts both).
     alpha : float, default 0.0
         Tikhonov regularisation of ``[A B N]`` (augmented least squares).
     inputs : {"linear", "bilinear"}, default "linear"

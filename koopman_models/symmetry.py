@@ -49,10 +49,6 @@ class Reflection:
         self.states = np.asarray(states, dtype=float)
         self.inputs = np.asarray(inputs, dtype=float)
 
-    def as_lists(self) -> list[list[float]]:
-        """``[state_signs, input_signs]`` (the JSON form of a saved model's parameter)."""
-        return [self.states.tolist(), self.inputs.tolist()]
-
     def __repr__(self) -> str:
         return f"Reflection(states={self.states.tolist()}, inputs={self.inputs.tolist()})"
 

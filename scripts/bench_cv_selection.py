@@ -10,6 +10,9 @@ For each protocol and seed of :mod:`koopman_pendulum.bench.protocols` (the same 
 
 * ``split``: on the validation rollouts (fitted on the training ones), the default ``sweep``;
 * ``split_refit``: that selection refitted on training + validation (it must pass the rule);
+* ``split_mirror``: ``split`` with every model given the mirror symmetry
+  (``model_kw={"symmetry": MIRROR_SYMMETRY}``: each training rollout fitted with its mirror
+  image), added to cells cached without it;
 * ``cv_<aggregate>``: by 4-fold cross-validation over training + validation and refitted on
   all of it, the fold errors combined by each of
   :data:`koopman_models.sweep_cv.AGGREGATES` (one set of fold sweeps,
@@ -43,9 +46,18 @@ from koopman_pendulum.bench.methods import OURS_KEYS, Fitted, fit_ours  # noqa: 
 from koopman_pendulum.bench.protocols import PROTOCOLS, protocol_data  # noqa: E402
 from koopman_pendulum.bench.pykoop_compare import data_box, method_record  # noqa: E402
 from koopman_pendulum.reporting import write_json, write_text  # noqa: E402
+from pendulum_env.constants import MIRROR_SYMMETRY  # noqa: E402
 
-METHODS = ("split", "split_refit", *(f"cv_{a}" for a in AGGREGATES))
+METHODS = ("split", "split_refit", "split_mirror", *(f"cv_{a}" for a in AGGREGATES))
 FORMAT = 1
+
+
+def split_mirror(proto: str, seed: int, *, quick: bool) -> dict:
+    """The record of ``split_mirror`` on one cell."""
+    data = protocol_data(proto, seed, quick=quick)
+    train, val = list(data["train"]), list(data["validation"])
+    ours, _, _, _ = fit_ours(train, val, quick=quick, n_jobs=1, symmetry=MIRROR_SYMMETRY)
+    return method_record(ours, data, data_box(train + val))
 
 
 def run_cell(proto: str, seed: int, *, folds: int, quick: bool) -> dict:
@@ -55,6 +67,7 @@ def run_cell(proto: str, seed: int, *, folds: int, quick: bool) -> dict:
     box = data_box(train + val)
     ours, refit, _, _ = fit_ours(train, val, quick=quick, n_jobs=1)
     out = {"split": method_record(ours, data, box), "split_refit": method_record(refit, data, box)}
+    out["split_mirror"] = split_mirror(proto, seed, quick=quick)
     kw = {"p": [2, 3], "q": [1.0]} if quick else {}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -135,6 +148,10 @@ def main(argv: list[str] | None = None) -> int:
                 methods = run_cell(proto, seed, folds=args.folds, quick=args.quick)
                 rec = {"quick": args.quick, "format": FORMAT, "folds": args.folds, **methods}
                 write_json(path, rec)
+            elif "split_mirror" not in rec:  # a cell of an earlier version: add the method
+                rec["split_mirror"] = split_mirror(proto, seed, quick=args.quick)
+                write_json(path, rec)
+                rec = json.loads(path.read_text())
             cells[proto, seed] = rec
             print(proto, seed, *(f"{m} {_eps(rec, m):.3g}" for m in METHODS), flush=True)
     table = summary(cells)

@@ -36,6 +36,11 @@ def test_every_selection_rule_is_scored_and_the_cell_is_cached(tmp_path, capsys)
     (tmp_path / "upright_seed0.json").write_text(json.dumps(cell))
     assert mod.main(argv) == 0
     assert "cv_mean 123" in capsys.readouterr().out
+    del cell["split_mirror"]  # a cell cached before the method: only the method is added
+    (tmp_path / "upright_seed0.json").write_text(json.dumps(cell))
+    assert mod.main(argv) == 0
+    again = json.loads((tmp_path / "upright_seed0.json").read_text())
+    assert again["cv_mean"]["test_mean_abs"] == 123.0 and again["split_mirror"]["test_mean_abs"] > 0
     with pytest.raises(SystemExit) as exc:
         mod.main([*argv, "--folds", "1"])
     assert exc.value.code == 2
