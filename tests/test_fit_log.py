@@ -73,6 +73,18 @@ def test_fit_writes_model_report_and_figure(tmp_path, table, capsys):
     assert "test ε" in capsys.readouterr().out
 
 
+def test_mirror_fits_every_rollout_with_its_mirror_image(tmp_path, table):
+    log = write_csv(tmp_path / "log.csv", table)
+    assert main(fit_argv(log, tmp_path / "plain")) == 0
+    assert main(fit_argv(log, tmp_path / "mirror", "--mirror")) == 0
+    plain, mirror = (load_model(tmp_path / d / "model.npz") for d in ("plain", "mirror"))
+    assert plain.symmetry is None
+    assert mirror.symmetry == [[-1.0] * 4, [-1.0]]
+    assert mirror.n_samples_ == 2 * plain.n_samples_
+    assert "mirror image" in (tmp_path / "mirror" / "report.md").read_text(encoding="utf-8")
+    assert "mirror image" not in (tmp_path / "plain" / "report.md").read_text(encoding="utf-8")
+
+
 def test_parquet_log_gives_the_same_data_as_csv(tmp_path, table):
     pa = pytest.importorskip("pyarrow")
     pq = pytest.importorskip("pyarrow.parquet")

@@ -55,6 +55,7 @@ def run(args: argparse.Namespace) -> int:
         "trig": [data.state_names[i] for i in data.angle_indices],
         "n_fits": result.n_fits,
         "elapsed": result.elapsed,
+        "mirror": bool(args.mirror),
     }
     out = args.out
     out.mkdir(parents=True, exist_ok=True)

@@ -67,6 +67,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--dt", type=positive_float, help="sampling period [s] (default: from the time column)"
     )
     parser.add_argument(
+        "--mirror",
+        action="store_true",
+        help="the dynamics are odd, (states, inputs) -> -(states, inputs) maps a motion onto a "
+        "motion (a cart-pendulum with theta = 0 upright): fit every rollout with its mirror image",
+    )
+    parser.add_argument(
         "--counts-per-meter",
         type=positive_float,
         help="the non-angle states are encoder counts: divide by this",

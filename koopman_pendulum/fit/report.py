@@ -84,7 +84,12 @@ def markdown(
         f"{[_fit_name(v) for v in settings['stabilize']]}, "
         f"trig on {settings['trig'] or 'none'}; {settings['n_fits']} distinct bases fitted in "
         f"{settings['elapsed']:.1f} s; selection: the smallest validation ε among the stable "
-        "candidates.",
+        "candidates."
+        + (
+            " Every training rollout fitted with its mirror image (`--mirror`)."
+            if settings.get("mirror")
+            else ""
+        ),
         "",
         markdown_table(
             (

@@ -149,9 +149,15 @@ def select_model(
     unknown = [f for f in args.families if f not in FAMILIES]
     if unknown:
         raise LogError(f"--families: unknown {unknown}; the families are {list(FAMILIES)}")
+    model_kw = None
+    if args.mirror:  # every state and input negated: PQEDMD(symmetry=)
+        states, inputs, _ = data.train[0]
+        n, r = states.shape[1], inputs.shape[1]
+        model_kw = {"symmetry": ((-1.0,) * n, (-1.0,) * r)}
     result = sweep(
         data.train,
         data.validation,
+        model_kw=model_kw,
         families=list(args.families),
         p=list(args.p),
         q=list(args.q),
