@@ -25,7 +25,13 @@ itself (``trig_mode="append"``, a linear model) finds the mirror beside the data
 The prior is the user's to state: on a system without the symmetry (a rig with an offset, a
 one-sided friction) it adds rollouts the system cannot produce.
 
-Measured by ``scripts/bench_vs_pykoop.py``: see :data:`koopman_models.basis_sweep` and the README.
+Measured on the cart-pendulum (``scripts/bench_vs_pykoop.py --symmetry mirror``, 5 seeds × 4
+protocols, the default sweep selected on validation rollouts, every method given the same
+mirrored training data): our median test ε per protocol 10×, 12×, 24× and 2.8× lower than
+without the prior (paper, resonant, large swings, upright), 0.019-0.11× pykoop's (medians)
+against 0.21-0.46× without it. Decided first on development seeds 1-3
+(``scripts/bench_cv_selection.py``): 0.13× [0.05, 0.32] of the cross-validated sweep's test ε
+without the prior, better in 11 of 12 cells.
 """
 
 from __future__ import annotations
