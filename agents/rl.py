@@ -74,6 +74,7 @@ __all__ = [
     "observation_features",
     "real_env_id",
     "tensorboard_available",
+    "vecnormalize_of",
     "vectorize_envs",
     "wrapped_angle",
 ]
@@ -314,19 +315,9 @@ class RLAgent(StatePolicy):
         self._normalization = None if normalization is None else _as_stats(normalization)
 
     # -- the policy interface -------------------------------------------------------------------
-    def _vecnormalize(self) -> Any:
-        from stable_baselines3.common.vec_env import VecNormalize
-
-        env = self.model.get_env()
-        while env is not None:
-            if isinstance(env, VecNormalize):
-                return env
-            env = getattr(env, "venv", None)
-        return None
-
     def normalization(self) -> dict[str, Any] | None:
         """Current observation statistics (a copy), or ``None`` without normalization."""
-        vn = self._vecnormalize()
+        vn = vecnormalize_of(self.model)
         if vn is not None and vn.norm_obs:
             return {
                 "mean": np.array(vn.obs_rms.mean, dtype=np.float64),
@@ -443,6 +434,18 @@ class RLAgent(StatePolicy):
             f"RLAgent({self.algorithm.upper()}, task={self.task!r}, features={self.features!r}, "
             f"trained_on={self.trained_on!r}, num_timesteps={self.num_timesteps})"
         )
+
+
+def vecnormalize_of(model: Any) -> Any:
+    """The ``VecNormalize`` wrapper of an SB3 model's training env, or ``None``."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    env = model.get_env()
+    while env is not None:
+        if isinstance(env, VecNormalize):
+            return env
+        env = getattr(env, "venv", None)
+    return None
 
 
 def _as_stats(stats: dict[str, Any]) -> dict[str, Any]:

@@ -49,17 +49,6 @@ _NORMALIZE = "vecnormalize.pkl"
 _STEP_DIR = re.compile(r"step_(\d+)")
 
 
-def _vecnormalize(model: Any) -> Any:
-    from stable_baselines3.common.vec_env import VecNormalize
-
-    env = model.get_env()
-    while env is not None:
-        if isinstance(env, VecNormalize):
-            return env
-        env = getattr(env, "venv", None)
-    return None
-
-
 def _complete(root: Path) -> list[tuple[int, Path]]:
     """``(step, folder)`` of the complete checkpoints under ``root``, oldest first."""
     if not root.is_dir():
@@ -82,6 +71,8 @@ def save_checkpoint(agent: Any, root: str | Path, payload: dict[str, Any]) -> Pa
     Path
         The new checkpoint's folder.
     """
+    from agents.rl import vecnormalize_of
+
     root = Path(root)
     step = int(agent.num_timesteps)
     folder = root / f"step_{step}"
@@ -92,7 +83,7 @@ def save_checkpoint(agent: Any, root: str | Path, payload: dict[str, Any]) -> Pa
     model.save(folder / _MODEL)
     if getattr(model, "replay_buffer", None) is not None:
         model.save_replay_buffer(folder / _BUFFER)
-    vn = _vecnormalize(model)
+    vn = vecnormalize_of(model)
     if vn is not None:
         with open(folder / _NORMALIZE, "wb") as fh:
             pickle.dump({"obs_rms": vn.obs_rms, "ret_rms": vn.ret_rms}, fh)
@@ -147,7 +138,7 @@ def load_checkpoint(agent: Any, folder: str | Path) -> dict[str, Any]:
     ValueError
         If ``folder`` is not a complete checkpoint, or was saved by another algorithm.
     """
-    from agents.rl import algorithm_class
+    from agents.rl import algorithm_class, vecnormalize_of
 
     folder = Path(folder)
     state = _read_state(folder)
@@ -177,7 +168,7 @@ def load_checkpoint(agent: Any, folder: str | Path) -> dict[str, Any]:
         KeyError,
     ) as exc:
         raise ValueError(f"{folder} cannot be loaded: {exc}") from exc
-    vn = _vecnormalize(model)
+    vn = vecnormalize_of(model)
     if vn is not None and stats is not None:
         vn.obs_rms, vn.ret_rms = stats["obs_rms"], stats["ret_rms"]
     # The saved last observation belongs to envs that no longer exist: start from a reset.

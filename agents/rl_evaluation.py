@@ -332,11 +332,6 @@ class RealEnvEvalCallback(_callback_base()):  # type: ignore[misc]
         last = self.records[-1]["wall_time"] if self.records else 0.0
         self._t0 = time.perf_counter() - float(last)
 
-    @property
-    def elapsed(self) -> float:
-        """Wall seconds of the run so far (across resumptions)."""
-        return time.perf_counter() - self._t0
-
     def _evaluate(self) -> None:
         t = int(self.num_timesteps)
         if self.records and self.records[-1]["train_steps"] == t:
