@@ -87,7 +87,7 @@ from koopman_models.rollout import batched_inputs, linear_rollout, trajectory_pr
 from koopman_models.stability import eigenvalues, spectral_radius
 from koopman_models.stabilize_step import stabilized
 from koopman_models.statespace import operating_point_matrices
-from koopman_models.symmetry import check_symmetry, with_mirror_images
+from koopman_models.symmetry import with_mirror_images
 
 __all__ = [
     "DEFAULT_DEPENDENCY_TOL",
@@ -326,9 +326,8 @@ class PQEDMD(ParamsMixin):
         t_start = time.perf_counter()
         trajs = as_trajectories(trajectories)
         n, r, dt = trajs[0].n_states, trajs[0].n_inputs, trajs[0].dt
-        cfg = check_params(self.get_params(), n)
-        mirror = check_symmetry(self.symmetry, n, r)
-        trajs = with_mirror_images(trajs, mirror, cfg["trig"])
+        cfg = check_params(self.get_params(), n, r)
+        trajs = with_mirror_images(trajs, cfg["symmetry"], cfg["trig"])
         family = cfg["family_obj"]
         functions = dict(self.functions) if self.functions else None
         embedding = build_embedding(

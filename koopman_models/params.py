@@ -88,8 +88,11 @@ def check_predictor(value: Any) -> str:
     return value
 
 
-def check_params(params: Mapping[str, Any], n_states: int) -> dict[str, Any]:
-    """Validate the constructor parameters ``params`` (``PQEDMD.get_params()``) for ``n_states``.
+def check_params(
+    params: Mapping[str, Any], n_states: int, n_inputs: int | None = None
+) -> dict[str, Any]:
+    """Validate the constructor parameters ``params`` (``PQEDMD.get_params()``) for ``n_states``
+    (and ``n_inputs``, when given: the length of the symmetry's input signs).
 
     Returns
     -------
@@ -164,7 +167,7 @@ def check_params(params: Mapping[str, Any], n_states: int) -> dict[str, Any]:
     out["predictor"] = check_predictor(v.predictor)
     out["relift_margin"] = check_relift_margin(v.relift_margin)
     out["multistep"], out["multistep_kw"] = check_multistep(v.multistep, v.multistep_kw)
-    out["symmetry"] = check_symmetry(getattr(v, "symmetry", None), n_states)
+    out["symmetry"] = check_symmetry(v.symmetry, n_states, n_inputs)
     if v.prune is not None and v.prune not in PRUNE_VARIANTS:
         raise ValueError(f"prune must be None or one of {PRUNE_VARIANTS}, got {v.prune!r}")
     methods = STABLE_FIT_METHODS + STABILIZE_METHODS
