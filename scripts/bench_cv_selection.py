@@ -52,9 +52,8 @@ METHODS = ("split", "split_refit", "split_mirror", *(f"cv_{a}" for a in AGGREGAT
 FORMAT = 1
 
 
-def split_mirror(proto: str, seed: int, *, quick: bool) -> dict:
-    """The record of ``split_mirror`` on one cell."""
-    data = protocol_data(proto, seed, quick=quick)
+def split_mirror(data: dict, *, quick: bool) -> dict:
+    """The record of ``split_mirror`` on one cell's ``data`` (:func:`protocol_data`)."""
     train, val = list(data["train"]), list(data["validation"])
     ours, _, _, _ = fit_ours(train, val, quick=quick, n_jobs=1, symmetry=MIRROR_SYMMETRY)
     return method_record(ours, data, data_box(train + val))
@@ -67,7 +66,7 @@ def run_cell(proto: str, seed: int, *, folds: int, quick: bool) -> dict:
     box = data_box(train + val)
     ours, refit, _, _ = fit_ours(train, val, quick=quick, n_jobs=1)
     out = {"split": method_record(ours, data, box), "split_refit": method_record(refit, data, box)}
-    out["split_mirror"] = split_mirror(proto, seed, quick=quick)
+    out["split_mirror"] = split_mirror(data, quick=quick)
     kw = {"p": [2, 3], "q": [1.0]} if quick else {}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -149,7 +148,8 @@ def main(argv: list[str] | None = None) -> int:
                 rec = {"quick": args.quick, "format": FORMAT, "folds": args.folds, **methods}
                 write_json(path, rec)
             elif "split_mirror" not in rec:  # a cell of an earlier version: add the method
-                rec["split_mirror"] = split_mirror(proto, seed, quick=args.quick)
+                data = protocol_data(proto, seed, quick=args.quick)
+                rec["split_mirror"] = split_mirror(data, quick=args.quick)
                 write_json(path, rec)
                 rec = json.loads(path.read_text())
             cells[proto, seed] = rec

@@ -52,7 +52,6 @@ from koopman_pendulum.bench.cross_validation import (  # noqa: E402
     baseline_fold_errors,
     run_cv_case,
 )
-from koopman_pendulum.bench.methods import MIRROR  # noqa: E402
 from koopman_pendulum.bench.protocols import PROTOCOLS, protocol_data  # noqa: E402
 from koopman_pendulum.bench.pykoop_compare import (  # noqa: E402
     METHODS,
@@ -62,10 +61,11 @@ from koopman_pendulum.bench.pykoop_compare import (  # noqa: E402
     summary_markdown,
 )
 from koopman_pendulum.reporting import write_json, write_text  # noqa: E402
+from pendulum_env.constants import MIRROR_SYMMETRY  # noqa: E402
 
 DEFAULT_SEEDS = (7, 8, 9, 10, 11)
 #: ``--symmetry``: the prior every method's fit is given (the same mirrored data for all).
-SYMMETRIES = {"none": None, "mirror": MIRROR}
+SYMMETRIES = {"none": None, "mirror": MIRROR_SYMMETRY}
 #: Version of a cached case's layout (older files are recomputed): 2 adds the refitted methods,
 #: 3 the sub-grids, 4 angles on the circle in the 10× rule (θ wrapped).
 CASE_FORMAT = 4
@@ -117,7 +117,8 @@ def run(
 ) -> list[dict]:
     """Run (or load) every case; returns them in protocol, seed order (with ``cv``: the
     cross-validated records merged into each case; ``symmetry`` "mirror": every method fitted
-    on the training rollouts and their mirror images, :data:`MIRROR`)."""
+    on the training rollouts and their mirror images under
+    :data:`pendulum_env.constants.MIRROR_SYMMETRY`)."""
     cases = []
     sym = SYMMETRIES[symmetry]
     for proto in protocols:

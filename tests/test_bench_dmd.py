@@ -42,8 +42,9 @@ def test_mirrored_training_data_keep_the_angle_beside_the_data():
     """--symmetry mirror: every baseline is fitted on the rollouts and their mirror images, the
     angle put on the branch of the data, so that a linear DMD around hanging (θ ≈ π) sees the
     mirror at 2π - θ and comes out symmetric about the hanging rest."""
-    from koopman_pendulum.bench.methods import MIRROR, with_mirrors
+    from koopman_pendulum.bench.methods import with_mirrors
     from koopman_pendulum.bench.protocols import protocol_data
+    from pendulum_env.constants import MIRROR_SYMMETRY as MIRROR
 
     train = protocol_data("paper", 0, quick=True)["train"]
     both = with_mirrors(train, MIRROR)

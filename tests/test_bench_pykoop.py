@@ -164,7 +164,8 @@ def test_mirror_cases_are_kept_apart_from_plain_ones(quick_case, tmp_path, capsy
     records the prior, and gives pykoop the same mirrored training data as ours."""
     import shutil
 
-    from koopman_pendulum.bench.methods import MIRROR, pykoop_fit, pykoop_predictor, with_mirrors
+    from koopman_pendulum.bench.methods import pykoop_fit, pykoop_predictor, with_mirrors
+    from pendulum_env.constants import MIRROR_SYMMETRY as MIRROR
 
     src, plain = quick_case
     assert plain["symmetry"] == "none"

@@ -39,12 +39,10 @@ from koopman_models.metrics import trajectory_errors
 from koopman_models.model_factory import make_model
 from koopman_models.symmetry import check_symmetry, with_mirror_images
 from koopman_pendulum.bench.subgrids import passing_in_order
-from pendulum_env.constants import MIRROR_SYMMETRY
 
 __all__ = [
     "ANGLE_STATES",
     "DMD_ALPHAS",
-    "MIRROR",
     "OURS_KEYS",
     "PYKOOP_ALPHAS",
     "PYKOOP_ORDERS",
@@ -66,10 +64,6 @@ __all__ = [
 
 #: The angle θ (wrapped in every error).
 ANGLE_STATES: tuple[int, ...] = (2,)
-#: ``--symmetry mirror``: the cart-pendulum's mirror symmetry (x, v, θ, ω, u) -> -(x, v, θ, ω, u)
-#: (:data:`pendulum_env.constants.MIRROR_SYMMETRY`), given to every method as the same mirrored
-#: training data.
-MIRROR = MIRROR_SYMMETRY
 
 
 def with_mirrors(rollouts: Sequence[Any], symmetry: Any) -> list[Any]:
