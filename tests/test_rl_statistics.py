@@ -281,3 +281,47 @@ def test_results_markdown_shows_the_iqm_interval_and_the_ratio_verdict():
     # a JSON round trip (inf -> null) reads the same
     back = json.loads(json.dumps(to_jsonable(ratios)))
     assert markdown(rows, FULL, back) == md
+
+
+def test_late_gain_is_the_rise_of_the_best_return_in_the_last_quarter():
+    steps = [i * 10_000 for i in range(21)]  # 0 .. 200 k, the last quarter is > 150 k
+    still_rising = _unit("swingup", "sac", 0, None, [(s, s / 250.0) for s in steps])
+    assert st.unit_late_gain(still_rising) == pytest.approx(800.0 - 600.0)
+    flat = _unit("swingup", "sac", 1, None, [(s, min(s, 80_000) / 100.0) for s in steps])
+    assert st.unit_late_gain(flat) == pytest.approx(0.0)
+    # a collapse late in training is no gain: the best came before
+    collapse = _unit(
+        "swingup", "sac", 2, None, [(s, 500.0 if s <= 150_000 else 3.0) for s in steps]
+    )
+    assert st.unit_late_gain(collapse) == pytest.approx(-497.0)
+    # a classical controller (no curve) and a curve with one checkpoint have no late gain
+    assert math.isnan(st.unit_late_gain(_unit("swingup", "lqr", None, None, [], final=700.0)))
+    assert math.isnan(st.unit_late_gain(_unit("swingup", "sac", 3, None, [(0, 1.0)])))
+    with pytest.raises(ValueError, match="tail"):
+        st.unit_late_gain(flat, tail=1.0)
+
+
+def test_summary_rows_count_the_runs_that_levelled_off():
+    from koopman_pendulum.rl.config import FULL
+    from koopman_pendulum.rl.report import markdown, summarize
+
+    steps = [i * 10_000 for i in range(21)]
+    units = [
+        # best return of the task: 800; the bar is 5 % of it (40)
+        _unit("swingup", "sac", 0, None, [(s, min(s, 80_000) / 100.0) for s in steps]),
+        _unit("swingup", "sac", 1, None, [(s, s / 250.0) for s in steps]),  # +200: rising
+        _unit("swingup", "sac", 2, None, [(s, 760.0 + (s > 150_000) * 30.0) for s in steps]),
+        _unit("swingup", "energy_swingup", None, None, [], final=700.0),
+    ]
+    rows = st.add_statistics(summarize(units), units, reps=500)
+    sac = next(r for r in rows if r["method"] == "sac")
+    assert sac["late_gain"] == pytest.approx([0.0, 200.0, 30.0])
+    assert sac["levelled_off"] == [2, 3]
+    energy = next(r for r in rows if r["method"] == "energy_swingup")
+    assert energy["late_gain"] == [None] and energy["levelled_off"] == [0, 0]
+    md = markdown(rows, FULL)
+    assert "| levelled off |" in md
+    line = next(line for line in md.splitlines() if line.startswith("| sac |"))
+    assert "| 2/3 |" in line
+    line = next(line for line in md.splitlines() if line.startswith("| energy_swingup |"))
+    assert "| – |" in line

@@ -22,6 +22,7 @@ HEADER: tuple[str, ...] = (
     "success",
     "real steps to 95 % (IQM [95 % CI])",
     "best checkpoint",
+    "levelled off",
     "runs",
     "wall time [s]",
     "notes",
@@ -112,6 +113,11 @@ def _steps(v: Any) -> str:
     return "not reached" if _unreached(v) else cell(v, ".0f")
 
 
+def _levelled(counts: Any) -> str:
+    """``k/n`` runs levelled off, or "–" when no run has a learning curve."""
+    return f"{counts[0]}/{counts[1]}" if counts and counts[1] else "–"
+
+
 def interval(point: Any, ci: Any, fmt: Any = cell) -> str:
     """``point [low, high]`` with ``fmt`` for each number ("–" when there is no point)."""
     if point is None or (isinstance(point, float) and math.isnan(point)):
@@ -192,7 +198,8 @@ def markdown(
         "Real steps to 95 %: real env steps at the first checkpoint whose return reaches 95 % "
         "of the task's best return (any method), IQM over seeds (not reached: more than a "
         "quarter of the seeds never got there). Best checkpoint: the best real-env evaluation "
-        "during training (optimistic, it selects on the evaluation). "
+        "during training (optimistic, it selects on the evaluation). Levelled off: runs whose "
+        "best return rose by at most 5 % of the task's best in the last quarter of training. "
         "Real steps: env steps on the real plant (training for model-free, excitation data for "
         "Koopman, none for LQR / energy swing-up). Wall time: per seed, training + checkpoint "
         "evaluations. Model ε: validation open-loop error of the selected model (0.25 s windows); "
@@ -218,6 +225,7 @@ def markdown(
                     cell(None if success != success else 100 * success, ".0f") + "%",
                     interval(r.get("steps_to_95"), r.get("steps_to_95_ci"), _steps),
                     cell(r["best_checkpoint_return"]),
+                    _levelled(r.get("levelled_off")),
                     str(r.get("n_runs", len(r["seeds"]) or 1)),
                     cell(r["wall_time"], ".0f"),
                     notes,

@@ -32,6 +32,14 @@ Sample efficiency
     between a finite and an infinite value); an upper bound of ``inf`` reads "not reached in a
     resample".
 
+Levelling off
+    ``late_gain``: how much a run's best return rose in the last quarter of its training steps
+    (best over the checkpoints past 75 % of the budget minus the best up to there). A run has
+    *levelled off* when that gain is at most 5 % of the task's best return: the budget let it
+    converge, in the sense that its last quarter added little. A run that is still climbing, or
+    one that first finds the task late, is not levelled off. The criterion is on training steps
+    (surrogate agents train on model steps at a fixed real-data budget).
+
 Units and rows are those of :mod:`koopman_pendulum.rl.units` and
 :func:`koopman_pendulum.rl.report.summarize`.
 """
@@ -59,12 +67,17 @@ __all__ = [
     "steps_ratio",
     "steps_to_target",
     "task_best_return",
+    "unit_late_gain",
     "unit_steps_to",
 ]
 
 #: Bootstrap replicates (rliable's default is 50 000; 10 000 gives the 2.5 % / 97.5 % quantiles
 #: to about ±0.5 % of the spread, and takes milliseconds vectorized).
 DEFAULT_REPS = 10_000
+#: Last fraction of the training steps over which :func:`unit_late_gain` measures the gain, and
+#: the gain (fraction of the task's best return) up to which a run has levelled off.
+LATE_FRACTION = 0.25
+LEVELLED_OFF_GAIN = 0.05
 #: Methods trained on the real env (the denominators of :func:`steps_ratio`).
 MODEL_FREE_METHODS: tuple[str, ...] = ("ppo", "sac")
 #: The Koopman routes of :func:`route_ratios`: agents trained on the surrogate, and the Koopman
@@ -244,6 +257,25 @@ def unit_steps_to(unit: dict[str, Any], target: float) -> float:
     return float(steps[hit[0]]) if hit.size else math.inf
 
 
+def unit_late_gain(unit: dict[str, Any], tail: float = LATE_FRACTION) -> float:
+    """Best return over the checkpoints in the last ``tail`` of the training steps minus the best
+    before them (NaN for a unit with fewer than one checkpoint on each side, e.g. a controller).
+    """
+    if not 0.0 < tail < 1.0:
+        raise ValueError(f"tail must be in (0, 1), got {tail}")
+    curve = unit.get("curve") or []
+    steps = np.array([r.get("train_steps", math.nan) for r in curve], dtype=np.float64)
+    rets = np.array([r.get("mean_return", math.nan) for r in curve], dtype=np.float64)
+    ok = np.isfinite(steps) & np.isfinite(rets)
+    steps, rets = steps[ok], rets[ok]
+    if steps.size < 2:
+        return math.nan
+    late = steps > (1.0 - tail) * steps.max()
+    if late.all() or not late.any():
+        return math.nan
+    return float(rets[late].max() - rets[~late].max())
+
+
 def task_best_return(units: Iterable[dict[str, Any]], task: str) -> float:
     """Best mean evaluation return of any unit of ``task`` (checkpoints and finals; NaN if none)."""
     best = -math.inf
@@ -308,6 +340,10 @@ def add_statistics(
     ``steps_to_95``, ``steps_to_95_ci``
         IQM of the real steps to ``steps_target`` and its interval (``inf`` → ``null`` in JSON:
         not reached).
+    ``late_gain``, ``levelled_off``
+        Per run, :func:`unit_late_gain` (in seed order; ``None`` for a run without a curve), and
+        ``[k, n]``: k of the n runs with a curve gained at most ``LEVELLED_OFF_GAIN`` × the task's
+        best return in their last quarter.
     ``n_runs``
         Runs behind the numbers.
 
@@ -323,12 +359,19 @@ def add_statistics(
         if not us:
             row.update(iqm=math.nan, iqm_ci=[math.nan, math.nan])
             row.update(steps_to_95=math.nan, steps_to_95_ci=[math.nan, math.nan])
+            row.update(late_gain=[], levelled_off=[0, 0])
             continue
         row["iqm"], row["iqm_ci"] = iqm_interval(
             [u["final"]["mean_return"] for u in us], reps=reps, seed=seed
         )
         steps, ci, _ = steps_to_target(us, target, reps=reps, seed=seed)
         row["steps_to_95"], row["steps_to_95_ci"] = steps, ci
+        ordered = sorted(us, key=lambda u: -1 if u.get("seed") is None else u["seed"])
+        gains = [unit_late_gain(u) for u in ordered]
+        measured = [g for g in gains if math.isfinite(g)]
+        bar = LEVELLED_OFF_GAIN * abs(best[row["task"]])
+        row["late_gain"] = [g if math.isfinite(g) else None for g in gains]
+        row["levelled_off"] = [sum(g <= bar for g in measured), len(measured)]
     return rows
 
 
