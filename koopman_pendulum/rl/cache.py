@@ -27,7 +27,6 @@ __all__ = [
     "read_json",
     "unit_name",
     "unit_problem",
-    "valid_units",
     "warn",
     "with_digest",
 ]
@@ -140,21 +139,3 @@ def unit_problem(unit: Any, name: str) -> str | None:
             if problem:
                 return problem
     return None
-
-
-def valid_units(folder: Path) -> list[dict[str, Any]]:
-    """Every valid unit of ``folder`` (sorted by file name); invalid ones give a warning.
-
-    Foreign files (a name that is not a unit name) are ignored silently.
-    """
-    units = []
-    for path in sorted(folder.glob("*.json")):
-        if not UNIT_NAME.match(path.stem):
-            continue
-        unit, problem = read_json(path)
-        problem = problem or unit_problem(unit, path.stem)
-        if problem:
-            warnings.warn(f"{path}: {problem}; left out of the tables", CacheWarning, stacklevel=2)
-            continue
-        units.append(unit)
-    return units

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -27,7 +28,9 @@ __all__ = [
     "TASK_METHODS",
     "THROUGHPUT",
     "Budget",
+    "UnitKey",
     "budget_for",
+    "planned_units",
 ]
 
 TASKS = ("balance", "swingup")
@@ -139,6 +142,39 @@ QUICK = Budget(
     eval_episodes=2,
     sweep_kw={"p": (2,), "q": (1.0,)},
 )
+
+
+@dataclass(frozen=True)
+class UnitKey:
+    """One unit of the job: ``kind`` is the :class:`~koopman_pendulum.rl.units.Runner` method
+    that runs it (``"rl"`` or ``"classical"``); ``seed`` is None for seedless methods and
+    ``n_real`` for methods without a model."""
+
+    kind: str
+    task: str
+    method: str
+    seed: int | None
+    n_real: int | None
+
+
+def planned_units(budget: Budget, tasks: Iterable[str], methods: Iterable[str]) -> list[UnitKey]:
+    """The job's units in its order (task, then method in table order, seed, N)."""
+    methods = tuple(methods)
+    keys = []
+    for task in tasks:
+        for method in TASK_METHODS[task]:
+            if method not in methods:
+                continue
+            if method in SEEDLESS_METHODS:
+                keys.append(UnitKey("classical", task, method, None, None))
+                continue
+            for seed in budget.seeds:
+                if method in ALGORITHMS:
+                    keys.append(UnitKey("rl", task, method, seed, None))
+                    continue
+                kind = "rl" if method in SURROGATE_METHODS else "classical"
+                keys += [UnitKey(kind, task, method, seed, n) for n in budget.n_real[task]]
+    return keys
 
 
 def budget_for(args: argparse.Namespace) -> Budget:

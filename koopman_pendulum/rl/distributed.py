@@ -40,19 +40,12 @@ import tempfile
 import time
 import uuid
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from koopman_pendulum.reporting import atomic_path, to_jsonable, write_json
 from koopman_pendulum.rl.cache import with_digest
-from koopman_pendulum.rl.config import (
-    ALGORITHMS,
-    SEEDLESS_METHODS,
-    SURROGATE_METHODS,
-    TASK_METHODS,
-    Budget,
-)
+from koopman_pendulum.rl.config import Budget, planned_units
 from koopman_pendulum.rl.units import Runner, unit_name
 
 __all__ = [
@@ -212,36 +205,6 @@ def run_units(
 
 
 # -- the rl job's units -------------------------------------------------------------------------
-@dataclass(frozen=True)
-class _Key:
-    kind: str  # "rl" or "classical": the Runner method
-    task: str
-    method: str
-    seed: int | None
-    n_real: int | None
-
-
-def _keys(budget: Budget, tasks: Iterable[str], methods: Iterable[str]) -> list[_Key]:
-    """The job's units in its order (``koopman_pendulum.rl.job.run``)."""
-    methods = tuple(methods)
-    keys = []
-    for task in tasks:
-        for method in TASK_METHODS[task]:
-            if method not in methods:
-                continue
-            if method in SEEDLESS_METHODS:
-                keys.append(_Key("classical", task, method, None, None))
-                continue
-            for seed in budget.seeds:
-                if method in ALGORITHMS:
-                    keys.append(_Key("rl", task, method, seed, None))
-                elif method in SURROGATE_METHODS:
-                    keys += [_Key("rl", task, method, seed, n) for n in budget.n_real[task]]
-                else:
-                    keys += [_Key("classical", task, method, seed, n) for n in budget.n_real[task]]
-    return keys
-
-
 def rl_unit_specs(
     args: argparse.Namespace,
     budget: Budget,
@@ -252,7 +215,7 @@ def rl_unit_specs(
     "budget", "args", "cached"}`` (``cached``: the unit JSON in ``args.out/units`` or None)."""
     units = Path(args.out) / "units"
     specs = []
-    for k in _keys(budget, tasks, methods):
+    for k in planned_units(budget, tasks, methods):
         name = unit_name(k.task, k.method, k.seed, k.n_real)
         path = units / f"{name}.json"
         cached = None
@@ -372,7 +335,7 @@ def run_rl_units(
 
         specs = [
             {"name": unit_name(k.task, k.method, k.seed, k.n_real), **vars(k)}
-            for k in _keys(budget, tasks, methods)
+            for k in planned_units(budget, tasks, methods)
         ]
         run_units(specs, local)
         return backend_name(None)

@@ -42,6 +42,10 @@ recomputed, with a warning naming it; see :mod:`koopman_pendulum.rl.cache`), ``p
 (saved agents), ``models/`` (the selected Koopman models), ``tb/`` (TensorBoard logs, only if
 ``tensorboard`` is installed).
 
+``--report-only`` trains nothing: it writes the outputs from the finished units and prints which
+units are done, in progress (their checkpoint's step) or still to run, with the nominal time left
+(:mod:`koopman_pendulum.rl.progress`), e.g. to follow a long run from another shell.
+
 Ctrl-C stops the run with exit code 130; the finished units stay (every file is written
 atomically) and a rerun of the same command resumes.
 
@@ -77,9 +81,9 @@ def run(args: argparse.Namespace) -> int:
     import torch
 
     from koopman_pendulum.reporting import write_json, write_text
-    from koopman_pendulum.rl.cache import valid_units
     from koopman_pendulum.rl.distributed import SchedulerUnavailable, run_rl_units
     from koopman_pendulum.rl.figures import plot, plot_failures, plot_profiles
+    from koopman_pendulum.rl.progress import progress_table, run_status
     from koopman_pendulum.rl.report import markdown, summarize
     from koopman_pendulum.rl.statistics import add_statistics, route_ratios
     from koopman_pendulum.rl.units import Runner
@@ -88,6 +92,16 @@ def run(args: argparse.Namespace) -> int:
     budget = budget_for(args)
     tasks = tuple(t for t in TASKS if t in args.task)
     methods = tuple(args.method)
+    report_only = getattr(args, "report_only", False)
+    if report_only and (args.force or getattr(args, "scheduler", None)):
+        print(
+            "koopman-pendulum rl: error: --report-only runs nothing; drop --force / --scheduler",
+            file=sys.stderr,
+        )
+        return 2
+    if report_only and not (args.out / "units").is_dir():
+        print(f"koopman-pendulum rl: error: --report-only: no units in {args.out}", file=sys.stderr)
+        return 2
     args.out.mkdir(parents=True, exist_ok=True)
 
     est = budget.estimate(tasks, methods)
@@ -108,22 +122,20 @@ def run(args: argparse.Namespace) -> int:
 
     runner = Runner(args, budget)
     t_start = time.perf_counter()
-    try:
-        backend = run_rl_units(args, budget, tasks, methods, runner=runner)
-    except SchedulerUnavailable as exc:  # a usage problem: one line, exit code 2
-        print(f"koopman-pendulum rl: error: argument --scheduler: {exc}", file=sys.stderr)
-        return 2
+    backend = "none (--report-only)"
+    if not report_only:
+        try:
+            backend = run_rl_units(args, budget, tasks, methods, runner=runner)
+        except SchedulerUnavailable as exc:  # a usage problem: one line, exit code 2
+            print(f"koopman-pendulum rl: error: argument --scheduler: {exc}", file=sys.stderr)
+            return 2
 
-    # Aggregate everything cached in the folder that matches this budget's seeds and N.
-    units = []
-    for u in valid_units(runner.units):
-        if u["task"] not in tasks or u["method"] not in methods:
-            continue
-        if u["seed"] is not None and u["seed"] not in budget.seeds:
-            continue
-        if u.get("n_real") is not None and u["n_real"] not in budget.n_real[u["task"]]:
-            continue
-        units.append(u)
+    # Aggregate the job's units that ran with its signature (a unit of another budget left in
+    # the folder is never mixed in); with --report-only, say what is still missing.
+    statuses = run_status(runner, tasks, methods)
+    units = [s["unit"] for s in statuses if s["unit"] is not None]
+    if report_only or len(units) < len(statuses):
+        print(progress_table(statuses))
     rows = add_statistics(summarize(units), units)
     ratios = route_ratios(units, tasks)
     figures = [str(plot(t, units, rows, args.out / f"{t}.png")) for t in tasks]

@@ -43,6 +43,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--stress", action="store_true", help="also evaluate with encoder noise")
     parser.add_argument("--force", action="store_true", help="recompute cached results")
+    parser.add_argument(
+        "--report-only",
+        action="store_true",
+        help="train nothing: report the finished units, list the missing ones and the time left",
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
     parser.add_argument(
         "--scheduler",

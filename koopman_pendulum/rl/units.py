@@ -35,7 +35,7 @@ from koopman_pendulum.rl.cache import (
 )
 from koopman_pendulum.rl.config import SURROGATE_DATA_MARGIN, SURROGATE_METHODS, Budget
 
-__all__ = ["Runner", "classical_policy", "unit_name"]
+__all__ = ["Runner", "agent_overrides", "classical_policy", "unit_name"]
 
 #: Keys and types of a model's metadata file ``models/<task>_seed<s>_N<n>.json``.
 MODEL_INFO_KEYS: dict[str, type | tuple[type, ...]] = {
@@ -165,20 +165,15 @@ class Runner:
         return model, info
 
     # -- units ----------------------------------------------------------------------------------
-    def rl(self, task: str, method: str, seed: int, n_real: int | None) -> dict[str, Any]:
-        """PPO/SAC on the real env (``n_real`` None) or on the surrogate of budget ``n_real``."""
+    def rl_signature(self, task: str, method: str, n_real: int | None) -> dict[str, Any]:
+        """What an RL unit's result depends on: a cached unit or checkpoint of another
+        signature is not reused."""
         from agents.hyperparams import get_hyperparams
-        from agents.rl import make_agent, tensorboard_available
-        from agents.rl_evaluation import RealEnvEvalCallback
 
         algo, mode = SURROGATE_METHODS.get(method, (method, None))
-        name = unit_name(task, method, seed, n_real)
         steps = self.b.timesteps[task][algo]
-        overrides: dict[str, Any] = {}
-        if algo == "sac":  # keep some learning in tiny budgets
-            overrides["learning_starts"] = min(1000, steps // 4)
         sig = {
-            "hyperparams": get_hyperparams(task, algo, **overrides),
+            "hyperparams": get_hyperparams(task, algo, **agent_overrides(algo, steps)),
             "timesteps": steps,
             "eval_points": self.b.eval_points,
             "eval_episodes": self.b.eval_episodes,
@@ -188,10 +183,29 @@ class Runner:
         margin = getattr(self.args, "surrogate_data_margin", None)
         if margin is None and mode is not None:
             margin = SURROGATE_DATA_MARGIN[mode]
-        surrogate_kwargs = None
         if n_real is not None and margin not in (None, "off"):  # absent when off
-            surrogate_kwargs = {"data_margin": float(margin)}
-            sig["surrogate_env"] = surrogate_kwargs
+            sig["surrogate_env"] = {"data_margin": float(margin)}
+        return sig
+
+    def classical_signature(self, n_real: int | None) -> dict[str, Any]:
+        """What a classical (or MPC) unit's result depends on."""
+        return {
+            "eval_episodes": self.b.eval_episodes,
+            "stress": bool(self.args.stress),
+            "sweep_kw": self.b.sweep_kw if n_real is not None else None,
+        }
+
+    def rl(self, task: str, method: str, seed: int, n_real: int | None) -> dict[str, Any]:
+        """PPO/SAC on the real env (``n_real`` None) or on the surrogate of budget ``n_real``."""
+        from agents.rl import make_agent, tensorboard_available
+        from agents.rl_evaluation import RealEnvEvalCallback
+
+        algo, mode = SURROGATE_METHODS.get(method, (method, None))
+        name = unit_name(task, method, seed, n_real)
+        steps = self.b.timesteps[task][algo]
+        overrides = agent_overrides(algo, steps)
+        sig = self.rl_signature(task, method, n_real)
+        surrogate_kwargs = dict(sig["surrogate_env"]) if "surrogate_env" in sig else None
         what = f": {steps} {'surrogate' if n_real else 'real'} training steps"
         unit, done = self.begin(name, sig, (task, method, seed, n_real), what)
         if done:
@@ -317,11 +331,7 @@ class Runner:
         from agents.rl_evaluation import evaluate_agent
 
         name = unit_name(task, method, seed, n_real)
-        sig = {
-            "eval_episodes": self.b.eval_episodes,
-            "stress": bool(self.args.stress),
-            "sweep_kw": self.b.sweep_kw if n_real is not None else None,
-        }
+        sig = self.classical_signature(n_real)
         unit, done = self.begin(name, sig, (task, method, seed, n_real))
         if done:
             return unit
@@ -358,6 +368,12 @@ class Runner:
             f"{self.b.eval_episodes} episodes), success {res.success_rate:.0%}"
         )
         return self.store(name, unit)
+
+
+def agent_overrides(algo: str, steps: int) -> dict[str, Any]:
+    """Hyperparameters that depend on the budget: SAC starts learning after at most a quarter of
+    it (keeps some learning in tiny budgets)."""
+    return {"learning_starts": min(1000, steps // 4)} if algo == "sac" else {}
 
 
 def learned_swingup(seed: int, max_real_steps: int) -> tuple[Any, dict[str, Any], Any]:

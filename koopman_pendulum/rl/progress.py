@@ -1,0 +1,129 @@
+"""Where a long ``koopman-pendulum rl`` run stands (``rl --report-only``).
+
+A full comparison runs for many hours, across sessions and workers. For every unit the job plans
+(:func:`~koopman_pendulum.rl.config.planned_units`) this tells, from the files in the output
+folder alone (nothing is trained, nothing written):
+
+==============  ===================================================================================
+``done``        ``units/<name>.json`` is valid and was run with the job's signature
+``error``       the same, but the unit holds an error (the next run retries it)
+``in progress`` an RL unit with a complete training checkpoint of the job's signature
+                (``checkpoints/<name>/``): the next run goes on from its step
+``to run``      nothing usable: no file, a damaged one, or one of another signature (``note``)
+==============  ===================================================================================
+
+and the nominal training time left (:data:`~koopman_pendulum.rl.config.THROUGHPUT`, the
+machine's measured steps per second; classical units count as free). The report aggregates only
+``done`` and ``error`` units: a unit of another budget left in the folder is never mixed in.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from typing import Any
+
+from agents.rl_checkpoint import latest_checkpoint, load_state
+from koopman_pendulum.reporting import markdown_table, to_jsonable
+from koopman_pendulum.rl.cache import read_json, unit_name, unit_problem
+from koopman_pendulum.rl.config import (
+    EVAL_EPISODE_COST,
+    SURROGATE_METHODS,
+    THROUGHPUT,
+    UnitKey,
+    planned_units,
+)
+from koopman_pendulum.rl.units import Runner
+
+__all__ = ["STATES", "progress_table", "run_status", "unit_status"]
+
+#: The states of :func:`unit_status`, in the order of the table's columns.
+STATES = ("done", "error", "in progress", "to run")
+
+
+def unit_status(runner: Runner, key: UnitKey) -> dict[str, Any]:
+    """The state of one planned unit: ``{"name", "key", "state", "note", "unit", "at", "steps",
+    "seconds_left"}``.
+
+    ``unit`` is the cached unit (``done`` / ``error``), ``at`` and ``steps`` the training steps
+    reached and planned (RL units), ``seconds_left`` the nominal training time still needed.
+    """
+    name = unit_name(key.task, key.method, key.seed, key.n_real)
+    if key.kind == "rl":
+        sig = runner.rl_signature(key.task, key.method, key.n_real)
+        algo = SURROGATE_METHODS.get(key.method, (key.method, None))[0]
+        steps = runner.b.timesteps[key.task][algo]
+    else:
+        sig, algo, steps = runner.classical_signature(key.n_real), None, None
+    sig = to_jsonable(sig)
+    out: dict[str, Any] = {"name": name, "key": key, "state": "to run", "note": ""}
+    out.update(unit=None, at=0 if steps else None, steps=steps, seconds_left=0.0)
+    path = runner.units / f"{name}.json"
+    if path.is_file():
+        unit, problem = read_json(path)
+        problem = problem or unit_problem(unit, name)
+        if problem:
+            out["note"] = f"damaged unit file: {problem}"
+        elif unit["signature"] != sig:
+            out["note"] = "unit file of another signature (budget or hyperparameters)"
+        else:
+            out.update(state="error" if unit.get("error") else "done", unit=unit, at=steps)
+            if unit.get("error"):
+                out["note"] = str(unit["error"])[:120]
+            return out
+    if algo is None:
+        return out
+    folder = latest_checkpoint(runner.checkpoints / name)
+    if folder is not None:
+        try:
+            state = load_state(folder)
+        except ValueError as exc:
+            out["note"] = f"damaged checkpoint {folder.name}: {exc}"
+        else:
+            if state.get("signature") == sig and state.get("records"):
+                out.update(state="in progress", at=int(state["records"][-1]["train_steps"]))
+            else:
+                out["note"] = f"checkpoint {folder.name} of another signature"
+    left = steps - out["at"]
+    evals_left = round(runner.b.eval_points * left / steps)
+    out["seconds_left"] = (
+        left / THROUGHPUT[algo] + evals_left * runner.b.eval_episodes * EVAL_EPISODE_COST
+    )
+    return out
+
+
+def run_status(
+    runner: Runner, tasks: Iterable[str], methods: Iterable[str]
+) -> list[dict[str, Any]]:
+    """:func:`unit_status` of every unit the job plans, in the job's order."""
+    return [unit_status(runner, k) for k in planned_units(runner.b, tasks, methods)]
+
+
+def progress_table(statuses: Sequence[dict[str, Any]]) -> str:
+    """A markdown table of the units per (task, method), then the units in progress and the
+    totals with the nominal time left on one worker."""
+    groups: dict[tuple[str, str], dict[str, int]] = {}
+    for s in statuses:
+        counts = groups.setdefault((s["key"].task, s["key"].method), dict.fromkeys(STATES, 0))
+        counts[s["state"]] += 1
+    rows = []
+    for (task, method), counts in groups.items():
+        left = sum(
+            s["seconds_left"]
+            for s in statuses
+            if (s["key"].task, s["key"].method) == (task, method)
+        )
+        rows.append([task, method, *(str(counts[k]) for k in STATES), f"{left / 3600:.1f}"])
+    lines = [markdown_table(("task", "method", *STATES, "hours left (nominal)"), rows), ""]
+    for s in statuses:
+        if s["state"] == "in progress":
+            lines.append(f"- {s['name']}: at {s['at']} of {s['steps']} training steps")
+        elif s["note"]:
+            lines.append(f"- {s['name']}: {s['state']}, {s['note']}")
+    total = {k: sum(s["state"] == k for s in statuses) for k in STATES}
+    hours = sum(s["seconds_left"] for s in statuses) / 3600
+    lines.append(
+        f"{len(statuses)} units: "
+        + ", ".join(f"{n} {k}" for k, n in total.items())
+        + f"; nominal training time left {hours:.1f} h on one worker"
+    )
+    return "\n".join(lines)
