@@ -152,3 +152,45 @@ def test_a_checkpoint_of_another_budget_is_discarded(tmp_path, capsys):
     assert "[resume]" not in text
     unit = json.loads((out / "units" / "balance__sac__seed0.json").read_text())
     assert "resumed_at" not in unit and unit["curve"][0]["train_steps"] == 0
+
+
+def test_a_unit_on_a_worker_resumes_in_the_next_job_run(tmp_path, monkeypatch):
+    """On a cluster the job's scratch folder goes with the job run; the checkpoints do not: a
+    unit stopped with one job run goes on in the next (a new job id) from its checkpoint."""
+    import argparse
+
+    import agents.rl_evaluation as ev
+    from koopman_pendulum.rl.config import budget_for
+    from koopman_pendulum.rl.distributed import rl_unit_specs, run_rl_unit, worker_checkpoints
+    from koopman_pendulum.rl.options import add_arguments
+
+    monkeypatch.setenv("KOOPMAN_PENDULUM_SCRATCH", str(tmp_path / "scratch"))
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    out = tmp_path / "out"
+    argv = ["--quick", "--eval-points", "4", "--steps-scale", "0.4", "--out", str(out)]
+    args = parser.parse_args(argv)
+    (spec,) = rl_unit_specs(args, budget_for(args), ["balance"], ["sac"])
+    other = parser.parse_args([*argv[:-1], str(tmp_path / "other")])
+    assert (
+        rl_unit_specs(other, budget_for(other), ["balance"], ["sac"])[0]["checkpoints"]
+        != (spec["checkpoints"])
+    )  # another output folder, other checkpoints
+    original = ev.RealEnvEvalCallback._on_step
+
+    def dying(self):
+        keep_going = original(self)
+        if self.on_checkpoint is not None and len(self.records) == 3:
+            raise Interrupt
+        return keep_going
+
+    monkeypatch.setattr(ev.RealEnvEvalCallback, "_on_step", dying)
+    with pytest.raises(Interrupt):
+        run_rl_unit({**spec, "job": "first"})
+    root = worker_checkpoints(spec["checkpoints"]) / "balance__sac__seed0"
+    assert latest_checkpoint(root).name == "step_200"
+    monkeypatch.setattr(ev.RealEnvEvalCallback, "_on_step", original)
+    unit = run_rl_unit({**spec, "job": "second"})
+    assert unit["resumed_at"] == [200] and unit["train_steps"] == 400
+    assert [r["train_steps"] for r in unit["curve"]] == [0, 100, 200, 300, 400]
+    assert not root.exists()  # removed once the unit is done

@@ -25,7 +25,10 @@ Two layers:
     cluster and vice versa). The client writes the returned unit to ``units/<name>.json``
     atomically (:func:`koopman_pendulum.reporting.write_json`) and the saved agent to
     ``policies/<name>/`` (its files travel back with the result), so workers need no shared
-    file system.
+    file system. The training checkpoints of the units in progress go to a folder per output folder
+    on the worker's machine (:func:`worker_checkpoints`), kept across job runs: a unit stopped with
+    the job goes on from its last checkpoint when the job is run again and the unit lands on that
+    machine (on any machine with a shared ``$KOOPMAN_PENDULUM_SCRATCH``).
 
 Needs the ``distributed`` extra (``dask[distributed]``) only when a scheduler is given.
 """
@@ -44,7 +47,7 @@ from pathlib import Path
 from typing import Any
 
 from koopman_pendulum.reporting import atomic_path, to_jsonable, write_json
-from koopman_pendulum.rl.cache import with_digest
+from koopman_pendulum.rl.cache import digest, with_digest
 from koopman_pendulum.rl.config import Budget, planned_units
 from koopman_pendulum.rl.units import Runner, unit_name
 
@@ -58,6 +61,7 @@ __all__ = [
     "run_rl_unit",
     "run_rl_units",
     "run_units",
+    "worker_checkpoints",
 ]
 
 #: ``"worker"`` of a unit run in the client's process.
@@ -212,8 +216,12 @@ def rl_unit_specs(
     methods: Iterable[str],
 ) -> list[dict[str, Any]]:
     """Specs of the rl job's units: ``{"name", "kind", "task", "method", "seed", "n_real",
-    "budget", "args", "cached"}`` (``cached``: the unit JSON in ``args.out/units`` or None)."""
+    "budget", "args", "cached", "checkpoints"}`` (``cached``: the unit JSON in ``args.out/units``
+    or None; ``checkpoints``: the key of :func:`worker_checkpoints`, from the output folder)."""
     units = Path(args.out) / "units"
+    # the workers' checkpoint folder of this output folder: stable across job runs, so a unit
+    # interrupted with the job (Ctrl-C, a session's end) goes on where it stopped next time
+    checkpoints = digest({"out": str(Path(args.out).resolve())})[:16]
     specs = []
     for k in planned_units(budget, tasks, methods):
         name = unit_name(k.task, k.method, k.seed, k.n_real)
@@ -232,16 +240,31 @@ def rl_unit_specs(
                 "budget": budget,
                 "args": {a: getattr(args, a, None) for a in _UNIT_ARGS},
                 "cached": cached,
+                "checkpoints": checkpoints,
             }
         )
     return specs
 
 
-def _scratch(job: str) -> Path:
-    """The worker's output folder for one job run (``$KOOPMAN_PENDULUM_SCRATCH`` or the temp
-    folder): the units of the run share its ``models/``; nothing in it outlives the run."""
+def _scratch_root() -> Path:
+    """This machine's folder for the rl job (``$KOOPMAN_PENDULUM_SCRATCH`` or the temp folder)."""
     root = Path(os.environ.get("KOOPMAN_PENDULUM_SCRATCH", tempfile.gettempdir()))
-    return root / f"koopman_pendulum_rl_{os.getuid()}" / job
+    return root / f"koopman_pendulum_rl_{os.getuid()}"
+
+
+def _scratch(job: str) -> Path:
+    """The worker's output folder for one job run: the units of the run share its ``models/``;
+    nothing in it outlives the run."""
+    return _scratch_root() / job
+
+
+def worker_checkpoints(key: str) -> Path:
+    """The training checkpoints of an output folder's units on this machine (``key``: the
+    specs' ``"checkpoints"``). They outlive the job run, and each is removed when its unit is
+    stored. Workers on one machine share them; on several machines a unit resumes where it runs
+    again on the machine that saved it, or anywhere when ``$KOOPMAN_PENDULUM_SCRATCH`` is a
+    shared file system."""
+    return _scratch_root() / "checkpoints" / key
 
 
 def _remove_scratch(job: str) -> None:
@@ -263,6 +286,8 @@ def run_rl_unit(spec: dict[str, Any]) -> dict[str, Any]:
     ns = argparse.Namespace(out=out, force=bool(a.get("force")), stress=bool(a.get("stress")))
     ns.no_progress = True
     runner = Runner(ns, spec["budget"])
+    if spec.get("checkpoints"):
+        runner.checkpoints = worker_checkpoints(spec["checkpoints"])
     cached = spec.get("cached")
     if cached is not None:  # the client's cache: the Runner's own rule decides if it is current
         write_json(runner.units / f"{spec['name']}.json", cached, indent=1)
