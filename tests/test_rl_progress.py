@@ -145,3 +145,35 @@ def test_report_only_refuses_what_it_cannot_do_in_one_line(tmp_path, capsys, ext
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and message in err[0]
     assert not (tmp_path / "none").exists()
+
+
+def test_the_time_left_is_also_given_at_the_pace_measured_in_the_folder():
+    from koopman_pendulum.rl.config import UnitKey
+    from koopman_pendulum.rl.progress import measured_throughput
+
+    def status(method, state, seconds_left=0.0, **unit):
+        key = UnitKey("rl", "swingup", method, 0, None if method == "sac" else 4000)
+        return {
+            "name": method,
+            "key": key,
+            "state": state,
+            "note": "",
+            "unit": unit or None,
+            "at": 0,
+            "steps": 1,
+            "seconds_left": seconds_left,
+        }
+
+    statuses = [
+        status("sac", "done", train_steps=1000, wall_time=12.0, eval_time=2.0),  # 100 steps/s
+        status("koopman_sac", "done", train_steps=3000, wall_time=31.0, eval_time=1.0),  # 100
+        status("koopman_ppo", "done", train_steps=10_000, wall_time=10.0),  # 1000 steps/s
+        status("koopman_relift_sac", "to run", seconds_left=3600.0),
+    ]
+    assert measured_throughput(statuses) == pytest.approx({"ppo": 1000.0, "sac": 100.0})
+    table = progress_table(statuses)
+    assert "nominal training time left 1.0 h" in table
+    hours = THROUGHPUT["sac"] / 100.0
+    assert f"(training steps/s: PPO 1000, SAC 100): {hours:.1f} h on one worker" in table
+    assert measured_throughput(statuses[3:]) == {}
+    assert "at the pace" not in progress_table(statuses[3:])

@@ -22,6 +22,8 @@ from __future__ import annotations
 from collections.abc import Iterable, Sequence
 from typing import Any
 
+import numpy as np
+
 from agents.rl_checkpoint import latest_checkpoint, load_state
 from koopman_pendulum.reporting import markdown_table, to_jsonable
 from koopman_pendulum.rl.cache import read_json, unit_name, unit_problem
@@ -34,7 +36,7 @@ from koopman_pendulum.rl.config import (
 )
 from koopman_pendulum.rl.units import Runner
 
-__all__ = ["STATES", "progress_table", "run_status", "unit_status"]
+__all__ = ["STATES", "measured_throughput", "progress_table", "run_status", "unit_status"]
 
 #: The states of :func:`unit_status`, in the order of the table's columns.
 STATES = ("done", "error", "in progress", "to run")
@@ -98,6 +100,25 @@ def run_status(
     return [unit_status(runner, k) for k in planned_units(runner.b, tasks, methods)]
 
 
+def _algorithm(method: str) -> str:
+    return SURROGATE_METHODS.get(method, (method, None))[0]
+
+
+def measured_throughput(statuses: Sequence[dict[str, Any]]) -> dict[str, float]:
+    """Median training steps per second (evaluations excluded) of the finished RL units, per
+    algorithm: the machine's real pace, against the nominal
+    :data:`~koopman_pendulum.rl.config.THROUGHPUT`."""
+    rates: dict[str, list[float]] = {}
+    for s in statuses:
+        unit = s["unit"]
+        if s["state"] != "done" or s["key"].kind != "rl" or not unit.get("train_steps"):
+            continue
+        train = float(unit.get("wall_time", 0.0)) - float(unit.get("eval_time", 0.0))
+        if train > 0:
+            rates.setdefault(_algorithm(s["key"].method), []).append(unit["train_steps"] / train)
+    return {a: float(np.median(r)) for a, r in sorted(rates.items())}
+
+
 def progress_table(statuses: Sequence[dict[str, Any]]) -> str:
     """A markdown table of the units per (task, method), then the units in progress and the
     totals with the nominal time left on one worker."""
@@ -126,4 +147,17 @@ def progress_table(statuses: Sequence[dict[str, Any]]) -> str:
         + ", ".join(f"{n} {k}" for k, n in total.items())
         + f"; nominal training time left {hours:.1f} h on one worker"
     )
+    rates = measured_throughput(statuses)
+    if rates:
+        # the nominal time of each unit, rescaled by its algorithm's measured pace
+        scaled = 0.0
+        for s in statuses:
+            if s["key"].kind == "rl":
+                algo = _algorithm(s["key"].method)
+                scaled += s["seconds_left"] * THROUGHPUT[algo] / rates.get(algo, THROUGHPUT[algo])
+        pace = ", ".join(f"{a.upper()} {r:.0f}" for a, r in rates.items())
+        lines.append(
+            f"at the pace of the finished units here (training steps/s: {pace}): "
+            f"{scaled / 3600:.1f} h on one worker"
+        )
     return "\n".join(lines)
