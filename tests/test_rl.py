@@ -251,7 +251,22 @@ def test_surrogate_gap_evaluates_the_units_policy_on_its_surrogate_and_the_plant
     assert rows[0]["real_return"] == pytest.approx(real.mean_return)
     assert len(rows[0]["real_terminations"]) == 2 and rows[0]["unit_final_return"] == 5.0
     assert rows[0]["surrogate_env"] == {"data_margin": 0.0}  # evaluated as it was trained
-    assert "| koopman_relift_ppo seed 3 N 1000 |" in gap_markdown(rows)
+    assert rows[0]["surrogate_terminations"] == sur.terminations
+    # the classical reference on the same surrogate (LQR: it balances the plant)
+    from koopman_pendulum.rl.units import classical_policy
+
+    ref = evaluate_agent(classical_policy("lqr", None), "balance", 2, 5,
+                         surrogate_model=balance_model, surrogate_mode="relift",
+                         surrogate_kwargs=halt)  # fmt: skip
+    assert rows[0]["reference"] == "lqr"
+    assert rows[0]["reference_surrogate_return"] == pytest.approx(ref.mean_return)
+    assert rows[0]["reference_surrogate_terminations"] == ref.terminations
+    md = gap_markdown(rows)
+    assert "| koopman_relift_ppo seed 3 N 1000 |" in md
+    assert f"| lqr {ref.mean_return:.1f} |" in md
+    ends = sur.terminations
+    if len(set(ends)) == 1:  # counted: "outside_data ×2" or "time limit ×2"
+        assert f"{ends[0] or 'time limit'} ×2" in md
     assert plot_gap(rows, tmp_path / "gap.png", task="balance").stat().st_size > 0
     with pytest.raises(ValueError, match="not surrogate methods"):
         surrogate_gap(tmp_path, "balance", ["ppo"])

@@ -4,8 +4,11 @@ A policy trained on the Koopman surrogate that balances there but falls on the p
 to exploit where the model is wrong. :func:`surrogate_gap` evaluates the final policy of every
 finished surrogate unit of an ``rl`` output folder on both, from the same seeded starts: the
 surrogate that trained it (the unit's model of budget N, stepped in the unit's mode with the
-surrogate keywords its signature records, such as the data margin) and the real env.
-:func:`plot_gap` draws real against surrogate return per unit.
+surrogate keywords its signature records, such as the data margin) and the real env. Beside it,
+the task's classical reference (:data:`REFERENCE`: the analytic LQR for balance, energy pumping
+with an LQR catch for swing-up), which succeeds on the real env, is run on the same surrogate: a
+surrogate on which the reference fails (e.g. its episodes end outside the model's data) cannot
+teach the task either. :func:`plot_gap` draws real against surrogate return per unit.
 """
 
 from __future__ import annotations
@@ -19,7 +22,10 @@ from typing import Any
 from koopman_pendulum.reporting import agg_pyplot, save_figure
 from koopman_pendulum.rl.config import SURROGATE_METHODS
 
-__all__ = ["gap_markdown", "plot_gap", "surrogate_gap"]
+__all__ = ["REFERENCE", "gap_markdown", "plot_gap", "surrogate_gap"]
+
+#: The classical controller run on each unit's surrogate as a reference, per task.
+REFERENCE = {"balance": "lqr", "swingup": "energy_swingup"}
 
 _UNIT = re.compile(r"^(?P<task>\w+?)__(?P<method>\w+?)__seed(?P<seed>\d+)__N(?P<n>\d+)\.json$")
 
@@ -47,6 +53,7 @@ def surrogate_gap(
     from agents.rl import RLAgent
     from agents.rl_evaluation import evaluate_agent
     from koopman_models.loading import load_model
+    from koopman_pendulum.rl.units import classical_policy
 
     bad = [m for m in methods if m not in SURROGATE_METHODS]
     if bad:
@@ -57,6 +64,7 @@ def surrogate_gap(
     if not (out / "units").is_dir():
         raise ValueError(f"{out} has no units folder (the --out of koopman-pendulum rl)")
     rows = []
+    reference = classical_policy(REFERENCE[task], None) if task in REFERENCE else None
     for path in sorted((out / "units").glob(f"{task}__*__seed*__N*.json")):
         m = _UNIT.match(path.name)
         if m is None or m["method"] not in methods or m["task"] != task:
@@ -69,15 +77,12 @@ def surrogate_gap(
         agent = RLAgent.load(policy)
         _, mode = SURROGATE_METHODS[m["method"]]
         env_kw = unit.get("signature", {}).get("surrogate_env")  # e.g. its data margin
-        sur = evaluate_agent(
-            agent,
-            task,
-            episodes,
-            seed,
-            surrogate_model=load_model(model),
-            surrogate_mode=mode,
-            surrogate_kwargs=env_kw,
-        )
+        on_surrogate = {
+            "surrogate_model": load_model(model),
+            "surrogate_mode": mode,
+            "surrogate_kwargs": env_kw,
+        }
+        sur = evaluate_agent(agent, task, episodes, seed, **on_surrogate)
         real = evaluate_agent(agent, task, episodes, seed)
         rows.append(
             {
@@ -89,11 +94,19 @@ def surrogate_gap(
                 "real_return": real.mean_return,
                 "surrogate_success": sur.success_rate,
                 "real_success": real.success_rate,
+                "surrogate_terminations": sur.terminations,
                 "real_terminations": real.terminations,
                 "unit_final_return": unit.get("final", {}).get("mean_return"),
                 "surrogate_env": env_kw,
             }
         )
+        if reference is not None:
+            ref = evaluate_agent(reference, task, episodes, seed, **on_surrogate)
+            rows[-1].update(
+                reference=REFERENCE[task],
+                reference_surrogate_return=ref.mean_return,
+                reference_surrogate_terminations=ref.terminations,
+            )
         if on_row is not None:
             on_row(rows[-1])
     return rows
@@ -102,16 +115,30 @@ def surrogate_gap(
 def gap_markdown(rows: Sequence[dict[str, Any]]) -> str:
     """The rows as a markdown table."""
     lines = [
-        "| unit | return on its surrogate | return on the real env | real terminations |",
-        "| --- | --- | --- | --- |",
+        "| unit | return on its surrogate | surrogate terminations | return on the real env "
+        "| real terminations | reference on the surrogate | its terminations |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
     ]
     for r in rows:
-        ends = ", ".join(t or "time limit" for t in r["real_terminations"])
+        ref = r.get("reference_surrogate_return")
         lines.append(
             f"| {r['method']} seed {r['seed']} N {r['n_real']} | {r['surrogate_return']:.1f} | "
-            f"{r['real_return']:.1f} | {ends} |"
+            f"{_ends(r.get('surrogate_terminations'))} | {r['real_return']:.1f} | "
+            f"{_ends(r['real_terminations'])} | "
+            + ("–" if ref is None else f"{r['reference']} {ref:.1f}")
+            + f" | {_ends(r.get('reference_surrogate_terminations'))} |"
         )
     return "\n".join(lines) + "\n"
+
+
+def _ends(terminations: Sequence[str] | None) -> str:
+    """Episode ends, counted: ``"outside_data ×3, time limit ×2"`` (– when not recorded)."""
+    if not terminations:
+        return "–"
+    counts: dict[str, int] = {}
+    for t in terminations:
+        counts[t or "time limit"] = counts.get(t or "time limit", 0) + 1
+    return ", ".join(f"{k} ×{n}" for k, n in counts.items())
 
 
 def plot_gap(rows: Sequence[dict[str, Any]], path: str | Path, *, task: str) -> Path:
