@@ -325,3 +325,27 @@ def test_summary_rows_count_the_runs_that_levelled_off():
     assert "| 2/3 |" in line
     line = next(line for line in md.splitlines() if line.startswith("| energy_swingup |"))
     assert "| – |" in line
+
+
+def test_ratios_to_the_classical_references_return():
+    from koopman_pendulum.rl.config import FULL
+    from koopman_pendulum.rl.report import markdown, summarize
+
+    units = _balance_units()
+    lqr = next(u for u in units if u["method"] == "lqr")
+    lqr["final"]["mean_return"] = 300.0  # the target is the reference's own return
+    assert st.reference_return(units, "balance") == 300.0
+    ratios = st.route_ratios(units, ["balance"], to_reference=True, reps=500)
+    res = ratios["balance"]["koopman_rl"]
+    assert res["target"] == 300.0
+    # every Koopman unit reaches 300 at its smallest budget, N = 1000; SAC at 8-12 k
+    assert res["koopman"]["per_seed"] == dict.fromkeys(range(5), 1000)
+    assert res["ratio"] == pytest.approx(1000 / 10_000)
+    # without the reference unit there is no target: the task is left out
+    no_ref = [u for u in units if u["method"] != "lqr"]
+    assert st.route_ratios(no_ref, ["balance"], to_reference=True, reps=500) == {"balance": {}}
+    assert math.isnan(st.reference_return(no_ref, "balance"))
+    rows = st.add_statistics(summarize(units), units, reps=500)
+    md = markdown(rows, FULL, st.route_ratios(units, ["balance"], reps=500), ratios)
+    assert "### balance: real-step ratio to the classical reference" in md
+    assert "Real steps to a return of 300 (that of the classical reference, lqr)" in md

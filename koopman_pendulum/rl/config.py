@@ -20,6 +20,7 @@ __all__ = [
     "MAX_ABS_RETURN",
     "METHODS",
     "QUICK",
+    "REFERENCE_METHODS",
     "RL_METHODS",
     "SEEDLESS_METHODS",
     "SURROGATE_DATA_MARGIN",
@@ -49,6 +50,9 @@ TASK_METHODS: dict[str, tuple[str, ...]] = {
     "swingup": (*RL_METHODS, "energy_swingup", "energy_koopman_lqr", "koopman_mpc"),
 }
 METHODS = tuple(dict.fromkeys(m for ms in TASK_METHODS.values() for m in ms))
+#: The classical reference per task: the hand-designed controller from the known physics, with
+#: no data (its return is the level "as good as the textbook controller").
+REFERENCE_METHODS: dict[str, str] = {"balance": "lqr", "swingup": "energy_swingup"}
 #: Methods that use a Koopman model (one result per data budget N).
 KOOPMAN_METHODS = (
     "koopman_ppo",

@@ -138,11 +138,12 @@ def run(args: argparse.Namespace) -> int:
         print(progress_table(statuses))
     rows = add_statistics(summarize(units), units)
     ratios = route_ratios(units, tasks)
+    reference_ratios = route_ratios(units, tasks, to_reference=True)
     figures = [str(plot(t, units, rows, args.out / f"{t}.png")) for t in tasks]
     figures += [str(plot_profiles(t, units, args.out / f"{t}_profiles.png")) for t in tasks]
     failures = [plot_failures(t, units, args.out / f"{t}_failures.png") for t in tasks]
     figures += [str(f) for f in failures if f is not None]
-    md = markdown(rows, budget, ratios)
+    md = markdown(rows, budget, ratios, reference_ratios)
     write_text(args.out / "results.md", md)
     payload = {
         "budget": asdict(budget),
@@ -151,6 +152,7 @@ def run(args: argparse.Namespace) -> int:
         "backend": backend,
         "summary": rows,
         "ratios": ratios,
+        "reference_ratios": reference_ratios,
         "units": units,
         "figures": figures,
         "wall_time": time.perf_counter() - t_start,

@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from koopman_pendulum.reporting import markdown_table
-from koopman_pendulum.rl.config import METHODS, TASKS, Budget
+from koopman_pendulum.rl.config import METHODS, REFERENCE_METHODS, TASKS, Budget
 
 __all__ = ["HEADER", "MODEL_HEADER", "cell", "interval", "markdown", "mean_std", "summarize"]
 
@@ -165,10 +165,12 @@ def _ratio_line(route: str, res: dict[str, Any]) -> str:
     )
 
 
-def _ratio_lines(ratios: dict[str, dict[str, Any]]) -> list[str]:
+def _ratio_lines(
+    ratios: dict[str, dict[str, Any]], what: str = "95 % of the task's best"
+) -> list[str]:
     """The step ratios of a task's Koopman routes, under one sentence naming the target."""
     return [
-        f"Real steps to a return of {_target(ratios):.0f} (95 % of the task's best), IQM over "
+        f"Real steps to a return of {_target(ratios):.0f} ({what}), IQM over "
         "seeds, Koopman route / best model-free method, 95 % bootstrap interval over seeds:",
         "",
         *(_ratio_line(route, res) for route, res in ratios.items()),
@@ -184,8 +186,10 @@ def markdown(
     rows: list[dict[str, Any]],
     budget: Budget,
     ratios: dict[str, dict[str, dict[str, Any]]] | None = None,
+    reference_ratios: dict[str, dict[str, dict[str, Any]]] | None = None,
 ) -> str:
-    """The results tables (one per task, then its model table and step ratios) as markdown."""
+    """The results tables (one per task, then its model table and step ratios: to 95 % of the
+    best return, and to the classical reference's return) as markdown."""
     lines = [
         "# RL vs Koopman surrogate vs LQR on the cart-pendulum",
         "",
@@ -249,4 +253,8 @@ def markdown(
             lines += [f"### {task}: models", "", markdown_table(MODEL_HEADER, models), ""]
         if ratios and ratios.get(task):
             lines += [f"### {task}: real-step ratio", "", *_ratio_lines(ratios[task]), ""]
+        if reference_ratios and reference_ratios.get(task):
+            what = f"that of the classical reference, {REFERENCE_METHODS[task]}"
+            lines += [f"### {task}: real-step ratio to the classical reference", ""]
+            lines += [*_ratio_lines(reference_ratios[task], what), ""]
     return "\n".join(lines)

@@ -53,6 +53,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from koopman_pendulum.rl.config import REFERENCE_METHODS
+
 __all__ = [
     "DEFAULT_REPS",
     "KOOPMAN_ROUTES",
@@ -63,6 +65,7 @@ __all__ = [
     "iqm",
     "iqm_interval",
     "performance_profiles",
+    "reference_return",
     "route_ratios",
     "steps_ratio",
     "steps_to_target",
@@ -496,15 +499,38 @@ def steps_ratio(
     }
 
 
+def reference_return(units: Iterable[dict[str, Any]], task: str) -> float:
+    """The final mean return of the task's classical reference unit
+    (:data:`~koopman_pendulum.rl.config.REFERENCE_METHODS`; NaN if it was not run)."""
+    for u in units:
+        if u.get("task") == task and u.get("method") == REFERENCE_METHODS.get(task):
+            if u.get("final"):
+                return float(u["final"]["mean_return"])
+    return math.nan
+
+
 def route_ratios(
-    units: Sequence[dict[str, Any]], tasks: Iterable[str], **kwargs: Any
+    units: Sequence[dict[str, Any]],
+    tasks: Iterable[str],
+    *,
+    to_reference: bool = False,
+    **kwargs: Any,
 ) -> dict[str, dict[str, dict[str, Any]]]:
     """:func:`steps_ratio` of every task and Koopman route (:data:`KOOPMAN_ROUTES`), for
     ``results.json``: ``{task: {route: result}}``; a route without units gives
-    ``{"error": message}`` instead (keywords: :func:`steps_ratio`'s)."""
+    ``{"error": message}`` instead (keywords: :func:`steps_ratio`'s).
+
+    ``to_reference=True`` measures the steps to the return of the task's classical reference
+    (:func:`reference_return`: as good as the textbook controller) instead of 95 % of the best;
+    a task whose reference was not run gives ``{}``.
+    """
     out: dict[str, dict[str, dict[str, Any]]] = {}
     for task in tasks:
         out[task] = {}
+        if to_reference:
+            kwargs["target"] = reference_return(units, task)
+            if not math.isfinite(kwargs["target"]):
+                continue
         for route, methods in KOOPMAN_ROUTES.items():
             try:
                 out[task][route] = steps_ratio(units, task, methods, **kwargs)

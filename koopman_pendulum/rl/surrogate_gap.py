@@ -5,7 +5,8 @@ to exploit where the model is wrong. :func:`surrogate_gap` evaluates the final p
 finished surrogate unit of an ``rl`` output folder on both, from the same seeded starts: the
 surrogate that trained it (the unit's model of budget N, stepped in the unit's mode with the
 surrogate keywords its signature records, such as the data margin) and the real env. Beside it,
-the task's classical reference (:data:`REFERENCE`: the analytic LQR for balance, energy pumping
+the task's classical reference (:data:`~koopman_pendulum.rl.config.REFERENCE_METHODS`: the
+analytic LQR for balance, energy pumping
 with an LQR catch for swing-up), which succeeds on the real env, is run on the same surrogate: a
 surrogate on which the reference fails (e.g. its episodes end outside the model's data) cannot
 teach the task either. :func:`plot_gap` draws real against surrogate return per unit.
@@ -20,12 +21,9 @@ from pathlib import Path
 from typing import Any
 
 from koopman_pendulum.reporting import agg_pyplot, save_figure
-from koopman_pendulum.rl.config import SURROGATE_METHODS
+from koopman_pendulum.rl.config import REFERENCE_METHODS, SURROGATE_METHODS
 
-__all__ = ["REFERENCE", "gap_markdown", "plot_gap", "surrogate_gap"]
-
-#: The classical controller run on each unit's surrogate as a reference, per task.
-REFERENCE = {"balance": "lqr", "swingup": "energy_swingup"}
+__all__ = ["gap_markdown", "plot_gap", "surrogate_gap"]
 
 _UNIT = re.compile(r"^(?P<task>\w+?)__(?P<method>\w+?)__seed(?P<seed>\d+)__N(?P<n>\d+)\.json$")
 
@@ -64,7 +62,9 @@ def surrogate_gap(
     if not (out / "units").is_dir():
         raise ValueError(f"{out} has no units folder (the --out of koopman-pendulum rl)")
     rows = []
-    reference = classical_policy(REFERENCE[task], None) if task in REFERENCE else None
+    reference = (
+        classical_policy(REFERENCE_METHODS[task], None) if task in REFERENCE_METHODS else None
+    )
     for path in sorted((out / "units").glob(f"{task}__*__seed*__N*.json")):
         m = _UNIT.match(path.name)
         if m is None or m["method"] not in methods or m["task"] != task:
@@ -103,7 +103,7 @@ def surrogate_gap(
         if reference is not None:
             ref = evaluate_agent(reference, task, episodes, seed, **on_surrogate)
             rows[-1].update(
-                reference=REFERENCE[task],
+                reference=REFERENCE_METHODS[task],
                 reference_surrogate_return=ref.mean_return,
                 reference_surrogate_terminations=ref.terminations,
             )
