@@ -126,7 +126,9 @@ class Budget:
 #: see agents/hyperparams.py); swing-up PPO 500 k (the issue's ceiling) and SAC 200 k. Measured at
 #: SAC 100 k (5 seeds, final returns 807, 778, 588, 697, 767) the returns were still rising on
 #: four seeds (mean of the last five checkpoints above the five before by 109-194; seed 2 by 9)
-#: and two seeds had not swung up; at 20 k no agent caught the rod. Every RL unit saves a
+#: and two seeds had not swung up; at 20 k no agent caught the rod. At 200 k every seed swings
+#: up and holds (finals 801, 781, 798, 814, 805) and has levelled off (the best return of the
+#: last quarter is within -7 to +4 of the best before it). Every RL unit saves a
 #: training checkpoint at each evaluation (``<out>/checkpoints``); an interrupted one goes on
 #: from it.
 FULL = Budget(
