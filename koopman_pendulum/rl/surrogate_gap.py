@@ -161,11 +161,13 @@ def plot_gap(rows: Sequence[dict[str, Any]], path: str | Path, *, task: str) -> 
                     label=f"{method}, N = {n}",
                     alpha=0.8,
                 )
-    lim = max([1.0] + [max(r["surrogate_return"], r["real_return"]) for r in rows]) * 1.05
-    ax.plot([0, lim], [0, lim], "k:", lw=1, label="no gap")
+    values = [v for r in rows for v in (r["surrogate_return"], r["real_return"])]
+    lim = max([1.0, *values]) * 1.05
+    low = min([0.0, *values]) * 1.05  # swing-up returns can be negative (the cart's travel)
+    ax.plot([low, lim], [low, lim], "k:", lw=1, label="no gap")
     ax.set(
-        xlim=(0, lim),
-        ylim=(0, lim),
+        xlim=(low, lim),
+        ylim=(low, lim),
         xlabel="return on its surrogate",
         ylabel="return on the real env",
         title=f"{task}: surrogate-trained final policies",
