@@ -42,6 +42,11 @@ __all__ = ["STATES", "measured_throughput", "progress_table", "run_status", "uni
 STATES = ("done", "error", "in progress", "to run")
 
 
+def _algorithm(method: str) -> str:
+    """The SB3 algorithm of an RL method (``"koopman_relift_sac"`` -> ``"sac"``)."""
+    return SURROGATE_METHODS.get(method, (method, None))[0]
+
+
 def unit_status(runner: Runner, key: UnitKey) -> dict[str, Any]:
     """The state of one planned unit: ``{"name", "key", "state", "note", "unit", "at", "steps",
     "seconds_left"}``.
@@ -52,7 +57,7 @@ def unit_status(runner: Runner, key: UnitKey) -> dict[str, Any]:
     name = unit_name(key.task, key.method, key.seed, key.n_real)
     if key.kind == "rl":
         sig = runner.rl_signature(key.task, key.method, key.n_real)
-        algo = SURROGATE_METHODS.get(key.method, (key.method, None))[0]
+        algo = _algorithm(key.method)
         steps = runner.b.timesteps[key.task][algo]
     else:
         sig, algo, steps = runner.classical_signature(key.n_real), None, None
@@ -98,10 +103,6 @@ def run_status(
 ) -> list[dict[str, Any]]:
     """:func:`unit_status` of every unit the job plans, in the job's order."""
     return [unit_status(runner, k) for k in planned_units(runner.b, tasks, methods)]
-
-
-def _algorithm(method: str) -> str:
-    return SURROGATE_METHODS.get(method, (method, None))[0]
 
 
 def measured_throughput(statuses: Sequence[dict[str, Any]]) -> dict[str, float]:
