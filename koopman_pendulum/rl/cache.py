@@ -13,7 +13,6 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import re
 import warnings
 from pathlib import Path
 from typing import Any
@@ -21,8 +20,8 @@ from typing import Any
 from koopman_pendulum.rl.config import MAX_ABS_RETURN, TASK_METHODS
 
 __all__ = [
-    "UNIT_NAME",
     "CacheWarning",
+    "cached_unit",
     "digest",
     "read_json",
     "unit_name",
@@ -30,9 +29,6 @@ __all__ = [
     "warn",
     "with_digest",
 ]
-
-#: The pattern of :func:`unit_name`.
-UNIT_NAME = re.compile(r"^(?P<task>[a-z]+)__(?P<method>[a-z_]+?)__(?:seed\d+|seedless)(?:__N\d+)?$")
 
 #: Key of the checksum stored in every unit file.
 DIGEST_KEY = "digest"
@@ -139,3 +135,25 @@ def unit_problem(unit: Any, name: str) -> str | None:
             if problem:
                 return problem
     return None
+
+
+def cached_unit(path: Path, name: str, signature: dict[str, Any]) -> tuple[str, Any, str]:
+    """How the unit file ``path`` of unit ``name`` stands against a job's ``signature`` (JSON-safe):
+    ``(state, unit, detail)``, the one rule of what a cached unit counts for.
+
+    ``state`` is ``"missing"``; ``"damaged"`` (``detail``: the problem, :func:`unit_problem`);
+    ``"stale"`` (run with another signature); ``"error"`` (``detail``: the unit's error; never
+    reused, but reported) or ``"done"``. ``unit`` is the file's content for the last two, else
+    None.
+    """
+    if not path.is_file():
+        return "missing", None, ""
+    unit, problem = read_json(path)
+    problem = problem or unit_problem(unit, name)
+    if problem:
+        return "damaged", None, problem
+    if unit["signature"] != signature:
+        return "stale", None, ""
+    if unit.get("error"):
+        return "error", unit, str(unit["error"])
+    return "done", unit, ""

@@ -30,6 +30,7 @@ __all__ = [
     "THROUGHPUT",
     "Budget",
     "UnitKey",
+    "algorithm_and_mode",
     "budget_for",
     "planned_units",
 ]
@@ -71,6 +72,14 @@ SURROGATE_METHODS: dict[str, tuple[str, str]] = {
     for algo in ("ppo", "sac")
     for mode in ("", "relift_")
 }
+
+
+def algorithm_and_mode(method: str) -> tuple[str, str | None]:
+    """``(SB3 algorithm, surrogate mode)`` of an RL method: ``"koopman_relift_sac"`` ->
+    ``("sac", "relift")``, ``"ppo"`` -> ``("ppo", None)`` (trained on the real env)."""
+    return SURROGATE_METHODS.get(method, (method, None))
+
+
 #: Data margin of the surrogate's HALT (``KoopmanSurrogateEnv(data_margin=)``: an episode ends
 #: where the state leaves the model's data box widened by this fraction) per surrogate mode;
 #: ``--surrogate-data-margin`` overrides it. Measured (balance, PPO, 5 seeds x N 1000 / 5000):

@@ -26,12 +26,12 @@ import numpy as np
 
 from agents.rl_checkpoint import latest_checkpoint, load_state
 from koopman_pendulum.reporting import markdown_table, to_jsonable
-from koopman_pendulum.rl.cache import read_json, unit_name, unit_problem
+from koopman_pendulum.rl.cache import cached_unit, unit_name
 from koopman_pendulum.rl.config import (
     EVAL_EPISODE_COST,
-    SURROGATE_METHODS,
     THROUGHPUT,
     UnitKey,
+    algorithm_and_mode,
     planned_units,
 )
 from koopman_pendulum.rl.units import Runner
@@ -40,11 +40,6 @@ __all__ = ["STATES", "measured_throughput", "progress_table", "run_status", "uni
 
 #: The states of :func:`unit_status`, in the order of the table's columns.
 STATES = ("done", "error", "in progress", "to run")
-
-
-def _algorithm(method: str) -> str:
-    """The SB3 algorithm of an RL method (``"koopman_relift_sac"`` -> ``"sac"``)."""
-    return SURROGATE_METHODS.get(method, (method, None))[0]
 
 
 def unit_status(runner: Runner, key: UnitKey) -> dict[str, Any]:
@@ -57,37 +52,32 @@ def unit_status(runner: Runner, key: UnitKey) -> dict[str, Any]:
     name = unit_name(key.task, key.method, key.seed, key.n_real)
     if key.kind == "rl":
         sig = runner.rl_signature(key.task, key.method, key.n_real)
-        algo = _algorithm(key.method)
+        algo = algorithm_and_mode(key.method)[0]
         steps = runner.b.timesteps[key.task][algo]
     else:
         sig, algo, steps = runner.classical_signature(key.n_real), None, None
     sig = to_jsonable(sig)
     out: dict[str, Any] = {"name": name, "key": key, "state": "to run", "note": ""}
     out.update(unit=None, at=0 if steps else None, steps=steps, seconds_left=0.0)
-    path = runner.units / f"{name}.json"
-    if path.is_file():
-        unit, problem = read_json(path)
-        problem = problem or unit_problem(unit, name)
-        if problem:
-            out["note"] = f"damaged unit file: {problem}"
-        elif unit["signature"] != sig:
-            out["note"] = "unit file of another signature (budget or hyperparameters)"
-        else:
-            out.update(state="error" if unit.get("error") else "done", unit=unit, at=steps)
-            if unit.get("error"):
-                out["note"] = str(unit["error"])[:120]
-            return out
+    state, unit, detail = cached_unit(runner.units / f"{name}.json", name, sig)
+    if state in ("done", "error"):
+        out.update(state=state, unit=unit, at=steps, note=detail[:120])
+        return out
+    if state == "damaged":
+        out["note"] = f"damaged unit file: {detail}"
+    elif state == "stale":
+        out["note"] = "unit file of another signature (budget or hyperparameters)"
     if algo is None:
         return out
     folder = latest_checkpoint(runner.checkpoints / name)
     if folder is not None:
         try:
-            state = load_state(folder)
+            saved = load_state(folder)
         except ValueError as exc:
             out["note"] = f"damaged checkpoint {folder.name}: {exc}"
         else:
-            if state.get("signature") == sig and state.get("records"):
-                out.update(state="in progress", at=int(state["records"][-1]["train_steps"]))
+            if saved.get("signature") == sig and saved.get("records"):
+                out.update(state="in progress", at=int(saved["records"][-1]["train_steps"]))
             else:
                 out["note"] = f"checkpoint {folder.name} of another signature"
     left = steps - out["at"]
@@ -116,7 +106,9 @@ def measured_throughput(statuses: Sequence[dict[str, Any]]) -> dict[str, float]:
             continue
         train = float(unit.get("wall_time", 0.0)) - float(unit.get("eval_time", 0.0))
         if train > 0:
-            rates.setdefault(_algorithm(s["key"].method), []).append(unit["train_steps"] / train)
+            rates.setdefault(algorithm_and_mode(s["key"].method)[0], []).append(
+                unit["train_steps"] / train
+            )
     return {a: float(np.median(r)) for a, r in sorted(rates.items())}
 
 
@@ -154,7 +146,7 @@ def progress_table(statuses: Sequence[dict[str, Any]]) -> str:
         scaled = 0.0
         for s in statuses:
             if s["key"].kind == "rl":
-                algo = _algorithm(s["key"].method)
+                algo = algorithm_and_mode(s["key"].method)[0]
                 scaled += s["seconds_left"] * THROUGHPUT[algo] / rates.get(algo, THROUGHPUT[algo])
         pace = ", ".join(f"{a.upper()} {r:.0f}" for a, r in rates.items())
         lines.append(

@@ -527,13 +527,14 @@ def route_ratios(
     out: dict[str, dict[str, dict[str, Any]]] = {}
     for task in tasks:
         out[task] = {}
+        kw = dict(kwargs)
         if to_reference:
-            kwargs["target"] = reference_return(units, task)
-            if not math.isfinite(kwargs["target"]):
+            kw["target"] = reference_return(units, task)
+            if not math.isfinite(kw["target"]):
                 continue
         for route, methods in KOOPMAN_ROUTES.items():
             try:
-                out[task][route] = steps_ratio(units, task, methods, **kwargs)
+                out[task][route] = steps_ratio(units, task, methods, **kw)
             except ValueError as exc:
                 out[task][route] = {"error": str(exc)}
     return out

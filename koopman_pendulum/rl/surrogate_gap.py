@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import re
+from collections import Counter
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -135,9 +136,7 @@ def _ends(terminations: Sequence[str] | None) -> str:
     """Episode ends, counted: ``"outside_data ×3, time limit ×2"`` (– when not recorded)."""
     if not terminations:
         return "–"
-    counts: dict[str, int] = {}
-    for t in terminations:
-        counts[t or "time limit"] = counts.get(t or "time limit", 0) + 1
+    counts = Counter(t or "time limit" for t in terminations)  # in order of first appearance
     return ", ".join(f"{k} ×{n}" for k, n in counts.items())
 
 

@@ -27,13 +27,13 @@ from agents.rl_checkpoint import (
 )
 from koopman_pendulum.reporting import atomic_path, to_jsonable, write_json
 from koopman_pendulum.rl.cache import (
+    cached_unit,
     read_json,
     unit_name,
-    unit_problem,
     warn,
     with_digest,
 )
-from koopman_pendulum.rl.config import SURROGATE_DATA_MARGIN, SURROGATE_METHODS, Budget
+from koopman_pendulum.rl.config import SURROGATE_DATA_MARGIN, Budget, algorithm_and_mode
 
 __all__ = ["Runner", "agent_overrides", "classical_policy", "unit_name"]
 
@@ -69,20 +69,15 @@ class Runner:
         unit that holds an error is retried (a message says so); another signature is simply
         recomputed (the budget changed).
         """
+        if self.args.force:
+            return None
         path = self.units / f"{name}.json"
-        if self.args.force or not path.is_file():
-            return None
-        unit, problem = read_json(path)
-        problem = problem or unit_problem(unit, name)
-        if problem:
-            warn(path, problem)
-            return None
-        if unit["signature"] != to_jsonable(signature):
-            return None
-        if unit.get("error"):
-            print(f"[retry] {name} (cached error: {unit['error'][:120]})")
-            return None
-        return unit
+        state, unit, detail = cached_unit(path, name, to_jsonable(signature))
+        if state == "damaged":
+            warn(path, detail)
+        elif state == "error":
+            print(f"[retry] {name} (cached error: {detail[:120]})")
+        return unit if state == "done" else None
 
     def store(self, name: str, unit: dict[str, Any]) -> dict[str, Any]:
         """Write ``units/<name>.json`` (with its checksum) and return the unit as written."""
@@ -170,7 +165,7 @@ class Runner:
         signature is not reused."""
         from agents.hyperparams import get_hyperparams
 
-        algo, mode = SURROGATE_METHODS.get(method, (method, None))
+        algo, mode = algorithm_and_mode(method)
         steps = self.b.timesteps[task][algo]
         sig = {
             "hyperparams": get_hyperparams(task, algo, **agent_overrides(algo, steps)),
@@ -200,7 +195,7 @@ class Runner:
         from agents.rl import make_agent, tensorboard_available
         from agents.rl_evaluation import RealEnvEvalCallback
 
-        algo, mode = SURROGATE_METHODS.get(method, (method, None))
+        algo, mode = algorithm_and_mode(method)
         name = unit_name(task, method, seed, n_real)
         steps = self.b.timesteps[task][algo]
         overrides = agent_overrides(algo, steps)
