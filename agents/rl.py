@@ -226,13 +226,14 @@ def env_spec(
 ) -> tuple[str, dict[str, Any]]:
     """``(id, keywords)`` of ``gym.make`` for the real env of ``task``, or for its Koopman
     surrogate stepping ``surrogate_model`` in ``surrogate_mode`` (``"relift"``: with
-    ``relift=True``; the surrogate truncates itself at the task's episode length); the one
-    recipe of the training and the evaluation envs.
+    ``relift=True``, ``"lifted"``: ``relift=False``, whatever the model's ``predictor``; the
+    surrogate truncates itself at the task's episode length); the one recipe of the training
+    and the evaluation envs.
 
     Raises
     ------
     ValueError
-        For an unknown ``surrogate_mode``.
+        For an unknown ``surrogate_mode``, or ``relift`` in ``env_kwargs`` (the mode says it).
     """
     import pendulum_env
 
@@ -241,11 +242,13 @@ def env_spec(
             f"unknown surrogate_mode {surrogate_mode!r}; expected one of {SURROGATE_MODES}"
         )
     kwargs = dict(env_kwargs or {})
+    if "relift" in kwargs:
+        raise ValueError(f"pass surrogate_mode={surrogate_mode!r} or 'relift', not relift=")
     if surrogate_model is None:
         return real_env_id(task), kwargs
-    kwargs.update(model=surrogate_model, task=task)
-    if surrogate_mode == "relift":
-        kwargs["relift"] = True
+    # Explicit both ways: left unset, the env follows the model's own ``predictor``, so a
+    # re-lifted model would be re-lifted in "lifted" mode too.
+    kwargs.update(model=surrogate_model, task=task, relift=surrogate_mode == "relift")
     return pendulum_env.SURROGATE_ENV_ID, kwargs
 
 

@@ -20,6 +20,7 @@ from agents.model_data import (  # noqa: E402
 )
 from agents.rl import (  # noqa: E402
     RLAgent,
+    env_spec,
     make_agent,
     make_train_env,
     observation_features,
@@ -296,3 +297,32 @@ def test_surrogate_kwargs_reach_the_training_env(balance_model):
     assert all(e.unwrapped.relift for e in envs)
     with pytest.raises(ValueError, match="surrogate_kwargs need a surrogate_model"):
         make_agent("ppo", "balance", surrogate_kwargs={"data_margin": 0.25})
+    with pytest.raises(ValueError, match="not relift="):
+        make_agent("ppo", "balance", surrogate_model=balance_model, surrogate_kwargs={"relift": 1})
+
+
+def test_the_surrogate_mode_decides_the_step_whatever_the_models_predictor():
+    """A re-lifted model in "lifted" mode steps z+ = A z + B u + u N z (before, the env
+    followed the model's predictor and re-lifted it), in "relift" mode it re-lifts."""
+    import gymnasium as gym
+
+    from koopman_models import PQEDMD
+    from pendulum_env.control_data import collect_upright_rollouts
+
+    model = PQEDMD(family="legendre", p=3, q=1.0, inputs="bilinear", predictor="relifted")
+    model.fit(collect_upright_rollouts(60, seed=1))
+    start, actions = [0.01, -0.02, 0.05, 0.1], np.array([[0.25], [-0.5], [0.125]])
+    for mode, predictor, other in (
+        ("lifted", "lifted", "relifted"),
+        ("relift", "relifted", "lifted"),
+    ):
+        env_id, kwargs = env_spec("balance", model, mode)
+        env = gym.make(env_id, **kwargs)
+        assert env.unwrapped.relift is (mode == "relift")
+        observed = [env.reset(options={"state": start})[0]]
+        observed += [env.step(a.astype(np.float32))[0] for a in actions]
+        expected = model.predict(start, actions, predictor=predictor)
+        np.testing.assert_allclose(observed, expected, rtol=0, atol=1e-12)
+        not_this = model.predict(start, actions, predictor=other)
+        assert np.abs(np.array(observed) - not_this).max() > 1e-9  # the two steps differ here
+        env.close()
