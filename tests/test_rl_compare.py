@@ -9,7 +9,7 @@ import pytest
 pytest.importorskip("stable_baselines3")
 
 from koopman_pendulum.cli import main
-from koopman_pendulum.rl.config import SURROGATE_METHODS, TASK_METHODS
+from koopman_pendulum.rl.config import SURROGATE_METHODS, SWING_METHODS, TASK_METHODS
 
 QUICK = ["--quick", "--no-progress", "--steps-scale", "0.25", "--eval-episodes", "1"]
 QUICK += ["--eval-points", "1", "--stress"]
@@ -48,6 +48,16 @@ def test_quick_run_writes_every_output_and_resumes(tmp_path, capsys):
         if unit["method"].startswith("koopman_") and "final" in unit:
             assert unit["real_steps"] == unit["model"]["real_steps"] > 0
             assert "H50" in unit["open_loop"]
+    # The agents on the learned swing-up's model: its own cached model, at the smallest N only.
+    swing = [u for u in res["units"] if u["method"] in SWING_METHODS]
+    assert sorted(u["method"] for u in swing) == sorted(SWING_METHODS)
+    assert all(u["model"]["signature"] == {"source": "learn_swingup"} for u in swing)
+    assert (out / "models" / "swingup_seed0_N1000_learned.npz").is_file()
+    from koopman_pendulum.rl.surrogate_gap import surrogate_gap
+
+    gap = surrogate_gap(out, "swingup", SWING_METHODS, episodes=1)  # finds their models
+    assert sorted(r["method"] for r in gap) == sorted(SWING_METHODS)
+    assert all(r["surrogate_env"] == {"data_margin": 0.25} for r in gap)
     # Classical controllers: these must work.
     by = {(r["task"], r["method"]): r for r in res["summary"]}
     assert by[("balance", "lqr")]["success_rate"] == 1.0

@@ -177,3 +177,23 @@ def test_the_time_left_is_also_given_at_the_pace_measured_in_the_folder():
     assert f"(training steps/s: PPO 1000, SAC 100): {hours:.1f} h on one worker" in table
     assert measured_throughput(statuses[3:]) == {}
     assert "at the pace" not in progress_table(statuses[3:])
+
+
+def test_the_learned_swing_up_agents_run_at_the_smallest_budget_only(tmp_path):
+    """learn_swingup stops at its first success, so a larger N would train on the same model:
+    the plan (and its nominal time) has one N for the swing methods, every N for the others."""
+    from koopman_pendulum.rl.config import FULL, SWING_METHODS
+
+    methods = ["koopman_relift_sac", *SWING_METHODS]
+    keys = planned_units(FULL, ["swingup", "balance"], methods)
+    swing_up = [k for k in keys if k.task == "swingup"]
+    ns = {m: sorted({k.n_real for k in swing_up if k.method == m}) for m in methods}
+    assert ns == {"koopman_relift_sac": [4000, 20000], **{m: [4000] for m in SWING_METHODS}}
+    assert {k.task for k in keys if k.method in SWING_METHODS} == {"swingup"}
+    assert all(k.kind == "rl" for k in keys)
+    per_run = {a: FULL.timesteps["swingup"][a] / THROUGHPUT[a] for a in ("ppo", "sac")}
+    evals = (FULL.eval_points + 1) * FULL.eval_episodes * EVAL_EPISODE_COST
+    runs = {"sac": 2 + 1, "ppo": 1}  # per seed
+    expected = sum(n * (per_run[a] + evals) for a, n in runs.items()) * len(FULL.seeds)
+    assert FULL.estimate(("swingup",), tuple(methods))["swingup"] == pytest.approx(expected)
+    assert FULL.estimate(("balance",), tuple(SWING_METHODS))["balance"] == 0.0

@@ -247,7 +247,8 @@ def test_route_ratios_cover_every_task_and_route():
     out = st.route_ratios(_balance_units(), ["balance", "swingup"], reps=300)
     assert out["balance"]["koopman_rl"]["koopman"]["method"] == "koopman_relift_sac"
     assert "error" in out["balance"]["koopman_lqr"]  # no koopman_lqr units here
-    assert set(out["swingup"]) == {"koopman_rl", "koopman_lqr", "koopman_mpc"}
+    assert "koopman_swing_rl" not in out["balance"]  # a swing-up route only
+    assert set(out["swingup"]) == {"koopman_rl", "koopman_swing_rl", "koopman_lqr", "koopman_mpc"}
     assert all("error" in v for v in out["swingup"].values())
 
 

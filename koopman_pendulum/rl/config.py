@@ -25,6 +25,7 @@ __all__ = [
     "SEEDLESS_METHODS",
     "SURROGATE_DATA_MARGIN",
     "SURROGATE_METHODS",
+    "SWING_METHODS",
     "TASKS",
     "TASK_METHODS",
     "THROUGHPUT",
@@ -32,6 +33,7 @@ __all__ = [
     "UnitKey",
     "algorithm_and_mode",
     "budget_for",
+    "method_budgets",
     "planned_units",
 ]
 
@@ -46,9 +48,21 @@ RL_METHODS = (
     "koopman_relift_ppo",
     "koopman_relift_sac",
 )
+#: The agents trained on the surrogate of the learned swing-up's final model (swing-up only;
+#: :func:`agents.learn_swingup` with at most N real steps, its data along its own swings). The
+#: excitation models of the other Koopman methods never see a swing through: on them the energy
+#: swing-up, which swings the plant up (754), earns -3 to 112; on this model (seed 0) it earns
+#: 352-436 and the learned MPC 771 (the plant: 775).
+SWING_METHODS = ("koopman_swing_ppo", "koopman_swing_sac")
 TASK_METHODS: dict[str, tuple[str, ...]] = {
     "balance": (*RL_METHODS, "lqr", "koopman_lqr", "koopman_mpc"),
-    "swingup": (*RL_METHODS, "energy_swingup", "energy_koopman_lqr", "koopman_mpc"),
+    "swingup": (
+        *RL_METHODS,
+        *SWING_METHODS,
+        "energy_swingup",
+        "energy_koopman_lqr",
+        "koopman_mpc",
+    ),
 }
 METHODS = tuple(dict.fromkeys(m for ms in TASK_METHODS.values() for m in ms))
 #: The classical reference per task: the hand-designed controller from the known physics, with
@@ -60,6 +74,7 @@ KOOPMAN_METHODS = (
     "koopman_sac",
     "koopman_relift_ppo",
     "koopman_relift_sac",
+    *SWING_METHODS,
     "koopman_lqr",
     "energy_koopman_lqr",
     # balance: the constrained Koopman MPC on the model of budget N; swing-up: the data-driven
@@ -68,9 +83,13 @@ KOOPMAN_METHODS = (
 )
 #: Koopman RL method -> (algorithm, surrogate mode of :func:`agents.rl.make_train_env`).
 SURROGATE_METHODS: dict[str, tuple[str, str]] = {
-    f"koopman_{mode}{algo}": (algo, "relift" if mode else "lifted")
-    for algo in ("ppo", "sac")
-    for mode in ("", "relift_")
+    **{
+        f"koopman_{mode}{algo}": (algo, "relift" if mode else "lifted")
+        for algo in ("ppo", "sac")
+        for mode in ("", "relift_")
+    },
+    # the learned swing-up's model is bilinear and re-lifted (agents.swingup_learning)
+    **{m: (m.rsplit("_", 1)[1], "relift") for m in SWING_METHODS},
 }
 
 
@@ -122,8 +141,11 @@ class Budget:
             total = 0.0
             n_eval = (self.eval_points + 1) * self.eval_episodes * EVAL_EPISODE_COST
             for algo in ALGORITHMS:
-                koop = sum(m in methods for m, (a, _) in SURROGATE_METHODS.items() if a == algo)
-                runs = (algo in methods) + len(self.n_real[task]) * koop
+                runs = (algo in methods) + sum(
+                    len(method_budgets(self, task, m))
+                    for m, (a, _) in SURROGATE_METHODS.items()
+                    if a == algo and m in methods and m in TASK_METHODS[task]
+                )
                 total += runs * (self.timesteps[task][algo] / THROUGHPUT[algo] + n_eval)
             out[task] = total * len(self.seeds)
         return out
@@ -188,8 +210,20 @@ def planned_units(budget: Budget, tasks: Iterable[str], methods: Iterable[str]) 
                     keys.append(UnitKey("rl", task, method, seed, None))
                     continue
                 kind = "rl" if method in SURROGATE_METHODS else "classical"
-                keys += [UnitKey(kind, task, method, seed, n) for n in budget.n_real[task]]
+                keys += [
+                    UnitKey(kind, task, method, seed, n)
+                    for n in method_budgets(budget, task, method)
+                ]
     return keys
+
+
+def method_budgets(budget: Budget, task: str, method: str) -> tuple[int, ...]:
+    """The data budgets N a Koopman method runs at: every N of the task, except for the agents
+    on the learned swing-up's model, at the smallest only. The learned swing-up stops at its
+    first success (2458-2959 real steps on seeds 0-4), so a larger N gives the same model and
+    the same training run again (5 x 200 k SAC steps, about 3 h of one core)."""
+    ns = budget.n_real[task]
+    return ns[:1] if method in SWING_METHODS else ns
 
 
 def budget_for(args: argparse.Namespace) -> Budget:

@@ -19,6 +19,11 @@ Run as ``koopman-pendulum rl`` or ``python scripts/rl_compare.py``. For the ``ba
     LQR that balances the real plant can balance it. Its episodes also end where the state
     leaves the model's data box widened by 25 % (``data_margin``,
     :data:`~koopman_pendulum.rl.config.SURROGATE_DATA_MARGIN`; ``--surrogate-data-margin``).
+``koopman_swing_ppo``, ``koopman_swing_sac`` (swing-up)
+    the same agents on the re-lifted surrogate of the learned swing-up's final model
+    (:func:`agents.learn_swingup` with at most ``N`` real steps, the smallest ``N`` only: it stops
+    at its first success), fitted on the data of its own swings, where the excitation models
+    have none.
 classical
     ``lqr`` (linearized LQR) and ``koopman_lqr`` (LQR on the model of budget ``N``) for balance;
     ``energy_swingup`` (energy pumping + linearized LQR catch) and ``energy_koopman_lqr`` (the

@@ -53,7 +53,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from koopman_pendulum.rl.config import REFERENCE_METHODS
+from koopman_pendulum.rl.config import (
+    REFERENCE_METHODS,
+    SURROGATE_METHODS,
+    SWING_METHODS,
+    TASK_METHODS,
+)
 
 __all__ = [
     "DEFAULT_REPS",
@@ -83,10 +88,14 @@ LATE_FRACTION = 0.25
 LEVELLED_OFF_GAIN = 0.05
 #: Methods trained on the real env (the denominators of :func:`steps_ratio`).
 MODEL_FREE_METHODS: tuple[str, ...] = ("ppo", "sac")
-#: The Koopman routes of :func:`route_ratios`: agents trained on the surrogate, and the Koopman
-#: LQR (the swing-up's energy pumping with its catch).
+#: The Koopman routes of :func:`route_ratios`: agents trained on the surrogate of an excitation
+#: model or of the learned swing-up's model, the Koopman LQR (the swing-up's energy pumping with
+#: its catch) and the Koopman MPC (the swing-up: the learned swing-up).
 KOOPMAN_ROUTES: dict[str, tuple[str, ...]] = {
-    "koopman_rl": ("koopman_ppo", "koopman_sac", "koopman_relift_ppo", "koopman_relift_sac"),
+    "koopman_rl": tuple(m for m in SURROGATE_METHODS if m not in SWING_METHODS),
+    # the agents on the surrogate of the learned swing-up's model: its data come from the
+    # learned swing-up's MPC episodes, a route of its own
+    "koopman_swing_rl": SWING_METHODS,
     "koopman_lqr": ("koopman_lqr", "energy_koopman_lqr"),
     "koopman_mpc": ("koopman_mpc",),
 }
@@ -518,7 +527,8 @@ def route_ratios(
 ) -> dict[str, dict[str, dict[str, Any]]]:
     """:func:`steps_ratio` of every task and Koopman route (:data:`KOOPMAN_ROUTES`), for
     ``results.json``: ``{task: {route: result}}``; a route without units gives
-    ``{"error": message}`` instead (keywords: :func:`steps_ratio`'s).
+    ``{"error": message}`` instead, a route none of whose methods the task has is left out
+    (keywords: :func:`steps_ratio`'s).
 
     ``to_reference=True`` measures the steps to the return of the task's classical reference
     (:func:`reference_return`: as good as the textbook controller) instead of 95 % of the best;
@@ -533,6 +543,8 @@ def route_ratios(
             if not math.isfinite(kw["target"]):
                 continue
         for route, methods in KOOPMAN_ROUTES.items():
+            if not set(methods) & set(TASK_METHODS.get(task, methods)):
+                continue  # a route of another task (the learned swing-up's models)
             try:
                 out[task][route] = steps_ratio(units, task, methods, **kw)
             except ValueError as exc:

@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from koopman_pendulum.reporting import agg_pyplot, save_figure
-from koopman_pendulum.rl.config import REFERENCE_METHODS, SURROGATE_METHODS
+from koopman_pendulum.rl.config import REFERENCE_METHODS, SURROGATE_METHODS, SWING_METHODS
 
 __all__ = ["gap_markdown", "plot_gap", "surrogate_gap"]
 
@@ -52,7 +52,7 @@ def surrogate_gap(
     from agents.rl import RLAgent
     from agents.rl_evaluation import evaluate_agent
     from koopman_models.loading import load_model
-    from koopman_pendulum.rl.units import classical_policy
+    from koopman_pendulum.rl.units import classical_policy, model_stem
 
     bad = [m for m in methods if m not in SURROGATE_METHODS]
     if bad:
@@ -70,9 +70,11 @@ def surrogate_gap(
         m = _UNIT.match(path.name)
         if m is None or m["method"] not in methods or m["task"] != task:
             continue
+        learned = m["method"] in SWING_METHODS
         unit = json.loads(path.read_text())
         policy = out / "policies" / path.stem
-        model = out / "models" / f"{task}_seed{m['seed']}_N{m['n']}.npz"
+        stem = model_stem(out / "models", task, int(m["seed"]), int(m["n"]), learned=learned)
+        model = stem.with_suffix(".npz")
         if "error" in unit or not policy.is_dir() or not model.is_file():
             continue  # unfinished, failed, or its policy / model not kept here
         agent = RLAgent.load(policy)

@@ -33,9 +33,14 @@ from koopman_pendulum.rl.cache import (
     warn,
     with_digest,
 )
-from koopman_pendulum.rl.config import SURROGATE_DATA_MARGIN, Budget, algorithm_and_mode
+from koopman_pendulum.rl.config import (
+    SURROGATE_DATA_MARGIN,
+    SWING_METHODS,
+    Budget,
+    algorithm_and_mode,
+)
 
-__all__ = ["Runner", "agent_overrides", "classical_policy", "unit_name"]
+__all__ = ["Runner", "agent_overrides", "classical_policy", "model_stem", "unit_name"]
 
 #: Keys and types of a model's metadata file ``models/<task>_seed<s>_N<n>.json``.
 MODEL_INFO_KEYS: dict[str, type | tuple[type, ...]] = {
@@ -100,29 +105,37 @@ class Runner:
         return unit, False
 
     # -- Koopman models -------------------------------------------------------------------------
-    def model(self, task: str, seed: int, n_real: int) -> tuple[Any, dict[str, Any]]:
-        """The selected model of (task, seed, N), fitted once and cached in ``models/``."""
+    def model(
+        self, task: str, seed: int, n_real: int, *, learned: bool = False
+    ) -> tuple[Any, dict[str, Any]]:
+        """The model of (task, seed, N), fitted once and cached in ``models/``: selected by a
+        sweep on N real steps of excitation data, or (``learned``, swing-up) the final model of
+        :func:`agents.learn_swingup` with at most N real steps (:func:`learned_swingup`)."""
         from agents.model_data import collect_model_data, fit_koopman_model
 
-        stem = self.models / f"{task}_seed{seed}_N{n_real}"
+        stem = model_stem(self.models, task, seed, n_real, learned=learned)
         meta = stem.with_suffix(".json")
-        sig = to_jsonable({"sweep_kw": self.b.sweep_kw})
+        sig = to_jsonable({"source": "learn_swingup"} if learned else {"sweep_kw": self.b.sweep_kw})
         if meta.is_file() and not self.args.force:
             cached = self.cached_model(stem, sig)
             if cached is not None:
                 return cached
         t0 = time.perf_counter()
-        data = collect_model_data(task, n_real, seed)
-        info: dict[str, Any] = {
-            "signature": sig,
-            "real_steps": data.real_steps,
-            "sources": data.sources,
-            "n_train_rollouts": len(data.train),
-            "n_validation_windows": len(data.validation),
-        }
-        # A failed fit is not cached (the unit reports it; the next run tries again).
-        model, row = fit_koopman_model(data, self.b.sweep_kw)
-        info.update(row)
+        if learned:  # its failure (no controller) raises, and is not cached
+            model, info, _ = learned_swingup(seed, n_real)
+            info = {"signature": sig, **info}
+        else:
+            data = collect_model_data(task, n_real, seed)
+            info = {
+                "signature": sig,
+                "real_steps": data.real_steps,
+                "sources": data.sources,
+                "n_train_rollouts": len(data.train),
+                "n_validation_windows": len(data.validation),
+            }
+            # A failed fit is not cached (the unit reports it; the next run tries again).
+            model, row = fit_koopman_model(data, self.b.sweep_kw)
+            info.update(row)
         info["fit_wall_time"] = time.perf_counter() - t0
         with atomic_path(stem.with_suffix(".npz")) as tmp:
             model.save(tmp)
@@ -209,7 +222,7 @@ class Runner:
         model = None
         if n_real is not None:
             try:
-                model, info = self.model(task, seed, n_real)
+                model, info = self.model(task, seed, n_real, learned=method in SWING_METHODS)
             except ValueError as exc:
                 unit.update(error=f"no model: {exc}", real_steps=n_real, wall_time=0.0)
                 print(f"  {unit['error']}")
@@ -363,6 +376,12 @@ class Runner:
             f"{self.b.eval_episodes} episodes), success {res.success_rate:.0%}"
         )
         return self.store(name, unit)
+
+
+def model_stem(folder: Path, task: str, seed: int, n_real: int, *, learned: bool = False) -> Path:
+    """``<folder>/<task>_seed<s>_N<n>`` (``_learned`` for the learned swing-up's model): the
+    model files ``.npz`` and ``.json`` of :meth:`Runner.model`."""
+    return Path(folder) / f"{task}_seed{seed}_N{n_real}{'_learned' if learned else ''}"
 
 
 def agent_overrides(algo: str, steps: int) -> dict[str, Any]:
