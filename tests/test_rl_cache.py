@@ -178,3 +178,45 @@ def test_the_data_margin_is_in_the_surrogate_units_signature_only(out, capsys):
     assert main([*argv, "--surrogate-data-margin", "off"]) == 0  # another surrogate: run again
     assert "[run] balance__koopman_relift_ppo__seed0__N1000" in capsys.readouterr().out
     assert "surrogate_env" not in json.loads(relift.read_text())["signature"]
+
+
+def test_the_learned_swing_up_model_is_fitted_once_kept_apart_and_never_cached_failed(
+    out, monkeypatch
+):
+    """Runner.model(learned=True): learn_swingup runs once per (seed, N), its model is cached
+    beside (not over) the excitation model of the same (seed, N), a failure is not cached."""
+    import argparse
+
+    import koopman_pendulum.rl.units as units
+    from koopman_models.loading import load_model
+    from koopman_pendulum.rl.config import budget_for
+    from koopman_pendulum.rl.options import add_arguments
+
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    args = parser.parse_args(["--quick", "--out", str(out), "--no-progress"])
+    runner = units.Runner(args, budget_for(args))
+    excitation = load_model(out / "models" / "balance_seed0_N1000.npz")
+    calls = []
+
+    def fake(seed, n_real):
+        calls.append((seed, n_real))
+        if n_real == 7:
+            raise ValueError("learn_swingup produced no controller within 7 steps")
+        return excitation, {"real_steps": 900, "val_mean_abs": 0.1}, None
+
+    monkeypatch.setattr(units, "learned_swingup", fake)
+    first, info = runner.model("swingup", 0, 1000, learned=True)
+    again, info2 = runner.model("swingup", 0, 1000, learned=True)
+    assert (
+        calls == [(0, 1000)] and info2 == info and info["signature"] == {"source": "learn_swingup"}
+    )
+    assert (out / "models" / "swingup_seed0_N1000_learned.npz").is_file()
+    assert not (out / "models" / "swingup_seed0_N1000.npz").exists()
+    assert again.A.shape == first.A.shape
+    for _ in range(2):
+        with pytest.raises(ValueError, match="no controller"):
+            runner.model("swingup", 0, 7, learned=True)
+    assert calls[1:] == [(0, 7), (0, 7)] and not list((out / "models").glob("*N7*"))
+    with pytest.raises(ValueError, match="a swing-up model, not 'balance'"):
+        runner.model("balance", 0, 1000, learned=True)

@@ -113,6 +113,8 @@ class Runner:
         :func:`agents.learn_swingup` with at most N real steps (:func:`learned_swingup`)."""
         from agents.model_data import collect_model_data, fit_koopman_model
 
+        if learned and task != "swingup":
+            raise ValueError(f"the learned swing-up's model is a swing-up model, not {task!r}")
         stem = model_stem(self.models, task, seed, n_real, learned=learned)
         meta = stem.with_suffix(".json")
         sig = to_jsonable({"source": "learn_swingup"} if learned else {"sweep_kw": self.b.sweep_kw})
