@@ -65,7 +65,7 @@ def plot(task: str, units: list[dict[str, Any]], rows: list[dict[str, Any]], pat
                 label=m.replace("_", " ") + " (vs data N)",
             )
     ax.set_xscale("symlog", linthresh=100)
-    ax.set_xlabel("real env steps (training for model-free, excitation data for Koopman)")
+    ax.set_xlabel("real env steps (training for model-free, the model's data for Koopman)")
     ax.set_ylabel("real-env return (mean over episodes; band/bars: std over seeds)")
     ax.set_title(f"{task}: return on the real env vs real env steps")
     ax.grid(alpha=0.3)
