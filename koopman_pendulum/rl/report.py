@@ -206,10 +206,10 @@ def markdown(
         "best return rose by at most 5 % of the task's best in the last quarter of training. "
         "Real steps: env steps on the real plant (training for model-free, excitation data for "
         "Koopman, the learned swing-up's every step for koopman_mpc (swing-up) and its model's "
-        "koopman_swing_*, none for LQR / energy swing-up). Wall time: per seed, training + checkpoint "
-        "evaluations. Model ε: validation open-loop error of the selected model (0.25 s windows); "
-        "open-loop H50/H100: mean |s − ŝ| of the model along the agent's real closed loop over "
-        "0.5 s / 1 s (– = diverged).",
+        "koopman_swing_*, none for LQR / energy swing-up). Wall time: per seed, training + "
+        "checkpoint evaluations. Model ε: validation open-loop error of the selected model "
+        "(0.25 s windows); open-loop H50/H100: mean |s − ŝ| of the model along the agent's real "
+        "closed loop over 0.5 s / 1 s (– = diverged).",
         "",
     ]
     for task in TASKS:
