@@ -51,8 +51,9 @@ RL_METHODS = (
 #: The agents trained on the surrogate of the learned swing-up's final model (swing-up only;
 #: :func:`agents.learn_swingup` with at most N real steps, its data along its own swings). The
 #: excitation models of the other Koopman methods never see a swing through: on them the energy
-#: swing-up, which swings the plant up (754), earns -3 to 112; on this model (seed 0) it earns
-#: 352-436 and the learned MPC 771 (the plant: 775).
+#: swing-up, which swings the plant up (754), earns -3 to 112, on these (seeds 0-4) 290-751.
+#: Measured (5 seeds, 200 k SAC steps, 2.5-3.0 k real steps): SAC finals on the plant 816, 677,
+#: 814, 771, 817 (IQM 800.5; SAC on the plant, 200 k real steps: 801.4); PPO 84-474.
 SWING_METHODS = ("koopman_swing_ppo", "koopman_swing_sac")
 TASK_METHODS: dict[str, tuple[str, ...]] = {
     "balance": (*RL_METHODS, "lqr", "koopman_lqr", "koopman_mpc"),
