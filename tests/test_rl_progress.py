@@ -179,7 +179,7 @@ def test_the_time_left_is_also_given_at_the_pace_measured_in_the_folder():
     assert "at the pace" not in progress_table(statuses[3:])
 
 
-def test_the_learned_swing_up_agents_run_at_the_smallest_budget_only(tmp_path):
+def test_the_learned_swing_up_agents_run_at_the_smallest_budget_only():
     """learn_swingup stops at its first success, so a larger N would train on the same model:
     the plan (and its nominal time) has one N for the swing methods, every N for the others."""
     from koopman_pendulum.rl.config import FULL, SWING_METHODS
