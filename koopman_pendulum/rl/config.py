@@ -222,7 +222,7 @@ def method_budgets(budget: Budget, task: str, method: str) -> tuple[int, ...]:
     """The data budgets N a Koopman method runs at: every N of the task, except for the agents
     on the learned swing-up's model, at the smallest only. The learned swing-up stops at its
     first success (2458-2959 real steps on seeds 0-4), so a larger N gives the same model and
-    the same training run again (5 x 200 k SAC steps, about 3 h of one core)."""
+    the same training runs again (measured here: 5 x 24 min of SAC, 5 x 7 min of PPO, one core)."""
     ns = budget.n_real[task]
     return ns[:1] if method in SWING_METHODS else ns
 
