@@ -220,3 +220,46 @@ def test_the_learned_swing_up_model_is_fitted_once_kept_apart_and_never_cached_f
     assert calls[1:] == [(0, 7), (0, 7)] and not list((out / "models").glob("*N7*"))
     with pytest.raises(ValueError, match="a swing-up model, not 'balance'"):
         runner.model("balance", 0, 1000, learned=True)
+
+
+def test_the_learned_mpc_unit_leaves_its_model_for_the_swing_methods(out, monkeypatch):
+    """The koopman_mpc swing-up unit caches learn_swingup's model as Runner.model(learned=True)
+    would, so the swing methods reuse it: learn_swingup runs once per seed, not twice."""
+    import argparse
+
+    import koopman_pendulum.rl.units as units
+    from agents.swingup import EnergySwingUp
+    from koopman_models.loading import load_model
+    from koopman_pendulum.rl.config import budget_for
+    from koopman_pendulum.rl.options import add_arguments
+
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    args = parser.parse_args(
+        ["--quick", "--out", str(out), "--no-progress", "--eval-episodes", "1"]
+    )
+    runner = units.Runner(args, budget_for(args))
+    excitation = load_model(out / "models" / "balance_seed0_N1000.npz")
+    calls = []
+
+    def fake(seed, n_real):
+        calls.append((seed, n_real))
+        return excitation, {"real_steps": 900, "val_mean_abs": 0.1}, EnergySwingUp()
+
+    monkeypatch.setattr(units, "learned_swingup", fake)
+    unit = runner.classical("swingup", "koopman_mpc", 0, 1000)
+    assert unit["real_steps"] == 900 and "error" not in unit
+    model, info = runner.model("swingup", 0, 1000, learned=True)
+    assert calls == [(0, 1000)]
+    assert info["signature"] == {"source": "learn_swingup"} and info["real_steps"] == 900
+    assert model.A.shape == excitation.A.shape
+    # Run again without its unit (e.g. the swing methods ran first): a valid model is kept;
+    # with --force it is rewritten.
+    meta = out / "models" / "swingup_seed0_N1000_learned.json"
+    before = meta.read_bytes()
+    (out / "units" / "swingup__koopman_mpc__seed0__N1000.json").unlink()
+    runner.classical("swingup", "koopman_mpc", 0, 1000)
+    assert calls == [(0, 1000)] * 2 and meta.read_bytes() == before
+    runner.args.force = True
+    runner.classical("swingup", "koopman_mpc", 0, 1000)
+    assert calls == [(0, 1000)] * 3 and meta.read_bytes() != before

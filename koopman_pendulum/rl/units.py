@@ -116,33 +116,56 @@ class Runner:
         if learned and task != "swingup":
             raise ValueError(f"the learned swing-up's model is a swing-up model, not {task!r}")
         stem = model_stem(self.models, task, seed, n_real, learned=learned)
-        meta = stem.with_suffix(".json")
-        sig = to_jsonable({"source": "learn_swingup"} if learned else {"sweep_kw": self.b.sweep_kw})
-        if meta.is_file() and not self.args.force:
+        sig = self.model_signature(learned)
+        if stem.with_suffix(".json").is_file() and not self.args.force:
             cached = self.cached_model(stem, sig)
             if cached is not None:
                 return cached
         t0 = time.perf_counter()
         if learned:  # its failure (no controller) raises, and is not cached
             model, info, _ = learned_swingup(seed, n_real)
-            info = {"signature": sig, **info}
-        else:
-            data = collect_model_data(task, n_real, seed)
-            info = {
-                "signature": sig,
-                "real_steps": data.real_steps,
-                "sources": data.sources,
-                "n_train_rollouts": len(data.train),
-                "n_validation_windows": len(data.validation),
-            }
-            # A failed fit is not cached (the unit reports it; the next run tries again).
-            model, row = fit_koopman_model(data, self.b.sweep_kw)
-            info.update(row)
-        info["fit_wall_time"] = time.perf_counter() - t0
+            return self.save_model(stem, model, {"signature": sig, **info}, t0)
+        data = collect_model_data(task, n_real, seed)
+        info = {
+            "signature": sig,
+            "real_steps": data.real_steps,
+            "sources": data.sources,
+            "n_train_rollouts": len(data.train),
+            "n_validation_windows": len(data.validation),
+        }
+        # A failed fit is not cached (the unit reports it; the next run tries again).
+        model, row = fit_koopman_model(data, self.b.sweep_kw)
+        info.update(row)
+        return self.save_model(stem, model, info, t0)
+
+    def model_signature(self, learned: bool) -> dict[str, Any]:
+        """What a cached model must have been made with: the sweep's keywords, or its source."""
+        source = {"source": "learn_swingup"} if learned else {"sweep_kw": self.b.sweep_kw}
+        return to_jsonable(source)
+
+    @staticmethod
+    def save_model(
+        stem: Path, model: Any, info: dict[str, Any], t0: float
+    ) -> tuple[Any, dict[str, Any]]:
+        """Write ``stem.npz`` and ``stem.json`` (``info`` with the time since ``t0``) atomically."""
+        info = {**info, "fit_wall_time": time.perf_counter() - t0}
         with atomic_path(stem.with_suffix(".npz")) as tmp:
             model.save(tmp)
-        write_json(meta, info, indent=1)
+        write_json(stem.with_suffix(".json"), info, indent=1)
         return model, info
+
+    def keep_learned_model(
+        self, seed: int, n_real: int, model: Any, info: dict[str, Any], t0: float
+    ) -> None:
+        """Cache the learned swing-up's model as :meth:`model` (``learned=True``) would, unless a
+        valid one is there (``--force``: rewritten): the swing methods then reuse it instead of
+        running :func:`learned_swingup` again (deterministic, so it would give the same model)."""
+        stem = model_stem(self.models, "swingup", seed, n_real, learned=True)
+        sig = self.model_signature(learned=True)
+        kept = stem.with_suffix(".json").is_file() and not self.args.force
+        if kept and self.cached_model(stem, sig) is not None:
+            return
+        self.save_model(stem, model, {"signature": sig, **info}, t0)
 
     def cached_model(self, stem: Path, sig: dict[str, Any]) -> tuple[Any, dict[str, Any]] | None:
         """``(model, info)`` from ``stem.npz`` / ``stem.json`` when both are valid for ``sig``.
@@ -351,6 +374,7 @@ class Runner:
             if method == "koopman_mpc" and task == "swingup":
                 model, info, policy = learned_swingup(seed, n_real)
                 unit["model"] = info
+                self.keep_learned_model(seed, n_real, model, info, t0)
             else:
                 if n_real is not None:
                     model, info = self.model(task, seed, n_real)
