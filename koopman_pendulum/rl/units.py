@@ -117,10 +117,9 @@ class Runner:
             raise ValueError(f"the learned swing-up's model is a swing-up model, not {task!r}")
         stem = model_stem(self.models, task, seed, n_real, learned=learned)
         sig = self.model_signature(learned)
-        if stem.with_suffix(".json").is_file() and not self.args.force:
-            cached = self.cached_model(stem, sig)
-            if cached is not None:
-                return cached
+        cached = self.cached_model(stem, sig)
+        if cached is not None:
+            return cached
         t0 = time.perf_counter()
         if learned:  # its failure (no controller) raises, and is not cached
             model, info, _ = learned_swingup(seed, n_real)
@@ -162,19 +161,21 @@ class Runner:
         running :func:`learned_swingup` again (deterministic, so it would give the same model)."""
         stem = model_stem(self.models, "swingup", seed, n_real, learned=True)
         sig = self.model_signature(learned=True)
-        kept = stem.with_suffix(".json").is_file() and not self.args.force
-        if kept and self.cached_model(stem, sig) is not None:
+        if self.cached_model(stem, sig) is not None:
             return
         self.save_model(stem, model, {"signature": sig, **info}, t0)
 
     def cached_model(self, stem: Path, sig: dict[str, Any]) -> tuple[Any, dict[str, Any]] | None:
-        """``(model, info)`` from ``stem.npz`` / ``stem.json`` when both are valid for ``sig``.
+        """``(model, info)`` from ``stem.npz`` / ``stem.json`` when both are valid for ``sig``;
+        ``None`` (refit) without them or with ``--force``.
 
         A damaged metadata or model file gives a warning naming it (and ``None``: refit).
         """
         from koopman_models.loading import load_model
 
         meta, npz = stem.with_suffix(".json"), stem.with_suffix(".npz")
+        if self.args.force or not meta.is_file():
+            return None
         info, problem = read_json(meta)
         if problem is None:
             if not isinstance(info, dict):
