@@ -243,6 +243,14 @@ def test_surrogate_gap_evaluates_the_units_policy_on_its_surrogate_and_the_plant
     (tmp_path / "units" / "balance__koopman_ppo__seed4__N1000.json").write_text("{}")
     rows = surrogate_gap(tmp_path, "balance", episodes=2, seed=5)
     assert [r["unit"] for r in rows] == [name]
+    # rows come by seed, then N as a number: N200 before N1000
+    small = "balance__koopman_relift_ppo__seed3__N200"
+    agent.save(tmp_path / "policies" / small)
+    balance_model.save(tmp_path / "models" / "balance_seed3_N200.npz")
+    (tmp_path / "units" / f"{small}.json").write_text(json.dumps(unit))
+    order = [r["unit"] for r in surrogate_gap(tmp_path, "balance", episodes=1, seed=5)]
+    assert order == [small, name]
+    (tmp_path / "units" / f"{small}.json").unlink()
     loaded = RLAgent.load(tmp_path / "policies" / name)
     halt = {"data_margin": 0.0}
     sur = evaluate_agent(loaded, "balance", 2, 5, surrogate_model=balance_model,

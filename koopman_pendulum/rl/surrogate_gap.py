@@ -66,10 +66,11 @@ def surrogate_gap(
     reference = (
         classical_policy(REFERENCE_METHODS[task], None) if task in REFERENCE_METHODS else None
     )
-    for path in sorted((out / "units").glob(f"{task}__*__seed*__N*.json")):
-        m = _UNIT.match(path.name)
-        if m is None or m["method"] not in methods or m["task"] != task:
-            continue
+    found = [(p, _UNIT.match(p.name)) for p in (out / "units").glob(f"{task}__*__seed*__N*.json")]
+    found = [(p, m) for p, m in found if m and m["method"] in methods and m["task"] == task]
+    # by method, seed, then N as numbers (a name sort puts N20000 before N4000)
+    found.sort(key=lambda pm: (pm[1]["method"], int(pm[1]["seed"]), int(pm[1]["n"])))
+    for path, m in found:
         learned = m["method"] in SWING_METHODS
         unit = json.loads(path.read_text())
         policy = out / "policies" / path.stem
