@@ -2,22 +2,16 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
-from pathlib import Path
 
 import pytest
+from _scripts import load_script
 
 pytestmark = pytest.mark.slow
 
-SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "bench_cv_selection.py"
-
 
 def _script():
-    spec = importlib.util.spec_from_file_location("bench_cv_selection", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script("bench_cv_selection")
 
 
 def test_every_selection_rule_is_scored_and_the_cell_is_cached(tmp_path, capsys):

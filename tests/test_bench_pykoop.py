@@ -2,15 +2,15 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 pytest.importorskip("pykoop")
+
+from _scripts import load_script
 
 from koopman_pendulum.bench.protocols import LARGE_SWING_LIMIT, protocol_data
 from koopman_pendulum.bench.pykoop_compare import METHODS, REFIT_METHODS, run_case
@@ -18,7 +18,6 @@ from koopman_pendulum.bench.subgrids import SUBGRIDS
 
 pytestmark = pytest.mark.slow
 
-SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "bench_vs_pykoop.py"
 RECORD_KEYS = {
     "config",
     "val_mean_abs",
@@ -31,10 +30,7 @@ RECORD_KEYS = {
 
 
 def _script():
-    spec = importlib.util.spec_from_file_location("bench_vs_pykoop", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script("bench_vs_pykoop")
 
 
 @pytest.fixture(scope="module")

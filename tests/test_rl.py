@@ -284,14 +284,10 @@ def test_surrogate_gap_evaluates_the_units_policy_on_its_surrogate_and_the_plant
 
 
 def test_surrogate_gap_script_refuses_a_folder_without_units(tmp_path, capsys):
-    import importlib.util
+    from _scripts import load_script
 
-    script = Path(__file__).resolve().parents[1] / "scripts" / "rl_surrogate_gap.py"
-    spec = importlib.util.spec_from_file_location("rl_surrogate_gap", script)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
     with pytest.raises(SystemExit) as exc:
-        mod.main(["--out", str(tmp_path)])
+        load_script("rl_surrogate_gap").main(["--out", str(tmp_path)])
     assert exc.value.code == 2 and "has no units folder" in capsys.readouterr().err
 
 

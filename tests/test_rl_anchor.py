@@ -2,17 +2,15 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
-from pathlib import Path
 
 import pytest
 
 pytest.importorskip("mujoco")
 
-from koopman_pendulum.rl import anchor
+from _scripts import load_script
 
-ROOT = Path(__file__).resolve().parents[1]
+from koopman_pendulum.rl import anchor
 
 
 def test_the_anchor_env_is_the_mujoco_pendulum_with_the_agents_normalization():
@@ -45,11 +43,7 @@ def test_an_unreached_threshold_is_none_with_the_final_policy_evaluated():
 
 
 def test_the_script_resumes_per_seed(tmp_path, capsys):
-    spec = importlib.util.spec_from_file_location(
-        "bench_rl_anchor", ROOT / "scripts/bench_rl_anchor.py"
-    )
-    script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(script)
+    script = load_script("bench_rl_anchor")
     out = tmp_path / "anchor.json"
     argv = [
         "--algos",

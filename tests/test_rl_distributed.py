@@ -213,18 +213,10 @@ def test_an_unreachable_scheduler_is_one_line_and_exit_code_2(tmp_path, capsys):
     assert not list((tmp_path / "rl" / "units").glob("*.json"))  # no unit was run
 
 
-def _cluster_bench():
-    import importlib.util
-
-    script = Path(__file__).resolve().parents[1] / "scripts" / "bench_rl_cluster.py"
-    spec = importlib.util.spec_from_file_location("bench_rl_cluster", script)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
 def test_the_cluster_bench_refuses_no_workers_and_reports_a_failed_run(tmp_path, capsys):
-    bench = _cluster_bench()
+    from _scripts import load_script
+
+    bench = load_script("bench_rl_cluster")
     with pytest.raises(SystemExit) as exc:
         bench.main(["--workers", "0"])
     assert exc.value.code == 2 and "at least 1" in capsys.readouterr().err
