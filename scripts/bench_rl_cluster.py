@@ -27,8 +27,8 @@ TARGET_S = 150.0
 def time_quick_run(out: Path, *extra: str) -> float:
     """Seconds for one ``rl --quick`` into the empty folder ``out``; raises on a failed run."""
     shutil.rmtree(out, ignore_errors=True)
-    cmd = [sys.executable, "-c", "from koopman_pendulum.cli import main; raise SystemExit(main())"]
-    cmd += ["rl", "--quick", "--no-progress", "--out", str(out), *extra]
+    cmd = [sys.executable, "-m", "koopman_pendulum.cli", "rl", "--quick", "--no-progress"]
+    cmd += ["--out", str(out), *extra]
     t0 = time.perf_counter()
     run = subprocess.run(cmd, capture_output=True, text=True)
     seconds = time.perf_counter() - t0
