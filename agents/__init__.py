@@ -4,7 +4,7 @@ the constrained Koopman MPC and the data-only swing-up learning loop (:func:`lea
 Every controller is an :class:`agents.policy.Policy` (stable-baselines3's
 ``predict(obs, state, episode_start, deterministic)``), so one closed-loop evaluation serves all of
 them: batched on the plant (:mod:`agents.evaluation`) or through SB3 envs
-(:mod:`agents.rl_evaluation`), each run judged by an :class:`agents.success.SuccessCriterion`.
+(:mod:`agents.rl.evaluation`), each run judged by an :class:`agents.success.SuccessCriterion`.
 
 Public names are imported lazily (``agents.KoopmanLQR`` loads :mod:`agents.lqr` on first use), so
 ``import agents`` stays cheap and does not pull in python-control or the models.
@@ -18,15 +18,15 @@ from typing import Any
 _EXPORTS = {
     "LinearizedLQR": "agents.lqr",
     "KoopmanLQR": "agents.lqr",
-    "KoopmanMPC": "agents.lqr",
+    "KoopmanMPC": "agents.mpc",
     "lqr_gain": "agents.lqr",
     "EnergySwingUp": "agents.swingup",
     "ConstrainedKoopmanMPC": "agents.constrained_mpc",
     "KoopmanDynamics": "agents.koopman_dynamics",
     "learn_swingup": "agents.swingup_learning",
     "SwingUpResult": "agents.swingup_learning",
-    "recovery_sweep": "agents.recovery",
-    "RecoveryResult": "agents.recovery",
+    "recovery_sweep": "agents.rest_recovery",
+    "RecoveryResult": "agents.rest_recovery",
     "simulate": "agents.evaluation",
     "region_of_attraction": "agents.evaluation",
     "evaluate_controller": "agents.evaluation",
@@ -37,10 +37,10 @@ _EXPORTS = {
     "BALANCE_SETTLED": "agents.success",
     "BALANCE_HELD": "agents.success",
     "SWINGUP_CAUGHT": "agents.success",
-    "RLAgent": "agents.rl",
-    "make_agent": "agents.rl",
-    "get_hyperparams": "agents.hyperparams",
-    "evaluate_agent": "agents.rl_evaluation",
+    "RLAgent": "agents.rl.agent",
+    "make_agent": "agents.rl.agent",
+    "get_hyperparams": "agents.rl.hyperparams",
+    "evaluate_agent": "agents.rl.evaluation",
 }
 
 __all__ = sorted(_EXPORTS)

@@ -4,7 +4,7 @@ Every function here simulates ``N`` closed loops at once with the batched RK4 of
 :func:`pendulum_env.dynamics.rk4_step` (no Python loop over starts, one call of the controller's
 batched ``predict`` per step), so a region-of-attraction grid of a few hundred starts over 10 s
 takes about a second. The env path of the same evaluation (SB3 envs, for the RL agents) is
-:func:`agents.rl_evaluation.evaluate_agent`; both judge a run with a
+:func:`agents.rl.evaluation.evaluate_agent`; both judge a run with a
 :class:`agents.success.SuccessCriterion`.
 
 Success criterion (:func:`simulate`, ``criterion=``)
@@ -130,7 +130,7 @@ def simulate(
     ----------
     controller : Policy
         Batched ``predict(obs (N, 4), state=None, episode_start=None) -> (actions, state)``
-        (SB3 policies, :mod:`agents.lqr`, :mod:`agents.swingup`, :mod:`agents.rl`).
+        (SB3 policies, :mod:`agents.lqr`, :mod:`agents.swingup`, :mod:`agents.rl.agent`).
     starts : array_like, shape (N, 4)
         Start states ``[x [m], v [m/s], θ [rad], ω [rad/s]]``.
     criterion : SuccessCriterion

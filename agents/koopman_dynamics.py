@@ -10,8 +10,8 @@ state is lifted, advanced and retracted,
 
 with :math:`\Psi` the clipped lifting of the model (its ``relift_box``) and ``rec`` the identity
 (``trig_mode="append"``) or the read-off of the kept states and :math:`\theta =
-\operatorname{atan2}(s, c)` (``"replace"``, unwrapped against the previous angle). Issue 10
-measured this predictor to be 5-50× more accurate than the lifted recursion on swings, and
+\operatorname{atan2}(s, c)` (``"replace"``, unwrapped against the previous angle). This
+predictor measured 5-50× more accurate than the lifted recursion on swings, and
 bounded by construction. Linear-input models have ``N = 0`` (or no ``N`` at all).
 
 :meth:`KoopmanDynamics.rollout` advances a nominal input sequence; :meth:`KoopmanDynamics.jacobians`
@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from koopman_models.relift import StepLifter
+from koopman_models.predict.relift import StepLifter
 
 __all__ = ["KoopmanDynamics"]
 

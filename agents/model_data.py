@@ -2,7 +2,7 @@ r"""The Koopman route of the RL comparison: its data budget, its model, its open
 
 :func:`collect_model_data` spends exactly (up to a rollout's minimum length) ``n_real_steps`` real
 env steps on excitation data, :func:`fit_koopman_model` selects a model with
-:func:`koopman_models.basis_sweep.sweep` on a validation split of those data, and
+:func:`koopman_models.selection.sweep.sweep` on a validation split of those data, and
 :func:`open_loop_error` measures how well the model predicts the *real* closed loop of a policy,
 to explain a surrogate-trained agent's failure.
 """
@@ -16,9 +16,9 @@ from typing import Any
 
 import numpy as np
 
-from agents.hyperparams import check_task
 from agents.policy import Policy
-from agents.rl import real_env_id, wrapped_angle
+from agents.rl.agent import real_env_id, wrapped_angle
+from agents.rl.hyperparams import check_task
 
 __all__ = [
     "CONTROL_SWEEP",
@@ -160,7 +160,7 @@ def collect_model_data(task: str, n_real_steps: int, seed: int) -> ModelData:
 def fit_koopman_model(
     data: ModelData, sweep_kw: Mapping[str, Any] | None = None
 ) -> tuple[Any, dict[str, Any]]:
-    """Select a model on ``data`` with :func:`koopman_models.basis_sweep.sweep`.
+    """Select a model on ``data`` with :func:`koopman_models.selection.sweep.sweep`.
 
     Parameters
     ----------
@@ -179,7 +179,7 @@ def fit_koopman_model(
     ValueError
         When no candidate passes the sweep's stability filter (the message has every status).
     """
-    from koopman_models.basis_sweep import sweep
+    from koopman_models.selection.sweep import sweep
 
     kw = {**CONTROL_SWEEP, **dict(sweep_kw or {})}
     kw["trig"] = list(kw["trig"]) if kw.get("trig") is not None else None

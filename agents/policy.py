@@ -3,7 +3,7 @@
 :class:`Policy` is the structural type every controller of this package satisfies (the LQRs, the
 Koopman MPC, the energy swing-up, the SB3 agents) and that both closed-loop evaluations accept:
 :func:`agents.evaluation.simulate` on the batched plant, and
-:func:`agents.rl_evaluation.evaluate_agent` through
+:func:`agents.rl.evaluation.evaluate_agent` through
 :func:`stable_baselines3.common.evaluation.evaluate_policy`. It is the signature of SB3's
 ``PolicyPredictor`` (``stable_baselines3.common.type_aliases``), so SB3 policies and algorithms
 satisfy it too.

@@ -8,7 +8,7 @@ A :class:`SuccessCriterion` says when a closed-loop run of ``duration`` seconds 
   ``|wrap(θ)| ≤ settle_angle`` of upright.
 
 Both evaluation paths apply the same object: :func:`agents.evaluation.simulate` (batched RK4 on
-the plant; the lqr job's regions of attraction) and :func:`agents.rl_evaluation.evaluate_agent`
+the plant; the lqr job's regions of attraction) and :func:`agents.rl.evaluation.evaluate_agent`
 (SB3 envs; the rl job, on the true ``info["state"]``, where an env's own termination counts as a
 failure as well).
 
@@ -165,5 +165,5 @@ SWINGUP_CAUGHT = SuccessCriterion(
 )
 
 #: Default criterion of each task in the env evaluation
-#: (:func:`agents.rl_evaluation.evaluate_agent`).
+#: (:func:`agents.rl.evaluation.evaluate_agent`).
 TASK_CRITERIA: dict[str, SuccessCriterion] = {"balance": BALANCE_HELD, "swingup": SWINGUP_CAUGHT}

@@ -1,13 +1,13 @@
 r"""Learn a swing-up from data only: excitation, then fit → constrained MPC episode → refit.
 
-:func:`learn_swingup` runs the loop of issue 11 on any env with the swing-up task's spaces
+:func:`learn_swingup` runs the learning loop on any env with the swing-up task's spaces
 (observation ``Box((4,))`` = ``[x, v, θ, ω]``, action ``Box(-1, 1, (1,))``):
 
 1. **Excitation** (the paper's protocol, eq. 21): rollouts of ``excitation_rollout`` steps from
    the env's own reset under ``u = A sin(ω t + φ)``, ``A ~ U(0.1, 1)``, ``ω ~ U(π, 3π)`` rad/s,
    ``φ ~ U(0, 2π)`` drawn from the loop's generator, ``excitation_steps`` steps in all.
 2. **Fit**: :func:`koopman_models.sweep` over a small grid of bilinear, re-lifted p-q-EDMD models
-   (issue 10's winner: trig ``"replace"`` embedding of θ, Legendre, ``p`` in ``grid_p``) on all
+   (the benchmarks' best: trig ``"replace"`` embedding of θ, Legendre, ``p`` in ``grid_p``) on all
    data so far, cut into rollouts of at most ``segment`` steps; every ``holdout``-th rollout is
    held out for validation (the selection), then the selected configuration is refitted on all
    data.
@@ -24,7 +24,7 @@ included).
    for 5 s, the data the earlier fits lacked most: the controller of the episode that succeeded
    had only seen the rod pass the top, and from other starts it often lets the rod go round and
    round (measured, seed 1: recovery from rest 8 of 30 start angles with the episode's
-   controller, 30 of 30 with the final fit; :func:`agents.recovery.recovery_sweep`).
+   controller, 30 of 30 with the final fit; :func:`agents.rest_recovery.recovery_sweep`).
 
 **No physical parameter is read**: not ``env.unwrapped.params`` nor any default of the code's
 masses, length, friction or gain. What the loop takes from the env are two task/interface facts:
@@ -38,7 +38,7 @@ Deterministic per ``seed`` (the env is reset with seeds derived from it; the fit
 deterministic).
 
 Measured (defaults, 5 seeds each, real env steps to success and recovery from rest of the final
-controller, :func:`agents.recovery.recovery_sweep` over its 30 default angles; 2026-12-20,
+controller, :func:`agents.rest_recovery.recovery_sweep` over its 30 default angles; 2026-12-20,
 ``koopman-pendulum swingup --seed N [--encoder | --env-kwargs ...]``; other rig: pole 0.25 m,
 0.06 kg, cart friction 9 N·s/m):
 
@@ -96,7 +96,7 @@ EXCITATION_RANGES = ((0.1, 1.0), (math.pi, 3.0 * math.pi), (0.0, 2.0 * math.pi))
 #: catch with the cart near the track end, where the data hold no example, fails and leaves the
 #: rod spinning; ``start_input`` breaks the stationary plan at rest hanging. Measured on the five
 #: nominal final models: recovery from rest 146 of 150 starts with the defaults, 150 of 150 with
-#: these (:func:`agents.recovery.recovery_sweep`). ``disturbance_gain = 0.02`` (default 0.1):
+#: these (:func:`agents.rest_recovery.recovery_sweep`). ``disturbance_gain = 0.02`` (default 0.1):
 #: a slower offset-free correction. Through encoders + Kalman the one-step prediction error it
 #: filters is mostly estimation noise, and at 0.1 the filtered noise, added to every predicted
 #: step, pushes a near-upright plan off the rod (the rod goes round and round, even from 0.1 rad,

@@ -12,21 +12,24 @@ Examples
 from __future__ import annotations
 
 # Imported eagerly, so that every public name is the object itself. No submodule shares a public
-# name (the sweep lives in ``basis_sweep``): an import of such a submodule would rebind the name.
-from koopman_models.basis import AffineScaling, PolynomialBasis
-from koopman_models.basis_sweep import SweepResult, sweep
+# name (the sweep lives in ``selection.sweep``): an import of such a submodule would rebind it.
+from koopman_models import compat
+from koopman_models.bases.basis import AffineScaling, PolynomialBasis
+from koopman_models.bases.embeddings import FunctionEmbedding, TrigEmbedding, build_embedding
+from koopman_models.bases.indices import count_pq_indices, full_tensor_indices, pq_indices
+from koopman_models.bases.polynomials import FAMILIES, get_family
 from koopman_models.data import Trajectory, as_trajectories
-from koopman_models.edmd import PQEDMD, NotFittedError
-from koopman_models.embeddings import FunctionEmbedding, TrigEmbedding, build_embedding
-from koopman_models.indices import count_pq_indices, full_tensor_indices, pq_indices
-from koopman_models.loading import load_model
+from koopman_models.io.loading import load_model
 from koopman_models.model_factory import make_model
-from koopman_models.polynomials import FAMILIES, get_family
-from koopman_models.selection import select_best
-from koopman_models.sweep_cv import CrossValidatedSweep, cross_validated_sweep, reselect
+from koopman_models.pq_edmd import PQEDMD, NotFittedError
+from koopman_models.selection.cv import CrossValidatedSweep, cross_validated_sweep, reselect
+from koopman_models.selection.rule import select_best
+from koopman_models.selection.sweep import SweepResult, sweep
 from koopman_models.version import VERSION
 
 __version__ = VERSION
+
+compat.install(__name__, compat.KOOPMAN_MODELS_MOVED)
 
 __all__ = [
     "FAMILIES",

@@ -25,7 +25,7 @@ from typing import Any, Union
 
 import numpy as np
 
-from koopman_models.minari_data import is_minari_dataset, minari_rollouts
+from koopman_models.io.minari import is_minari_dataset, minari_rollouts
 
 __all__ = ["Trajectory", "TrajectoryLike", "as_trajectories", "snapshot_pairs"]
 
@@ -187,7 +187,7 @@ def as_trajectories(
     data : Trajectory, tuple, sequence of them, or minari.MinariDataset
         A single :class:`Trajectory`, a single ``(states, inputs[, dt])`` tuple, a list of
         either, or a Minari dataset (each episode's observations and actions, see
-        :mod:`koopman_models.minari_data`; minari is not imported by this package).
+        :mod:`koopman_models.io.minari`; minari is not imported by this package).
     dt : float, optional
         Sampling period for ``(states, inputs)`` tuples that carry none; for a Minari dataset,
         required unless its metadata has ``"dt"``.

@@ -3,8 +3,8 @@
 A configuration is a mapping with the keys of a sweep's grid point (``family``, ``p``, ``q``,
 ``family_params``, ``full_tensor``, ``trig``, ``trig_mode``, ``inputs``, ``predictor``,
 ``relift_margin``, ``alpha``, ``prune``, ``stabilize``) and, optionally, further keyword arguments
-of :class:`~koopman_models.edmd.PQEDMD` (``scaling``, ``max_observables``, ...). The sweep builds
-every candidate with it, and :attr:`koopman_models.basis_sweep.SweepResult.configs` holds the
+of :class:`~koopman_models.pq_edmd.PQEDMD` (``scaling``, ``max_observables``, ...). The sweep builds
+every candidate with it, and :attr:`koopman_models.selection.sweep.SweepResult.configs` holds the
 configuration of every table row, so that ``make_model(result.configs[i]).fit(train)`` refits
 row ``i`` exactly.
 
@@ -20,7 +20,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from koopman_models.edmd import PQEDMD
+from koopman_models.pq_edmd import PQEDMD
 
 __all__ = ["GRID_KEYS", "make_model"]
 
@@ -43,7 +43,7 @@ GRID_KEYS: tuple[str, ...] = (
 
 
 def make_model(config: Mapping[str, Any]) -> PQEDMD:
-    """The unfitted :class:`~koopman_models.edmd.PQEDMD` of a grid configuration.
+    """The unfitted :class:`~koopman_models.pq_edmd.PQEDMD` of a grid configuration.
 
     ``q`` None (a full tensor grid point) means 1.0 (ignored by the full tensor set); missing
     keys take the estimator's defaults; ``alpha`` is converted to float.

@@ -1,4 +1,4 @@
-"""Checks of the :class:`~koopman_models.edmd.PQEDMD` constructor parameters.
+"""Checks of the :class:`~koopman_models.pq_edmd.PQEDMD` constructor parameters.
 
 The estimator keeps its parameters as given (sklearn style); :func:`check_params` validates them
 against the state dimension at fit time and returns the converted values the fit uses.
@@ -6,17 +6,19 @@ against the state dimension at fit time and returns the converted values the fit
 
 from __future__ import annotations
 
+import inspect
 import math
 import numbers
+import warnings
 from collections.abc import Mapping
 from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
 
+from koopman_models.bases.polynomials import get_family
 from koopman_models.checks import is_integer
-from koopman_models.polynomials import get_family
-from koopman_models.symmetry import check_symmetry
+from koopman_models.fit.symmetry import check_symmetry
 
 __all__ = [
     "INPUT_MODELS",
@@ -27,6 +29,7 @@ __all__ = [
     "STABILIZE_METHODS",
     "STABLE_FIT_METHODS",
     "TRIG_MODES",
+    "ParamsMixin",
     "check_multistep",
     "check_params",
     "check_predictor",
@@ -35,10 +38,13 @@ __all__ = [
 
 PRUNE_VARIANTS: tuple[str, ...] = ("paper", "robust")
 #: ``stabilize=`` values that replace the final least squares by a data-aware stable fit:
-#: :func:`koopman_models.stability.stable_fit` (``"clip"``, ``"norm"``, ``"none"``) or
-#: :func:`koopman_models.stable_soc.stable_fit_soc` (``"soc"``).
-STABLE_FIT_METHODS: tuple[str, ...] = ("clip", "norm", "none", "soc")
-#: ``stabilize=`` values routed to :func:`koopman_models.stability.stabilize` (data-free, on A).
+#: :func:`koopman_models.fit.stability.stable_fit` (``"clip"``, ``"norm"``, ``"whiten"``) or
+#: :func:`koopman_models.fit.stability.stable_fit_soc` (``"soc"``).
+STABLE_FIT_METHODS: tuple[str, ...] = ("clip", "norm", "whiten", "soc")
+#: Old ``stabilize=`` names, accepted for one release with a DeprecationWarning ("none" read as
+#: "no stabilisation" but meant the whitened least squares).
+RENAMED_STABILIZE: dict[str, str] = {"none": "whiten"}
+#: ``stabilize=`` values routed to :func:`koopman_models.fit.stability.stabilize` (data-free, on A).
 STABILIZE_METHODS: tuple[str, ...] = ("schur_clip", "reflect")
 SCALING_MODES: tuple[str, ...] = ("domain", "standard", "none")
 TRIG_MODES: tuple[str, ...] = ("append", "replace")
@@ -47,7 +53,7 @@ INPUT_MODELS: tuple[str, ...] = ("linear", "bilinear")
 #: ``predictor=``: rollouts in the lifted space, or retracted and re-lifted every step.
 PREDICTORS: tuple[str, ...] = ("lifted", "relifted")
 #: Keys ``multistep_kw`` may hold: keyword arguments of
-#: :func:`koopman_models.multistep.refine_multistep` that the fit does not set itself.
+#: :func:`koopman_models.fit.multistep.refine_multistep` that the fit does not set itself.
 MULTISTEP_OPTIONS: tuple[str, ...] = ("stride", "scales", "reg", "max_iter", "gtol", "min_gain")
 
 
@@ -88,6 +94,23 @@ def check_predictor(value: Any) -> str:
     return value
 
 
+def check_stabilize(value: Any) -> str | None:
+    """A ``stabilize=`` value, its old name mapped to the new one (with a DeprecationWarning)."""
+    if isinstance(value, str) and value in RENAMED_STABILIZE:
+        new = RENAMED_STABILIZE[value]
+        warnings.warn(
+            f"stabilize={value!r} is renamed {new!r} (the whitened least squares); the old name "
+            "is removed in the next release",
+            DeprecationWarning,
+            stacklevel=4,
+        )
+        value = new
+    methods = STABLE_FIT_METHODS + STABILIZE_METHODS
+    if value is not None and value not in methods:
+        raise ValueError(f"stabilize must be None or one of {methods}, got {value!r}")
+    return value
+
+
 def check_params(
     params: Mapping[str, Any], n_states: int, n_inputs: int | None = None
 ) -> dict[str, Any]:
@@ -97,11 +120,12 @@ def check_params(
     Returns
     -------
     dict
-        ``family_obj`` (the :class:`~koopman_models.polynomials.PolynomialFamily`), ``family``
+        ``family_obj`` (the :class:`~koopman_models.bases.polynomials.PolynomialFamily`), ``family``
         (its name), ``family_params``, ``p`` (int when integral, else float), ``q`` (float),
         ``trig`` (list of int), ``alpha`` (float), ``bilinear`` (bool), ``predictor``,
-        ``relift_margin`` (float or None), ``multistep`` (int or None), ``multistep_kw`` and
-        ``symmetry`` (a :class:`~koopman_models.symmetry.Reflection` or None).
+        ``relift_margin`` (float or None), ``multistep`` (int or None), ``multistep_kw``,
+        ``stabilize`` (its current name) and ``symmetry`` (a
+        :class:`~koopman_models.fit.symmetry.Reflection` or None).
 
     Raises
     ------
@@ -153,7 +177,7 @@ def check_params(
     if v.functions is not None and not isinstance(v.functions, Mapping):
         raise ValueError(
             "functions must be a dict {name: (state_index, function)}, function being a "
-            "registry name of koopman_models.embeddings or a callable"
+            "registry name of koopman_models.bases.embeddings or a callable"
         )
     if v.scaling not in SCALING_MODES:
         raise ValueError(f"scaling must be one of {SCALING_MODES}, got {v.scaling!r}")
@@ -170,9 +194,7 @@ def check_params(
     out["symmetry"] = check_symmetry(v.symmetry, n_states, n_inputs)
     if v.prune is not None and v.prune not in PRUNE_VARIANTS:
         raise ValueError(f"prune must be None or one of {PRUNE_VARIANTS}, got {v.prune!r}")
-    methods = STABLE_FIT_METHODS + STABILIZE_METHODS
-    if v.stabilize is not None and v.stabilize not in methods:
-        raise ValueError(f"stabilize must be None or one of {methods}, got {v.stabilize!r}")
+    out["stabilize"] = check_stabilize(v.stabilize)
     if v.stabilize_kw is not None and not isinstance(v.stabilize_kw, Mapping):
         raise ValueError(f"stabilize_kw must be a dict, got {v.stabilize_kw!r}")
     tol = v.dependency_tol
@@ -181,3 +203,51 @@ def check_params(
     if not (is_integer(v.max_observables) and v.max_observables >= 1):
         raise ValueError(f"max_observables must be a positive integer, got {v.max_observables!r}")
     return out
+
+
+# -- sklearn-style constructor parameters of an estimator: ``get_params``, ``set_params``, repr.
+
+
+class ParamsMixin:
+    """``get_params`` / ``set_params`` / ``__repr__`` from the signature of ``__init__``."""
+
+    @classmethod
+    def param_names(cls) -> list[str]:
+        """Names of the constructor parameters, in signature order."""
+        sig = inspect.signature(cls.__init__)
+        return [name for name in sig.parameters if name != "self"]
+
+    def get_params(self, deep: bool = True) -> dict[str, Any]:
+        """Constructor parameters as a dict (``deep`` is accepted for sklearn compatibility)."""
+        return {name: getattr(self, name) for name in self.param_names()}
+
+    def set_params(self, **params: Any) -> Any:
+        """Set constructor parameters; the fitted state is left as it is until the next fit."""
+        valid = set(self.param_names())
+        for key, value in params.items():
+            if key not in valid:
+                raise ValueError(
+                    f"invalid parameter {key!r} for {type(self).__name__}; valid: {sorted(valid)}"
+                )
+            setattr(self, key, value)
+        return self
+
+    def __repr__(self) -> str:
+        defaults = {
+            k: v.default
+            for k, v in inspect.signature(type(self).__init__).parameters.items()
+            if k != "self"
+        }
+        args = [
+            f"{k}={getattr(self, k)!r}"
+            for k in self.param_names()
+            if not _same(getattr(self, k), defaults[k])
+        ]
+        return f"{type(self).__name__}({', '.join(args)})"
+
+
+def _same(a: Any, b: Any) -> bool:
+    try:
+        return bool(a == b)
+    except Exception:
+        return a is b

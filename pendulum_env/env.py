@@ -27,7 +27,7 @@ from pendulum_env.tasks import Task
 
 __all__ = ["DEFAULT_SUBSTEPS", "CartPendulumEnv"]
 
-# RK4 sub-steps per dt = 0.01 s: the fewest that meet the two criteria, measured (the tests
+# RK4 sub-steps per dt = 0.01 s: the fewest that meet two criteria, measured (the tests
 # in tests/test_dynamics.py repeat both checks with the default):
 # - 5 s from hanging at rest under u = A sin(ωt + φ) held over each dt, against solve_ivp (DOP853,
 #   rtol = atol = 1e-12, same zero-order hold); max error per state / max |state| over a grid

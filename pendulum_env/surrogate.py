@@ -2,7 +2,8 @@ r"""A Gymnasium env that steps a learned Koopman predictor instead of the physic
 
 :class:`KoopmanSurrogateEnv` is the one place where :mod:`pendulum_env` uses :mod:`koopman_models`.
 The env steps the model exactly as ``PQEDMD.predict`` does, with the model's own step functions
-(:func:`koopman_models.rollout.linear_rollout`, :class:`koopman_models.relift.ReliftedStep`):
+(:func:`koopman_models.predict.rollout.linear_rollout`,
+:class:`koopman_models.predict.relift.ReliftedStep`):
 the lifted state ``z`` evolves as ``z ← A z + B u + u N z`` (``N = 0`` for a model linear in
 ``u``) and the env observes ``x̂ = C z`` (for a model with ``trig_mode="replace"``, ``C z`` gives
 the embedded variables and the angle is recovered by ``atan2``, kept continuous like the real
@@ -15,7 +16,7 @@ Re-lifting (``relift=True``)
     lifted state runs freely (the model's open-loop prediction, equal to
     ``model.predict(x0, u, predictor="lifted")``). Re-lifted (``relift=True``): each step starts
     from the re-lifted state, so the env is the model's re-lifted predictor
-    ``x̂⁺ = rec(C [(A + u N) Ψ(clip(x̂)) + B u])`` (:mod:`koopman_models.relift`), equal to
+    ``x̂⁺ = rec(C [(A + u N) Ψ(clip(x̂)) + B u])`` (:mod:`koopman_models.predict.relift`), equal to
     ``model.predict(x0, u, predictor="relifted")``, including the clipping of the scaled
     variables to the model's box widened by ``relift_margin`` (the model's by default; None: no
     clipping): the lifted modes that are functions of the state (products, spurious modes) then
@@ -56,10 +57,10 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import ArrayLike, NDArray
 
-from koopman_models.loading import load_model
+from koopman_models.io.loading import load_model
 from koopman_models.params import check_relift_margin
-from koopman_models.relift import ReliftedStep, StepLifter
-from koopman_models.rollout import linear_rollout
+from koopman_models.predict.relift import ReliftedStep, StepLifter
+from koopman_models.predict.rollout import linear_rollout
 from pendulum_env.dynamics import CartPendulumParams, wrap_angle
 from pendulum_env.env_setup import (
     ActionBox,

@@ -15,8 +15,8 @@ For each protocol and seed of :mod:`koopman_pendulum.bench.protocols` (the same 
   image), added to cells cached without it;
 * ``cv_<aggregate>``: by 4-fold cross-validation over training + validation and refitted on
   all of it, the fold errors combined by each of
-  :data:`koopman_models.sweep_cv.AGGREGATES` (one set of fold sweeps,
-  :func:`koopman_models.sweep_cv.reselect` for the others).
+  :data:`koopman_models.selection.cv.AGGREGATES` (one set of fold sweeps,
+  :func:`koopman_models.selection.cv.reselect` for the others).
 
 Printed: test ε per method and cell, whether the 10× rollout stays in the box, and per method
 the geometric mean over the cells of its test ε relative to ``cv_mean``, with a 95 % paired
@@ -41,7 +41,7 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from koopman_models.sweep_cv import AGGREGATES, cross_validated_sweep, reselect  # noqa: E402
+from koopman_models.selection.cv import AGGREGATES, cross_validated_sweep, reselect  # noqa: E402
 from koopman_pendulum.bench.methods import OURS_KEYS, Fitted, fit_ours  # noqa: E402
 from koopman_pendulum.bench.protocols import PROTOCOLS, protocol_data  # noqa: E402
 from koopman_pendulum.bench.pykoop_compare import data_box, method_record  # noqa: E402

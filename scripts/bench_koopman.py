@@ -27,10 +27,15 @@ import time  # noqa: E402
 import numpy as np  # noqa: E402
 
 from koopman_models import PQEDMD, count_pq_indices, stability  # noqa: E402
-from koopman_models.basis_sweep import DEFAULT_P, DEFAULT_Q, FAMILIES, sweep  # noqa: E402
 from koopman_models.data import as_trajectories, snapshot_pairs  # noqa: E402
-from koopman_models.rollout import linear_rollout  # noqa: E402
-from koopman_models.sweep_run import fit_key  # noqa: E402
+from koopman_models.predict.rollout import linear_rollout  # noqa: E402
+from koopman_models.selection.sweep import (  # noqa: E402
+    DEFAULT_P,
+    DEFAULT_Q,
+    FAMILIES,
+    fit_key,
+    sweep,
+)
 from pendulum_env.constants import DT, PAPER_AMPLITUDE, PAPER_OMEGA, PAPER_PHASE  # noqa: E402
 from pendulum_env.dynamics import rk4_step  # noqa: E402
 

@@ -3,8 +3,8 @@
 
     python scripts/bench_rl_anchor.py --algos sac ppo --seeds 0 1 2 3 4 --out results/anchor.json
 
-The agents come from :func:`agents.rl.make_agent` with the balance hyperparameters of
-:mod:`agents.hyperparams` (see :mod:`koopman_pendulum.rl.anchor`). ``--out`` is resumable: each
+The agents come from :func:`agents.rl.agent.make_agent` with the balance hyperparameters of
+:mod:`agents.rl.hyperparams` (see :mod:`koopman_pendulum.rl.anchor`). ``--out`` is resumable: each
 (algorithm, seed) is written when it finishes and skipped on a rerun (``--force`` recomputes).
 Needs the ``bench`` extra (``gymnasium[mujoco]``).
 """

@@ -27,7 +27,7 @@ per case in ``..._cv<K>_folds.json``.
 
 ``--symmetry mirror`` gives every method (ours, pykoop, DMD; every fit, the refits and each
 cross-validation fold's training part) the training rollouts together with their mirror images
-(x, v, θ, ω, u) -> -(x, v, θ, ω, u) (:mod:`koopman_models.symmetry`); validation and test
+(x, v, θ, ω, u) -> -(x, v, θ, ω, u) (:mod:`koopman_models.fit.symmetry`); validation and test
 rollouts stay as they are. Its cases record ``"symmetry": "mirror"`` (keep them in another
 ``--out``).
 """
@@ -46,7 +46,7 @@ import json  # noqa: E402
 import sys  # noqa: E402
 from pathlib import Path  # noqa: E402
 
-from koopman_models.sweep_cv import AGGREGATES  # noqa: E402
+from koopman_models.selection.cv import AGGREGATES  # noqa: E402
 from koopman_pendulum.bench.cross_validation import (  # noqa: E402
     CV_SUFFIX,
     baseline_fold_errors,
@@ -251,7 +251,7 @@ def main(argv: list[str] | None = None) -> int:
         "--cv-aggregate",
         choices=AGGREGATES,
         default="mean",
-        help="how every method's fold errors are combined (koopman_models.sweep_cv)",
+        help="how every method's fold errors are combined (koopman_models.selection.cv)",
     )
     args = ap.parse_args(argv)
     if args.cv and args.cv < 2:

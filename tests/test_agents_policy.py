@@ -7,7 +7,8 @@ import inspect
 import numpy as np
 import pytest
 
-from agents.lqr import KoopmanLQR, KoopmanMPC, LinearizedLQR
+from agents.lqr import KoopmanLQR, LinearizedLQR
+from agents.mpc import KoopmanMPC
 from agents.policy import Policy, StatePolicy, check_observation
 from agents.swingup import EnergySwingUp
 from koopman_models import PQEDMD
@@ -42,7 +43,7 @@ def test_every_controller_is_a_policy_with_one_predict(controllers):
 
 def test_the_rl_agent_is_a_policy_with_the_same_predict():
     pytest.importorskip("stable_baselines3")
-    from agents.rl import RLAgent
+    from agents.rl.agent import RLAgent
 
     assert issubclass(RLAgent, StatePolicy) and RLAgent.predict is StatePolicy.predict
 

@@ -100,7 +100,7 @@ def test_simulate_judges_a_swing_up_with_the_swing_up_criterion():
 )
 def test_plant_and_env_paths_agree_on_the_same_starts(task, env_id, policy):
     pytest.importorskip("stable_baselines3")
-    from agents.rl_evaluation import evaluate_agent
+    from agents.rl.evaluation import evaluate_agent
 
     env = gym.make(env_id)
     seed, n = 10_000, 3
@@ -140,7 +140,7 @@ def test_the_lqr_figures_are_pngs(tmp_path):
 def test_env_evaluation_says_how_a_swing_up_fails():
     pytest.importorskip("stable_baselines3")
     from agents.lqr import LinearizedLQR
-    from agents.rl_evaluation import UPRIGHT_BAND, evaluate_agent
+    from agents.rl.evaluation import UPRIGHT_BAND, evaluate_agent
     from agents.swingup import EnergySwingUp
 
     class PushRight:  # drives the cart off the track: every episode ends there

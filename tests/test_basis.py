@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 import scipy.special as sp
 
-from koopman_models.basis import AffineScaling, PolynomialBasis, reference_interval
-from koopman_models.indices import full_tensor_indices, pq_indices
-from koopman_models.polynomials import FAMILIES, get_family
+from koopman_models.bases.basis import AffineScaling, PolynomialBasis, reference_interval
+from koopman_models.bases.indices import full_tensor_indices, pq_indices
+from koopman_models.bases.polynomials import FAMILIES, get_family
 
 SCIPY = {
     "hermite": lambda k, t: sp.eval_hermite(k, t),

@@ -131,7 +131,7 @@ def test_cross_validated_methods_ignore_the_test_rollouts():
 def test_cv_aggregate_selects_every_method_from_the_same_fold_errors():
     """Another aggregate re-selects the baselines from their recorded fold errors (reused, not
     recomputed) and ranks ours the same way."""
-    from koopman_models.sweep_cv import aggregate_fold_errors
+    from koopman_models.selection.cv import aggregate_fold_errors
     from koopman_pendulum.bench.cross_validation import run_cv_case
 
     data = protocol_data("upright", 0, quick=True)

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from agents.evaluation import simulate
-from agents.lqr import KoopmanLQR, KoopmanMPC, lqr_gain
+from agents.lqr import KoopmanLQR, lqr_gain
+from agents.mpc import KoopmanMPC
 from koopman_models import PQEDMD
 from pendulum_env.control_data import collect_upright_rollouts
 

@@ -1,4 +1,4 @@
-"""The p-q-EDMD estimator (koopman_models.edmd.PQEDMD)."""
+"""The p-q-EDMD estimator (koopman_models.pq_edmd.PQEDMD)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import pytest
 from _map_data import random_input_rollouts
 
 from koopman_models.data import Trajectory
-from koopman_models.edmd import PQEDMD, NotFittedError, independent_columns
+from koopman_models.pq_edmd import PQEDMD, NotFittedError, independent_columns
 from pendulum_env.dynamics import rk4_step
 
 FAMILIES = [
@@ -195,7 +195,7 @@ def test_dependent_trig_columns_dropped_without_warnings(pend):
 def test_dropped_columns_are_in_the_span(pend):
     model = PQEDMD("chebyshev_t", p=3, q=1.0, trig=[2]).fit(pend)
     assert model.dropped_["dependent"].shape[0] > 0
-    from koopman_models.basis import PolynomialBasis
+    from koopman_models.bases.basis import PolynomialBasis
 
     x = np.concatenate([t.states for t in pend])
     t = model.scaling_.transform(model.embedding_.transform(x))

@@ -7,8 +7,8 @@ import json
 import numpy as np
 import pytest
 
-from koopman_models.basis import PolynomialBasis
-from koopman_models.embeddings import (
+from koopman_models.bases.basis import PolynomialBasis
+from koopman_models.bases.embeddings import (
     FUNCTION_REGISTRY,
     Embedding,
     FunctionEmbedding,
@@ -17,7 +17,7 @@ from koopman_models.embeddings import (
     build_embedding,
     embedding_from_config,
 )
-from koopman_models.indices import pq_indices
+from koopman_models.bases.indices import pq_indices
 
 
 def test_paper_eq17_trig_hermite_example():

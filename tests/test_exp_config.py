@@ -7,7 +7,7 @@ import dataclasses
 
 import pytest
 
-from koopman_models.polynomials import FAMILIES
+from koopman_models.bases.polynomials import FAMILIES
 from koopman_pendulum.demo import config as demo
 from koopman_pendulum.fit import config as fit
 from koopman_pendulum.lqr import config as lqr

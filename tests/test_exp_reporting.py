@@ -108,7 +108,7 @@ def test_atomic_path_keeps_the_suffix_and_creates_the_folder(tmp_path):
     ],
 )
 def test_table_cells_of_the_library_and_of_the_reproduction(value, library, reproduction):
-    from koopman_models.sweep_result import format_cell
+    from koopman_models.selection.result import format_cell
     from koopman_pendulum.reproduce.formatting import csv_cell
 
     assert format_cell(value) == library

@@ -12,8 +12,8 @@ import pytest
 from _pendulum_data import make_rollouts
 
 from koopman_models.model_factory import make_model
-from koopman_models.selection import select_best
-from koopman_models.sweep_result import TABLE_COLUMNS
+from koopman_models.selection.result import TABLE_COLUMNS
+from koopman_models.selection.rule import select_best
 from koopman_pendulum.reproduce.context import Context
 from koopman_pendulum.reproduce.selection import heldout_scores, heldout_sweep, score_rollouts
 

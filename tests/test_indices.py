@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from koopman_models.indices import (
+from koopman_models.bases.indices import (
     count_full_tensor_indices,
     count_pq_indices,
     full_tensor_indices,
@@ -220,7 +220,7 @@ def _run_isolated(code: str, timeout: float = 20.0) -> dict:
 
 def test_huge_p_count_is_instant_and_exact_for_q_one():
     res = _run_isolated(
-        "from koopman_models.indices import count_pq_indices\n"
+        "from koopman_models.bases.indices import count_pq_indices\n"
         "t0 = time.perf_counter(); c = count_pq_indices(6, 10**6, 1.0)\n"
         "print(json.dumps({'c': str(c), 't': time.perf_counter() - t0}))\n"
     )
@@ -230,7 +230,7 @@ def test_huge_p_count_is_instant_and_exact_for_q_one():
 
 def test_huge_p_count_without_limit_is_refused_quickly():
     res = _run_isolated(
-        "from koopman_models.indices import count_pq_indices\n"
+        "from koopman_models.bases.indices import count_pq_indices\n"
         "out = {}\n"
         "for args in [(6, 10**6, 0.7), (5, 10**9, 0.1)]:\n"
         "    t0 = time.perf_counter()\n"
@@ -249,7 +249,7 @@ def test_huge_p_count_without_limit_is_refused_quickly():
 
 def test_huge_p_with_a_limit_is_answered_by_the_lower_bound_without_memory():
     res = _run_isolated(
-        "from koopman_models.indices import count_pq_indices, pq_indices\n"
+        "from koopman_models.bases.indices import count_pq_indices, pq_indices\n"
         "tracemalloc.start(); t0 = time.perf_counter()\n"
         "c = count_pq_indices(5, 10**9, 0.1, limit=5 * 10**6)\n"
         "try:\n"

@@ -1,4 +1,4 @@
-"""Versioned .npz persistence (koopman_models.io)."""
+"""Versioned .npz persistence (koopman_models.io.files)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from _map_data import random_input_rollouts
 
 from koopman_models import io
 from koopman_models.data import Trajectory
-from koopman_models.edmd import PQEDMD
+from koopman_models.pq_edmd import PQEDMD
 
 
 def _step(x: np.ndarray, u: float) -> list[float]:

@@ -11,7 +11,7 @@ import pytest
 from _pendulum_data import make_dataset
 
 from koopman_models import PQEDMD, load_model, make_model, select_best, sweep
-from koopman_models.io import invalid_file
+from koopman_models.io.files import invalid_file
 
 
 @pytest.fixture(scope="module")

@@ -1,4 +1,4 @@
-"""Tests of the multi-step refinement (koopman_models.multistep)."""
+"""Tests of the multi-step refinement (koopman_models.fit.multistep)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import pytest
 from _pendulum_data import make_dataset
 
 from koopman_models import PQEDMD
-from koopman_models.multistep import (
+from koopman_models.fit.multistep import (
     open_loop_criterion,
     open_loop_error,
     refine_multistep,

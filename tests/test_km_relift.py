@@ -9,9 +9,9 @@ import pytest
 from _pendulum_data import make_dataset
 
 from koopman_models import PQEDMD
-from koopman_models.basis_sweep import sweep
-from koopman_models.candidate import STRESS_SOURCES
 from koopman_models.data import as_trajectories
+from koopman_models.selection.candidate import STRESS_SOURCES
+from koopman_models.selection.sweep import sweep
 
 
 @pytest.fixture(scope="module")

@@ -1,11 +1,10 @@
-"""Tests of the SOC stable fit (koopman_models.stable_soc)."""
+"""Tests of the SOC stable fit (koopman_models.fit.stability)."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from koopman_models.stability import spectral_radius, stable_fit
-from koopman_models.stable_soc import stable_fit_soc
+from koopman_models.fit.stability import spectral_radius, stable_fit, stable_fit_soc
 
 
 def _data(seed: int, top: float):

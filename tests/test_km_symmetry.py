@@ -1,4 +1,4 @@
-"""Mirror symmetry as a prior (PQEDMD(symmetry=...), koopman_models.symmetry): the fit on the
+"""Mirror symmetry as a prior (PQEDMD(symmetry=...), koopman_models.fit.symmetry): the fit on the
 rollouts with their mirror images is the fit on the explicitly mirrored data, the fitted model is
 equivariant, an odd system is learned from one-sided data, angles keep their branch, the
 parameter survives save / load, and bad values are refused by name."""
@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from koopman_models import PQEDMD, Trajectory
-from koopman_models.sweep_cv import cross_validated_sweep
-from koopman_models.symmetry import check_symmetry, mirror_trajectory, with_mirror_images
+from koopman_models.fit.symmetry import check_symmetry, mirror_trajectory, with_mirror_images
+from koopman_models.selection.cv import cross_validated_sweep
 
 ODD = ((-1, -1), (-1,))
 

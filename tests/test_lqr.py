@@ -9,7 +9,8 @@ import pytest
 
 import pendulum_env  # noqa: F401  (registers the ids)
 from agents.evaluation import Measurement, evaluate_controller, region_of_attraction, simulate
-from agents.lqr import DEFAULT_Q, DEFAULT_R, KoopmanLQR, KoopmanMPC, LinearizedLQR
+from agents.lqr import DEFAULT_Q, DEFAULT_R, KoopmanLQR, LinearizedLQR
+from agents.mpc import KoopmanMPC
 from koopman_models import PQEDMD
 from pendulum_env.control_data import collect_upright_rollouts
 from pendulum_env.dynamics import linearize_upright

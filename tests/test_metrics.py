@@ -1,11 +1,11 @@
-"""Prediction errors (koopman_models.metrics)."""
+"""Prediction errors (koopman_models.predict.metrics)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from koopman_models.metrics import angle_difference, trajectory_errors
+from koopman_models.predict.metrics import angle_difference, trajectory_errors
 
 
 def test_paper_definitions():

@@ -9,11 +9,11 @@ import sys
 
 def test_koopman_models_sweep_is_the_function_even_after_submodule_imports():
     code = (
-        "import koopman_models.basis_sweep as module\n"
-        "import koopman_models.edmd\n"
+        "import koopman_models.selection.sweep as module\n"
+        "import koopman_models.pq_edmd\n"
         "from koopman_models import sweep, PQEDMD, Trajectory, pq_indices\n"
         "assert callable(sweep) and sweep is module.sweep, sweep\n"
-        "assert PQEDMD is koopman_models.edmd.PQEDMD\n"
+        "assert PQEDMD is koopman_models.pq_edmd.PQEDMD\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True)
 

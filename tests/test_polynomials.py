@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import scipy.special as sp
 
-from koopman_models.polynomials import FAMILIES, PolynomialFamily, get_family
+from koopman_models.bases.polynomials import FAMILIES, PolynomialFamily, get_family
 
 MAX_DEGREE = 8
 

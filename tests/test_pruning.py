@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from koopman_models import pruning
+from koopman_models.fit import pruning
 
 
 def test_prune_mask_hand_made_errors() -> None:

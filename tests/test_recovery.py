@@ -8,7 +8,7 @@ import pytest
 
 import pendulum_env  # noqa: F401  (registers the ids)
 from agents.lqr import LinearizedLQR
-from agents.recovery import default_recovery_angles, recovery_sweep
+from agents.rest_recovery import default_recovery_angles, recovery_sweep
 from agents.swingup import EnergySwingUp
 from pendulum_env.wrappers import EncoderNoise, KalmanVelocityEstimator
 

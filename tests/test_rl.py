@@ -12,13 +12,12 @@ pytest.importorskip("stable_baselines3")
 
 from stable_baselines3.common.evaluation import evaluate_policy  # noqa: E402
 
-from agents.hyperparams import ALGORITHMS, HYPERPARAMS, TASKS, get_hyperparams  # noqa: E402
 from agents.model_data import (  # noqa: E402
     collect_model_data,
     fit_koopman_model,
     open_loop_error,
 )
-from agents.rl import (  # noqa: E402
+from agents.rl.agent import (  # noqa: E402
     RLAgent,
     env_spec,
     make_agent,
@@ -26,7 +25,8 @@ from agents.rl import (  # noqa: E402
     observation_features,
     vectorize_envs,
 )
-from agents.rl_evaluation import RealEnvEvalCallback, evaluate_agent, make_eval_env  # noqa: E402
+from agents.rl.evaluation import RealEnvEvalCallback, evaluate_agent, make_eval_env  # noqa: E402
+from agents.rl.hyperparams import ALGORITHMS, HYPERPARAMS, TASKS, get_hyperparams  # noqa: E402
 
 torch.set_num_threads(1)
 

@@ -188,7 +188,7 @@ def test_the_learned_swing_up_model_is_fitted_once_kept_apart_and_never_cached_f
     import argparse
 
     import koopman_pendulum.rl.units as units
-    from koopman_models.loading import load_model
+    from koopman_models.io.loading import load_model
     from koopman_pendulum.rl.config import budget_for
     from koopman_pendulum.rl.options import add_arguments
 
@@ -229,7 +229,7 @@ def test_the_learned_mpc_unit_leaves_its_model_for_the_swing_methods(out, monkey
 
     import koopman_pendulum.rl.units as units
     from agents.swingup import EnergySwingUp
-    from koopman_models.loading import load_model
+    from koopman_models.io.loading import load_model
     from koopman_pendulum.rl.config import budget_for
     from koopman_pendulum.rl.options import add_arguments
 

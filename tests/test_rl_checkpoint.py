@@ -1,4 +1,4 @@
-"""Training checkpoints (agents.rl_checkpoint) and the rl job's resumption of an interrupted unit:
+"""Training checkpoints (agents.rl.checkpoint) and the rl job's resumption of an interrupted unit:
 the restored agent acts and counts as the saved one, its replay buffer and normalization come
 back, incomplete or foreign checkpoints are never used, and a unit interrupted mid-training goes
 on from its last checkpoint to the same curve grid and budget."""
@@ -11,8 +11,8 @@ import zipfile
 import numpy as np
 import pytest
 
-from agents.rl import make_agent
-from agents.rl_checkpoint import (
+from agents.rl.agent import make_agent
+from agents.rl.checkpoint import (
     latest_checkpoint,
     load_checkpoint,
     load_state,
@@ -107,7 +107,7 @@ def test_an_interrupted_unit_resumes_from_its_last_checkpoint(tmp_path, monkeypa
     """Kill the run after the second mid-training checkpoint; the rerun goes on from it: the
     curve has one record per checkpoint of the uninterrupted grid, the unit says where it was
     resumed, and the checkpoints are gone once the unit is stored."""
-    import agents.rl_evaluation as ev
+    import agents.rl.evaluation as ev
 
     out = tmp_path / "out"
     argv = ["rl", "--quick", "--task", "balance", "--method", "sac", "--eval-points", "4"]
@@ -159,7 +159,7 @@ def test_a_unit_on_a_worker_resumes_in_the_next_job_run(tmp_path, monkeypatch):
     unit stopped with one job run goes on in the next (a new job id) from its checkpoint."""
     import argparse
 
-    import agents.rl_evaluation as ev
+    import agents.rl.evaluation as ev
     from koopman_pendulum.rl.config import budget_for
     from koopman_pendulum.rl.distributed import rl_unit_specs, run_rl_unit, worker_checkpoints
     from koopman_pendulum.rl.options import add_arguments

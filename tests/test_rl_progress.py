@@ -29,7 +29,7 @@ def _key(runner: Runner, method: str, task: str = "balance"):
 
 
 def _state(sig: dict, step: int) -> dict:
-    """A checkpoint's state.json as agents.rl_checkpoint.save_checkpoint writes it."""
+    """A checkpoint's state.json as agents.rl.checkpoint.save_checkpoint writes it."""
     records = [{"train_steps": step, "real_steps": step, "mean_return": 1.0}]
     return {
         "algorithm": "sac",

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from koopman_models import stability
-from koopman_models.rollout import linear_rollout
+from koopman_models.fit import stability
+from koopman_models.predict.rollout import linear_rollout
 
 
 def _affine_model(rng: np.random.Generator, d: int, c: int = 0) -> tuple[np.ndarray, np.ndarray]:

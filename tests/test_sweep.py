@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from _pendulum_data import make_dataset
 
-from koopman_models.basis_sweep import TABLE_COLUMNS, sweep
+from koopman_models.selection.sweep import TABLE_COLUMNS, sweep
 
 Q = [0.3, 0.5, 0.7, 0.9, 1.1, 1.3]
 
@@ -61,7 +61,7 @@ def test_selection_never_picks_an_unstable_model(jacobi) -> None:
 
 
 def test_unstable_model_with_the_smallest_short_horizon_error_loses(data, monkeypatch) -> None:
-    import koopman_models.sweep_run as run_mod
+    import koopman_models.selection.sweep as run_mod
 
     real = run_mod.evaluate_group
 
@@ -153,8 +153,8 @@ def test_bad_arguments(data) -> None:
 
 @pytest.mark.parametrize(("option", "value"), [("prune", "bogus"), ("stabilize", "magic")])
 def test_unknown_option_values_fail_the_sweep_up_front(option, value, monkeypatch):
-    import koopman_models.basis_sweep as bs
-    import koopman_models.sweep_run as run_mod
+    import koopman_models.selection.sweep as bs
+    import koopman_models.selection.sweep as run_mod
 
     def no_fit(*args, **kwargs):  # refused before any fit
         raise AssertionError("a candidate was fitted")

@@ -9,7 +9,7 @@ import pytest
 from _toy_systems import bilinear_rollout
 
 from koopman_models import Trajectory, cross_validated_sweep, make_model, reselect, sweep
-from koopman_models.sweep_cv import aggregate_fold_errors, rollout_folds
+from koopman_models.selection.cv import aggregate_fold_errors, rollout_folds
 
 
 @pytest.fixture(scope="module")
@@ -148,8 +148,8 @@ def test_the_selected_configuration_passes_every_fold_and_the_refit() -> None:
     judged here independently)."""
     from _pendulum_data import make_dataset
 
-    from koopman_models.candidate import StabilityRule
     from koopman_models.data import as_trajectories
+    from koopman_models.selection.candidate import StabilityRule
 
     d = make_dataset(0)
     rollouts = as_trajectories(list(d["train"]) + list(d["validation"]))

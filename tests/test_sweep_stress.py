@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 from _pendulum_data import make_dataset
 
-from koopman_models.basis_sweep import sweep
-from koopman_models.candidate import STRESS_SOURCES, StabilityRule, StressRollouts
 from koopman_models.data import as_trajectories
 from koopman_models.model_factory import make_model
+from koopman_models.selection.candidate import STRESS_SOURCES, StabilityRule, StressRollouts
+from koopman_models.selection.sweep import sweep
 
 
 def _sine_rollouts(amplitudes, n_steps, offset=0.0):
@@ -184,8 +184,8 @@ def test_margins_share_one_fit(data, lazy_and_full) -> None:
 
 
 def test_a_margin_that_never_clipped_gives_its_scores_to_the_larger_ones(data, monkeypatch):
-    from koopman_models import edmd
-    from koopman_models.candidate import evaluate_group
+    from koopman_models import pq_edmd as edmd
+    from koopman_models.selection.candidate import evaluate_group
 
     tr, va = as_trajectories(data["train"]), as_trajectories(data["validation"])
     base = dict(family="legendre", p=3, q=1.0, trig=[2], trig_mode="replace", inputs="bilinear",

@@ -1,9 +1,9 @@
 """The benchmark's cross-validated protocol: every method selected by K-fold cross-validation
 over the training + validation rollouts (folds by rollout), then refitted on all of them.
 
-The same folds (:func:`koopman_models.sweep_cv.fold_splits`, round robin) for every method:
+The same folds (:func:`koopman_models.selection.cv.fold_splits`, round robin) for every method:
 
-* ours: :func:`koopman_models.sweep_cv.cross_validated_sweep` on the default grid (with its
+* ours: :func:`koopman_models.selection.cv.cross_validated_sweep` on the default grid (with its
   ``fold_check``: every fold's model must pass that fold's stability rule, then the refit);
 * pykoop: each (order, α) of :data:`~koopman_pendulum.bench.methods.PYKOOP_ORDERS` ×
   :data:`~koopman_pendulum.bench.methods.PYKOOP_ALPHAS` fitted on K-1 folds and scored on the
@@ -13,7 +13,7 @@ The same folds (:func:`koopman_models.sweep_cv.fold_splits`, round robin) for ev
 * DMD: α of :data:`~koopman_pendulum.bench.methods.DMD_ALPHAS` the same way.
 
 The fold errors of every option are combined by the same ``aggregate`` for every method
-(:func:`koopman_models.sweep_cv.aggregate_fold_errors`; "mean" is scikit-learn's).
+(:func:`koopman_models.selection.cv.aggregate_fold_errors`; "mean" is scikit-learn's).
 
 The test rollouts enter nothing but the scores (:func:`run_cv_case`).
 """
@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from koopman_models.sweep_cv import aggregate_fold_errors, cross_validated_sweep, fold_splits
+from koopman_models.selection.cv import aggregate_fold_errors, cross_validated_sweep, fold_splits
 from koopman_pendulum.bench.methods import (
     DMD_ALPHAS,
     OURS_KEYS,
@@ -154,7 +154,7 @@ def fit_cv_methods(
 ) -> tuple[dict[str, Fitted], dict[str, Any]]:
     """Every method of :data:`CV_METHODS`, selected by ``folds``-fold cross-validation over
     ``train + validation`` (the fold errors combined by ``aggregate``, see
-    :func:`koopman_models.sweep_cv.aggregate_fold_errors`) and refitted on all of it (module
+    :func:`koopman_models.selection.cv.aggregate_fold_errors`) and refitted on all of it (module
     docstring), every fit with the mirror images of its rollouts under ``symmetry``; and the
     baselines' fold errors (:func:`baseline_fold_errors`, which takes ``reuse``)."""
     rollouts = list(train) + list(validation)

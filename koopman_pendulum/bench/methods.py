@@ -1,6 +1,6 @@
 """The methods of the pykoop benchmark, each fitted on ``train`` and selected on ``validation``.
 
-- **ours**: the default :func:`koopman_models.basis_sweep.sweep` (``trig=[2]``), its own
+- **ours**: the default :func:`koopman_models.selection.sweep.sweep` (``trig=[2]``), its own
   selection rule (smallest validation ε among the candidates whose 10× validation rollout stays
   in the box);
 - **pykoop**: ``KoopmanPipeline(AnglePreprocessor(θ), PolynomialLiftingFn(order))`` +
@@ -32,12 +32,12 @@ from typing import Any
 
 import numpy as np
 
-from koopman_models.basis_sweep import sweep
-from koopman_models.candidate import StabilityRule
 from koopman_models.data import as_trajectories
-from koopman_models.metrics import trajectory_errors
+from koopman_models.fit.symmetry import check_symmetry, with_mirror_images
 from koopman_models.model_factory import make_model
-from koopman_models.symmetry import check_symmetry, with_mirror_images
+from koopman_models.predict.metrics import trajectory_errors
+from koopman_models.selection.candidate import StabilityRule
+from koopman_models.selection.sweep import sweep
 from koopman_pendulum.bench.subgrids import passing_in_order
 
 __all__ = [

@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from koopman_models.candidate import StabilityRule, state_deviations
+from koopman_models.selection.candidate import StabilityRule, state_deviations
 from koopman_pendulum.bench.methods import (
     ANGLE_STATES,
     REFIT_SUFFIX,
@@ -76,7 +76,7 @@ def bounded_long_rollout(
 ) -> tuple[bool, float, float]:
     """(bounded, largest deviation in widths, the same with θ unwrapped) of the 10× rollouts of
     the test inputs; θ's deviation is measured on the circle (a rollout that goes over the top
-    keeps turning, as the plant does; :mod:`koopman_models.candidate`)."""
+    keeps turning, as the plant does; :mod:`koopman_models.selection.candidate`)."""
     dev = dev_unwrapped = 0.0
     for s, u, _ in test:
         try:

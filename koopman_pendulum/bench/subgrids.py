@@ -5,7 +5,8 @@ sub-grid (a subset of the default grid's dimension values, in the same grid orde
 exactly what the sweep's rule selects among those rows of the full table: the smallest
 validation ε among the rows passing the stability rule, first in grid order on ties. The
 rows the full sweep left ``"unchecked"`` are checked here when a sub-grid needs them
-(:func:`koopman_models.candidate.check_group`, the sweep's own rule). The benchmark records the
+(:func:`koopman_models.selection.candidate.check_group`, the sweep's own rule). The benchmark
+records the
 test scores of each sub-grid's selection (never used to select anything).
 """
 
@@ -15,8 +16,8 @@ import math
 from collections.abc import Callable, Iterator, Mapping
 from typing import Any
 
-from koopman_models.candidate import StabilityRule, check_group
-from koopman_models.sweep_run import score_value
+from koopman_models.selection.candidate import StabilityRule, check_group
+from koopman_models.selection.sweep import score_value
 
 __all__ = ["SUBGRIDS", "passing_in_order", "subgrid_selections"]
 

@@ -1,13 +1,13 @@
 """Does the surrogate env stay in the angle band under a sine input as long as the real env?
 
 The check of the model-trust issue: a model of rollouts around the upright, selected by the
-default :func:`koopman_models.basis_sweep.sweep`, becomes a
+default :func:`koopman_models.selection.sweep.sweep`, becomes a
 :class:`pendulum_env.surrogate.KoopmanSurrogateEnv` (balance task); both envs start from the same
 state near the upright and get the same open-loop input ``u_t = amplitude · sin(ω t)``. The upright
 is unstable, so the rod falls in both: the measure is the step at which each env terminates
 (angle band ``|θ| > 0.5`` rad or track), and the angular speed there. A model that is accurate
 *and* bounded falls when the plant falls; a lifted model with spurious unstable modes falls
-early, at a much larger speed (the issue's first measurement: step 35 at ω = −32 rad/s with a
+early, at a much larger speed (measured: step 35 at ω = −32 rad/s with a
 plain trig fit).
 """
 
@@ -29,7 +29,7 @@ __all__ = [
     "upright_split",
 ]
 
-#: The input of the check: ``0.3 sin(2π t)`` (1 Hz, the issue's 0.3 amplitude).
+#: The input of the check: ``0.3 sin(2π t)`` (1 Hz, amplitude 0.3).
 SINE_AMPLITUDE = 0.3
 SINE_OMEGA = 2.0 * math.pi
 
@@ -86,7 +86,7 @@ def upright_split(n_rollouts: int = 40, seed: int = 0) -> tuple[list[Any], list[
 def fit_upright_model(n_rollouts: int = 40, seed: int = 0, **sweep_kw: Any) -> tuple[Any, Any]:
     """The default sweep's model (``trig=[2]``) of :func:`upright_split`. Returns
     ``(model, SweepResult)``."""
-    from koopman_models.basis_sweep import sweep
+    from koopman_models.selection.sweep import sweep
 
     train, val = upright_split(n_rollouts, seed)
     with warnings.catch_warnings():
@@ -98,7 +98,7 @@ def fit_upright_model(n_rollouts: int = 40, seed: int = 0, **sweep_kw: Any) -> t
 def fit_plain_upright_model(n_rollouts: int = 40, seed: int = 0) -> Any:
     """The issue's plain lifted trig fit, ``PQEDMD("chebyshev_t", 3, 0.7, trig=[2])``, on the
     training half of :func:`upright_split` (the reference that falls early)."""
-    from koopman_models.edmd import PQEDMD
+    from koopman_models.pq_edmd import PQEDMD
 
     train, _ = upright_split(n_rollouts, seed)
     with warnings.catch_warnings():

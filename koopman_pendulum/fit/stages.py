@@ -143,8 +143,8 @@ def select_model(
     LogError
         On an unknown family, or when no candidate passes the stability filter.
     """
-    from koopman_models.basis_sweep import sweep
-    from koopman_models.polynomials import FAMILIES
+    from koopman_models.bases.polynomials import FAMILIES
+    from koopman_models.selection.sweep import sweep
 
     unknown = [f for f in args.families if f not in FAMILIES]
     if unknown:

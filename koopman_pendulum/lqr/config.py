@@ -40,7 +40,7 @@ class LqrConfig:
     quick: bool = False
 
     def sweep_grid(self) -> dict[str, list]:
-        """The keywords ``families``, ``p``, ``q`` of ``koopman_models.basis_sweep.sweep``."""
+        """The keywords ``families``, ``p``, ``q`` of ``koopman_models.selection.sweep.sweep``."""
         return {"families": list(self.families), "p": list(self.p), "q": list(self.q)}
 
 

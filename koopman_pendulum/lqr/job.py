@@ -4,14 +4,14 @@ Run as ``koopman-pendulum lqr`` or ``python scripts/design_lqr.py``. Steps:
 
 1. Data around the upright (:func:`pendulum_env.control_data.collect_upright_rollouts`), split
    60/20/20 into train / validation / test rollouts.
-2. Model selection with :func:`koopman_models.basis_sweep.sweep`, once without and once with the
+2. Model selection with :func:`koopman_models.selection.sweep.sweep`, once without and once with the
    trigonometric embedding of θ, on validation *windows* of 25 steps (0.25 s, the horizon that
    matters for feedback; whole open-loop rollouts of an unstable plant measure only the growth of
    the unstable mode) with ``radius_tol=0.2`` (the upright is unstable, ρ ≈ 1.055 per step, so
    the usual ``ρ ≤ 1`` test does not apply; ρ > 1.2 is rejected as spurious).
 3. Controllers: ``linearized_lqr`` (:class:`agents.LinearizedLQR`), ``koopman_lqr_a`` and
    ``koopman_lqr_b`` (:class:`agents.lqr.KoopmanLQR`, designs "linearization" and "reduced"),
-   ``koopman_mpc_c`` (:class:`agents.lqr.KoopmanMPC`).
+   ``koopman_mpc_c`` (:class:`agents.mpc.KoopmanMPC`).
 4. Region of attraction on grids of (θ0, x0) at rest and (θ0, ω0) at the centre, success = balanced
    within the track for 10 s (:mod:`agents.evaluation`), plus the success rate from rest at the
    centre for |θ0| ≤ 0.2 rad; nominal, with encoder noise and Kalman filter in the loop, and under

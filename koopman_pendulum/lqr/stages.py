@@ -38,7 +38,7 @@ def select_model(train: list[Any], val: list[Any], test: list[Any], cfg: LqrConf
     test does not apply; ρ > 1.2 is rejected as spurious. Returns ``(model, label, sweeps,
     test score)``.
     """
-    from koopman_models.basis_sweep import sweep
+    from koopman_models.selection.sweep import sweep
 
     results = {}
     for label, trig in (("plain", None), ("trig", [2])):
@@ -69,7 +69,8 @@ def select_model(train: list[Any], val: list[Any], test: list[Any], cfg: LqrConf
 
 def design_controllers(model: Any, label: str, sweeps: dict[str, Any]):
     """The four designs; returns ``(controllers, design errors, design (b) info)``."""
-    from agents.lqr import KoopmanLQR, KoopmanMPC, LinearizedLQR
+    from agents.lqr import KoopmanLQR, LinearizedLQR
+    from agents.mpc import KoopmanMPC
 
     controllers: dict[str, Any] = {"linearized_lqr": LinearizedLQR()}
     design_errors: dict[str, str] = {}

@@ -1,7 +1,8 @@
 """Configuration of ``koopman-pendulum reproduce``: protocols, sweep grids, ``FULL`` / ``QUICK``.
 
 The excitation ranges and polynomial families are the libraries' own
-(:mod:`pendulum_env.constants`, :data:`koopman_models.polynomials.FAMILIES`); the options are in
+(:mod:`pendulum_env.constants`, :data:`koopman_models.bases.polynomials.FAMILIES`); the options are
+in
 :mod:`koopman_pendulum.reproduce.options`, so that the CLI builds its parser without this module.
 """
 
@@ -10,7 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from koopman_models.polynomials import FAMILIES
+from koopman_models.bases.polynomials import FAMILIES
 from pendulum_env.constants import PAPER_AMPLITUDE, PAPER_OMEGA, PAPER_PHASE, THETA
 
 __all__ = [

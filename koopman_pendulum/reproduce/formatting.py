@@ -6,7 +6,7 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
-from koopman_models.sweep_result import format_cell
+from koopman_models.selection.result import format_cell
 from koopman_pendulum.reproduce.config import TrigGrid
 from koopman_pendulum.reproduce.selection import SweepOutcome
 
@@ -26,7 +26,7 @@ __all__ = [
 
 def csv_cell(value: Any) -> str:
     """A cell of the reproduction's CSVs: the sweep tables' cell with 4 significant digits
-    (:func:`koopman_models.sweep_result.format_cell`), except a mapping (``family_params``),
+    (:func:`koopman_models.selection.result.format_cell`), except a mapping (``family_params``),
     which is written as its Python repr, as the committed outputs have it."""
     if isinstance(value, Mapping):
         return str(value)

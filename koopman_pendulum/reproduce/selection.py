@@ -1,9 +1,9 @@
 """Held-out scoring and the sweeps of the reproduction, on koopman_models' selection engine.
 
-:func:`heldout_sweep` runs one :func:`koopman_models.basis_sweep.sweep` per grid with
+:func:`heldout_sweep` runs one :func:`koopman_models.selection.sweep.sweep` per grid with
 :func:`heldout_scores` as its ``extra_scores`` hook (the test / long / stability scores computed in
 the sweep's workers) and takes both selections of the reproduction: the honest one, the sweep's
-rule (:func:`koopman_models.selection.select_best`, falling back to the unstable rows when no
+rule (:func:`koopman_models.selection.rule.select_best`, falling back to the unstable rows when no
 candidate is stable), and the paper's test-set selection (:func:`paper_style_among`). The fixed
 EDMD models are fitted and scored by :func:`fit_and_score`
 (:func:`koopman_models.model_factory.make_model`).
@@ -41,13 +41,14 @@ def score_rollouts(
 ) -> dict[str, Any]:
     """ε, ε_M and the largest predicted |state| from one open-loop rollout per trajectory.
 
-    The same errors as ``PQEDMD.score`` (``koopman_models.metrics.trajectory_errors`` over all
+    The same errors as ``PQEDMD.score`` (``koopman_models.predict.metrics.trajectory_errors`` over
+    all
     states and samples, ``x_0`` included), computed from a single prediction so that the peak of
     the prediction comes for free. A diverging model gives inf, without a warning.
     ``angle_states`` are compared modulo 2π (the variant rows, whose replace-mode models return
     θ in (-π, π]; the paper's rows keep ``()``, their numbers unchanged).
     """
-    from koopman_models.metrics import trajectory_errors
+    from koopman_models.predict.metrics import trajectory_errors
 
     with np.errstate(all="ignore"):
         preds = [model.predict(t[0][0], t[1]) for t in trajs]
@@ -145,7 +146,7 @@ def heldout_sweep(
     angle_states: tuple[int, ...] = (),
     **grid: Any,
 ) -> SweepOutcome:
-    """One ``koopman_models.basis_sweep.sweep`` over ``grid``, held-out scores, both selections.
+    """One ``koopman_models.selection.sweep.sweep`` over ``grid``, held-out scores, both selections.
 
     The held-out scores are the sweep's ``extra_scores`` (computed in its workers, never part of
     its selection); every row gets ``"config"``, the sweep's configuration to refit it. The
@@ -154,8 +155,8 @@ def heldout_sweep(
     stable (then recorded in ``ctx.warnings``; the sweep's own warning is dropped).
     ``angle_states``: compared modulo 2π in the held-out scores (:func:`score_rollouts`).
     """
-    from koopman_models.basis_sweep import sweep
-    from koopman_models.selection import select_best
+    from koopman_models.selection.rule import select_best
+    from koopman_models.selection.sweep import sweep
 
     t0 = time.perf_counter()
     hook = functools.partial(heldout_scores, evalsets=evalsets, angle_states=tuple(angle_states))
@@ -169,7 +170,7 @@ def heldout_sweep(
     for row in rows:  # the sweep flags its own choice (also the least diverging): here, the
         row["selected"] = row is honest and bool(row.get("stable"))  # honest row if stable
     msg = ""
-    if res.best_row.get("selected_as") != "stable":  # the sweep always selects (issue 10)
+    if res.best_row.get("selected_as") != "stable":  # the sweep always selects a model
         msg = (
             f"no stable candidate among {len(rows)} bases; the honest row is the smallest "
             "validation error among the unstable ones"

@@ -45,7 +45,7 @@ __all__ = [
 
 def write_sweep_csv(ctx: Context, protocol: str, outcome: SweepOutcome) -> Path:
     """``sweeps/<protocol>_<sweep>.csv``: one row per distinct basis, held-out scores added."""
-    from koopman_models.basis_sweep import TABLE_COLUMNS
+    from koopman_models.selection.sweep import TABLE_COLUMNS
 
     extra = sorted(
         {
@@ -190,7 +190,7 @@ def stage_trig(
     table: str = "trig_table3",
 ) -> tuple[SweepOutcome, dict[str, dict[str, Any]]]:
     """Trig p-q-EDMD on θ over families × p × q × fit options; the Table 3 analogue."""
-    from koopman_models.selection import select_best
+    from koopman_models.selection.rule import select_best
     from koopman_pendulum.reproduce import paper_reference as ref
 
     fams = list(grid.families)

@@ -2,7 +2,8 @@
 
 For each protocol, two more sweeps on the same data and grids as sections 2 and 3, with
 ``inputs="bilinear"``, ``predictor="relifted"``, ``relift_margin`` in ``Grids.relift_margins``
-(0.25, 1.0 and 3.0, as the default grid of :func:`koopman_models.basis_sweep.sweep`; 0.25 only with
+(0.25, 1.0 and 3.0, as the default grid of :func:`koopman_models.selection.sweep.sweep`; 0.25 only
+with
 ``--quick``):
 
 - **p-q-EDMD** Jacobi(5, 3), the p-q grid of section 2, robust pruning, no trig;
@@ -56,7 +57,7 @@ ORDERING_TEXT = (
 
 
 def _union_honest(*outcomes: SweepOutcome) -> dict[str, Any] | None:
-    from koopman_models.selection import select_best
+    from koopman_models.selection.rule import select_best
 
     rows = [r for oc in outcomes for r in oc.rows]
     return select_best(rows, fallback_unstable=True)

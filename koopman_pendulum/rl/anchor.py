@@ -1,8 +1,9 @@
-"""Sanity anchor: the project's SB3 agents on MuJoCo ``InvertedPendulum-v5`` (issue 12).
+"""Sanity anchor: the project's SB3 agents on MuJoCo ``InvertedPendulum-v5``.
 
 Before PPO and SAC are compared on the cart-pendulum, they are shown to learn a standard task:
-:func:`steps_to_threshold` builds the agent with :func:`agents.rl.make_agent` and the *balance*
-hyperparameters of :mod:`agents.hyperparams` (the project's cart-pole balance entry; only the env
+:func:`steps_to_threshold` builds the agent with :func:`agents.rl.agent.make_agent` and the
+*balance*
+hyperparameters of :mod:`agents.rl.hyperparams` (the project's cart-pole balance entry; only the env
 is swapped, through ``make_agent``'s ``env_factory``), trains it on ``InvertedPendulum-v5``, and
 evaluates the deterministic policy every ``eval_freq`` env steps on ``eval_episodes`` seeded
 episodes (the same starts at every checkpoint). It stops at the first checkpoint whose mean
@@ -56,7 +57,8 @@ __all__ = [
 ANCHOR_ENV_ID = "InvertedPendulum-v5"
 #: Evaluation return that counts as solved (the env's maximum is 1000).
 THRESHOLD = 950.0
-#: Default training cap per algorithm [env steps] (issue 12 targets: SAC ≤ 25 k, PPO ≤ 35 k).
+#: Default training cap per algorithm [env steps], above the anchor's targets (a return of 950
+#: within SAC 25 k, PPO 35 k steps).
 DEFAULT_MAX_STEPS: dict[str, int] = {"sac": 30_000, "ppo": 50_000}
 #: Hyperparameter variants, as overrides of the balance entry per algorithm. ``"project"``: the
 #: balance entry as is. ``"zoo"``: PPO with rl-zoo3's ``InvertedPendulum-v3`` values where the
@@ -90,7 +92,8 @@ def make_anchor_env(
     surrogate_model: Any = None,
     **ignored: Any,
 ) -> Any:
-    """``env_factory`` for :func:`agents.rl.make_agent`: ``DummyVecEnv`` of ``Monitor``-wrapped
+    """``env_factory`` for :func:`agents.rl.agent.make_agent`: ``DummyVecEnv`` of
+    ``Monitor``-wrapped
     ``InvertedPendulum-v5`` copies (seeded ``seed, seed + 1, …``), in ``VecNormalize`` if asked.
 
     ``task``, ``features`` and ``surrogate_mode`` are accepted for the factory's signature and
@@ -99,7 +102,7 @@ def make_anchor_env(
     import gymnasium as gym
     from stable_baselines3.common.monitor import Monitor
 
-    from agents.rl import vectorize_envs
+    from agents.rl.agent import vectorize_envs
 
     del task
     unknown = sorted(set(ignored) - {"features", "surrogate_mode"})
@@ -190,7 +193,8 @@ def steps_to_threshold(
     threshold : float
         Mean evaluation return that stops training.
     **overrides
-        Hyperparameters replacing the balance entry's (:func:`agents.hyperparams.get_hyperparams`).
+        Hyperparameters replacing the balance entry's
+        (:func:`agents.rl.hyperparams.get_hyperparams`).
 
     Returns
     -------
@@ -199,8 +203,8 @@ def steps_to_threshold(
         "curve": [{"steps", "mean_return", "min"}], "wall_time" [s], "steps_per_s",
         "hyperparams"}``.
     """
-    from agents.hyperparams import check_algorithm, get_hyperparams
-    from agents.rl import make_agent
+    from agents.rl.agent import make_agent
+    from agents.rl.hyperparams import check_algorithm, get_hyperparams
 
     algo = check_algorithm(algorithm)
     cap = int(max_steps or DEFAULT_MAX_STEPS[algo])

@@ -82,7 +82,7 @@ KOOPMAN_METHODS = (
     # swing-up (agents.learn_swingup) with N real steps at most, excitation included
     "koopman_mpc",
 )
-#: Koopman RL method -> (algorithm, surrogate mode of :func:`agents.rl.make_train_env`).
+#: Koopman RL method -> (algorithm, surrogate mode of :func:`agents.rl.agent.make_train_env`).
 SURROGATE_METHODS: dict[str, tuple[str, str]] = {
     **{
         f"koopman_{mode}{algo}": (algo, "relift" if mode else "lifted")
@@ -152,17 +152,16 @@ class Budget:
         return out
 
 
-#: The full comparison: 5 seeds (IQM and intervals need them) and 20 checkpoints (the resolution
-#: of the steps to 95 % is a twentieth of the budget). Budgets: balance PPO 200 k (the issue's
-#: ceiling; at 100 k it ended at 599 ± 401 over 2 seeds), SAC 30 k (it balanced at 7.5 k in 15 k,
-#: see agents/hyperparams.py); swing-up PPO 500 k (the issue's ceiling) and SAC 200 k. Measured at
-#: SAC 100 k (5 seeds, final returns 807, 778, 588, 697, 767) the returns were still rising on
-#: four seeds (mean of the last five checkpoints above the five before by 109-194; seed 2 by 9)
-#: and two seeds had not swung up; at 20 k no agent caught the rod. At 200 k every seed swings
-#: up and holds (finals 801, 781, 798, 814, 805) and has levelled off (the best return of the
-#: last quarter is within -7 to +4 of the best before it). Every RL unit saves a
-#: training checkpoint at each evaluation (``<out>/checkpoints``); an interrupted one goes on
-#: from it.
+#: The full comparison: 5 seeds (IQM and intervals need them) and 20 checkpoints (the resolution of
+#: the steps to 95 % is a twentieth of the budget). Budgets: balance PPO 200 k (the ceiling set for
+#: the comparison; at 100 k it ended at 599 ± 401 over 2 seeds), SAC 30 k (it balanced at 7.5 k in
+#: 15 k, see agents/rl/hyperparams.py); swing-up PPO 500 k (the ceiling) and SAC 200 k. Measured at
+#: SAC 100 k (5 seeds, final returns 807, 778, 588, 697, 767) the returns were still rising on four
+#: seeds (mean of the last five checkpoints above the five before by 109-194; seed 2 by 9) and two
+#: seeds had not swung up; at 20 k no agent caught the rod. At 200 k every seed swings up and holds
+#: (finals 801, 781, 798, 814, 805) and has levelled off (the best return of the last quarter is
+#: within -7 to +4 of the best before it). Every RL unit saves a training checkpoint at each
+#: evaluation (``<out>/checkpoints``); an interrupted one goes on from it.
 FULL = Budget(
     seeds=(0, 1, 2, 3, 4),
     timesteps={

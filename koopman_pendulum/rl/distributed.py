@@ -1,4 +1,4 @@
-"""Run the RL comparison's units on a Dask distributed cluster, or in-process (issue 12).
+"""Run the RL comparison's units on a Dask distributed cluster, or in-process.
 
 Two layers:
 

@@ -8,14 +8,15 @@ Run as ``koopman-pendulum rl`` or ``python scripts/rl_compare.py``. For the ``ba
     checkpoints: return against real env steps.
 ``koopman_ppo``, ``koopman_sac``
     for each data budget ``N``: ``N`` real steps of excitation data
-    (:func:`agents.rl_evaluation.collect_model_data`), a model selected with ``sweep``, the same
+    (:func:`agents.rl.evaluation.collect_model_data`), a model selected with ``sweep``, the same
     agent trained on ``pendulum_env/CartPendulumSurrogate-v0`` for the same number of (surrogate)
     steps, evaluated on the real env; next to it, the model's open-loop error along the agent's
     real closed loop.
 ``koopman_relift_ppo``, ``koopman_relift_sac``
     the same with the surrogate re-lifting its state every step
     (``KoopmanSurrogateEnv(relift=True)``, ``x̂⁺ = C (A Ψ(x̂) + B u)``): the lifted surrogate
-    carries unstable modes the input cannot reach (see :mod:`agents.rl`), on which not even the
+    carries unstable modes the input cannot reach (see :mod:`agents.rl.agent`), on which not even
+    the
     LQR that balances the real plant can balance it. Its episodes also end where the state
     leaves the model's data box widened by 25 % (``data_margin``,
     :data:`~koopman_pendulum.rl.config.SURROGATE_DATA_MARGIN`; ``--surrogate-data-margin``).
@@ -34,7 +35,7 @@ model predictive
     data-driven swing-up :func:`agents.learn_swingup` with at most ``N`` real steps (excitation,
     fits and its MPC episodes), no physical parameter read.
 
-Every evaluation runs :func:`agents.rl_evaluation.evaluate_agent` (SB3 ``evaluate_policy``) on the
+Every evaluation runs :func:`agents.rl.evaluation.evaluate_agent` (SB3 ``evaluate_policy``) on the
 same seeded real-env starts. ``--stress`` adds a final evaluation through ``EncoderNoise`` +
 ``KalmanVelocityEstimator``.
 

@@ -1,4 +1,4 @@
-"""Figures of the RL statistics: performance profiles and IQM intervals per method (issue 12).
+"""Figures of the RL statistics: performance profiles and IQM intervals per method.
 
 :func:`plot_profiles` draws, per task, the fraction of runs whose final real-env return exceeds
 τ against τ (rliable's score distribution) with its 95 % bootstrap band, one line per

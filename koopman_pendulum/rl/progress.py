@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from agents.rl_checkpoint import latest_checkpoint, load_state
+from agents.rl.checkpoint import latest_checkpoint, load_state
 from koopman_pendulum.reporting import markdown_table, to_jsonable
 from koopman_pendulum.rl.cache import cached_unit, unit_name
 from koopman_pendulum.rl.config import (

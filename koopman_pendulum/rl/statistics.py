@@ -1,5 +1,5 @@
 r"""Statistics of the RL comparison over seeds: IQM with stratified-bootstrap intervals, sample
-efficiency, performance profiles, and the Koopman-route / model-free step ratio (issue 12).
+efficiency, performance profiles, and the Koopman-route / model-free step ratio.
 
 Estimators (those of rliable, Agarwal et al. 2021, "Deep RL at the edge of the statistical
 precipice")
@@ -387,7 +387,7 @@ def add_statistics(
     return rows
 
 
-# -- the ratio of issue 12 ----------------------------------------------------------------------
+# -- the Koopman-route / model-free step ratio ---------------------------------------------
 def _route_steps(units: Sequence[dict[str, Any]], method: str, target: float) -> dict[Any, float]:
     """Per seed: the fewest real steps at which ``method`` reaches ``target`` over its units
     (for a Koopman method, over its data budgets N; inf if none does)."""

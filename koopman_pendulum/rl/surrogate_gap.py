@@ -49,9 +49,9 @@ def surrogate_gap(
     ValueError
         For a method that is not a surrogate method, or ``out`` without a ``units`` folder.
     """
-    from agents.rl import RLAgent
-    from agents.rl_evaluation import evaluate_agent
-    from koopman_models.loading import load_model
+    from agents.rl.agent import RLAgent
+    from agents.rl.evaluation import evaluate_agent
+    from koopman_models.io.loading import load_model
     from koopman_pendulum.rl.units import classical_policy, model_stem
 
     bad = [m for m in methods if m not in SURROGATE_METHODS]

@@ -7,7 +7,7 @@ if it is valid (:mod:`koopman_pendulum.rl.cache`: schema, finite numbers in rang
 invalid files are recomputed with a warning naming them, and units or models that hold an error
 are never reused. Every file is written atomically, so Ctrl-C keeps the finished units. An RL
 unit in progress saves a training checkpoint at each evaluation (``checkpoints/<unit>/``,
-:mod:`agents.rl_checkpoint`); run again with the same signature it goes on from the last one
+:mod:`agents.rl.checkpoint`); run again with the same signature it goes on from the last one
 (``"resumed_at"`` in the unit), and the checkpoint is removed once the unit is stored.
 """
 
@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from agents.rl_checkpoint import (
+from agents.rl.checkpoint import (
     latest_checkpoint,
     load_checkpoint,
     load_state,
@@ -171,7 +171,7 @@ class Runner:
 
         A damaged metadata or model file gives a warning naming it (and ``None``: refit).
         """
-        from koopman_models.loading import load_model
+        from koopman_models.io.loading import load_model
 
         meta, npz = stem.with_suffix(".json"), stem.with_suffix(".npz")
         if self.args.force or not meta.is_file():
@@ -202,7 +202,7 @@ class Runner:
     def rl_signature(self, task: str, method: str, n_real: int | None) -> dict[str, Any]:
         """What an RL unit's result depends on: a cached unit or checkpoint of another
         signature is not reused."""
-        from agents.hyperparams import get_hyperparams
+        from agents.rl.hyperparams import get_hyperparams
 
         algo, mode = algorithm_and_mode(method)
         steps = self.b.timesteps[task][algo]
@@ -231,8 +231,8 @@ class Runner:
 
     def rl(self, task: str, method: str, seed: int, n_real: int | None) -> dict[str, Any]:
         """PPO/SAC on the real env (``n_real`` None) or on the surrogate of budget ``n_real``."""
-        from agents.rl import make_agent, tensorboard_available
-        from agents.rl_evaluation import RealEnvEvalCallback
+        from agents.rl.agent import make_agent, tensorboard_available
+        from agents.rl.evaluation import RealEnvEvalCallback
 
         algo, mode = algorithm_and_mode(method)
         name = unit_name(task, method, seed, n_real)
@@ -349,7 +349,7 @@ class Runner:
         """Add to ``unit`` the open-loop error of ``model`` under ``policy`` (when there is a
         model) and the stress evaluation (with ``--stress``)."""
         from agents.model_data import open_loop_error
-        from agents.rl_evaluation import evaluate_agent
+        from agents.rl.evaluation import evaluate_agent
 
         if model is not None:
             unit["open_loop"] = open_loop_error(model, policy, task, seed=self.b.eval_seed)
@@ -362,7 +362,7 @@ class Runner:
         self, task: str, method: str, seed: int | None, n_real: int | None
     ) -> dict[str, Any]:
         """LQR / energy swing-up (no data) or Koopman LQR on the model of (seed, N)."""
-        from agents.rl_evaluation import evaluate_agent
+        from agents.rl.evaluation import evaluate_agent
 
         name = unit_name(task, method, seed, n_real)
         sig = self.classical_signature(n_real)

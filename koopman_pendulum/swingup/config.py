@@ -31,7 +31,7 @@ class SwingupConfig:
     mpc_options: dict[str, Any] = field(default_factory=dict)
     #: every n-th step of the final episode becomes a GIF frame
     gif_stride: int = 4
-    #: recovery from rest (agents.recovery.recovery_sweep): start angles [rad] (None: the
+    #: recovery from rest (agents.rest_recovery.recovery_sweep): start angles [rad] (None: the
     #: default 24-angle grid plus ±0.1, ±0.27, ±0.5) and the time limit of each run [s]
     recovery_thetas: tuple[float, ...] | None = None
     recovery_time: float = 20.0

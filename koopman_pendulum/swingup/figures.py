@@ -68,7 +68,7 @@ def plot_learning_curve(history: Sequence[dict[str, Any]], path: Path) -> Path:
 
 def plot_recovery(recovery: Any, track_limit: float, path: Path) -> Path:
     """Time to catch and largest ``|x|`` against the start angle θ0 of an
-    :class:`agents.recovery.RecoveryResult` (failures marked at the time limit)."""
+    :class:`agents.rest_recovery.RecoveryResult` (failures marked at the time limit)."""
     plt = agg_pyplot()
     th, ok = recovery.thetas, recovery.success
     fig, axes = plt.subplots(2, 1, figsize=(7, 5.5), sharex=True)

@@ -21,7 +21,7 @@ RECOVERY_COLUMNS = ("theta0", "success", "time_to_catch", "max_abs_x", "reason")
 
 
 def recovery_dict(recovery: Any) -> dict[str, Any]:
-    """The recovery sweep (:class:`agents.recovery.RecoveryResult`) as JSON content."""
+    """The recovery sweep (:class:`agents.rest_recovery.RecoveryResult`) as JSON content."""
     return {
         "n_success": recovery.n_success,
         "n_starts": int(recovery.thetas.size),

@@ -65,9 +65,9 @@ def recovery(
     encoder: bool = False,
     env_kwargs: Mapping[str, float] | None = None,
 ) -> Any:
-    """:func:`agents.recovery.recovery_sweep` of ``controller`` from rest at ``x0 = 0`` on the
+    """:func:`agents.rest_recovery.recovery_sweep` of ``controller`` from rest at ``x0 = 0`` on the
     env it learned on (same wrappers and rig), runs of ``cfg.recovery_time`` seconds."""
-    from agents.recovery import recovery_sweep
+    from agents.rest_recovery import recovery_sweep
 
     steps = round(cfg.recovery_time / dt)
     env = make_env(encoder=encoder, env_kwargs=env_kwargs, max_episode_steps=steps)

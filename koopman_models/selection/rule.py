@@ -1,11 +1,11 @@
 """The selection rule of the sweep, on table rows: best validation error among stable rows.
 
 A row is a mapping with ``"stable"`` (bool) and ``"val_mean_abs"`` / ``"val_max_abs"`` (the
-validation ε and ε_M), e.g. a row of :attr:`koopman_models.basis_sweep.SweepResult.table`.
+validation ε and ε_M), e.g. a row of :attr:`koopman_models.selection.sweep.SweepResult.table`.
 
 Examples
 --------
->>> from koopman_models.selection import select_best
+>>> from koopman_models.selection.rule import select_best
 >>> rows = [{"stable": False, "val_mean_abs": 0.1}, {"stable": True, "val_mean_abs": 0.3},
 ...         {"stable": True, "val_mean_abs": 0.2}, {"stable": True, "val_mean_abs": 0.2}]
 >>> rows.index(select_best(rows))  # ties keep the first

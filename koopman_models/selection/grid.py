@@ -12,16 +12,17 @@ from __future__ import annotations
 import itertools
 import numbers
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from koopman_models.embeddings import build_embedding
-from koopman_models.indices import full_tensor_indices, pq_indices
-from koopman_models.sweep_result import format_cell
+from koopman_models.bases.embeddings import build_embedding
+from koopman_models.bases.indices import full_tensor_indices, pq_indices
+from koopman_models.selection.candidate import Candidate
+from koopman_models.selection.result import format_cell
 
-__all__ = ["VARIANT_KEYS", "Candidate", "Grid", "grid_values", "index_key", "table_row"]
+__all__ = ["VARIANT_KEYS", "Grid", "grid_values", "index_key", "table_row"]
 
 #: The options of a variant (one combination of them per variant, see :class:`Grid`).
 VARIANT_KEYS: tuple[str, ...] = ("trig_mode", "inputs", "predictor", "relift_margin")
@@ -42,15 +43,6 @@ def index_key(m: int, p: Any, q: Any, full_tensor: bool, index_tol: float) -> tu
         alpha = pq_indices(m, p, q, tol=index_tol)
     alpha = np.ascontiguousarray(np.asarray(alpha, dtype=np.int64))
     return alpha.tobytes() + bytes(str(alpha.shape), "ascii"), int(alpha.shape[0])
-
-
-@dataclass
-class Candidate:
-    """One distinct basis: its model configuration, size and the grid points that give it."""
-
-    config: dict[str, Any]
-    n_initial: int
-    pq: list[tuple[Any, Any]] = field(default_factory=list)
 
 
 @dataclass(frozen=True)

@@ -1,6 +1,6 @@
 r"""K-fold cross-validation of the sweep over rollouts: every rollout held out once, refit on all.
 
-:func:`~koopman_models.basis_sweep.sweep` selects on one held-out set. With a handful of
+:func:`~koopman_models.selection.sweep.sweep` selects on one held-out set. With a handful of
 rollouts that set may not reach the range the model will later see, and a basis that
 extrapolates badly wins. :func:`cross_validated_sweep` is scikit-learn's ``GridSearchCV`` with
 ``GroupKFold`` (a group = a rollout) and ``refit=True`` for the sweep's grid:
@@ -12,7 +12,8 @@ extrapolates badly wins. :func:`cross_validated_sweep` is scikit-learn's ``GridS
    is the mean over the folds (or another ``aggregate``, :func:`aggregate_fold_errors`;
    infinite if it failed on any).
 3. In the order of that score every candidate is judged by the sweep's stability rule
-   (:mod:`koopman_models.candidate`): with ``fold_check=True`` (default) first its model of
+   (:mod:`koopman_models.selection.candidate`): with ``fold_check=True`` (default) first its model
+   of
    every fold on that fold's data (the fold sweeps' verdicts where they ran, else the model is
    refitted on the fold), then refitted on *all* rollouts (stress rollouts of all rollouts and
    their mirror, angles on the circle). The first that passes all is returned. If none passes,
@@ -47,12 +48,12 @@ from typing import Any
 
 import numpy as np
 
-from koopman_models.basis_sweep import sweep
-from koopman_models.candidate import StabilityRule
 from koopman_models.checks import is_integer
 from koopman_models.data import Trajectory, as_trajectories
 from koopman_models.model_factory import make_model
-from koopman_models.selection import CRITERIA
+from koopman_models.selection.candidate import StabilityRule
+from koopman_models.selection.rule import CRITERIA
+from koopman_models.selection.sweep import sweep
 
 __all__ = [
     "AGGREGATES",
@@ -131,7 +132,8 @@ def aggregate_fold_errors(errors: np.ndarray, aggregate: str = "mean") -> np.nda
     12 cells [95 % paired bootstrap]): ``"log_mean"`` 0.93 [0.70, 1.17], ``"median"`` 1.01
     [0.68, 1.43], ``"mean_rank"`` 1.08 [0.94, 1.28]. None is measurably better, so the default
     stays ``"mean"``. On the same cells the validation-split selection of
-    :func:`~koopman_models.basis_sweep.sweep` is 2.39 [1.06, 5.31] times the cross-validated one.
+    :func:`~koopman_models.selection.sweep.sweep` is 2.39 [1.06, 5.31] times the cross-validated
+    one.
 
     Raises
     ------
@@ -294,7 +296,7 @@ def cross_validated_sweep(
     progress : bool, default False
         The fold sweeps' progress bars.
     **sweep_kw
-        The grid and rule of :func:`koopman_models.basis_sweep.sweep` (``families``, ``p``,
+        The grid and rule of :func:`koopman_models.selection.sweep.sweep` (``families``, ``p``,
         ``q``, ``trig``, …, ``n_jobs``), the same for every fold.
 
     Raises

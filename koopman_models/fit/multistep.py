@@ -1,4 +1,4 @@
-r"""Multi-step refinement of a lifted predictor ``[A B N]`` (issue 10, item 2).
+r"""Multi-step refinement of a lifted predictor ``[A B N]``.
 
 The one-step least squares fits :math:`z_{k+1} \approx A z_k + B u_k + \sum_i u_{k,i} N_i z_k`
 on snapshot pairs; its open-loop rollouts can still drift. :func:`refine_multistep` starts from
@@ -55,7 +55,7 @@ refinement made the 245-step validation ε worse in 4 of 6 (seed, basis) cases (
 
 Wiring in ``PQEDMD.fit`` (after the one-step solve, pruning and before stabilisation)::
 
-    from koopman_models.multistep import refine_multistep
+    from koopman_models.fit.multistep import refine_multistep
     if self.multistep is not None:
         z = [model_lift(t.states) for t in trajs]          # Ψ(x) of the final basis, (T+1, d)
         y = [outputs_of(t.states) for t in trajs]          # what C z recovers, (T+1, n_out)
@@ -75,22 +75,29 @@ from __future__ import annotations
 
 import time
 import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import scipy.optimize as so
 
 from koopman_models.checks import is_integer
+from koopman_models.fit.least_squares import LinearFit
+from koopman_models.fit.stability import spectral_radius
+from koopman_models.predict.relift import ReliftedStep, StepLifter, wrap_angle
 
 __all__ = [
     "DEFAULT_GTOL",
     "DEFAULT_MAX_ITER",
     "DEFAULT_REG",
     "MEASURED",
+    "MultistepSetup",
     "open_loop_criterion",
     "open_loop_error",
     "refine_multistep",
+    "refined_multistep",
+    "relifted_criterion",
     "window_cost_and_gradient",
 ]
 
@@ -414,24 +421,10 @@ def refine_multistep(
     stride = int(stride)
     if not (np.isfinite(reg) and reg >= 0):
         raise ValueError(f"reg must be a finite number >= 0, got {reg!r}")
-    a = np.asarray(a, dtype=float)
-    b = np.asarray(b, dtype=float)
+    a, b, n_mat, c_mat = _checked_matrices(a, b, n, c_mat)
     d, r = b.shape
-    if a.shape != (d, d):
-        raise ValueError(f"A must have shape ({d}, {d}) to match B {b.shape}, got {a.shape}")
     bilinear = n is not None
-    n_mat = np.zeros((r, d, d)) if n is None else np.asarray(n, dtype=float)
-    if n_mat.shape != (r, d, d):
-        raise ValueError(f"N must have shape ({r}, {d}, {d}), got {n_mat.shape}")
-    c_mat = np.asarray(c_mat, dtype=float)
-    z, y, u = _as_list("z", z), _as_list("y", y), _as_list("u", u)
-    for i, (zi, yi, ui) in enumerate(zip(z, y, u, strict=True)):
-        ok = zi.shape[1] == d and yi.shape[1] == c_mat.shape[0] and ui.shape[1] == r
-        if not ok or not zi.shape[0] == yi.shape[0] == ui.shape[0] + 1:
-            raise ValueError(
-                f"rollout {i}: z {zi.shape}, y {yi.shape}, u {ui.shape} do not match "
-                f"d={d}, n_out={c_mat.shape[0]}, r={r} and T+1, T+1, T samples"
-            )
+    z, y, u = _checked_rollouts(z, y, u, d, c_mat.shape[0], r)
     if scales is None:
         std = np.std(np.concatenate(y), axis=0)
         scales = 1.0 / np.where(std > 0, std, 1.0)
@@ -502,6 +495,36 @@ def refine_multistep(
     return a2, b2, (n2 if bilinear else None), info
 
 
+def _checked_matrices(
+    a: Any, b: Any, n: Any, c_mat: Any
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``A``, ``B``, ``N`` (zeros when None) and ``C`` as float arrays of matching shapes."""
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    d, r = b.shape
+    if a.shape != (d, d):
+        raise ValueError(f"A must have shape ({d}, {d}) to match B {b.shape}, got {a.shape}")
+    n_mat = np.zeros((r, d, d)) if n is None else np.asarray(n, dtype=float)
+    if n_mat.shape != (r, d, d):
+        raise ValueError(f"N must have shape ({r}, {d}, {d}), got {n_mat.shape}")
+    return a, b, n_mat, np.asarray(c_mat, dtype=float)
+
+
+def _checked_rollouts(
+    z: Any, y: Any, u: Any, d: int, n_out: int, r: int
+) -> tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]]:
+    """The rollouts as lists of arrays; ValueError naming the first one of a wrong shape."""
+    z, y, u = _as_list("z", z), _as_list("y", y), _as_list("u", u)
+    for i, (zi, yi, ui) in enumerate(zip(z, y, u, strict=True)):
+        ok = zi.shape[1] == d and yi.shape[1] == n_out and ui.shape[1] == r
+        if not ok or not zi.shape[0] == yi.shape[0] == ui.shape[0] + 1:
+            raise ValueError(
+                f"rollout {i}: z {zi.shape}, y {yi.shape}, u {ui.shape} do not match "
+                f"d={d}, n_out={n_out}, r={r} and T+1, T+1, T samples"
+            )
+    return z, y, u
+
+
 def _reject(a, b, n, t0, reason, info):
     warnings.warn(
         f"multistep refinement not kept: {reason}; the one-step solution is used",
@@ -510,3 +533,115 @@ def _reject(a, b, n, t0, reason, info):
     )
     info = dict(info, accepted=False, reason=reason, time=time.perf_counter() - t0)
     return a, b, n, info
+
+
+# -- The multi-step refinement step of a fit (``multistep=H``).
+
+
+def relifted_criterion(
+    lifter: StepLifter, c_mat: np.ndarray, trajs: Sequence[Any], angles: Sequence[int]
+) -> Criterion:
+    """``criterion(A, B, N)``: mean squared error of the re-lifted rollouts of ``trajs`` (from
+    their first states, all at once), per state scaled by ``1 / std`` of the training states,
+    ``angles`` (state indices) wrapped; ``inf`` when a rollout is not finite."""
+    n_max = max(t.n_steps for t in trajs)
+    x0 = np.stack([t.states[0] for t in trajs])
+    u = np.zeros((len(trajs), n_max, trajs[0].n_inputs))
+    for i, t in enumerate(trajs):
+        u[i, : t.n_steps] = t.inputs
+    true = np.concatenate([t.states[1:] for t in trajs])
+    std = np.std(true, axis=0)
+    w2 = 1.0 / np.where(std > 0, std, 1.0) ** 2
+    angles = list(angles)
+
+    def criterion(a: np.ndarray, b: np.ndarray, n: np.ndarray) -> float:
+        stepper = ReliftedStep(lifter, a, b, n, c_mat)
+        e = stepper.start(x0)
+        xs = np.empty((n_max, x0.shape[0], x0.shape[1]))
+        for k in range(n_max):
+            y, e = stepper.step(e, u[:, k])
+            xs[k] = stepper.states(y).T
+        pred = np.concatenate([xs[: t.n_steps, i] for i, t in enumerate(trajs)])
+        with np.errstate(all="ignore"):
+            err = pred - true
+            err[:, angles] = wrap_angle(err[:, angles])
+            value = float(np.mean(np.sum(err**2 * w2, axis=1)))
+        return value if np.isfinite(value) else float("inf")
+
+    return criterion
+
+
+@dataclass(frozen=True)
+class MultistepSetup:
+    """What the multi-step refinement of a fit needs besides the fit and its basis values.
+
+    ``outputs`` (N_all, n_out): what ``C`` recovers at every training state, rollouts stacked;
+    ``inputs`` (N, r): the inputs of the snapshot pairs, stacked; ``lengths``: the number of
+    inputs of each rollout; ``c_mat``: the recovery of the kept observables; ``horizon`` H
+    [steps]; ``options``: :data:`koopman_models.params.MULTISTEP_OPTIONS`; ``angle_outputs``:
+    outputs wrapped to (-π, π]; ``max_radius``: the spectral bound a refinement must keep
+    (None: no bound); ``criterion``: the acceptance criterion (None: the lifted full-length
+    error of the training rollouts).
+    """
+
+    outputs: np.ndarray
+    inputs: np.ndarray
+    lengths: Sequence[int]
+    c_mat: np.ndarray
+    horizon: int
+    options: Mapping[str, Any]
+    angle_outputs: Sequence[int]
+    bilinear: bool
+    max_radius: float | None = None
+    criterion: Criterion | None = None
+
+
+def refined_multistep(
+    fit: LinearFit, psi_all: np.ndarray, setup: MultistepSetup, fit_info: dict[str, Any]
+) -> LinearFit:
+    """``fit`` refined on H-step windows (module docstring); diagnostics in
+    ``fit_info["multistep"]`` (the info of ``refine_multistep`` plus ``"solution"``:
+    ``"multistep"`` or ``"one-step"``, and ``"radius"`` before / after).
+
+    ``psi_all`` (N_all, d0): the full basis at every training state, rollouts stacked.
+    """
+    outputs, inputs, lengths = setup.outputs, setup.inputs, setup.lengths
+    max_radius, bilinear = setup.max_radius, setup.bilinear
+    s_starts = np.cumsum([0, *[t + 1 for t in lengths[:-1]]])
+    u_starts = np.cumsum([0, *lengths[:-1]])
+    kept = fit.kept
+    z = [psi_all[s : s + t + 1][:, kept] for s, t in zip(s_starts, lengths, strict=True)]
+    y = [outputs[s : s + t + 1] for s, t in zip(s_starts, lengths, strict=True)]
+    u = [inputs[s : s + t] for s, t in zip(u_starts, lengths, strict=True)]
+    a, b, n_mat, info = refine_multistep(
+        fit.a, fit.b, fit.n if bilinear else None, setup.c_mat, z, y, u,
+        horizon=setup.horizon, constant_index=fit.constant,
+        angle_outputs=list(setup.angle_outputs), criterion=setup.criterion,
+        **dict(setup.options),
+    )  # fmt: skip
+    info = dict(info)
+    info["radius_before"] = float(spectral_radius(fit.a, constant_index=fit.constant))
+    info["radius"] = float(spectral_radius(a, constant_index=fit.constant))
+    if info["accepted"] and max_radius is not None and info["radius"] > max_radius:
+        reason = (
+            f"the refinement raised the spectral radius to {info['radius']:.6g} > "
+            f"{max_radius:g}, the bound of the stable fit"
+        )
+        warnings.warn(
+            f"multistep refinement not kept: {reason}; the stable one-step solution is used",
+            RuntimeWarning,
+            stacklevel=3,
+        )
+        info.update(accepted=False, reason=reason, radius=info["radius_before"])
+    info["solution"] = "multistep" if info["accepted"] else "one-step"
+    fit_info["multistep"] = info
+    if not info["accepted"]:
+        return fit
+    n_out = fit.n if n_mat is None else np.ascontiguousarray(n_mat, dtype=float)
+    return LinearFit(
+        np.ascontiguousarray(a, dtype=float),
+        np.ascontiguousarray(b, dtype=float),
+        kept,
+        fit.constant,
+        n_out,
+    )

@@ -5,7 +5,7 @@ Instability criterion (applied to every candidate that can be selected)
 A fitted model is *unstable* and can never be selected when either
 
 1. its spectral radius without the constant mode exceeds ``1 + radius_tol``
-   (:func:`koopman_models.stability.spectral_radius`; default ``radius_tol = 1e-3``, i.e. a
+   (:func:`koopman_models.fit.stability.spectral_radius`; default ``radius_tol = 1e-3``, i.e. a
    mode may grow by at most ``e^{10^{-3} T}``, ×11 over a 2450-step horizon), or
 2. one of its *stress rollouts* becomes non-finite or leaves the box
    ``|x̂_j - c_j| ≤ divergence_factor · w_j`` (``c_j``, ``w_j``: centre and width of state ``j``
@@ -52,20 +52,21 @@ import copy
 import math
 import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from koopman_models.blas_threads import single_blas_thread
 from koopman_models.data import Trajectory
-from koopman_models.metrics import trajectory_errors
 from koopman_models.model_factory import make_model
-from koopman_models.rollout import trajectory_predictions
+from koopman_models.predict.metrics import trajectory_errors
+from koopman_models.predict.rollout import trajectory_predictions
 
 __all__ = [
     "DEFAULT_STRESS",
     "STRESS_SOURCES",
+    "Candidate",
     "ExtraScores",
     "StabilityRule",
     "StressRollouts",
@@ -74,6 +75,16 @@ __all__ = [
     "evaluate_group",
     "state_deviations",
 ]
+
+
+@dataclass
+class Candidate:
+    """One distinct basis: its model configuration, size and the grid points that give it."""
+
+    config: dict[str, Any]
+    n_initial: int
+    pq: list[tuple[Any, Any]] = field(default_factory=list)
+
 
 #: ``extra_scores(model, row) -> Mapping[str, Any]``: further columns of a candidate's row.
 ExtraScores = Callable[[Any, Mapping[str, Any]], Mapping[str, Any]]

@@ -53,16 +53,26 @@ error (zero for the constant, whose row is fitted exactly).
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from koopman_models.checks import as_2d, check_choice
+from koopman_models.fit.least_squares import (
+    LinearFit,
+    QRFactorization,
+    bilinear_regressors,
+    solve_on,
+    stack_input_matrix,
+)
 
 __all__ = [
     "PAPER_EPS",
     "VARIANTS",
     "accuracy_errors",
     "order_one_mask",
+    "prune_and_refit",
     "prune_mask",
     "pruning_threshold",
 ]
@@ -248,3 +258,43 @@ def prune_mask(
     if constant_index is not None:
         keep[constant_index] = True
     return keep
+
+
+# -- The pruning step of a fit (``prune="robust" | "paper"``).
+
+
+def prune_and_refit(
+    fit: LinearFit,
+    fac: QRFactorization,
+    psi_x: np.ndarray,
+    psi_y: np.ndarray,
+    inputs: np.ndarray,
+    alpha_set: np.ndarray,
+    constant_full: int,
+    variant: str,
+    alpha: float,
+    fit_info: dict[str, Any],
+) -> tuple[LinearFit, np.ndarray]:
+    """Prune ``fit`` once and refit on the kept observables.
+
+    ``psi_x`` / ``psi_y`` hold the full basis; the errors and the threshold go to ``fit_info``
+    (``"pruning_errors"``, ``"pruning_threshold"``). Returns the (re)fit and the pruned
+    multi-indices, shape ``(j, m)``.
+    """
+    kept = fit.kept
+    order1 = np.abs(alpha_set).sum(axis=1) == 1
+    px, py = psi_x[:, kept], psi_y[:, kept]
+    u_reg, b_reg = inputs, fit.b
+    if fac.bilinear:  # the products u_i ψ_j are inputs of the one-step residual
+        assert fit.n is not None
+        u_reg = bilinear_regressors(px, inputs, fit.constant)
+        b_reg = stack_input_matrix(fit.b, fit.n, fit.constant)
+    errors = accuracy_errors(px, py, u_reg, fit.a, b_reg, variant=variant)
+    prot_k = order1[kept]
+    mask = prune_mask(errors, prot_k, constant_index=fit.constant)
+    fit_info["pruning_errors"] = errors
+    fit_info["pruning_threshold"] = pruning_threshold(errors, prot_k)
+    if mask.all():
+        return fit, np.zeros((0, alpha_set.shape[1]), dtype=np.int64)
+    pruned = alpha_set[kept[~mask]]
+    return solve_on(fac, kept[mask], constant_full, alpha), pruned

@@ -1,8 +1,8 @@
 """One model-loading function for every package: :func:`load_model`.
 
 Controllers, surrogate environments and experiment jobs accept a fitted model or the path of one
-saved by :meth:`koopman_models.edmd.PQEDMD.save`; this is the single place that turns either into
-a checked :class:`~koopman_models.edmd.PQEDMD`.
+saved by :meth:`koopman_models.pq_edmd.PQEDMD.save`; this is the single place that turns either into
+a checked :class:`~koopman_models.pq_edmd.PQEDMD`.
 """
 
 from __future__ import annotations
@@ -12,19 +12,19 @@ from typing import Any
 
 import numpy as np
 
-from koopman_models.edmd import PQEDMD
+from koopman_models.pq_edmd import PQEDMD
 
 __all__ = ["load_model"]
 
 
 def load_model(source: Any, *, require_inputs: bool = True) -> PQEDMD:
-    """A fitted, consistent :class:`~koopman_models.edmd.PQEDMD` from a model or a saved path.
+    """A fitted, consistent :class:`~koopman_models.pq_edmd.PQEDMD` from a model or a saved path.
 
     Parameters
     ----------
     source : PQEDMD or str or pathlib.Path
         A fitted model (returned as it is, not copied) or the path of a file of
-        :meth:`PQEDMD.save <koopman_models.edmd.PQEDMD.save>`.
+        :meth:`PQEDMD.save <koopman_models.pq_edmd.PQEDMD.save>`.
     require_inputs : bool, default True
         Refuse a model without inputs (``B`` with no column): controllers and the surrogate
         environment need ``r >= 1``.
@@ -41,7 +41,8 @@ def load_model(source: Any, *, require_inputs: bool = True) -> PQEDMD:
         When the source is not a PQEDMD or a path, the model is not fitted, has no inputs (with
         ``require_inputs``), or its ``A`` ``(d, d)``, ``B`` ``(d, r)``, ``C`` ``(·, d)`` are
         inconsistent; the message names the problem and, for a path, the path. A corrupt or
-        foreign file raises the ValueError of :meth:`PQEDMD.load <koopman_models.edmd.PQEDMD.load>`.
+        foreign file raises the ValueError of :meth:`PQEDMD.load
+        <koopman_models.pq_edmd.PQEDMD.load>`.
 
     Examples
     --------

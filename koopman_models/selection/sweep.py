@@ -2,17 +2,19 @@ r"""Sweep of bases (families × p × q × options) with deduplication and stabil
 
 The one selection engine of the project, in small modules:
 
-- :mod:`koopman_models.sweep_grid`: grid expansion; grid points with the same index set (for the
+- :mod:`koopman_models.selection.grid`: grid expansion; grid points with the same index set (for the
   same family and options) are one candidate, fitted once, as the paper does;
-- :mod:`koopman_models.candidate`: evaluation of one candidate (fit on ``train``, validation
+- :mod:`koopman_models.selection.candidate`: evaluation of one candidate (fit on ``train``,
+validation
   errors, the instability criterion, the optional ``extra_scores`` hook);
-- :mod:`koopman_models.selection`: the rule "smallest validation ``criterion`` among the stable
-  candidates, first in grid order on ties" (:func:`~koopman_models.selection.select_best`, usable
+- :mod:`koopman_models.selection.rule`: the rule "smallest validation ``criterion`` among the stable
+  candidates, first in grid order on ties" (:func:`~koopman_models.selection.rule.select_best`,
+  usable
   on any table rows); if no model is stable, the least diverging one
-  (:func:`~koopman_models.selection.select_least_diverging`) with a warning;
+  (:func:`~koopman_models.selection.rule.select_least_diverging`) with a warning;
 - :mod:`koopman_models.model_factory`: :func:`~koopman_models.model_factory.make_model`, the
   estimator of a grid configuration;
-- :mod:`koopman_models.sweep_result`: :class:`SweepResult` and its CSV / markdown export.
+- :mod:`koopman_models.selection.result`: :class:`SweepResult` and its CSV / markdown export.
 
 Every distinct basis is fitted on ``train`` and judged on ``validation`` only; the test set is
 never an argument (held-out scores can be added to the rows with ``extra_scores``).
@@ -73,27 +75,35 @@ import itertools
 import math
 import time
 import warnings
-from collections.abc import Mapping, Sequence
+from collections.abc import Hashable, Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
-from koopman_models.candidate import DEFAULT_STRESS, ExtraScores, StabilityRule
+from koopman_models.bases.polynomials import FAMILIES, get_family
 from koopman_models.checks import check_choice, is_integer
-from koopman_models.data import as_trajectories
+from koopman_models.data import Trajectory, as_trajectories
 from koopman_models.model_factory import make_model
 from koopman_models.params import (
     INPUT_MODELS,
     PRUNE_VARIANTS,
+    RENAMED_STABILIZE,
     STABILIZE_METHODS,
     STABLE_FIT_METHODS,
     TRIG_MODES,
     check_predictor,
     check_relift_margin,
 )
-from koopman_models.polynomials import FAMILIES, get_family
-from koopman_models.selection import CRITERIA, select_best, select_least_diverging
-from koopman_models.sweep_grid import Grid, grid_values, table_row
-from koopman_models.sweep_result import TABLE_COLUMNS, SweepResult
-from koopman_models.sweep_run import check_in_order, evaluate_all
+from koopman_models.selection.candidate import (
+    DEFAULT_STRESS,
+    Candidate,
+    ExtraScores,
+    StabilityRule,
+    check_group,
+    evaluate_group,
+)
+from koopman_models.selection.grid import Grid, grid_values, table_row
+from koopman_models.selection.result import TABLE_COLUMNS, SweepResult
+from koopman_models.selection.rule import CRITERIA, select_best, select_least_diverging
 
 __all__ = [
     "CRITERIA",
@@ -105,10 +115,17 @@ __all__ = [
     "DEFAULT_VARIANTS",
     "FAMILIES",
     "TABLE_COLUMNS",
+    "SweepPlan",
     "SweepResult",
+    "check_in_order",
+    "evaluate_all",
+    "fit_key",
     "make_model",
+    "run_sweep",
+    "score_value",
     "select_best",
     "sweep",
+    "sweep_plan",
 ]
 
 #: Families of a sweep: all seven. Without pruning (the default grid) they span the same
@@ -182,7 +199,7 @@ def sweep(
     trig : sequence of int, optional
         Angle states for the trigonometric embedding (e.g. ``[2]``), one option for the whole grid.
     trig_mode, inputs, predictor : value or sequence of values, optional
-        Grid dimensions of :class:`koopman_models.edmd.PQEDMD` (``"append"`` / ``"replace"``,
+        Grid dimensions of :class:`koopman_models.pq_edmd.PQEDMD` (``"append"`` / ``"replace"``,
         ``"linear"`` / ``"bilinear"``, ``"lifted"`` / ``"relifted"``). When none of the option
         dimensions ``trig_mode``, ``inputs``, ``predictor``, ``prune``, ``stabilize`` is given
         (all None, the default), the grid is the recommended one: the :data:`DEFAULT_VARIANTS`
@@ -197,9 +214,9 @@ def sweep(
         chooses (:data:`DEFAULT_RELIFT_MARGINS`).
     alpha : value or sequence of values, default (0.0,)
     prune, stabilize : value or sequence of values, optional
-        Further grid dimensions passed to :class:`koopman_models.edmd.PQEDMD` (``prune``: None,
+        Further grid dimensions passed to :class:`koopman_models.pq_edmd.PQEDMD` (``prune``: None,
         "robust", "paper"; ``stabilize``: None or a method of
-        :mod:`koopman_models.stability`); None: not given (no pruning / stabilisation), a
+        :mod:`koopman_models.fit.stability`); None: not given (no pruning / stabilisation), a
         sequence such as ``[None]`` is an explicit grid (see ``trig_mode``).
     family_params : dict of family name to dict, optional
         E.g. ``{"jacobi": {"a": 5, "b": 3}}``; families not listed use their defaults.
@@ -212,12 +229,12 @@ def sweep(
     divergence_factor : float, default 10
         Stress rollouts must stay within this many state widths of the data's centre; the
         ``trig`` states count as angles, their distance taken on the circle
-        (:mod:`koopman_models.candidate`).
+        (:mod:`koopman_models.selection.candidate`).
     radius_tol : float, default 1e-3
         Spectral radii up to ``1 + radius_tol`` count as stable.
     stress : str or sequence of str, optional
         Sources of the stress rollouts of the stability rule
-        (:data:`koopman_models.candidate.STRESS_SOURCES`): the validation and training
+        (:data:`koopman_models.selection.candidate.STRESS_SOURCES`): the validation and training
         trajectories' first states with their inputs repeated ``long_horizon`` times, and both
         with the inputs' sign flipped. Training and validation data only. None (default): all
         three for the recommended grid (no option dimension given, see ``trig_mode``), the
@@ -228,7 +245,7 @@ def sweep(
         True: every candidate gets the stability verdict (``status`` ``"ok"`` / ``"diverged"``
         / ``"unstable"``). False: the stress rollouts run in the order of the validation error
         until a candidate passes, the others keep ``status="unchecked"`` (same selection, a
-        fraction of the cost; :mod:`koopman_models.sweep_run`). None (default): True when
+        fraction of the cost; :mod:`koopman_models.selection.sweep`). None (default): True when
         ``extra_scores`` is given (per-candidate analyses want every verdict), else False.
     max_observables : int, optional
         Passed to the model (larger bases are refused before allocation and get an error row).
@@ -239,7 +256,7 @@ def sweep(
     keep_models : bool, default False
         Keep every fitted model in ``result.models`` (otherwise only the best, refitted).
     model_kw : dict, optional
-        Further keyword arguments of :class:`~koopman_models.edmd.PQEDMD` (e.g. ``scaling``).
+        Further keyword arguments of :class:`~koopman_models.pq_edmd.PQEDMD` (e.g. ``scaling``).
     extra_scores : callable, optional
         ``extra_scores(model, row) -> Mapping[str, Any]``, run in the worker on every fitted
         model (unstable ones too; not on failed fits) right after its evaluation; ``row`` is the
@@ -271,31 +288,110 @@ def sweep(
     """
     t_start = time.perf_counter()
     tr, va = _checked_data(train, validation)
-    check_choice(criterion, CRITERIA, "criterion")
-    if not is_integer(long_horizon) or long_horizon < 1:
-        raise ValueError(f"long_horizon must be an integer >= 1, got {long_horizon!r}")
-    if not divergence_factor > 0 or not radius_tol >= 0:
-        raise ValueError("divergence_factor must be > 0 and radius_tol >= 0")
-    if not is_integer(n_jobs) or n_jobs == 0:
-        raise ValueError(f"n_jobs must be a non-zero integer, got {n_jobs!r}")
+    plan = sweep_plan(
+        tr[0].n_states, families, p, q, trig, trig_mode=trig_mode, inputs=inputs,
+        predictor=predictor, relift_margin=relift_margin, alpha=alpha, prune=prune,
+        stabilize=stabilize, family_params=family_params, full_tensor=full_tensor,
+        criterion=criterion, long_horizon=long_horizon, divergence_factor=divergence_factor,
+        radius_tol=radius_tol, stress=stress, check_all=check_all,
+        max_observables=max_observables, n_jobs=n_jobs, model_kw=model_kw,
+        extra_scores=extra_scores,
+    )  # fmt: skip
+    return run_sweep(plan, tr, va, progress=progress, keep_models=keep_models, t_start=t_start)
+
+
+@dataclass(frozen=True)
+class SweepPlan:
+    """A checked sweep before any fit: its grid, the distinct candidates and the rule's options.
+
+    Built by :func:`sweep_plan` (the arguments of :func:`sweep`, checked), run by
+    :func:`run_sweep`.
+    """
+
+    grid: Grid
+    candidates: list[Candidate]
+    rows: list[dict[str, Any]]
+    configs: list[dict[str, Any]]
+    model_kw: dict[str, Any]
+    criterion: str
+    long_horizon: int
+    divergence_factor: float
+    radius_tol: float
+    stress: tuple[str, ...]
+    check_all: bool
+    n_jobs: int
+    extra_scores: ExtraScores | None
+
+    def settings(self) -> dict[str, Any]:
+        """The sweep's settings as :attr:`SweepResult.settings` records them."""
+        grid = self.grid
+        return {
+            "families": grid.families,
+            "p": grid.p,
+            "q": grid.q,
+            "trig": grid.trig,
+            "trig_mode": tuple(dict.fromkeys(v["trig_mode"] for v in grid.variants)),
+            "variants": grid.variants,
+            "alpha": grid.alpha,
+            "prune": grid.prune,
+            "stabilize": grid.stabilize,
+            "family_params": grid.family_params,
+            "full_tensor": grid.full_tensor,
+            "criterion": self.criterion,
+            "long_horizon": self.long_horizon,
+            "divergence_factor": self.divergence_factor,
+            "radius_tol": self.radius_tol,
+            "stress": self.stress,
+            "angles": tuple(grid.trig or ()),
+            "check_all": self.check_all,
+            "n_jobs": self.n_jobs,
+            "model_kw": self.model_kw,
+            "extra_scores": self.extra_scores,
+        }
+
+
+def sweep_plan(
+    n_states: int,
+    families: Sequence[str] | str = DEFAULT_FAMILIES,
+    p: Sequence[int] | int = DEFAULT_P,
+    q: Sequence[float] | float = DEFAULT_Q,
+    trig: Sequence[int] | None = None,
+    *,
+    trig_mode: Sequence[str] | str | None = None,
+    inputs: Sequence[str] | str | None = None,
+    predictor: Sequence[str] | str | None = None,
+    relift_margin: Sequence[float | None] | float | None = DEFAULT_RELIFT_MARGINS,
+    alpha: Sequence[float] | float = (0.0,),
+    prune: Sequence[str | None] | str | None = None,
+    stabilize: Sequence[str | None] | str | None = None,
+    family_params: Mapping[str, Mapping[str, float]] | None = None,
+    full_tensor: bool = False,
+    criterion: str = "mean_abs",
+    long_horizon: int = 10,
+    divergence_factor: float = 10.0,
+    radius_tol: float = 1e-3,
+    stress: Sequence[str] | str | None = None,
+    check_all: bool | None = None,
+    max_observables: int | None = None,
+    n_jobs: int = 1,
+    model_kw: Mapping[str, Any] | None = None,
+    extra_scores: ExtraScores | None = None,
+) -> SweepPlan:
+    """The grid of :func:`sweep` (same arguments, for data of ``n_states`` states), checked and
+    expanded into its distinct candidates; nothing is fitted. ValueError as :func:`sweep`."""
+    _check_run_options(criterion, long_horizon, divergence_factor, radius_tol, n_jobs)
     if extra_scores is not None and not callable(extra_scores):
         raise ValueError(
             f"extra_scores must be a callable (model, row) -> dict, got {extra_scores!r}"
         )
-    if check_all is None:
-        check_all = extra_scores is not None
-
     recommended = all(v is None for v in (trig_mode, inputs, predictor, prune, stabilize))
-    fams = grid_values(families)
     if stress is None:
         stress = DEFAULT_STRESS if recommended else ("validation",)
-    stress_sources = grid_values(stress)
-    variants = _variants(trig_mode, inputs, predictor, relift_margin, recommended)
     grid = Grid(
-        families=fams,
+        families=grid_values(families),
         p=grid_values(p),
         q=(None,) if full_tensor else grid_values(q),
-        variants=variants,
+        variants=_variants(trig_mode, inputs, predictor, relift_margin, recommended),
         alpha=grid_values(alpha),
         prune=grid_values(prune),
         stabilize=grid_values(stabilize),
@@ -303,56 +399,124 @@ def sweep(
         family_params={k: dict(v) for k, v in (family_params or {}).items()},
         full_tensor=bool(full_tensor),
     )
-    empty = grid.empty_dimensions()
-    if empty:
-        raise ValueError(f"empty sweep grid: no values for {', '.join(empty)}")
-    unknown = set(grid.family_params) - set(fams)
-    if unknown:
-        raise ValueError(f"family_params for families not in the sweep: {sorted(unknown)}")
-    for fam in fams:  # an unknown family or a bad parameter fails the sweep, not a row of it
-        get_family(fam, **grid.family_params.get(fam, {}))
-    # likewise an unknown option value (it would fail every fit of the grid, one by one)
-    for name, values, allowed in (
-        ("prune", grid.prune, PRUNE_VARIANTS),
-        ("stabilize", grid.stabilize, STABLE_FIT_METHODS + STABILIZE_METHODS),
-    ):
-        bad = [v for v in values if v is not None and v not in allowed]
-        if bad:
-            raise ValueError(f"{name} must be None or one of {allowed}, got {bad[0]!r}")
+    _check_grid(grid)
     mkw = dict(model_kw or {})
     if max_observables is not None:
         mkw["max_observables"] = int(max_observables)
     index_tol = float(mkw.get("index_tol", 1e-9))
-    candidates, rows = grid.expand(tr[0].n_states, mkw.get("functions"), index_tol)
-    configs = [{**c.config, **mkw} for c in candidates]
-
-    rule = StabilityRule.for_data(
-        tr,
-        va,
-        stress=stress_sources,
+    candidates, rows = grid.expand(n_states, mkw.get("functions"), index_tol)
+    return SweepPlan(
+        grid=grid,
+        candidates=candidates,
+        rows=rows,
+        configs=[{**c.config, **mkw} for c in candidates],
+        model_kw=mkw,
+        criterion=criterion,
         long_horizon=int(long_horizon),
         divergence_factor=float(divergence_factor),
         radius_tol=float(radius_tol),
-        angles=tuple(grid.trig or ()),  # the trig states are angles: deviations on the circle
+        stress=grid_values(stress),
+        check_all=extra_scores is not None if check_all is None else bool(check_all),
+        n_jobs=int(n_jobs),
+        extra_scores=extra_scores,
     )
-    results = evaluate_all(
-        configs, [c.n_initial for c in candidates], tr, va, rule, keep_models=bool(keep_models),
-        extra_scores=extra_scores, reserved=TABLE_COLUMNS, judge=bool(check_all),
-        n_jobs=int(n_jobs), progress=progress,
-    )  # fmt: skip
 
+
+def _check_run_options(
+    criterion: str, long_horizon: Any, divergence_factor: Any, radius_tol: Any, n_jobs: Any
+) -> None:
+    check_choice(criterion, CRITERIA, "criterion")
+    if not is_integer(long_horizon) or long_horizon < 1:
+        raise ValueError(f"long_horizon must be an integer >= 1, got {long_horizon!r}")
+    if not divergence_factor > 0 or not radius_tol >= 0:
+        raise ValueError("divergence_factor must be > 0 and radius_tol >= 0")
+    if not is_integer(n_jobs) or n_jobs == 0:
+        raise ValueError(f"n_jobs must be a non-zero integer, got {n_jobs!r}")
+
+
+def _check_grid(grid: Grid) -> None:
+    """An empty dimension, an unknown family, family parameter or option value fails the sweep
+    at once, not every fit of it one by one."""
+    empty = grid.empty_dimensions()
+    if empty:
+        raise ValueError(f"empty sweep grid: no values for {', '.join(empty)}")
+    unknown = set(grid.family_params) - set(grid.families)
+    if unknown:
+        raise ValueError(f"family_params for families not in the sweep: {sorted(unknown)}")
+    for fam in grid.families:
+        get_family(fam, **grid.family_params.get(fam, {}))
+    for name, values, allowed in (
+        ("prune", grid.prune, PRUNE_VARIANTS),
+        (
+            "stabilize",
+            grid.stabilize,
+            (*STABLE_FIT_METHODS, *STABILIZE_METHODS, *RENAMED_STABILIZE),
+        ),
+    ):
+        bad = [v for v in values if v is not None and v not in allowed]
+        if bad:
+            raise ValueError(f"{name} must be None or one of {allowed}, got {bad[0]!r}")
+
+
+def run_sweep(
+    plan: SweepPlan,
+    train: Sequence[Trajectory],
+    validation: Sequence[Trajectory],
+    *,
+    progress: bool = True,
+    keep_models: bool = False,
+    t_start: float | None = None,
+) -> SweepResult:
+    """Fit every candidate of ``plan`` on ``train``, judge it on ``validation`` and select
+    (:func:`sweep`'s run; the trajectories as :func:`_checked_data` returns them)."""
+    t_start = time.perf_counter() if t_start is None else t_start
+    tr, va = list(train), list(validation)
+    rule = StabilityRule.for_data(
+        tr,
+        va,
+        stress=plan.stress,
+        long_horizon=plan.long_horizon,
+        divergence_factor=plan.divergence_factor,
+        radius_tol=plan.radius_tol,
+        angles=tuple(plan.grid.trig or ()),  # the trig states are angles: deviations on the circle
+    )
+    configs = plan.configs
+    results = evaluate_all(
+        configs, [c.n_initial for c in plan.candidates], tr, va, rule,
+        keep_models=bool(keep_models), extra_scores=plan.extra_scores, reserved=TABLE_COLUMNS,
+        judge=plan.check_all, n_jobs=plan.n_jobs, progress=progress,
+    )  # fmt: skip
     table: list[dict[str, Any]] = []
     models: dict[int, Any] = {}
-    for cid, (cand, (res, extra, model)) in enumerate(zip(candidates, results, strict=True)):
+    for cid, (cand, (res, extra, model)) in enumerate(zip(plan.candidates, results, strict=True)):
         row = table_row(cid, cand, res)
         row.update(extra)
         table.append(row)
         if model is not None:
             models[cid] = model
     checked: dict[int, Any] = {}
-    if not check_all:  # the stress rollouts of the candidates in the selection's order only
-        checked = check_in_order(table, configs, tr, rule, models, criterion, int(n_jobs))
+    if not plan.check_all:  # the stress rollouts of the candidates in the selection's order only
+        checked = check_in_order(table, configs, tr, rule, models, plan.criterion, plan.n_jobs)
+    best_row = _selected_row(table, plan.criterion)
+    cid = best_row["id"]
+    if cid not in models:
+        models[cid] = checked[cid] if cid in checked else make_model(configs[cid]).fit(tr)
+    return SweepResult(
+        best=models[cid],
+        best_row=best_row,
+        table=table,
+        rows=plan.rows,
+        models=models,
+        criterion=plan.criterion,
+        settings=plan.settings(),
+        elapsed=time.perf_counter() - t_start,
+        configs=configs,
+    )
 
+
+def _selected_row(table: list[dict[str, Any]], criterion: str) -> dict[str, Any]:
+    """The selected row, marked: the best stable one, else the least diverging (with a warning);
+    ValueError when every fit failed."""
     best_row = select_best(table, criterion)
     if best_row is not None:
         best_row["selected_as"] = "stable"
@@ -369,48 +533,10 @@ def sweep(
             f"{best_row['id']}, status {best_row['status']!r}, 10x deviation "
             f"{best_row['long_max_dev']:.3g} state widths): use it with care",
             UserWarning,
-            stacklevel=2,
+            stacklevel=4,
         )
     best_row["selected"] = True
-    cid = best_row["id"]
-    if cid not in models:
-        models[cid] = checked[cid] if cid in checked else make_model(configs[cid]).fit(tr)
-    best = models[cid]
-
-    settings = {
-        "families": fams,
-        "p": grid.p,
-        "q": grid.q,
-        "trig": grid.trig,
-        "trig_mode": tuple(dict.fromkeys(v["trig_mode"] for v in grid.variants)),
-        "variants": grid.variants,
-        "alpha": grid.alpha,
-        "prune": grid.prune,
-        "stabilize": grid.stabilize,
-        "family_params": grid.family_params,
-        "full_tensor": bool(full_tensor),
-        "criterion": criterion,
-        "long_horizon": int(long_horizon),
-        "divergence_factor": float(divergence_factor),
-        "radius_tol": float(radius_tol),
-        "stress": stress_sources,
-        "angles": rule.angles,
-        "check_all": bool(check_all),
-        "n_jobs": int(n_jobs),
-        "model_kw": mkw,
-        "extra_scores": extra_scores,
-    }
-    return SweepResult(
-        best=best,
-        best_row=best_row,
-        table=table,
-        rows=rows,
-        models=models,
-        criterion=criterion,
-        settings=settings,
-        elapsed=time.perf_counter() - t_start,
-        configs=configs,
-    )
+    return best_row
 
 
 def _variants(
@@ -464,3 +590,148 @@ def _checked_data(train: Any, validation: Any) -> tuple[list[Any], list[Any]]:
             "the training sampling time"
         )
     return tr, va
+
+
+# -- Running a sweep's candidates: one fit per clipping-margin group, stability checks in order.
+
+
+def fit_key(cid: int, config: Mapping[str, Any]) -> Hashable:
+    """Configurations with the same key have the same fit: re-lifted ones without
+    ``multistep`` that differ only in ``relift_margin``; any other has its own (``cid``)."""
+    if config.get("predictor") != "relifted" or config.get("multistep") is not None:
+        return ("own", cid)
+    return tuple(sorted((k, repr(v)) for k, v in config.items() if k != "relift_margin"))
+
+
+def _groups(configs: Sequence[Mapping[str, Any]], ids: Sequence[int]) -> list[list[int]]:
+    """``ids`` grouped by :func:`fit_key`, groups in the order of their first id."""
+    groups: dict[Hashable, list[int]] = {}
+    for cid in ids:
+        groups.setdefault(fit_key(cid, configs[cid]), []).append(cid)
+    return list(groups.values())
+
+
+def _parallel(jobs: list[Any], n_jobs: int) -> list[Any]:
+    """Run ``(fn, args, kwargs)`` jobs in order, here or in joblib workers."""
+    if n_jobs == 1 or len(jobs) <= 1:
+        return [fn(*a, **kw) for fn, a, kw in jobs]
+    from joblib import Parallel
+
+    return list(Parallel(n_jobs=n_jobs)(jobs))
+
+
+def evaluate_all(
+    configs: list[dict[str, Any]],
+    sizes: list[int],
+    tr: list[Trajectory],
+    va: list[Trajectory],
+    rule: StabilityRule,
+    *,
+    keep_models: bool,
+    extra_scores: ExtraScores | None,
+    reserved: Sequence[str],
+    judge: bool,
+    n_jobs: int,
+    progress: bool,
+) -> list[tuple[dict[str, Any], dict[str, Any], Any]]:
+    """``(result, extra, model)`` of every candidate, in candidate order (one fit per group)."""
+    from joblib import Parallel, delayed
+    from tqdm.auto import tqdm
+
+    groups = _groups(configs, range(len(configs)))
+    shared = (tr, va, rule, keep_models, extra_scores, reserved, judge)
+    jobs = (
+        delayed(evaluate_group)([configs[c] for c in g], [sizes[c] for c in g], *shared)
+        for g in groups
+    )
+    bar = tqdm(total=len(configs), disable=not progress, desc="sweep", unit="fit")
+    results: list[Any] = [None] * len(configs)
+    outputs = (
+        (fn(*a, **kw) for fn, a, kw in jobs)
+        if n_jobs == 1
+        else Parallel(n_jobs=n_jobs, return_as="generator")(jobs)
+    )
+    for g, out in zip(groups, outputs, strict=True):
+        for cid, res in zip(g, out, strict=True):
+            results[cid] = res
+        bar.update(len(g))
+    bar.close()
+    return results
+
+
+def score_value(row: Mapping[str, Any], column: str) -> float:
+    """``row[column]`` as a float, ``inf`` when missing, not a number or not finite (a table
+    cell read for ordering: a failed candidate sorts last)."""
+    try:
+        v = float(row.get(column, math.inf))
+    except (TypeError, ValueError):
+        return math.inf
+    return v if math.isfinite(v) else math.inf
+
+
+def check_in_order(
+    table: list[dict[str, Any]],
+    configs: list[dict[str, Any]],
+    tr: list[Trajectory],
+    rule: StabilityRule,
+    models: Mapping[int, Any],
+    criterion: str,
+    n_jobs: int,
+) -> dict[int, Any]:
+    """Apply the stability rule to the ``"unchecked"`` rows of ``table`` (updated in place) in
+    the order of ``val_<criterion>`` (module doc) until one passes.
+
+    ``models``: fitted models by id (used instead of a refit when present). Returns the
+    fitted models of the rows checked and kept in the table, by id.
+    """
+    from joblib import effective_n_jobs
+
+    column = "val_" + criterion
+    pending = [r for r in table if r["status"] == "unchecked"]
+    finite = sorted(
+        (r for r in pending if score_value(r, column) < math.inf),
+        key=lambda r: (score_value(r, column), r["id"]),
+    )
+    order = finite + [r for r in pending if score_value(r, column) == math.inf]
+    width = 1 if n_jobs == 1 else max(1, int(effective_n_jobs(n_jobs)))
+    checked: dict[int, Any] = {}
+    cache: dict[Hashable, Any] = {}  # the last batch's fitted models, by fit key
+    start = 0
+    while start < len(order):
+        # A batch: `width` fits, each with the following rows of the order that share it.
+        batch: list[list[int]] = []
+        keys: dict[Hashable, list[int]] = {}
+        pos = start
+        while pos < len(order):
+            cid = order[pos]["id"]
+            key = fit_key(cid, configs[cid])
+            if key not in keys:
+                if len(batch) == width:
+                    break
+                keys[key] = []
+                batch.append(keys[key])
+            keys[key].append(cid)
+            pos += 1
+        jobs = []
+        for g in batch:
+            key = fit_key(g[0], configs[g[0]])
+            model = models.get(g[0], cache.get(key))
+            jobs.append(
+                (check_group, ([configs[c] for c in g], [table[c] for c in g], tr, rule, model), {})
+            )
+        outputs = _parallel(jobs, n_jobs)
+        cache = {}
+        updates: dict[int, tuple[dict[str, Any], Any]] = {}
+        for g, out in zip(batch, outputs, strict=True):
+            for cid, res in zip(g, out, strict=True):
+                updates[cid] = res
+            cache[fit_key(g[0], configs[g[0]])] = out[0][1]
+        # Record in the selection order; stop at the first pass (later ones are discarded).
+        for row in order[start:pos]:
+            upd, model = updates[row["id"]]
+            row.update(upd)
+            checked[row["id"]] = model
+            if row["stable"]:
+                return checked
+        start = pos
+    return checked

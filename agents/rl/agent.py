@@ -4,7 +4,7 @@ An :class:`RLAgent` wraps a trained SB3 model together with what it needs to act
 state observation of the real env, ``s = [x, v, θ, ω]``:
 
 1. the observation map of its hyperparameters (``"wrapped"``: ``[x, v, wrap(θ), ω]``; ``"trig"``:
-   ``[x, v, cos θ, sin θ, ω]``; see :mod:`agents.hyperparams`), and
+   ``[x, v, cos θ, sin θ, ω]``; see :mod:`agents.rl.hyperparams`), and
 2. the frozen ``VecNormalize`` statistics, when the agent was trained with observation
    normalization.
 
@@ -52,14 +52,14 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import ArrayLike, NDArray
 
-from agents.hyperparams import (
+from agents.policy import StatePolicy
+from agents.rl.hyperparams import (
     FEATURES,
     NON_SB3_KEYS,
     check_algorithm,
     check_task,
     get_hyperparams,
 )
-from agents.policy import StatePolicy
 
 __all__ = [
     "ALGORITHM_CLASSES",
@@ -473,7 +473,7 @@ def make_agent(
     env_factory: Callable[..., Any] | None = None,
     **overrides: Any,
 ) -> RLAgent:
-    """Build an untrained agent with the hyperparameters of :mod:`agents.hyperparams`.
+    """Build an untrained agent with the hyperparameters of :mod:`agents.rl.hyperparams`.
 
     Parameters
     ----------

@@ -2,7 +2,7 @@ r"""Open-loop rollouts of a lifted (bi)linear predictor.
 
 :math:`z_{k+1} = A z_k + B u_k + \sum_i u_{k,i} N_i z_k`, :math:`\hat x_k = C z_k`:
 
-The input checks of :meth:`koopman_models.edmd.PQEDMD.predict` and the recursion itself (one
+The input checks of :meth:`koopman_models.pq_edmd.PQEDMD.predict` and the recursion itself (one
 matrix product per step for the whole batch; no loop over trajectories).
 """
 

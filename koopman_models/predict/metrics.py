@@ -14,7 +14,7 @@ taking its absolute value, so that an angle recovered with ``atan2`` is not char
 Examples
 --------
 >>> import numpy as np
->>> from koopman_models.metrics import trajectory_errors
+>>> from koopman_models.predict.metrics import trajectory_errors
 >>> e = trajectory_errors(np.zeros((3, 2)), np.array([[0.0, 1.0], [0.0, -1.0], [0.5, 0.0]]))
 >>> float(e["mean_abs"]), float(e["max_abs"])
 (0.4166666666666667, 1.0)

@@ -19,30 +19,33 @@ full tensor set :math:`\alpha_j \le p`) of the ``m`` embedded variables. The lif
     \hat x_k = C z_k
 
 (``N = 0`` for ``inputs="linear"``); the re-lifted predictor (``predictor="relifted"``,
-:mod:`koopman_models.relift`) retracts to the state and re-lifts every step.
+:mod:`koopman_models.predict.relift`) retracts to the state and re-lifts every step.
 
 
 Each step of :meth:`PQEDMD.fit` lives in a module of its own, which documents it:
 
-=============================  ===============================================================
+=============================  =============================================
 parameters                     :mod:`koopman_models.params`
-index set (size before alloc)  :mod:`koopman_models.index_set`
-embedding, scaling, Ψ          :mod:`koopman_models.lifting`
-least squares (one QR),        :mod:`koopman_models.least_squares`
+index set (size before alloc)  :mod:`koopman_models.bases.indices`
+embedding, scaling, Ψ          :mod:`koopman_models.bases.basis`
+least squares (one QR),        :mod:`koopman_models.fit.least_squares`
 dependent columns dropped
-pruning (eqs. 11-13)           :mod:`koopman_models.prune_step`
-multi-step refinement          :mod:`koopman_models.multistep_step`
-stabilisation                  :mod:`koopman_models.stabilize_step`
-state recovery ``C``           :mod:`koopman_models.recovery`
-rollouts                       :mod:`koopman_models.rollout`, :mod:`koopman_models.relift`
-operating-point linearisation  :mod:`koopman_models.statespace`
-state dict / files             :mod:`koopman_models.model_state`, :mod:`koopman_models.io`
-=============================  ===============================================================
+pruning (eqs. 11-13)           :mod:`koopman_models.fit.pruning`
+multi-step refinement          :mod:`koopman_models.fit.multistep`
+stabilisation                  :mod:`koopman_models.fit.stability`
+state recovery ``C``           :mod:`koopman_models.fit.state_recovery`
+rollouts                       :mod:`koopman_models.predict.rollout`,
+                               :mod:`koopman_models.predict.relift`
+operating-point linearisation  :mod:`koopman_models.predict.statespace`
+state dict / files             :mod:`koopman_models.io.model_state`,
+                               :mod:`koopman_models.io.files`
+=============================  =============================================
 
 Scaling
     ``scaling="domain"`` (default) maps the training range of every embedded variable onto the
     family's domain (``[-1, 1]`` for the finite-interval families; see
-    :class:`koopman_models.basis.AffineScaling` for the infinite ones), ``"standard"`` standardises
+    :class:`koopman_models.bases.basis.AffineScaling` for the infinite ones), ``"standard"``
+    standardises
     (zero mean, unit variance), ``"none"`` uses the raw variables. The fitted scale and offset are
     stored in ``scaling_`` and saved with the model.
 """
@@ -57,37 +60,36 @@ from typing import Any
 
 import numpy as np
 
+from koopman_models.bases.basis import lift_training_data, scaled_range
+from koopman_models.bases.embeddings import build_embedding
+from koopman_models.bases.indices import IndexSetSpec, check_custom_indices, require_enough_pairs
 from koopman_models.blas_threads import single_blas_thread
 from koopman_models.checks import as_float_array
 from koopman_models.data import as_trajectories
-from koopman_models.embeddings import build_embedding
-from koopman_models.estimator_params import ParamsMixin
-from koopman_models.index_set import IndexSetSpec, check_custom_indices, require_enough_pairs
-from koopman_models.io import invalid_file, read_state, write_state
-from koopman_models.least_squares import (
+from koopman_models.fit.least_squares import (
     DEFAULT_DEPENDENCY_TOL,
     QRFactorization,
     independent_columns,
     solve_on,
 )
-from koopman_models.lifting import lift_training_data, scaled_range
-from koopman_models.metrics import trajectory_errors
-from koopman_models.model_state import model_state, restore_state
-from koopman_models.multistep_step import refined_multistep, relifted_criterion
+from koopman_models.fit.multistep import MultistepSetup, refined_multistep, relifted_criterion
+from koopman_models.fit.pruning import prune_and_refit
+from koopman_models.fit.stability import eigenvalues, spectral_radius, stabilized
+from koopman_models.fit.state_recovery import recovery_matrix, state_rows
+from koopman_models.fit.symmetry import with_mirror_images
+from koopman_models.io.files import invalid_file, read_state, write_state
+from koopman_models.io.model_state import model_state, restore_state
 from koopman_models.params import (
     STABLE_FIT_METHODS,
+    ParamsMixin,
     check_params,
     check_predictor,
     check_relift_margin,
 )
-from koopman_models.prune_step import prune_and_refit
-from koopman_models.recovery import recovery_matrix, state_rows
-from koopman_models.relift import StepLifter, clipping_box, relifted_rollout
-from koopman_models.rollout import batched_inputs, linear_rollout, trajectory_predictions
-from koopman_models.stability import eigenvalues, spectral_radius
-from koopman_models.stabilize_step import stabilized
-from koopman_models.statespace import operating_point_matrices
-from koopman_models.symmetry import with_mirror_images
+from koopman_models.predict.metrics import trajectory_errors
+from koopman_models.predict.relift import StepLifter, clipping_box, relifted_rollout
+from koopman_models.predict.rollout import batched_inputs, linear_rollout, trajectory_predictions
+from koopman_models.predict.statespace import operating_point_matrices
 
 __all__ = [
     "DEFAULT_DEPENDENCY_TOL",
@@ -122,7 +124,7 @@ class PQEDMD(ParamsMixin):
     ----------
     family : str, default "legendre"
         Univariate family: "hermite", "legendre", "laguerre", "chebyshev_t", "chebyshev_u",
-        "gegenbauer", "jacobi" (see :func:`koopman_models.polynomials.get_family`).
+        "gegenbauer", "jacobi" (see :func:`koopman_models.bases.polynomials.get_family`).
     p : int, default 2
         Degree bound. p-q set :math:`\|\alpha\|_q < p` (so ``p = 1`` is the constant only); with
         ``full_tensor=True`` the traditional-EDMD set :math:`\alpha_j \le p`.
@@ -143,13 +145,14 @@ class PQEDMD(ParamsMixin):
     functions : dict, optional
         Extra named function embeddings ``{name: (state_index, function)}``, appended as
         variables; ``function`` is a name of
-        :data:`koopman_models.embeddings.FUNCTION_REGISTRY` (savable) or a callable (not savable).
+        :data:`koopman_models.bases.embeddings.FUNCTION_REGISTRY` (savable) or a callable (not
+        savable).
     scaling : {"domain", "standard", "none"}, default "domain"
         Affine scaling of the embedded variables, fitted on the training data.
     symmetry : (state_signs, input_signs), optional
         A mirror symmetry of the dynamics, entries ±1 (the cart-pendulum: ``((-1, -1, -1, -1),
         (-1,))``): every training rollout is fitted together with its mirror image
-        (:mod:`koopman_models.symmetry`; angles on the branch of the original; ``n_samples_``
+        (:mod:`koopman_models.fit.symmetry`; angles on the branch of the original; ``n_samples_``
         counts both).
     alpha : float, default 0.0
         Tikhonov regularisation of ``[A B N]`` (augmented least squares).
@@ -160,7 +163,7 @@ class PQEDMD(ParamsMixin):
         which a constant ``B`` cannot represent at large swings.
     predictor : {"lifted", "relifted"}, default "lifted"
         Default predictor of :meth:`predict` and :meth:`score`: the lifted recursion, or
-        re-lifting the recovered state every step (:mod:`koopman_models.relift`).
+        re-lifting the recovered state every step (:mod:`koopman_models.predict.relift`).
     relift_margin : float or None, default 0.25
         Re-lifting clips the scaled variables to the scaling's interval widened by this fraction
         of its width on each side (None: no clipping); bounded rollouts by construction.
@@ -168,22 +171,23 @@ class PQEDMD(ParamsMixin):
         Polynomial-accuracy pruning (eqs. 11-13) with the given error variant, then one refit.
     multistep : int or None, default None
         Horizon H [steps] of the multi-step refinement of ``[A B N]`` on H-step open-loop
-        windows of the training rollouts (:mod:`koopman_models.multistep`: cost, windows,
+        windows of the training rollouts (:mod:`koopman_models.fit.multistep`: cost, windows,
         stopping rule), after pruning. It refines the *lifted* recursion, also for
         ``predictor="relifted"``. Kept only if it lowers the full-length open-loop error of the
         training rollouts; otherwise (or if it diverges) the one-step solution stays, with a
         RuntimeWarning and ``fit_info_["multistep"]["accepted"] = False`` (and ``"reason"``).
     multistep_kw : dict, optional
         Options of the refinement (:data:`koopman_models.params.MULTISTEP_OPTIONS`).
-    stabilize : {None, "clip", "norm", "none", "soc", "schur_clip", "reflect"}, default None
-        Stabilisation of the final fit. ``"clip"`` / ``"norm"`` / ``"none"``: the final least
-        squares is replaced by :func:`koopman_models.stability.stable_fit` (whitened, truncated
+    stabilize : {None, "clip", "norm", "whiten", "soc", "schur_clip", "reflect"}, default None
+        Stabilisation of the final fit. ``"clip"`` / ``"norm"`` / ``"whiten"``: the final least
+        squares is replaced by :func:`koopman_models.fit.stability.stable_fit` (whitened, truncated
         least squares; ``"clip"`` then clips the unstable Schur modes, ``"norm"`` bounds the
-        spectral norm, ``"none"`` only whitens); ``"soc"``: by
-        :func:`koopman_models.stable_soc.stable_fit_soc` (ρ ≤ 1 by construction; measured on 12
+        spectral norm, ``"whiten"`` only whitens; ``"none"`` is its old name, deprecated);
+        ``"soc"``: by
+        :func:`koopman_models.fit.stability.stable_fit_soc` (ρ ≤ 1 by construction; measured on 12
         pendulum fits: residual and 245-step ε within ±3 % of ``"clip"``, 3-60x slower, so
         ``"clip"`` is the recommended stable fit); ``"schur_clip"`` / ``"reflect"``: the fitted
-        ``A`` goes through the data-free :func:`koopman_models.stability.stabilize`. Diagnostics
+        ``A`` goes through the data-free :func:`koopman_models.fit.stability.stabilize`. Diagnostics
         are in ``fit_info_["stability"]``. A data-aware stable fit precedes ``multistep``.
     stabilize_kw : dict, optional
         Keyword arguments of the stabilisation (e.g. ``max_radius``, ``margin``, ``rtol``).
@@ -194,7 +198,7 @@ class PQEDMD(ParamsMixin):
         Refuse larger index sets (checked with the size formula before anything is allocated).
     index_tol : float, default 1e-9
         Boundary tolerance of the p-q membership rule
-        (see :func:`koopman_models.indices.pq_indices`).
+        (see :func:`koopman_models.bases.indices.pq_indices`).
 
     Attributes
     ----------
@@ -328,31 +332,84 @@ class PQEDMD(ParamsMixin):
         n, r, dt = trajs[0].n_states, trajs[0].n_inputs, trajs[0].dt
         cfg = check_params(self.get_params(), n, r)
         trajs = with_mirror_images(trajs, cfg["symmetry"], cfg["trig"])
-        family = cfg["family_obj"]
         functions = dict(self.functions) if self.functions else None
         embedding = build_embedding(
             n, trig=cfg["trig"] or None, trig_mode=self.trig_mode, functions=functions
         )
-        m = embedding.n_outputs
+        n_pairs = sum(t.n_steps for t in trajs)
+        alpha_set = self._index_set(embedding.n_outputs, n_pairs, r, cfg)
+        data = lift_training_data(trajs, embedding, cfg["family_obj"], alpha_set, self.scaling)
+        lin, keep, n_independent, pruned, fit_info = self._one_step_fit(data, alpha_set, cfg)
 
-        # Index set: its size is checked before anything is allocated.
+        # Stabilisation and refinement keep the observables: C is known now.
+        final_mask = np.zeros(alpha_set.shape[0], dtype=bool)
+        final_mask[lin.kept] = True
+        basis = data.basis.subset(final_mask) if not final_mask.all() else data.basis
+        replace = self.trig_mode == "replace" and bool(cfg["trig"])
+        target_rows = None if replace else state_rows(embedding, n)
+        c_mat, recovery = recovery_matrix(
+            basis, data.psi_all[:, lin.kept], data.emb, data.states, target_rows
+        )
+        lin = self._refined_and_stabilized(lin, data, trajs, basis, c_mat, cfg, fit_info)
+
+        # Everything validated and computed: set the fitted state at once.
+        final_alpha = alpha_set[lin.kept]
+        self.family_ = cfg["family_obj"]
+        self.embedding_ = embedding
+        self.scaling_ = data.scaler
+        self.basis_ = basis
+        self.indices_initial_ = alpha_set
+        self.indices_ = final_alpha
+        self.dropped_ = {"dependent": alpha_set[~keep], "pruned": pruned}
+        self.n_observables_initial_ = int(alpha_set.shape[0])
+        self.n_observables_ = int(final_alpha.shape[0])
+        self.basis_size_ = {
+            "initial": int(alpha_set.shape[0]),
+            "independent": n_independent,
+            "final": int(final_alpha.shape[0]),
+        }
+        self.constant_index_ = lin.constant
+        self.A_ = lin.a
+        self.B_ = lin.b
+        self.N_ = np.ascontiguousarray(lin.n, dtype=float)
+        self.C_ = c_mat
+        self.t_range_ = scaled_range(data.scaler, data.emb)
+        self.recovery_ = recovery
+        self.n_states_ = n
+        self.n_inputs_ = r
+        self.n_embedded_ = embedding.n_outputs
+        self.dt_ = float(dt)
+        self.n_samples_ = int(n_pairs)
+        self.fit_info_ = fit_info
+        self.fit_time_ = time.perf_counter() - t_start
+        return self
+
+    # -- the steps of fit -----------------------------------------------------------------------
+
+    def _index_set(self, m: int, n_pairs: int, r: int, cfg: Mapping[str, Any]) -> np.ndarray:
+        """The multi-index set on ``m`` embedded variables; its size is checked (against the
+        cap and the number of snapshot pairs) before anything is allocated."""
         cap = int(self.max_observables)
         custom = None if self.indices is None else check_custom_indices(self.indices, m, cap)
         spec = IndexSetSpec(
             m, cfg["p"], cfg["q"], custom, bool(self.full_tensor), self.index_tol, cap
         )
-        d0 = spec.size()
-        n_pairs = sum(t.n_steps for t in trajs)
-        bilinear = cfg["bilinear"]
-        require_enough_pairs(n_pairs, d0, r, bilinear)
-        alpha_set = spec.build()
+        require_enough_pairs(n_pairs, spec.size(), r, cfg["bilinear"])
+        return spec.build()
 
-        data = lift_training_data(trajs, embedding, family, alpha_set, self.scaling)
+    def _one_step_fit(
+        self, data: Any, alpha_set: np.ndarray, cfg: Mapping[str, Any]
+    ) -> tuple[Any, np.ndarray, int, np.ndarray, dict[str, Any]]:
+        """One QR of the lifted data, dependent columns dropped (protected: the constant and the
+        order-one elements), the least squares, then pruning if asked.
 
-        # One QR; dependent columns dropped (protected: the constant and the order-one elements).
+        Returns ``(fit, keep, n_independent, pruned indices, fit_info)``.
+        """
+        m = alpha_set.shape[1]
         const0 = int(data.basis.constant_index)
         protected = np.abs(alpha_set).sum(axis=1) == 1
         protected[const0] = True
+        bilinear = cfg["bilinear"]
         fac = QRFactorization(
             data.psi_x, data.inputs, protected, float(self.dependency_tol),
             bilinear_constant=const0 if bilinear else None,
@@ -366,76 +423,71 @@ class PQEDMD(ParamsMixin):
             "dependency_residuals": fac.residuals,
         }
         fac.release_q()
-
         pruned = np.zeros((0, m), dtype=np.int64)
         if self.prune is not None:
             lin, pruned = prune_and_refit(
                 lin, fac, data.psi_x, data.psi_y, data.inputs, alpha_set, const0,
                 self.prune, cfg["alpha"], fit_info,
             )  # fmt: skip
-        # Stabilisation and refinement keep the observables: C is known now.
-        final_mask = np.zeros(alpha_set.shape[0], dtype=bool)
-        final_mask[lin.kept] = True
-        basis = data.basis.subset(final_mask) if not final_mask.all() else data.basis
-        final_alpha = alpha_set[lin.kept]
-        replace = self.trig_mode == "replace" and bool(cfg["trig"])
-        target_rows = None if replace else state_rows(embedding, n)
-        c_mat, recovery = recovery_matrix(
-            basis, data.psi_all[:, lin.kept], data.emb, data.states, target_rows
-        )
+        return lin, fac.keep, int(independent.size), pruned, fit_info
 
-        data_aware = self.stabilize in STABLE_FIT_METHODS  # replaces the least squares
-        bound = dict(self.stabilize_kw or {}).get("max_radius", 1.0)
+    def _refined_and_stabilized(
+        self,
+        lin: Any,
+        data: Any,
+        trajs: Sequence[Any],
+        basis: Any,
+        c_mat: np.ndarray,
+        cfg: Mapping[str, Any],
+        fit_info: dict[str, Any],
+    ) -> Any:
+        """The multi-step refinement and the stabilisation, in their order: a data-aware stable
+        fit replaces the least squares, so the refinement follows it (and keeps its bound);
+        otherwise the refinement comes first and a data-free stabilisation last."""
+        data_aware = cfg["stabilize"] in STABLE_FIT_METHODS
         refine = cfg["multistep"] is not None
-        ms_args = (
-            data.emb if replace else data.states, data.inputs, [t.n_steps for t in trajs],
-            c_mat, cfg["multistep"], cfg["multistep_kw"], [] if replace else cfg["trig"],
-            bilinear, fit_info, bound if data_aware and self.stabilize != "none" else None,
-        )  # fmt: skip
-        if refine and cfg["predictor"] == "relifted":  # accept on the re-lifted rollouts
-            box = clipping_box(scaled_range(data.scaler, data.emb), cfg["relift_margin"])
-            lifter = StepLifter(embedding, data.scaler, basis, box)
-            ms_args += (relifted_criterion(lifter, c_mat, trajs, cfg["trig"]),)
+        if refine:
+            setup = self._multistep_setup(data, trajs, basis, c_mat, cfg, data_aware)
         if refine and not data_aware:
-            lin = refined_multistep(lin, data.psi_all, *ms_args)
-        if self.stabilize is not None:
+            lin = refined_multistep(lin, data.psi_all, setup, fit_info)
+        if cfg["stabilize"] is not None:
             lin = stabilized(
-                lin, data.psi_x, data.psi_y, data.inputs, self.stabilize, self.stabilize_kw,
-                cfg["alpha"], fit_info, bilinear,
+                lin, data.psi_x, data.psi_y, data.inputs, cfg["stabilize"], self.stabilize_kw,
+                cfg["alpha"], fit_info, cfg["bilinear"],
             )  # fmt: skip
         if refine and data_aware:
-            lin = refined_multistep(lin, data.psi_all, *ms_args)
+            lin = refined_multistep(lin, data.psi_all, setup, fit_info)
+        return lin
 
-        # Everything validated and computed: set the fitted state at once.
-        self.family_ = family
-        self.embedding_ = embedding
-        self.scaling_ = data.scaler
-        self.basis_ = basis
-        self.indices_initial_ = alpha_set
-        self.indices_ = final_alpha
-        self.dropped_ = {"dependent": alpha_set[~fac.keep], "pruned": pruned}
-        self.n_observables_initial_ = int(alpha_set.shape[0])
-        self.n_observables_ = int(final_alpha.shape[0])
-        self.basis_size_ = {
-            "initial": int(alpha_set.shape[0]),
-            "independent": int(independent.size),
-            "final": int(final_alpha.shape[0]),
-        }
-        self.constant_index_ = lin.constant
-        self.A_ = lin.a
-        self.B_ = lin.b
-        self.N_ = np.ascontiguousarray(lin.n, dtype=float)
-        self.C_ = c_mat
-        self.t_range_ = scaled_range(data.scaler, data.emb)
-        self.recovery_ = recovery
-        self.n_states_ = n
-        self.n_inputs_ = r
-        self.n_embedded_ = m
-        self.dt_ = float(dt)
-        self.n_samples_ = int(n_pairs)
-        self.fit_info_ = fit_info
-        self.fit_time_ = time.perf_counter() - t_start
-        return self
+    def _multistep_setup(
+        self,
+        data: Any,
+        trajs: Sequence[Any],
+        basis: Any,
+        c_mat: np.ndarray,
+        cfg: Mapping[str, Any],
+        data_aware: bool,
+    ) -> MultistepSetup:
+        """The refinement's problem; a re-lifted predictor accepts it on re-lifted rollouts."""
+        replace = self.trig_mode == "replace" and bool(cfg["trig"])
+        bound = dict(self.stabilize_kw or {}).get("max_radius", 1.0)
+        criterion = None
+        if cfg["predictor"] == "relifted":
+            box = clipping_box(scaled_range(data.scaler, data.emb), cfg["relift_margin"])
+            lifter = StepLifter(data.embedding, data.scaler, basis, box)
+            criterion = relifted_criterion(lifter, c_mat, trajs, cfg["trig"])
+        return MultistepSetup(
+            outputs=data.emb if replace else data.states,
+            inputs=data.inputs,
+            lengths=[t.n_steps for t in trajs],
+            c_mat=c_mat,
+            horizon=cfg["multistep"],
+            options=cfg["multistep_kw"],
+            angle_outputs=[] if replace else cfg["trig"],
+            bilinear=cfg["bilinear"],
+            max_radius=bound if data_aware and cfg["stabilize"] != "whiten" else None,
+            criterion=criterion,
+        )
 
     # -- fitted-state helpers -------------------------------------------------------------------
 
@@ -514,7 +566,8 @@ class PQEDMD(ParamsMixin):
         ``"lifted"``: :math:`z_0 = \Psi(x_0)`, :math:`z_{k+1} = A z_k + B u_k + \sum_i u_{k,i}
         N_i z_k`, :math:`\hat x_k = C z_k` (then the embedding inverse in replace mode).
         ``"relifted"``: :math:`\hat x_{k+1} = \operatorname{rec}(C[(A + \sum_i u_{k,i} N_i)
-        \Psi(\hat x_k) + B u_k])` with the scaled variables clipped (:mod:`koopman_models.relift`;
+        \Psi(\hat x_k) + B u_k])` with the scaled variables clipped
+        (:mod:`koopman_models.predict.relift`;
         bounded by construction when ``relift_margin`` is not None).
 
         Parameters
@@ -562,7 +615,8 @@ class PQEDMD(ParamsMixin):
 
         Each trajectory is predicted from its first state with its recorded inputs; the errors
         run over every state of every sample, ``x_0`` included (see
-        :func:`koopman_models.metrics.trajectory_errors`). In replace mode, the replaced angles are
+        :func:`koopman_models.predict.metrics.trajectory_errors`). In replace mode, the replaced
+        angles are
         compared modulo 2π.
 
         Returns
@@ -612,7 +666,7 @@ class PQEDMD(ParamsMixin):
         r"""The lifted model at an operating point as ``control.StateSpace(A, B, C, 0, dt)``.
 
         Linear model: ``A`` and ``B``. Bilinear model (see
-        :func:`koopman_models.statespace.operating_point_matrices`): state matrix
+        :func:`koopman_models.predict.statespace.operating_point_matrices`): state matrix
         :math:`A + \sum_i u_{op,i} N_i` (``u_op`` default 0) and input matrix
         :math:`B + \sum_i N_i z_{op}`, :math:`z_{op} = \Psi(x_{op})` (``x_op`` default: the
         input matrix is ``B``): the exact derivative of one lifted step
@@ -637,7 +691,7 @@ class PQEDMD(ParamsMixin):
     def get_state(self) -> dict[str, Any]:
         """The fitted state: ``{"config": {...JSON-able...}, "arrays": {...}}``.
 
-        See :mod:`koopman_models.model_state`; :meth:`from_state` rebuilds the model from it.
+        See :mod:`koopman_models.io.model_state`; :meth:`from_state` rebuilds the model from it.
         """
         self._check_fitted()
         return model_state(self)
@@ -659,7 +713,7 @@ class PQEDMD(ParamsMixin):
         return model
 
     def save(self, path: str | Path) -> Path:
-        """Save to a versioned ``.npz`` (no pickle, atomic), see :mod:`koopman_models.io`.
+        """Save to a versioned ``.npz`` (no pickle, atomic), see :mod:`koopman_models.io.files`.
 
         Raises
         ------

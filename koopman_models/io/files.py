@@ -1,6 +1,6 @@
 """Versioned ``.npz`` files of a model state dict, without pickle.
 
-The model exposes its state (:meth:`koopman_models.edmd.PQEDMD.get_state`): a dict
+The model exposes its state (:meth:`koopman_models.pq_edmd.PQEDMD.get_state`): a dict
 ``{"config": {...}, "arrays": {...}}`` with a JSON-able ``config`` (``params``, ``embedding``,
 ``family``, ``scaling``, ``attributes``) and numeric arrays. This module only writes and reads such
 dicts; it knows nothing of the estimator (so there is no import cycle with :mod:`edmd`).
@@ -20,7 +20,7 @@ Versions: 3 (this one) may hold the ``symmetry`` parameter (the arrays are those
 whose files load as models without one); 2 added ``N`` and ``t_range``. Version-1 files (no
 bilinear terms) still load: ``N`` is read as zeros of shape ``(r, d, d)`` and ``t_range`` is left
 out of the state (the model derives it from the scaling, see
-:func:`koopman_models.model_state.restore_state`).
+:func:`koopman_models.io.model_state.restore_state`).
 
 :func:`read_state` opens the file with ``allow_pickle=False``, checks the format name, the version,
 the presence, dtype kind and shapes of every array (against each other and against the shapes
@@ -32,7 +32,7 @@ leaves an existing file as it was.
 Examples
 --------
 >>> import numpy as np, tempfile, os
->>> from koopman_models.edmd import PQEDMD
+>>> from koopman_models.pq_edmd import PQEDMD
 >>> rng = np.random.default_rng(1)
 >>> x = np.cumsum(rng.normal(size=(60, 2)) * 0.1, axis=0)
 >>> model = PQEDMD(p=2).fit((x, rng.normal(size=59), 0.1))

@@ -1,11 +1,12 @@
-"""The state dict of a fitted :class:`~koopman_models.edmd.PQEDMD`: arrays + a JSON-able config.
+"""The state dict of a fitted :class:`~koopman_models.pq_edmd.PQEDMD`: arrays + a JSON-able config.
 
 :func:`model_state` reads it from a fitted model, :func:`restore_state` sets it on an unfitted one
 (built from ``state["config"]["params"]``), without refitting. States without ``N`` /
-``t_range`` (file version 1) give ``N = 0`` and the scaling's interval. :mod:`koopman_models.io`
+``t_range`` (file version 1) give ``N = 0`` and the scaling's interval.
+:mod:`koopman_models.io.files`
 writes and reads such dicts to and from files. Not part of the state: the training data and the fit
 diagnostics ``fit_info_``. A model with a user-callable function embedding has no JSON-able state
-(use the named functions of :data:`koopman_models.embeddings.FUNCTION_REGISTRY`).
+(use the named functions of :data:`koopman_models.bases.embeddings.FUNCTION_REGISTRY`).
 """
 
 from __future__ import annotations
@@ -14,11 +15,11 @@ from typing import Any
 
 import numpy as np
 
-from koopman_models.basis import AffineScaling, PolynomialBasis
-from koopman_models.embeddings import embedding_from_config
-from koopman_models.io import ATTRIBUTES
-from koopman_models.polynomials import PolynomialFamily
-from koopman_models.symmetry import Reflection
+from koopman_models.bases.basis import AffineScaling, PolynomialBasis
+from koopman_models.bases.embeddings import embedding_from_config
+from koopman_models.bases.polynomials import PolynomialFamily
+from koopman_models.fit.symmetry import Reflection
+from koopman_models.io.files import ATTRIBUTES
 
 __all__ = ["json_params", "model_state", "restore_state"]
 

@@ -7,7 +7,7 @@ states are taken (``recovery_ == "analytic"``). Otherwise the least-squares proj
 eq. (8), :math:`C = X\,\Psi(X)^+`, by ``lstsq`` over all training states
 (``recovery_ == "projection"``). With ``trig_mode="replace"`` the angles are not embedded
 variables: ``C`` then returns the embedded variables ``e`` (``C.shape[0] == m``), and
-:meth:`koopman_models.edmd.PQEDMD.predict` applies the embedding's inverse (``atan2`` and
+:meth:`koopman_models.pq_edmd.PQEDMD.predict` applies the embedding's inverse (``atan2`` and
 unwrapping in time, the first sample on the branch of ``x0``).
 """
 

@@ -248,7 +248,7 @@ class PolynomialFamily:
 
     def table(self, t: np.ndarray, max_degree: int) -> np.ndarray:
         r"""Values in degree-first layout: shape ``(K + 1, *t.shape)``, entry ``k`` is
-        :math:`\pi_k(t)` (what :class:`~koopman_models.basis.PolynomialBasis` uses)."""
+        :math:`\pi_k(t)` (what :class:`~koopman_models.bases.basis.PolynomialBasis` uses)."""
         return self._run(t, max_degree, deriv=False)[0]
 
     def table_with_derivative(

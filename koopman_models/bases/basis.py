@@ -39,14 +39,25 @@ recovery stays exact.  New data may leave the reference interval; nothing is cli
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from koopman_models.bases.embeddings import Embedding
+from koopman_models.bases.polynomials import PolynomialFamily, get_family
 from koopman_models.checks import is_integer, nonnegative_int_rows
-from koopman_models.polynomials import PolynomialFamily, get_family
+from koopman_models.data import Trajectory
 
-__all__ = ["DEFAULT_MAX_BYTES", "AffineScaling", "PolynomialBasis", "reference_interval"]
+__all__ = [
+    "DEFAULT_MAX_BYTES",
+    "AffineScaling",
+    "LiftedData",
+    "PolynomialBasis",
+    "lift_training_data",
+    "reference_interval",
+    "scaled_range",
+]
 
 #: Refuse to allocate a result array larger than this many bytes (1 GiB).
 DEFAULT_MAX_BYTES = 1 << 30
@@ -212,7 +223,8 @@ class PolynomialBasis:
         The univariate family (a name is passed to :func:`get_family` with its defaults).
     indices : array_like of int, shape (d, m)
         Multi-indices, one row per observable (e.g. from
-        :func:`~koopman_models.indices.pq_indices`); rows distinct and non-negative, order kept.
+        :func:`~koopman_models.bases.indices.pq_indices`); rows distinct and non-negative, order
+        kept.
     scaling : AffineScaling, optional
         A *fitted* scaling from embedded variables ``e`` to ``t``, used by :meth:`lift` and by
         ``recovery_matrix(to="e")``.  ``__call__`` and :meth:`jacobian` always take ``t``.
@@ -228,7 +240,7 @@ class PolynomialBasis:
 
     Examples
     --------
-    >>> from koopman_models.indices import pq_indices
+    >>> from koopman_models.bases.indices import pq_indices
     >>> basis = PolynomialBasis("hermite", pq_indices(2, 3, 0.7))
     >>> basis(np.array([0.5, -1.0]))  # 1, 2x1, 2x2, 4x1²-2, 4x1x2, 4x2²-2
     array([ 1.,  1., -2., -1., -2.,  2.])
@@ -480,3 +492,89 @@ class PolynomialBasis:
             None if scaling is None else AffineScaling.from_config(scaling),
             max_bytes=int(config.get("max_bytes", DEFAULT_MAX_BYTES)),
         )
+
+
+# -- Lifting of the training data: embedding, fitted scaling, Ψ of every state once.
+
+
+@dataclass
+class LiftedData:
+    """The training data in the lifted coordinates.
+
+    Attributes
+    ----------
+    states : ndarray, shape (N_all, n)
+        Every state of every trajectory, stacked.
+    inputs : ndarray, shape (N, r)
+        The inputs of the snapshot pairs.
+    emb : ndarray, shape (N_all, m)
+        Embedded states.
+    scaler : AffineScaling
+        Fitted on ``emb``.
+    basis : PolynomialBasis
+        The full basis (before dropping and pruning).
+    psi_all : ndarray, shape (N_all, d0)
+    psi_x, psi_y : ndarray, shape (N, d0)
+        :math:`\\Psi` at the pairs' first and second states.
+    embedding : Embedding
+        The embedding that gave ``emb``.
+    """
+
+    states: np.ndarray
+    inputs: np.ndarray
+    emb: np.ndarray
+    scaler: AffineScaling
+    basis: PolynomialBasis
+    psi_all: np.ndarray
+    psi_x: np.ndarray
+    psi_y: np.ndarray
+    embedding: Embedding
+
+
+def lift_training_data(
+    trajs: Sequence[Trajectory],
+    embedding: Embedding,
+    family: PolynomialFamily,
+    alpha_set: np.ndarray,
+    scaling: str,
+) -> LiftedData:
+    """Embed, scale (fitted here) and lift every training state; ValueError on non-finite Ψ."""
+    states = np.concatenate([t.states for t in trajs], axis=0)
+    inputs = np.concatenate([t.inputs for t in trajs], axis=0)
+    starts = np.cumsum([0] + [t.n_steps + 1 for t in trajs[:-1]])
+    x_rows = np.concatenate([s + np.arange(t.n_steps) for s, t in zip(starts, trajs, strict=True)])
+    emb = embedding.transform(states)
+    if not np.all(np.isfinite(emb)):
+        raise ValueError("the embedding produced non-finite values on the training states")
+    scaler = AffineScaling.for_family(family, mode=scaling).fit(emb)
+    t_all = scaler.transform(emb)
+    full_basis = PolynomialBasis(family, alpha_set, scaler)
+    with np.errstate(over="ignore", invalid="ignore"):  # checked just below
+        psi_all = full_basis(t_all)
+    if not np.all(np.isfinite(psi_all)):
+        raise ValueError(
+            "the basis produced non-finite values on the training data (overflow of a "
+            "high-degree polynomial?); use a scaling or a smaller p"
+        )
+    return LiftedData(
+        states=states,
+        inputs=inputs,
+        emb=emb,
+        scaler=scaler,
+        basis=full_basis,
+        psi_all=psi_all,
+        psi_x=psi_all[x_rows],
+        psi_y=psi_all[x_rows + 1],
+        embedding=embedding,
+    )
+
+
+def scaled_range(scaler: AffineScaling, emb: np.ndarray) -> np.ndarray:
+    """``(2, m)`` interval of the scaled variables: the scaling's target interval in ``"domain"``
+    mode (every training value lies in it), the training range of ``t`` in the other modes."""
+    m = emb.shape[1]
+    if scaler.mode == "domain":
+        lo, hi = scaler.interval
+        return np.array([np.full(m, lo), np.full(m, hi)])
+    t = scaler.transform(emb)
+    return np.array([t.min(axis=0), t.max(axis=0)])
