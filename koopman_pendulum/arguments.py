@@ -13,6 +13,7 @@ import tempfile
 from pathlib import Path
 
 __all__ = [
+    "add_force",
     "n_jobs",
     "nonnegative_float",
     "nonnegative_int",
@@ -73,6 +74,15 @@ def n_jobs(text: str) -> int:
     if value == 0:
         raise argparse.ArgumentTypeError("must be a positive number of workers or -1 (all cores)")
     return value
+
+
+def add_force(parser: argparse.ArgumentParser) -> None:
+    """``--force`` of a job that cannot resume: replace another run's files in ``--out``."""
+    parser.add_argument(
+        "--force",
+        action="store_true",
+        help="--out holds another run: remove the files its manifest lists, then run",
+    )
 
 
 def output_folder_problem(path: Path) -> str | None:

@@ -28,11 +28,17 @@ __all__ = [
 
 @dataclass(frozen=True)
 class Subcommand:
-    """A job: ``options`` has ``add_arguments(parser)``, ``job`` has ``run(args) -> int``."""
+    """A job: ``options`` has ``add_arguments(parser)``, ``job`` has ``run(args) -> int``.
+
+    ``resumes_from``: the job can go on with an earlier run's files in ``--out``
+    (:mod:`koopman_pendulum.run_folder`); a folder holding this subfolder and no manifest is
+    taken as one of its earlier runs. ``None``: the job cannot resume.
+    """
 
     options: str
     job: str
     help: str
+    resumes_from: str | None = None
 
 
 SUBCOMMANDS: dict[str, Subcommand] = {
@@ -50,6 +56,7 @@ SUBCOMMANDS: dict[str, Subcommand] = {
         "koopman_pendulum.rl.options",
         "koopman_pendulum.rl.job",
         "compare PPO/SAC on the real env and on the Koopman surrogate with LQR baselines",
+        resumes_from="units",
     ),
     "lqr": Subcommand(
         "koopman_pendulum.lqr.options",
@@ -93,20 +100,47 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Parse ``argv`` and run the chosen subcommand; returns the process exit code.
 
-    Usage errors (bad option values, an ``--out`` that is a file or not writable) exit with code
-    2 and one line on stderr before the job starts; Ctrl-C ends the job with a short message and
-    :data:`EXIT_INTERRUPTED` (what the job finished stays in ``--out``: every file is written
-    atomically, and ``rl`` resumes from its cached units).
+    Usage errors (bad option values, an ``--out`` that is a file or not writable, in use by
+    another run or holding another run's files: :mod:`koopman_pendulum.run_folder`) exit with
+    code 2 and one line on stderr before the job starts; Ctrl-C ends the job with a short message
+    and :data:`EXIT_INTERRUPTED` (what the job finished stays in ``--out``: every file is written
+    atomically, the manifest says ``failed``, and ``rl`` resumes from its cached units).
     """
+    argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
     args = parser.parse_args(argv)
     prog = f"{parser.prog} {args.command}"
+    command = SUBCOMMANDS[args.command]
     out = getattr(args, "out", None)
     if out is not None:
         problem = output_folder_problem(out)
         if problem is not None:
             parser.exit(2, f"{prog}: error: argument --out: {problem}\n")
-    job = importlib.import_module(SUBCOMMANDS[args.command].job)
+    job = importlib.import_module(command.job)
+    if out is None or getattr(args, "report_only", False):  # writes only reports of a folder
+        return _run_job(job, args, prog, out)
+    from koopman_pendulum.run_folder import FolderRefused, run_folder  # numpy: after --help
+
+    marker = command.resumes_from
+    try:
+        with run_folder(
+            out,
+            job=args.command,
+            command=[parser.prog, *argv],
+            options=vars(args),
+            resumable=marker is not None,
+            resume=getattr(args, "resume", False),
+            force=getattr(args, "force", False),
+            recognises=None if marker is None else lambda folder: (folder / marker).is_dir(),
+        ) as run:
+            run.exit_code = _run_job(job, args, prog, out)
+    except FolderRefused as exc:
+        parser.exit(2, f"{prog}: error: argument --out: {exc}\n")
+    return run.exit_code
+
+
+def _run_job(job: object, args: argparse.Namespace, prog: str, out: object) -> int:
+    """``job.run(args)`` as an exit code; Ctrl-C is :data:`EXIT_INTERRUPTED` and a message."""
     try:
         return int(job.run(args) or 0)
     except KeyboardInterrupt:

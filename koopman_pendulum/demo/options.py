@@ -8,7 +8,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from koopman_pendulum.arguments import nonnegative_int, positive_int
+from koopman_pendulum.arguments import add_force, nonnegative_int, positive_int
 from koopman_pendulum.demo.config import FULL
 
 __all__ = ["add_arguments"]
@@ -17,6 +17,7 @@ __all__ = ["add_arguments"]
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of the ``demo`` subcommand (defaults: :data:`koopman_pendulum.demo.config.FULL`)."""
     parser.add_argument("--out", type=Path, default=FULL.out, help="output folder")
+    add_force(parser)
     parser.add_argument(
         "--seed", type=nonnegative_int, default=FULL.seed, help="seed of the first rollout"
     )

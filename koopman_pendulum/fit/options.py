@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from koopman_pendulum.arguments import n_jobs, positive_float, positive_int
+from koopman_pendulum.arguments import add_force, n_jobs, positive_float, positive_int
 from koopman_pendulum.fit.config import DEFAULT
 
 __all__ = ["add_arguments", "column_list"]
@@ -41,6 +41,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="a CSV or Parquet log (one row per sample), or minari:DATASET_ID",
     )
     parser.add_argument("--out", type=Path, default=Path("results/fit"), help="output folder")
+    add_force(parser)
     parser.add_argument("--time", default="t", help="time column [s] (default: t)")
     parser.add_argument(
         "--episode", help="episode column (default: one episode, split at time gaps)"

@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from koopman_pendulum.arguments import n_jobs
+from koopman_pendulum.arguments import add_force, n_jobs
 
 __all__ = ["add_arguments"]
 
@@ -17,6 +17,7 @@ __all__ = ["add_arguments"]
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of the ``reproduce`` subcommand."""
     parser.add_argument("--out", type=Path, default=Path("results/paper"), help="output folder")
+    add_force(parser)
     parser.add_argument("--seed", type=int, default=0, help="root seed of all the data")
     parser.add_argument(
         "--quick",

@@ -42,7 +42,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--eval-points", type=positive_int, help="checkpoint evaluations per training run"
     )
     parser.add_argument("--stress", action="store_true", help="also evaluate with encoder noise")
-    parser.add_argument("--force", action="store_true", help="recompute cached results")
+    parser.add_argument(
+        "--force",
+        action="store_true",
+        help="recompute cached results (and replace another job's files in --out)",
+    )
+    parser.add_argument(
+        "--resume",
+        action="store_true",
+        help="go on in an --out that holds files of no recognised run (a folder of an earlier rl "
+        "run is resumed without it)",
+    )
     parser.add_argument(
         "--report-only",
         action="store_true",

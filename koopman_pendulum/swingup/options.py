@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from koopman_pendulum.arguments import nonnegative_int, positive_int
+from koopman_pendulum.arguments import add_force, nonnegative_int, positive_int
 
 __all__ = ["EnvKwargsError", "add_arguments", "env_kwargs"]
 
@@ -13,6 +13,7 @@ __all__ = ["EnvKwargsError", "add_arguments", "env_kwargs"]
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of the ``swingup`` subcommand."""
     parser.add_argument("--out", type=Path, default=Path("results/swingup"), help="output folder")
+    add_force(parser)
     parser.add_argument(
         "--seed", type=nonnegative_int, default=0, help="seed of excitation and resets"
     )
