@@ -23,6 +23,7 @@ import numpy as np
 
 from koopman_pendulum.reproduce.config import HONEST, PAPER_STYLE
 from koopman_pendulum.reproduce.context import Context
+from koopman_pendulum.terminal import basis_label, show_progress
 
 __all__ = [
     "SweepOutcome",
@@ -161,7 +162,8 @@ def heldout_sweep(
     hook = functools.partial(heldout_scores, evalsets=evalsets, angle_states=tuple(angle_states))
     with warnings.catch_warnings(record=True):
         warnings.simplefilter("always", UserWarning)
-        res = sweep(train, val, n_jobs=ctx.n_jobs, progress=ctx.progress, extra_scores=hook, **grid)
+        bar = show_progress(ctx.progress)
+        res = sweep(train, val, n_jobs=ctx.n_jobs, progress=bar, extra_scores=hook, **grid)
     rows = res.table
     for row in rows:
         row["config"] = dict(res.configs[row["id"]])
@@ -175,12 +177,15 @@ def heldout_sweep(
             "validation error among the unstable ones"
         )
         ctx.warnings.append(f"{name}: {msg}")
+    elapsed = time.perf_counter() - t0
+    best = basis_label(honest) if honest is not None else "none"
+    print(f"{name}: {len(rows)} bases, best {best}, {elapsed:.1f} s", flush=True)
     return SweepOutcome(
         name=name,
         rows=rows,
         honest=honest,
         paper_style=paper_style_among(rows),
-        elapsed=time.perf_counter() - t0,
+        elapsed=elapsed,
         n_grid_points=len(res.rows),
         warning=msg,
     )

@@ -14,6 +14,7 @@ unit in progress saves a training checkpoint at each evaluation (``checkpoints/<
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -39,6 +40,7 @@ from koopman_pendulum.rl.config import (
     Budget,
     algorithm_and_mode,
 )
+from koopman_pendulum.terminal import show_progress
 
 __all__ = ["Runner", "agent_overrides", "classical_policy", "model_stem", "unit_name"]
 
@@ -64,7 +66,8 @@ class Runner:
         self.checkpoints = self.out / "checkpoints"
         for d in (self.units, self.models, self.policies):
             d.mkdir(parents=True, exist_ok=True)
-        self.progress = not args.no_progress
+        #: SB3's bar is rich's (stdout) around tqdm (stderr): drawn only when both are TTYs
+        self.progress = show_progress(not args.no_progress, sys.stdout, sys.stderr)
 
     # -- cache ----------------------------------------------------------------------------------
     def cached(self, name: str, signature: dict[str, Any]) -> dict[str, Any] | None:
