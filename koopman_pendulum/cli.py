@@ -31,14 +31,14 @@ class Subcommand:
     """A job: ``options`` has ``add_arguments(parser)``, ``job`` has ``run(args) -> int``.
 
     ``resumes_from``: the job can go on with an earlier run's files in ``--out``
-    (:mod:`koopman_pendulum.run_folder`); a folder holding this subfolder and no manifest is
-    taken as one of its earlier runs. ``None``: the job cannot resume.
+    (:mod:`koopman_pendulum.run_folder`); a folder holding one of these subfolders and no
+    manifest is taken as one of its earlier runs. ``None``: the job cannot resume.
     """
 
     options: str
     job: str
     help: str
-    resumes_from: str | None = None
+    resumes_from: tuple[str, ...] | None = None
 
 
 SUBCOMMANDS: dict[str, Subcommand] = {
@@ -56,7 +56,7 @@ SUBCOMMANDS: dict[str, Subcommand] = {
         "koopman_pendulum.rl.options",
         "koopman_pendulum.rl.job",
         "compare PPO/SAC on the real env and on the Koopman surrogate with LQR baselines",
-        resumes_from="units",
+        resumes_from=("units", "checkpoints"),
     ),
     "lqr": Subcommand(
         "koopman_pendulum.lqr.options",
@@ -131,7 +131,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             resumable=marker is not None,
             resume=getattr(args, "resume", False),
             force=getattr(args, "force", False),
-            recognises=None if marker is None else lambda folder: (folder / marker).is_dir(),
+            recognises=None
+            if marker is None
+            else lambda folder: any((folder / name).is_dir() for name in marker),
         ) as run:
             run.exit_code = _run_job(job, args, prog, out)
     except FolderRefused as exc:

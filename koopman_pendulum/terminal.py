@@ -8,9 +8,9 @@ redraws itself with carriage returns, which in a file become one long unreadable
 from __future__ import annotations
 
 import sys
-from typing import Any, TextIO
+from typing import TextIO
 
-__all__ = ["basis_label", "show_progress"]
+__all__ = ["show_progress"]
 
 
 def show_progress(requested: bool, *streams: TextIO | None) -> bool:
@@ -20,14 +20,3 @@ def show_progress(requested: bool, *streams: TextIO | None) -> bool:
         if stream is None or isatty is None or not isatty():
             return False
     return bool(requested)
-
-
-def basis_label(row: dict[str, Any]) -> str:
-    """A sweep row's basis in a few characters: ``legendre p4 q0.7`` (``p2/3`` for several)."""
-
-    def values(value: Any) -> str:
-        if isinstance(value, (list, tuple)):
-            return "/".join(f"{v:g}" for v in value)
-        return f"{value:g}"
-
-    return f"{row.get('family', '?')} p{values(row.get('p', '?'))} q{values(row.get('q', '?'))}"

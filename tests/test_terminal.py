@@ -7,7 +7,8 @@ import io
 
 import numpy as np
 
-from koopman_pendulum.terminal import basis_label, show_progress
+from koopman_pendulum.numbers import basis_label
+from koopman_pendulum.terminal import show_progress
 from tests._pendulum_data import excited_rollout
 
 

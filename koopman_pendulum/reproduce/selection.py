@@ -21,9 +21,10 @@ from typing import Any
 
 import numpy as np
 
+from koopman_pendulum.numbers import basis_label
 from koopman_pendulum.reproduce.config import HONEST, PAPER_STYLE
 from koopman_pendulum.reproduce.context import Context
-from koopman_pendulum.terminal import basis_label, show_progress
+from koopman_pendulum.terminal import show_progress
 
 __all__ = [
     "SweepOutcome",
