@@ -143,6 +143,21 @@ def markdown(
     return "\n".join(lines)
 
 
+def state_unit(data: FitData, name: str) -> str:
+    """The unit of state ``name``: rad for the ``--angles`` and rad/s for their estimated rates;
+    m and m/s for the positions when the job put them in metres (encoder counts converted, or
+    velocities estimated from cart positions); else the log's own units."""
+    angles = {data.state_names[i] for i in data.angle_indices}
+    if name in angles:
+        return "rad"
+    rate_of = name[1:-3] if name.startswith("d") and name.endswith("/dt") else None
+    if rate_of is not None:
+        return "rad/s" if rate_of in angles else "m/s"
+    converted = data.summary.get("units", {}).get("counts_per_meter") is not None
+    estimated = any(n.startswith("d") and n.endswith("/dt") for n in data.state_names)
+    return "m" if converted or estimated else "log units"
+
+
 def plot_test_predictions(model: Any, data: FitData, path: Path, n_plotted: int) -> Path:
     """States of the first ``n_plotted`` test windows, logged against predicted."""
     # The object API without pyplot: no backend or GUI machinery to import (fit's time budget).
@@ -151,8 +166,7 @@ def plot_test_predictions(model: Any, data: FitData, path: Path, n_plotted: int)
 
     windows = data.test[:n_plotted]
     n = len(data.state_names)
-    fig = Figure(figsize=(4 * len(windows), 1.8 * n))
-    fig.subplots_adjust(left=0.08, right=0.98, bottom=0.08, top=0.93, wspace=0.25, hspace=0.15)
+    fig = Figure(figsize=(4 * len(windows), 1.8 * n + 0.6), layout="constrained")
     FigureCanvasAgg(fig)
     axes = fig.subplots(n, len(windows), squeeze=False, sharex="col")
     for j, (states, inputs, dt) in enumerate(windows):
@@ -163,10 +177,11 @@ def plot_test_predictions(model: Any, data: FitData, path: Path, n_plotted: int)
             ax.plot(t, states[:, i], "k-", lw=1.2, label="log")
             ax.plot(t, pred[:, i], "C1--", lw=1.2, label="model")
             if j == 0:
-                ax.set_ylabel(name)
+                ax.set_ylabel(f"{name} [{state_unit(data, name)}]")
         axes[0, j].set_title(f"test window {j}")
         axes[-1, j].set_xlabel("t [s]")
     axes[0, 0].legend(loc="upper right", fontsize=8)
+    fig.suptitle("test windows: logged states and the model's open-loop prediction from each start")
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=100)
     return path

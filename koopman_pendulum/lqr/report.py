@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from koopman_pendulum.numbers import basis_label, fmt
 from koopman_pendulum.reporting import markdown_table, write_json, write_text
 
 __all__ = ["markdown", "write_outputs"]
@@ -17,23 +18,30 @@ def markdown(summary: dict[str, Any]) -> str:
         [
             cname,
             cond,
-            f"{f['x_map']['area']:.3f}",
-            f"{f['omega_map']['area']:.3f}",
-            f"{f['small_angle_rate_at_rest_centre']:.2f}",
+            fmt(f["x_map"]["area"]),
+            fmt(f["omega_map"]["area"]),
+            f"{f['small_angle_rate_at_rest_centre']:.0%}",
         ]
         for cname, conds in summary["figures"].items()
         for cond, f in conds.items()
     ]
     table = markdown_table(
-        ["controller", "condition", "area x-map", "area ω-map", "success θ0 ∈ [−0.2, 0.2]"], rows
+        [
+            "controller",
+            "condition",
+            "area x-map [rad·m]",
+            "area ω-map [rad²/s]",
+            "success, |θ0| ≤ 0.2 rad",
+        ],
+        rows,
     )
     lines = [
         "# LQR on a Koopman model, judged on the nonlinear cart-pendulum",
         "",
-        f"Model: {m['embedding']} {m['family']} p={m['p']} q={m['q']}, {m['n_observables']} "
-        f"observables, ρ(A) = {m['spectral_radius']:.4f}; 25-step error validation "
-        f"{m['val_mean_abs_25']:.4g}, test {m['test_mean_abs_25']:.4g} "
-        f"(max {m['test_max_abs_25']:.4g}).",
+        f"Model: {m['embedding']} {basis_label(m)}, {m['n_observables']} observables, "
+        f"ρ(A) = {m['spectral_radius']:.4f}; mean absolute error over 25 steps (0.25 s), "
+        f"validation {fmt(m['val_mean_abs_25'])}, test {fmt(m['test_mean_abs_25'])} "
+        f"(max {fmt(m['test_max_abs_25'])}).",
         "",
         "Success = balanced within the track for 10 s. Areas: θ0 × x0 at rest [rad·m], "
         "θ0 × ω0 at the centre [rad²/s]; last column: success from rest at the centre for "

@@ -27,22 +27,32 @@ def plot_episode(
     s = episode.true_states
     t = np.arange(len(s)) * dt
     theta = (s[:, 2] + np.pi) % (2 * np.pi) - np.pi
-    fig, axes = plt.subplots(3, 1, figsize=(7, 6.5), sharex=True)
-    axes[0].plot(t, s[:, 0], "C0")
+    fig, axes = plt.subplots(3, 1, figsize=(7, 7), sharex=True)
+    axes[0].plot(t, s[:, 0], "C0", label="cart position")
     for sign in (-1, 1):
-        axes[0].axhline(sign * track_limit, color="k", lw=1)
-        axes[0].axhline(sign * (track_limit - margin), color="C3", ls="--", lw=1)
-        axes[1].axhline(sign * hold_angle, color="C2", ls="--", lw=1)
-        axes[2].axhline(sign, color="C3", ls="--", lw=1)
+        first = sign < 0  # one legend entry per line style
+        axes[0].axhline(sign * track_limit, color="k", lw=1, label="track end" if first else None)
+        axes[0].axhline(
+            sign * (track_limit - margin), color="C3", ls="--", lw=1,
+            label=f"MPC constraint (track end − {margin:g} m)" if first else None,
+        )  # fmt: skip
+        axes[2].axhline(
+            sign, color="C3", ls="--", lw=1, label="command bounds ±1" if first else None
+        )
+    axes[1].axhspan(
+        -hold_angle, hold_angle, color="C2", alpha=0.15,
+        label=f"hold band |θ| < {hold_angle:g} rad (success: held there 5 s)",
+    )  # fmt: skip
     axes[0].set_ylabel("x [m]")
-    axes[0].set_title("final episode (black: track end, red: MPC constraint)")
-    axes[1].plot(t, theta, "C1")
+    fig.suptitle("final swing-up episode (true states)")
+    axes[1].plot(t, theta, "C1", label="pole angle, 0 upright, ±π hanging")
     axes[1].set_ylabel("wrap(θ) [rad]")
-    axes[2].step(t[:-1], episode.inputs, "C4", where="post")
-    axes[2].set_ylabel("u")
+    axes[2].step(t[:-1], episode.inputs, "C4", where="post", label="command u")
+    axes[2].set_ylabel("u [-] (force = G·u)")
     axes[2].set_xlabel("t [s]")
     for ax in axes:
         ax.grid(alpha=0.3)
+        ax.legend(loc="upper right", fontsize=7, framealpha=0.8)
     return save_figure(fig, path, dpi=110)
 
 
@@ -50,18 +60,22 @@ def plot_learning_curve(history: Sequence[dict[str, Any]], path: Path) -> Path:
     """Largest swing from hanging and episode return of each iteration against real steps."""
     plt = agg_pyplot()
     steps = [h["real_steps"] for h in history]
-    fig, ax = plt.subplots(figsize=(6.5, 4))
-    ax.plot(steps, [h["max_abs_theta"] for h in history], "o-C0", label="max |θ − π| [rad]")
-    ax.axhline(np.pi, color="C0", ls=":", lw=1)
+    fig, ax = plt.subplots(figsize=(6.5, 4.2))
+    ax.plot(steps, [h["max_abs_theta"] for h in history], "o-C0", label="largest swing |θ − π|")
+    ax.axhline(np.pi, color="C0", ls=":", lw=1, label="upright (π from hanging)")
     ax.set_xlabel("real env steps (excitation included)")
     ax.set_ylabel("largest swing from hanging [rad]", color="C0")
     ax2 = ax.twinx()
-    ax2.plot(steps, [h["episode_return"] for h in history], "s--C1", label="return")
-    ax2.set_ylabel("episode return", color="C1")
+    ax2.plot(steps, [h["episode_return"] for h in history], "s--C1", label="episode return")
+    ax2.set_ylabel("episode return [-]", color="C1")
     for h, x in zip(history, steps, strict=True):
         if h["success"]:
             ax.annotate("success", (x, h["max_abs_theta"]), textcoords="offset points",
                         xytext=(-20, -15))  # fmt: skip
+    ax.set_title("learned swing-up: one MPC episode per refit")
+    lines = ax.get_legend_handles_labels()
+    more = ax2.get_legend_handles_labels()
+    ax.legend(lines[0] + more[0], lines[1] + more[1], loc="lower right", fontsize=8)
     ax.grid(alpha=0.3)
     return save_figure(fig, path, dpi=110)
 

@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from koopman_pendulum.numbers import fmt
 from koopman_pendulum.reporting import atomic_path, markdown_table, write_json, write_text
 
 __all__ = ["recovery_dict", "results_dict", "write_outputs"]
@@ -18,6 +19,23 @@ HISTORY_COLUMNS = (
 
 
 RECOVERY_COLUMNS = ("theta0", "success", "time_to_catch", "max_abs_x", "reason")
+
+#: Header cells with units of the history and recovery columns (``summary.md``).
+HEADINGS = {
+    "iteration": "iteration", "real_steps": "real steps", "data_steps": "data steps",
+    "n_observables": "observables", "val_error": "validation ε", "episode_steps": "episode [steps]",
+    "episode_return": "return", "max_abs_theta": "max swing |θ − π| [rad]",
+    "held_time": "held [s]", "success": "success", "median_step_time": "median MPC step [s]",
+    "theta0": "θ0 [rad]", "time_to_catch": "time to catch [s]", "max_abs_x": "max |x| [m]",
+    "reason": "end",
+}  # fmt: skip
+
+
+def _table(columns: tuple[str, ...], records: list[dict[str, Any]]) -> str:
+    """A markdown table of ``records`` with unit headers and 3 significant digits."""
+    return markdown_table(
+        [HEADINGS[c] for c in columns], [[fmt(r.get(c)) for c in columns] for r in records]
+    )
 
 
 def recovery_dict(recovery: Any) -> dict[str, Any]:
@@ -56,7 +74,6 @@ def results_dict(
 
 def summary_markdown(results: dict[str, Any]) -> str:
     """A short markdown report with the per-iteration table."""
-    rows = [[h.get(c) for c in HISTORY_COLUMNS] for h in results["history"]]
     step = results["median_control_step_time"]
     cpu = results["median_control_step_cpu_time"]
     lines = [
@@ -69,21 +86,19 @@ def summary_markdown(results: dict[str, Any]) -> str:
         else "- no MPC step",
         f"- settings: `{results['settings']}`",
         "",
-        markdown_table(HISTORY_COLUMNS, rows),
+        _table(HISTORY_COLUMNS, results["history"]),
         "",
     ]
     rec = results.get("recovery")
     if rec is not None:
         lines += [
-            f"## Recovery from rest (x0 = {rec['x0']} m, v0 = ω0 = 0)",
+            f"## Recovery from rest (x0 = {fmt(rec['x0'])} m, v0 = ω0 = 0)",
             "",
-            f"The final controller caught and held the rod (|θ| < {rec['hold_angle']} rad for "
-            f"{rec['hold_time']} s inside the track, within {rec['time_limit']} s) from "
+            f"The final controller caught and held the rod (|θ| < {fmt(rec['hold_angle'])} rad for "
+            f"{fmt(rec['hold_time'])} s inside the track, within {fmt(rec['time_limit'])} s) from "
             f"**{rec['n_success']} of {rec['n_starts']}** start angles.",
             "",
-            markdown_table(
-                RECOVERY_COLUMNS, [[r[c] for c in RECOVERY_COLUMNS] for r in rec["starts"]]
-            ),
+            _table(RECOVERY_COLUMNS, rec["starts"]),
             "",
         ]
     return "\n".join(lines)
