@@ -58,7 +58,7 @@ from numpy.typing import NDArray
 from agents.koopman_dynamics import KoopmanDynamics
 from agents.policy import StatePolicy
 
-__all__ = ["MEASURED_STEP_TIME", "ConstrainedKoopmanMPC", "MPCPlan"]
+__all__ = ["MEASURED_STEP_TIME", "ConstrainedKoopmanMPC", "MPCPlan", "problem_defect"]
 
 #: Median control-step time [s] of the defaults on one core: CPU time of the control thread
 #: (``time.thread_time``), the median over the MPC episodes of the 15 benchmark runs of
@@ -74,6 +74,28 @@ _INF = 1e20
 _QUADRATIC = np.array([1.0, 1.0, 0.0, 1.0])
 
 
+def problem_defect(problem: dict[str, Any]) -> str:
+    """Why the QP data cannot go to OSQP, or ``""`` when they can.
+
+    OSQP rejects an update with non-finite matrices or vectors, or with a lower bound above its
+    upper one (it prints ``ERROR in osqp_update_data_vec: Problem data validation`` and keeps the
+    old data); a model whose rollout overflows produces the first, and the check names which array
+    is at fault (a non-finite rollout is flagged by :meth:`ConstrainedKoopmanMPC.qp` itself: its
+    Jacobians cannot be taken). The bounds may hold ``±1e20`` (OSQP's infinity), no NaN or inf.
+    """
+    if "defect" in problem:
+        return str(problem["defect"])
+    for name in ("hess", "grad", "a", "lower", "upper"):
+        values = np.asarray(problem[name])
+        if not np.all(np.isfinite(values)):
+            return f"non-finite {name} ({int(np.size(values) - np.isfinite(values).sum())} values)"
+    crossed = np.asarray(problem["lower"]) > np.asarray(problem["upper"])
+    if crossed.any():
+        first = int(crossed.argmax())
+        return f"crossed bounds in {int(crossed.sum())} constraint rows (first: row {first})"
+    return ""
+
+
 class MPCPlan:
     """Recurrent state of one closed loop: the fine input plan ``(H,)`` and the solver's last
     primal/dual solution (warm start)."""
@@ -86,6 +108,8 @@ class MPCPlan:
         self.expected: NDArray[np.float64] | None = None
         self.disturbance = np.zeros(4)
         self.status = ""
+        #: Control steps whose QP data were invalid (:func:`problem_defect`) and fell back.
+        self.invalid_steps = 0
 
 
 class ConstrainedKoopmanMPC(StatePolicy):
@@ -182,6 +206,8 @@ class ConstrainedKoopmanMPC(StatePolicy):
         #: Wall and CPU (this thread) seconds of every control step.
         self.step_times: list[float] = []
         self.step_cpu_times: list[float] = []
+        #: Control steps of all loops whose QP data were invalid (:meth:`solve`).
+        self.invalid_steps = 0
 
     # -- design ------------------------------------------------------------------------------
 
@@ -248,12 +274,21 @@ class ConstrainedKoopmanMPC(StatePolicy):
 
         Returns
         -------
-        (hess, grad, a, lower, upper) in a dict, and the nominal trajectory: the problem
-        ``min ½ zᵀ hess z + gradᵀ z`` s.t. ``lower ≤ a z ≤ upper`` over ``z = [U (nb), σ]``.
+        The nominal trajectory ``(H+1, 4)`` and a dict of ``hess, grad, a, lower, upper`` (and
+        ``u_nominal``): the problem
+        ``min ½ zᵀ hess z + gradᵀ z`` s.t. ``lower ≤ a z ≤ upper`` over ``z = [U (nb), σ]``;
+        a non-finite rollout gives ``{"defect": ..., "u_nominal": ...}`` instead.
         """
         f = self.dynamics
         h, nb = self.horizon, self.n_blocks
         xs = f.rollout(x0, u_nominal, disturbance)  # (H+1, 4)
+        finite = np.isfinite(xs).all(axis=1)
+        if not finite.all():  # the Jacobians (and OSQP) cannot take it
+            first = int(np.argmin(finite))
+            return xs, {
+                "defect": f"non-finite model rollout from step {first}",
+                "u_nominal": u_nominal,
+            }
         fx, fu = f.jacobians(xs[:-1], u_nominal)
         # Sensitivities of x_1..x_H to the block inputs.
         sens = np.empty((h, 4, nb))
@@ -302,11 +337,33 @@ class ConstrainedKoopmanMPC(StatePolicy):
         a[nb + 1 + h :, nb] = 1.0
         lower = np.concatenate([-np.ones(nb), [0.0], np.full(h, -_INF), -self.x_max - cx])
         upper = np.concatenate([np.ones(nb), [_INF], self.x_max - cx, np.full(h, _INF)])
-        problem = {"hess": hess, "grad": grad, "a": a, "lower": lower, "upper": upper}
+        problem = {
+            "hess": hess, "grad": grad, "a": a, "lower": lower, "upper": upper,
+            "u_nominal": u_nominal,
+        }  # fmt: skip
         return xs, problem
 
+    def fallback(self, u_nominal: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Block commands when no QP solution can be had: the nominal plan ``(H,)`` (the previous
+        one, shifted), block means clipped to [−1, 1], non-finite entries as 0."""
+        blocks = self.blocks.T @ np.nan_to_num(u_nominal, nan=0.0, posinf=0.0, neginf=0.0)
+        return np.clip(blocks / self.block, -1.0, 1.0)
+
     def solve(self, problem: dict[str, Any], plan: MPCPlan) -> NDArray[np.float64]:
-        """Solve the QP with OSQP (set up at the first call, updated and warm-started after)."""
+        """Solve the QP with OSQP (set up at the first call, updated and warm-started after).
+
+        Invalid data (:func:`problem_defect`) never reach OSQP: the step applies
+        :meth:`fallback`, records the defect in ``plan.status``, counts it in
+        ``plan.invalid_steps`` and :attr:`invalid_steps`, and drops the warm start (the next
+        valid step sets the solver up afresh).
+        """
+        defect = problem_defect(problem)
+        if defect:
+            plan.status = f"invalid QP data: {defect}"
+            plan.invalid_steps += 1
+            self.invalid_steps += 1
+            plan.x = plan.y = None
+            return self.fallback(problem["u_nominal"])
         hess, a = problem["hess"], problem["a"]
         # A new closed loop sets the solver up afresh: its first step does not depend on the
         # last loop's solution or step size (runs are independent of their order).
@@ -322,7 +379,7 @@ class ConstrainedKoopmanMPC(StatePolicy):
         plan.status = str(res.info.status)
         z = np.asarray(res.x, dtype=float)
         if not np.all(np.isfinite(z)):  # solver failure: keep the nominal plan
-            return np.clip(self.blocks.T @ plan.u / self.block, -1.0, 1.0)
+            return self.fallback(problem["u_nominal"])
         plan.x, plan.y = z, np.asarray(res.y, dtype=float)
         return np.clip(z[: self.n_blocks], -1.0, 1.0)
 
@@ -338,7 +395,11 @@ class ConstrainedKoopmanMPC(StatePolicy):
         blocks = self.solve(problem, plan)
         plan.u = self.blocks @ blocks
         plan.predicted = xs
-        plan.expected = self.dynamics.step(x0, float(plan.u[0]))  # for the offset estimate
+        # The offset estimate compares the next state with this prediction; a model whose data
+        # were invalid here predicts nothing worth correcting towards (its error, finite or not,
+        # would be filtered into every later rollout).
+        valid = not plan.status.startswith("invalid")
+        plan.expected = self.dynamics.step(x0, float(plan.u[0])) if valid else None
         self.step_times.append(time.perf_counter() - t0)
         self.step_cpu_times.append(time.thread_time() - c0)
         return float(plan.u[0])
@@ -350,7 +411,7 @@ class ConstrainedKoopmanMPC(StatePolicy):
         if plan.expected is None or self.disturbance_gain == 0:
             return
         near = abs((x0[2] + np.pi) % (2 * np.pi) - np.pi) < self.disturbance_angle
-        if near:
+        if near and np.all(np.isfinite(plan.expected)):
             error = x0 - plan.expected
             plan.disturbance += self.disturbance_gain * (error - plan.disturbance)
         else:

@@ -77,6 +77,7 @@ __all__ = [
     "EpisodeRecord",
     "HoldMonitor",
     "SwingUpResult",
+    "check_observation",
     "check_swingup_env",
     "excitation_episodes",
     "fit_model",
@@ -136,7 +137,10 @@ class SwingUpResult:
     success : bool
         An episode swung up and held the rod for ``hold_time`` inside the track.
     real_steps : int
-        Every env step taken (excitation included).
+        Every env step taken (excitation included; early-stopped episodes count their steps).
+    learning_steps : int
+        Env steps before the successful episode (excitation and failed episodes); without a
+        success, :attr:`real_steps`.
     controller : ConstrainedKoopmanMPC or None
         The MPC of :attr:`model` (SB3-style ``predict``).
     model : the final fit (on all data, step 4 of the module docstring), else the last
@@ -149,7 +153,9 @@ class SwingUpResult:
         the episode), ``model`` (selected configuration), ``val_error`` (its validation ε),
         ``episode_steps``, ``episode_return`` (the env's rewards), ``max_abs_theta`` (the
         largest angle from hanging reached [rad], π = upright: :func:`swing_height`),
-        ``held_time`` (longest upright run [s]), ``fell`` (a caught rod fell), ``success``,
+        ``held_time`` (longest upright run [s]), ``fell`` (a caught rod fell), ``stopped`` (why
+        the monitor ended the episode early: ``"success"``, ``"patience"`` (never caught),
+        ``"fell"``; ``""`` when the env or the budget ended it), ``success``,
         ``median_step_time`` / ``median_step_cpu_time`` (control step [s], wall / this
         thread's CPU), ``episode_wall_time`` [s].
     final_episode : EpisodeRecord or None
@@ -170,6 +176,7 @@ class SwingUpResult:
     track_limit: float
     episodes: list[EpisodeRecord] = field(default_factory=list)
     final_fit: dict[str, Any] | None = None
+    learning_steps: int = 0
 
 
 def check_swingup_env(env: Any) -> None:
@@ -187,6 +194,26 @@ def check_swingup_env(env: Any) -> None:
             "learn_swingup needs the swing-up task's spaces: observation Box((4,)) "
             f"[x, v, θ, ω] and action Box(-1, 1, (1,)); got {obs} and {act}"
         )
+
+
+def check_observation(obs: Any, where: str) -> NDArray[np.float64]:
+    """``obs`` as a float array, or ``ValueError`` naming it (``where``: which call returned it)
+    unless it is finite and of shape ``(4,)`` (``[x, v, θ, ω]``): what the env returns is checked,
+    not only what its observation space declares."""
+    try:
+        arr = np.asarray(obs, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(
+            f"the observation of {where} is not numeric: {type(obs).__name__}"
+        ) from None
+    if arr.shape != (4,):
+        raise ValueError(
+            f"the observation of {where} has shape {arr.shape}; learn_swingup needs shape (4,) "
+            "[x, v, θ, ω] (check the env's wrappers)"
+        )
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"the observation of {where} is not finite: {arr.tolist()}")
+    return arr
 
 
 def interface_fact(env: Any, name: str, given: float | None) -> float:
@@ -222,7 +249,7 @@ def run_episode(
     """One episode of at most ``max_steps`` steps with ``u = policy(obs, k)``; ``stop(obs,
     true_state)`` after a step ends it early."""
     obs, info = env.reset(seed=seed)
-    observations = [np.asarray(obs, dtype=float)]
+    observations = [check_observation(obs, "env.reset()")]
     trues = [np.asarray(info.get("state", obs), dtype=float)]
     inputs, rewards = [], []
     for k in range(max_steps):
@@ -230,7 +257,7 @@ def run_episode(
         obs, reward, terminated, truncated, info = env.step(np.array([u], dtype=np.float32))
         inputs.append(u)
         rewards.append(float(reward))
-        observations.append(np.asarray(obs, dtype=float))
+        observations.append(check_observation(obs, f"env.step() (step {k + 1})"))
         trues.append(np.asarray(info.get("state", obs), dtype=float))
         if terminated or truncated or (stop is not None and stop(observations[-1], trues[-1])):
             break
@@ -256,6 +283,8 @@ class HoldMonitor:
         self.caught = False
         self.fell = False
         self.since_fall = 0
+        #: Why the monitor ended the episode: ``"success"``, ``"patience"``, ``"fell"``, or ``""``.
+        self.stopped = ""
 
     @property
     def success(self) -> bool:
@@ -272,7 +301,11 @@ class HoldMonitor:
             self.fell = True
         self.since_fall += self.fell
         late = self.patience > 0 and not self.caught and self.steps >= self.patience
-        return self.success or late or (self.fall_stop > 0 and self.since_fall > self.fall_stop)
+        fallen = self.fall_stop > 0 and self.since_fall > self.fall_stop
+        self.stopped = (
+            "success" if self.success else "patience" if late else "fell" if fallen else ""
+        )
+        return bool(self.stopped)
 
 
 def mpc_episode(
@@ -461,6 +494,7 @@ def learn_swingup(
                 "max_abs_theta": swing_height(ep.true_states),
                 "held_time": monitor.best * dt,
                 "fell": monitor.fell,
+                "stopped": monitor.stopped,
                 "success": bool(success),
                 "median_step_time": float(np.median(ep.step_times)) if ep.n_steps else 0.0,
                 "median_step_cpu_time": float(np.median(cpu)) if cpu.size else 0.0,
@@ -496,4 +530,5 @@ def learn_swingup(
         track_limit=track,
         episodes=episodes,
         final_fit=final_info,
+        learning_steps=real_steps - final.n_steps if success and final is not None else real_steps,
     )
