@@ -70,6 +70,8 @@ from gymnasium import spaces
 from numpy.typing import NDArray
 
 from agents.constrained_mpc import ConstrainedKoopmanMPC
+from agents.step_timing import step_time_stats
+from agents.swingup_settings import derived_mpc_options, swing_period
 
 __all__ = [
     "EXCITATION_RANGES",
@@ -92,24 +94,19 @@ __all__ = [
 #: Ranges of the paper's excitation (eq. 21): amplitude, ω [rad/s], φ [rad].
 EXCITATION_RANGES = ((0.1, 1.0), (math.pi, 3.0 * math.pi), (0.0, 2.0 * math.pi))
 
-#: Settings of :class:`ConstrainedKoopmanMPC` for the swing-up (over its defaults; the loop's
-#: ``mpc_options`` override them). ``q_x = 3`` (default 1) keeps the cart nearer the centre: a
-#: catch with the cart near the track end, where the data hold no example, fails and leaves the
-#: rod spinning; ``start_input`` breaks the stationary plan at rest hanging. Measured on the five
-#: nominal final models: recovery from rest 146 of 150 starts with the defaults, 150 of 150 with
-#: these (:func:`agents.rest_recovery.recovery_sweep`). ``disturbance_gain = 0.02`` (default 0.1):
-#: a slower offset-free correction. Through encoders + Kalman the one-step prediction error it
-#: filters is mostly estimation noise, and at 0.1 the filtered noise, added to every predicted
-#: step, pushes a near-upright plan off the rod (the rod goes round and round, even from 0.1 rad,
-#: where the model's own LQR holds it); without any correction a model with a steady bias at the
-#: upright lets the cart drift to the track constraint. Measured on the final model of seed 0
-#: with ``--encoder``: recovery from rest 19 of 30 start angles at 0.1, 30 of 30 at 0; its 11
-#: failed starts all recovered at 0.02, as did 7 starts on the nominal model of seed 2. The
-#: benchmark of the module docstring (all at 0.02): nominal 150 of 150, other rig 133 of 150;
-#: the encoder runs' own final models still fail (15 of 150: cart drift, rod going round).
-SWINGUP_MPC_OPTIONS: dict[str, Any] = {
-    "state_weights": (3.0, 0.1, 2.0, 0.01), "start_input": 0.2, "disturbance_gain": 0.02,
-}  # fmt: skip
+#: Rig-independent settings of :class:`ConstrainedKoopmanMPC` for the swing-up (over its
+#: defaults and the settings derived per run from the measured swing period and the track,
+#: :mod:`agents.swingup_settings`, whose nominal ``q_x = 3`` keeps the cart nearer the centre:
+#: a catch near the track end, where the data hold no example, fails and leaves the rod
+#: spinning; nominal final models: recovery 146 of 150 starts at q_x = 1, 150 of 150 at 3).
+#: ``start_input`` (a command, normalised) breaks the stationary plan at rest hanging.
+#: ``disturbance_gain = 0.02`` (default 0.1): a slower offset-free correction. Through encoders
+#: + Kalman the one-step prediction error it filters is mostly estimation noise, and at 0.1 the
+#: filtered noise, added to every predicted step, pushes a near-upright plan off the rod;
+#: without any correction a model with a steady bias at the upright lets the cart drift to the
+#: track constraint. Measured on the final model of seed 0 with ``--encoder``: recovery from
+#: rest 19 of 30 start angles at 0.1, 30 of 30 at 0; its 11 failed starts all recovered at 0.02.
+SWINGUP_MPC_OPTIONS: dict[str, Any] = {"start_input": 0.2, "disturbance_gain": 0.02}
 
 
 @dataclass
@@ -157,11 +154,17 @@ class SwingUpResult:
         the monitor ended the episode early: ``"success"``, ``"patience"`` (never caught),
         ``"fell"``; ``""`` when the env or the budget ended it), ``success``,
         ``median_step_time`` / ``median_step_cpu_time`` (control step [s], wall / this
-        thread's CPU), ``episode_wall_time`` [s].
+        thread's CPU), ``p99_step_cpu_time`` [s] (:func:`agents.step_timing.step_time_stats`),
+        ``invalid_qp_steps`` (steps whose QP data were invalid and fell back),
+        ``episode_wall_time`` [s].
     final_episode : EpisodeRecord or None
         The last MPC episode.
     dt, track_limit : float
         The interface facts used.
+    settings : dict
+        ``swing_period`` [s] measured on the excitation (``None``: not measurable), the
+        ``derived`` MPC settings (:func:`agents.swingup_settings.derived_mpc_options`) and the
+        ``mpc_options`` used (derived, then :data:`SWINGUP_MPC_OPTIONS`, then ``mpc_options``).
     episodes : list of EpisodeRecord
         All env episodes of the run, excitation first (the data of the fits).
     """
@@ -177,6 +180,7 @@ class SwingUpResult:
     episodes: list[EpisodeRecord] = field(default_factory=list)
     final_fit: dict[str, Any] | None = None
     learning_steps: int = 0
+    settings: dict[str, Any] = field(default_factory=dict)
 
 
 def check_swingup_env(env: Any) -> None:
@@ -436,8 +440,9 @@ def learn_swingup(
     grid_p, grid_alpha : sequences
         The sweep grid.
     mpc_options : dict, optional
-        Keyword arguments of :class:`ConstrainedKoopmanMPC` over :data:`SWINGUP_MPC_OPTIONS`
-        (``track_limit`` is set here).
+        Keyword arguments of :class:`ConstrainedKoopmanMPC` over the derived settings and
+        :data:`SWINGUP_MPC_OPTIONS` (``track_limit`` is set here);
+        :data:`agents.swingup_settings.NOMINAL_MPC_OPTIONS` restores the fixed nominal ones.
     final_fit : bool
         Refit on all data after the last episode (no env step) and return that model's MPC.
     log : callable, optional
@@ -454,9 +459,12 @@ def learn_swingup(
     track = interface_fact(env, "track_limit", track_limit)
     if max_real_steps < excitation_steps + 1:
         raise ValueError(f"max_real_steps={max_real_steps} leaves nothing after the excitation")
-    mpc_kw = {**SWINGUP_MPC_OPTIONS, **dict(mpc_options or {})}
     rng = np.random.default_rng(seed)
     episodes = excitation_episodes(env, excitation_steps, excitation_rollout, rng, dt)
+    period = swing_period(episodes, dt)
+    derived = derived_mpc_options(period, dt, track)
+    mpc_kw = {**derived, **SWINGUP_MPC_OPTIONS, **dict(mpc_options or {})}
+    settings = {"swing_period": period, "derived": derived, "mpc_options": mpc_kw}
     real_steps = sum(ep.n_steps for ep in episodes)
     hold_steps = round(hold_time / dt)
     history: list[dict[str, Any]] = []
@@ -498,6 +506,8 @@ def learn_swingup(
                 "success": bool(success),
                 "median_step_time": float(np.median(ep.step_times)) if ep.n_steps else 0.0,
                 "median_step_cpu_time": float(np.median(cpu)) if cpu.size else 0.0,
+                "p99_step_cpu_time": step_time_stats(cpu)["p99"] if cpu.size else 0.0,
+                "invalid_qp_steps": int(controller.invalid_steps),
                 "episode_wall_time": wall,
             }
         )
@@ -531,4 +541,5 @@ def learn_swingup(
         episodes=episodes,
         final_fit=final_info,
         learning_steps=real_steps - final.n_steps if success and final is not None else real_steps,
+        settings=settings,
     )

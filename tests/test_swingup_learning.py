@@ -13,7 +13,7 @@ from pendulum_env.wrappers import EncoderNoise
 
 SWINGUP = "pendulum_env/CartPendulumSwingUp-v0"
 QUICK = {"excitation_steps": 400, "grid_p": (3,), "grid_alpha": (1e-4,)}
-TIMING = {"median_step_time", "median_step_cpu_time", "episode_wall_time"}
+TIMING = {"median_step_time", "median_step_cpu_time", "p99_step_cpu_time", "episode_wall_time"}
 
 
 def _no_params(self: CartPendulumEnv) -> None:
