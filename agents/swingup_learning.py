@@ -71,16 +71,18 @@ from numpy.typing import NDArray
 
 from agents.constrained_mpc import ConstrainedKoopmanMPC
 from agents.step_timing import step_time_stats
-from agents.swingup_settings import derived_mpc_options, swing_period
+from agents.swingup_settings import NOMINAL_PERIOD, derived_mpc_options, swing_period
 
 __all__ = [
     "EXCITATION_RANGES",
+    "PATIENCE_PERIODS",
     "SWINGUP_MPC_OPTIONS",
     "EpisodeRecord",
     "HoldMonitor",
     "SwingUpResult",
     "check_observation",
     "check_swingup_env",
+    "env_filter",
     "excitation_episodes",
     "fit_model",
     "interface_fact",
@@ -108,6 +110,10 @@ EXCITATION_RANGES = ((0.1, 1.0), (math.pi, 3.0 * math.pi), (0.0, 2.0 * math.pi))
 #: rest 19 of 30 start angles at 0.1, 30 of 30 at 0; its 11 failed starts all recovered at 0.02.
 SWINGUP_MPC_OPTIONS: dict[str, Any] = {"start_input": 0.2, "disturbance_gain": 0.02}
 
+#: Swing periods an episode may take to first catch the rod before it is stopped as failing:
+#: 4 s on the nominal rig (1.185 s period), whose successful episodes swing up in about 3 s.
+PATIENCE_PERIODS = 3.4
+
 
 @dataclass
 class EpisodeRecord:
@@ -119,10 +125,28 @@ class EpisodeRecord:
     true_states: NDArray[np.float64]
     rewards: NDArray[np.float64]
     step_times: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
+    #: The raw readings ``(T+1, 2)`` ``[x, θ]`` when the env gives ``info["measurement"]``.
+    measurements: NDArray[np.float64] | None = None
+    #: Offline-smoothed states ``(T+1, 4)`` of the readings (:meth:`smooth_with`), or None.
+    smoothed: NDArray[np.float64] | None = None
 
     @property
     def n_steps(self) -> int:
         return int(self.inputs.size)
+
+    @property
+    def fit_states(self) -> NDArray[np.float64]:
+        """The states the fits use: the smoothed ones when there are, else the observations."""
+        return self.observations if self.smoothed is None else self.smoothed
+
+    def smooth_with(self, kalman: Any) -> None:
+        """Set :attr:`smoothed` by Rauch-Tung-Striebel smoothing of :attr:`measurements` with the
+        env's own filter (:meth:`pendulum_env.estimation.ConstantAccelerationKalman.smooth`):
+        the states without the causal filter's lag."""
+        from pendulum_env.estimation import state_estimate
+
+        if self.measurements is not None:
+            self.smoothed = state_estimate(kalman.smooth(self.measurements))
 
 
 @dataclass
@@ -256,6 +280,7 @@ def run_episode(
     observations = [check_observation(obs, "env.reset()")]
     trues = [np.asarray(info.get("state", obs), dtype=float)]
     inputs, rewards = [], []
+    readings = [info.get("measurement")]
     for k in range(max_steps):
         u = float(np.clip(policy(observations[-1], k), -1.0, 1.0))
         obs, reward, terminated, truncated, info = env.step(np.array([u], dtype=np.float32))
@@ -263,11 +288,14 @@ def run_episode(
         rewards.append(float(reward))
         observations.append(check_observation(obs, f"env.step() (step {k + 1})"))
         trues.append(np.asarray(info.get("state", obs), dtype=float))
+        readings.append(info.get("measurement"))
         if terminated or truncated or (stop is not None and stop(observations[-1], trues[-1])):
             break
+    measured = None if any(r is None for r in readings) else np.array(readings, dtype=float)
     return EpisodeRecord(
-        np.array(observations), np.array(inputs), np.array(trues), np.array(rewards)
-    )
+        np.array(observations), np.array(inputs), np.array(trues), np.array(rewards),
+        measurements=measured,
+    )  # fmt: skip
 
 
 class HoldMonitor:
@@ -355,7 +383,7 @@ def training_rollouts(
         for start in range(0, ep.n_steps, segment):
             stop = min(start + segment, ep.n_steps)
             if stop - start >= 10:
-                pieces.append((ep.observations[start : stop + 1], ep.inputs[start:stop, None], dt))
+                pieces.append((ep.fit_states[start : stop + 1], ep.inputs[start:stop, None], dt))
     held = [i % holdout == holdout - 1 for i in range(len(pieces))]
     if not any(held):
         held[-1] = True
@@ -391,6 +419,45 @@ def fit_model(
     return model, {"config": config, "val_error": float(res.best_row["val_mean_abs"])}
 
 
+def _iteration_record(
+    iteration: int,
+    train: Any,
+    val: Any,
+    real_steps: int,
+    model: Any,
+    fit: dict[str, Any],
+    ep: EpisodeRecord,
+    monitor: HoldMonitor,
+    dt: float,
+) -> dict[str, Any]:
+    """The data, model and episode entries of one :attr:`SwingUpResult.history` row."""
+    return {
+        "iteration": iteration,
+        "data_steps": sum(len(u) for _, u, _ in (*train, *val)),
+        "real_steps": real_steps,
+        "model": {k: fit["config"].get(k) for k in ("family", "p", "q", "alpha")},
+        "n_observables": int(model.n_observables_),
+        "val_error": fit["val_error"],
+        "episode_steps": ep.n_steps,
+        "episode_return": float(ep.rewards.sum()),
+        "max_abs_theta": swing_height(ep.true_states),
+        "held_time": monitor.best * dt,
+        "fell": monitor.fell,
+        "stopped": monitor.stopped,
+        "median_step_time": float(np.median(ep.step_times)) if ep.n_steps else 0.0,
+    }  # fmt: skip
+
+
+def env_filter(env: Any) -> Any:
+    """The env's causal velocity filter (the ``kalman`` of a
+    :class:`pendulum_env.wrappers.KalmanVelocityEstimator` in its stack), or ``None``."""
+    try:
+        kalman = env.get_wrapper_attr("kalman")
+    except AttributeError:
+        return None
+    return kalman if callable(getattr(kalman, "smooth", None)) else None
+
+
 def learn_swingup(
     env: Any,
     *,
@@ -402,7 +469,7 @@ def learn_swingup(
     excitation_rollout: int = 200,
     episode_steps: int = 1000,
     fall_stop: float = 0.5,
-    patience: float = 4.0,
+    patience: float | None = None,
     hold_angle: float = 0.2,
     hold_time: float = 5.0,
     segment: int = 200,
@@ -412,6 +479,7 @@ def learn_swingup(
     mpc_options: dict[str, Any] | None = None,
     final_fit: bool = True,
     log: Callable[[str], None] | None = None,
+    smooth_estimates: bool = True,
 ) -> SwingUpResult:
     """Learn to swing up and balance from data only (module docstring).
 
@@ -431,8 +499,9 @@ def learn_swingup(
         Longest MPC episode (the env's own time limit may end it earlier).
     fall_stop : float
         End an episode this long [s] after a caught rod fell below the horizontal (0: never).
-    patience : float
-        End an episode that has not caught the rod after this long [s] (0: never).
+    patience : float, optional
+        End an episode that has not caught the rod after this long [s] (0: never). Default
+        :data:`PATIENCE_PERIODS` swing periods (measured, :mod:`agents.swingup_settings`).
     hold_angle, hold_time : float
         Success: ``|wrap θ| < hold_angle`` [rad] for ``hold_time`` [s] inside the track.
     segment, holdout : int
@@ -447,6 +516,11 @@ def learn_swingup(
         Refit on all data after the last episode (no env step) and return that model's MPC.
     log : callable, optional
         Receives one line per iteration.
+    smooth_estimates : bool
+        Through a :class:`pendulum_env.wrappers.KalmanVelocityEstimator`, fit on the
+        Rauch-Tung-Striebel smoothed readings of every episode (:meth:`EpisodeRecord.smooth_with`,
+        the env's own filter settings) instead of the causal estimates, which lag; the controller
+        still acts on the causal ones. No effect on an env without that filter.
 
     Raises
     ------
@@ -461,10 +535,15 @@ def learn_swingup(
         raise ValueError(f"max_real_steps={max_real_steps} leaves nothing after the excitation")
     rng = np.random.default_rng(seed)
     episodes = excitation_episodes(env, excitation_steps, excitation_rollout, rng, dt)
+    smoother = env_filter(env) if smooth_estimates else None
+    for ep in episodes if smoother is not None else ():
+        ep.smooth_with(smoother)
     period = swing_period(episodes, dt)
     derived = derived_mpc_options(period, dt, track)
     mpc_kw = {**derived, **SWINGUP_MPC_OPTIONS, **dict(mpc_options or {})}
-    settings = {"swing_period": period, "derived": derived, "mpc_options": mpc_kw}
+    patience_s = PATIENCE_PERIODS * (period or NOMINAL_PERIOD) if patience is None else patience
+    settings = {"swing_period": period, "derived": derived, "mpc_options": mpc_kw,
+                "patience": patience_s}  # fmt: skip
     real_steps = sum(ep.n_steps for ep in episodes)
     hold_steps = round(hold_time / dt)
     history: list[dict[str, Any]] = []
@@ -478,7 +557,7 @@ def learn_swingup(
         controller = ConstrainedKoopmanMPC(model, track_limit=track, **mpc_kw)
         budget = min(episode_steps, max_real_steps - real_steps)
         monitor = HoldMonitor(
-            hold_angle, hold_steps, track, round(fall_stop / dt), round(patience / dt)
+            hold_angle, hold_steps, track, round(fall_stop / dt), round(patience_s / dt)
         )
         t0 = time.perf_counter()
         ep = mpc_episode(env, controller, monitor, seed=int(rng.integers(2**31)), max_steps=budget)
@@ -486,30 +565,20 @@ def learn_swingup(
         cpu = np.array(controller.step_cpu_times)
         wall = time.perf_counter() - t0
         real_steps += ep.n_steps
+        if smoother is not None:
+            ep.smooth_with(smoother)
         episodes.append(ep)
         final = ep
         success = monitor.success
         history.append(
-            {
-                "iteration": iteration,
-                "data_steps": sum(len(u) for _, u, _ in (*train, *val)),
-                "real_steps": real_steps,
-                "model": {k: fit["config"].get(k) for k in ("family", "p", "q", "alpha")},
-                "n_observables": int(model.n_observables_),
-                "val_error": fit["val_error"],
-                "episode_steps": ep.n_steps,
-                "episode_return": float(ep.rewards.sum()),
-                "max_abs_theta": swing_height(ep.true_states),
-                "held_time": monitor.best * dt,
-                "fell": monitor.fell,
-                "stopped": monitor.stopped,
-                "success": bool(success),
-                "median_step_time": float(np.median(ep.step_times)) if ep.n_steps else 0.0,
-                "median_step_cpu_time": float(np.median(cpu)) if cpu.size else 0.0,
-                "p99_step_cpu_time": step_time_stats(cpu)["p99"] if cpu.size else 0.0,
-                "invalid_qp_steps": int(controller.invalid_steps),
-                "episode_wall_time": wall,
-            }
+            _iteration_record(iteration, train, val, real_steps, model, fit, ep, monitor, dt)
+        )
+        history[-1].update(
+            success=bool(success),
+            invalid_qp_steps=int(controller.invalid_steps),
+            episode_wall_time=wall,
+            median_step_cpu_time=float(np.median(cpu)) if cpu.size else 0.0,
+            p99_step_cpu_time=step_time_stats(cpu)["p99"] if cpu.size else 0.0,
         )
         if log is not None:
             h = history[-1]

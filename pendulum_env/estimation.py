@@ -67,6 +67,7 @@ __all__ = [
     "ProcessModel",
     "constant_acceleration_model",
     "kalman_velocity",
+    "smoothed_velocity",
     "state_estimate",
     "steady_state_gain",
 ]
@@ -520,6 +521,61 @@ class ConstantAccelerationKalman:
                 out[:, i, m] = forced + y[0, i] * scipy.signal.lfilter(b_free, den, impulse)
         return out
 
+    def posterior_covariances(self, n_steps: int) -> NDArray[np.float64]:
+        """Covariances of the estimates after a reset and ``n_steps − 1`` updates,
+        ``(n_steps, c, 3, 3)``: the start's (:attr:`covariance` after :meth:`reset`), then each
+        update's. For the steady-state filter every one is the steady-state posterior (a fixed
+        point of the Riccati recursion, which :meth:`reset` starts from)."""
+        if self.steady_state:
+            return np.broadcast_to(self._steady_post, (n_steps, self.n_channels, 3, 3)).copy()
+        out = np.empty((n_steps, self.n_channels, 3, 3))
+        P = self._P0.copy()
+        F, Q, r = self.transition, self._Q, self._r
+        out[0] = P
+        for k in range(1, n_steps):
+            P_prior = F @ P @ F.T + Q
+            S = P_prior[:, 0, 0] + r
+            K = P_prior[:, :, 0] / S[:, None]
+            P = P_prior - K[:, :, None] * K[:, None, :] * S[:, None, None]
+            out[k] = P
+        return out
+
+    def smooth(
+        self, measurements: ArrayLike, method: Literal["auto", "lfilter", "loop"] = "auto"
+    ) -> NDArray[np.float64]:
+        """Rauch-Tung-Striebel smoothing of a recorded array: the estimates of every sample
+        given all readings, before and after it (offline; the online state is not touched).
+
+        The forward pass is :meth:`filter`; the backward pass is
+        ``ẑˢ_k = ẑ_k + G_k (ẑˢ_{k+1} − F ẑ_k)``, ``G_k = P_k Fᵀ (F P_k Fᵀ + Q)⁻¹`` with the
+        filter's posterior covariances :meth:`posterior_covariances`. The smoothed estimates have
+        no lag: the causal filter's velocity trails a fast motion, the smoother's does not.
+
+        Parameters
+        ----------
+        measurements : array_like, shape (T, c)
+            Position readings [m or rad], one row per sample.
+        method : {"auto", "lfilter", "loop"}
+            Forward pass, see :meth:`filter`.
+
+        Returns
+        -------
+        ndarray, shape (T, c, 3)
+            Smoothed ``[p, v, a]``; the last row equals the filter's.
+        """
+        zf = self.filter(measurements, method=method)
+        T = zf.shape[0]
+        post = self.posterior_covariances(T)
+        F = self.transition
+        prior = F @ post[:-1] @ F.T + self._Q  # (T-1, c, 3, 3): covariance of z_{k+1} given 0..k
+        # G_k = P_k Fᵀ prior⁻¹ (prior is symmetric): solve prior G_kᵀ = F P_k.
+        gains = np.swapaxes(np.linalg.solve(prior, F @ post[:-1]), -1, -2)
+        zs = zf.copy()
+        for k in range(T - 2, -1, -1):  # the backward recursion is sequential in time
+            innovation = zs[k + 1] - zf[k] @ F.T  # (c, 3)
+            zs[k] = zf[k] + np.einsum("cij,cj->ci", gains[k], innovation)
+        return zs
+
 
 def _correct(
     prior: NDArray[np.float64], gain: NDArray[np.float64], y: NDArray[np.float64]
@@ -618,3 +674,35 @@ def kalman_velocity(
         n_channels=2,
     )
     return state_estimate(kf.filter(y, method=method))
+
+
+def smoothed_velocity(
+    measurements: ArrayLike,
+    dt: float = 0.01,
+    *,
+    measurement_std: ArrayLike = DEFAULT_MEASUREMENT_STD,
+    jerk_intensity: ArrayLike = DEFAULT_JERK_INTENSITY,
+    process_model: ProcessModel = "white",
+    steady_state: bool = True,
+) -> NDArray[np.float64]:
+    """``[x, v, θ, ω]`` from logged ``[x, θ]`` readings, smoothed (Rauch-Tung-Striebel over the
+    filter of :func:`kalman_velocity` with the same settings,
+    :meth:`ConstantAccelerationKalman.smooth`).
+
+    Returns
+    -------
+    ndarray, shape (T, 4)
+
+    Raises
+    ------
+    ValueError
+        On a wrong shape or a non-finite reading.
+    """
+    y = np.asarray(measurements, dtype=float)
+    if y.ndim != 2 or y.shape[1] != 2 or y.shape[0] < 1:
+        raise ValueError(f"measurements must have shape (T, 2) of [x, theta], got {y.shape}")
+    kf = ConstantAccelerationKalman(
+        dt, measurement_std, jerk_intensity, process_model=process_model,
+        steady_state=steady_state, n_channels=2,
+    )  # fmt: skip
+    return state_estimate(kf.smooth(y))

@@ -138,7 +138,9 @@ def run_unit(spec: dict[str, Any]) -> dict[str, Any]:
     t0 = time.perf_counter()
     env = _make_env(rig, encoder)
     try:
-        res = learn_swingup(env, seed=spec["seed"], max_real_steps=spec["budget"])
+        res = learn_swingup(
+            env, seed=spec["seed"], max_real_steps=spec["budget"], **spec["learn_options"]
+        )
     finally:
         env.close()
     unit: dict[str, Any] = {
@@ -172,17 +174,34 @@ def run_unit(spec: dict[str, Any]) -> dict[str, Any]:
 
 
 def unit_specs(args: argparse.Namespace, rigs: list[dict[str, float]]) -> list[dict[str, Any]]:
-    """One spec per (rig, condition) and per (nominal seed, condition)."""
-    common = {"recovery_stride": args.recovery_stride, "recovery_time": args.recovery_time}
+    """One spec per (variant, condition, rig) and per (variant, condition, nominal seed)."""
     specs = []
-    for cond in args.conditions:
+    for variant, options in args.variants:
+        common = {"recovery_stride": args.recovery_stride, "recovery_time": args.recovery_time,
+                  "variant": variant, "learn_options": options}  # fmt: skip
+        tag = "" if variant == "default" else f"-{variant}"
+        # Rig-major order: a benchmark stopped early has both conditions of the rigs it ran.
         for i, rig in enumerate(rigs):
-            specs.append({"name": f"rig{i:02d}-{cond}", "rig": rig, "condition": cond,
-                          "seed": args.seed, "budget": BUDGETS[cond], **common})  # fmt: skip
+            for cond in args.conditions:
+                specs.append({"name": f"rig{i:02d}-{cond}{tag}", "rig": rig, "condition": cond,
+                              "seed": args.seed, "budget": BUDGETS[cond], **common})  # fmt: skip
         for s in range(args.nominal_seeds):
-            specs.append({"name": f"nominal-s{s}-{cond}", "rig": {}, "condition": cond,
-                          "seed": s, "budget": BUDGETS[cond], **common})  # fmt: skip
+            for cond in args.conditions:
+                specs.append({"name": f"nominal-s{s}-{cond}{tag}", "rig": {}, "condition": cond,
+                              "seed": s, "budget": BUDGETS[cond], **common})  # fmt: skip
     return specs
+
+
+def variant(text: str) -> tuple[str, dict[str, Any]]:
+    """``NAME=JSON`` (keywords of learn_swingup) as ``(NAME, dict)``."""
+    name, sep, options = text.partition("=")
+    try:
+        value = json.loads(options) if sep else {}
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"variant {text!r}: {exc}") from None
+    if not name or not isinstance(value, dict):
+        raise argparse.ArgumentTypeError(f"variant {text!r} is not NAME=JSON-object")
+    return name, value
 
 
 def cached(out: Path, spec: dict[str, Any]) -> dict[str, Any] | None:
@@ -232,7 +251,8 @@ def summarise(units: list[dict[str, Any]]) -> dict[str, Any]:
     groups: dict[str, list[dict[str, Any]]] = {}
     for u in units:
         kind = "nominal" if u["spec"]["name"].startswith("nominal") else "randomized"
-        groups.setdefault(f"{kind}-{u['spec']['condition']}", []).append(u)
+        key = f"{kind}-{u['spec']['condition']}-{u['spec']['variant']}"
+        groups.setdefault(key, []).append(u)
     out = {}
     for name, us in sorted(groups.items()):
         ok = [u for u in us if u["success"]]
@@ -318,6 +338,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--conditions", type=lambda s: s.split(","), default=["clean", "encoder"])
     p.add_argument("--recovery-stride", type=int, default=1, help="every k-th of the 30 angles")
     p.add_argument("--recovery-time", type=float, default=20.0, help="s per recovery run")
+    p.add_argument(
+        "--variants",
+        type=variant,
+        nargs="+",
+        default=[("default", {})],
+        help="NAME=JSON keywords of learn_swingup, e.g. raw='{\"smooth_estimates\": false}'",
+    )
     p.add_argument("--workers", type=int, default=1, help="local processes")
     p.add_argument("--scheduler", default=None, help="Dask scheduler address")
     p.add_argument("--out", type=Path, default=Path("results/bench_swingup_rigs"))
