@@ -176,22 +176,30 @@ class KoopmanDynamics:
         jb = np.asarray(self.model.basis_.jacobian(t))  # (H, d, m)
         je = emb.jacobian(xs) * (self.scale[None, :, None] * inside[:, :, None])  # (H, m, n)
         jpsi = jb @ je  # (H, d, n)
-        gy = self.ca[None] + u[:, None, None] * self.cn[None]  # (H, rows, d)
-        dy_dx = gy @ jpsi  # (H, rows, n)
-        dy_du = psi @ self.cn.T + self.cb  # (H, rows)
+        h, d, n = jpsi.shape
+        # (C A + u C N) ∂Ψ/∂x as two matrix products over all steps at once.
+        flat = jpsi.transpose(1, 0, 2).reshape(d, h * n)
+        dy_dx = (self.ca @ flat).reshape(-1, h, n).transpose(1, 0, 2)
+        dy_dx += u[:, None, None] * (self.cn @ flat).reshape(-1, h, n).transpose(1, 0, 2)
+        cn_psi = psi @ self.cn.T  # (H, rows)
+        dy_du = cn_psi + self.cb
         if not self.replace:
             return dy_dx, dy_du
         # rec: kept states read off, θ = atan2(s, c): dθ = (c ds - s dc) / (c² + s²).
-        y = np.einsum("hrd,hd->hr", gy, psi) + self.cb * u[:, None]
-        r_mat = np.zeros((len(u), self.n, y.shape[1]))
+        y = psi @ self.ca.T + u[:, None] * (cn_psi + self.cb)
         nk = self.kept.size
-        r_mat[:, self.kept, np.arange(nk)] = 1.0
+        fx = np.empty((h, self.n, n))
+        fu = np.empty((h, self.n))
+        fx[:, self.kept] = dy_dx[:, :nk]
+        fu[:, self.kept] = dy_du[:, :nk]
         for q, i in enumerate(self.angles):
-            c, s = y[:, nk + 2 * q], y[:, nk + 2 * q + 1]
+            ic, is_ = nk + 2 * q, nk + 2 * q + 1
+            c, s = y[:, ic], y[:, is_]
             rad2 = c * c + s * s
-            r_mat[:, i, nk + 2 * q] = -s / rad2
-            r_mat[:, i, nk + 2 * q + 1] = c / rad2
-        return r_mat @ dy_dx, np.einsum("hnr,hr->hn", r_mat, dy_du)
+            wc, ws = (-s / rad2), (c / rad2)
+            fx[:, i] = wc[:, None] * dy_dx[:, ic] + ws[:, None] * dy_dx[:, is_]
+            fu[:, i] = wc * dy_du[:, ic] + ws * dy_du[:, is_]
+        return fx, fu
 
     def linearization(
         self, x: Any, u: float = 0.0
