@@ -10,11 +10,17 @@ r"""Learn a swing-up from data only: excitation, then fit → constrained MPC ep
    (the benchmarks' best: trig ``"replace"`` embedding of θ, Legendre, ``p`` in ``grid_p``) on all
    data so far, cut into rollouts of at most ``segment`` steps; every ``holdout``-th rollout is
    held out for validation (the selection), then the selected configuration is refitted on all
-   data.
+   data. Through a :class:`pendulum_env.wrappers.KalmanVelocityEstimator` the fits use the
+   Rauch-Tung-Striebel smoothed readings of each episode (the env's own filter run forwards and
+   backwards, :meth:`pendulum_env.estimation.ConstantAccelerationKalman.smooth`): the causal
+   estimates lag a fast swing, and a model fitted on them learns that lag.
 3. **Episode**: one episode on the env with :class:`agents.constrained_mpc.ConstrainedKoopmanMPC`
-   of that model; its transitions are added to the data. The episode ends at the env's
-   termination/truncation, or early once the rod has been held (``|wrap θ| < hold_angle``,
-   inside the track) for ``hold_time`` seconds: that is success, and the loop stops.
+   of that model (horizon, blocks, margin and state weights derived from the swing period
+   measured on the excitation and the track, :mod:`agents.swingup_settings`); its transitions are
+   added to the data. The episode ends at the env's termination/truncation, early once the rod
+   has been held (``|wrap θ| < hold_angle``, inside the track) for ``hold_time`` seconds (that
+   is success, and the loop stops), or early as failing (:class:`HoldMonitor`: no catch within
+   ``patience``, or ``fall_stop`` after a caught rod fell); stopped steps count as real steps.
 
 Repeat 2-3 until success or ``max_real_steps`` env steps (every step counts: excitation
 included).
@@ -37,10 +43,12 @@ judge success (``max |θ|`` and the hold are reported on it), never for learning
 Deterministic per ``seed`` (the env is reset with seeds derived from it; the fits and OSQP are
 deterministic).
 
-Measured (defaults, 5 seeds each, real env steps to success and recovery from rest of the final
-controller, :func:`agents.rest_recovery.recovery_sweep` over its 30 default angles; 2026-12-20,
-``koopman-pendulum swingup --seed N [--encoder | --env-kwargs ...]``; other rig: pole 0.25 m,
-0.06 kg, cart friction 9 N·s/m):
+Measured before the derived settings and the smoothed fits (5 seeds each, real env steps to
+success and recovery from rest of the final controller, :func:`agents.rest_recovery.recovery_sweep`
+over its 30 default angles; 2026-12-20, ``koopman-pendulum swingup --seed N [--encoder |
+--env-kwargs ...]``; other rig: pole 0.25 m, 0.06 kg, cart friction 9 N·s/m; the current
+figures, nominal and on randomized rigs, are printed by ``scripts/bench_swingup_rigs.py`` and
+kept in ``docs/benchmarks.md``):
 
 ==========================  ========================  ======  =======  ================
 rig                         steps per seed 0-4        median  success  recovery (of 30)

@@ -61,6 +61,12 @@ def results_dict(
     return {
         "success": bool(result.success),
         "real_steps": int(result.real_steps),
+        "learning_steps": int(getattr(result, "learning_steps", result.real_steps)),
+        "p99_control_step_cpu_time": max(
+            (h.get("p99_step_cpu_time", 0.0) for h in result.history), default=None
+        ),
+        "invalid_qp_steps": sum(h.get("invalid_qp_steps", 0) for h in result.history),
+        "mpc_settings": getattr(result, "settings", {}),
         "dt": result.dt,
         "track_limit": result.track_limit,
         "median_control_step_time": float(np.median(times)) if times else None,
@@ -80,7 +86,12 @@ def summary_markdown(results: dict[str, Any]) -> str:
         "# Swing-up learned from data (constrained Koopman MPC)",
         "",
         f"- success: **{results['success']}** after **{results['real_steps']}** real env steps"
-        f" ({results['real_steps'] * results['dt']:.1f} s of interaction, excitation included)",
+        f" ({results['real_steps'] * results['dt']:.1f} s of interaction, excitation included"
+        + (
+            f"; {results['learning_steps']} before the successful episode)"
+            if results["success"] and "learning_steps" in results
+            else ")"
+        ),
         f"- median control step: {1e3 * step:.2f} ms wall, {1e3 * cpu:.2f} ms CPU (one core)"
         if step is not None
         else "- no MPC step",
