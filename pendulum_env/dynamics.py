@@ -12,8 +12,9 @@ length ``l`` on a cart of mass ``M``), with ``D = M + m sin²θ``::
 The formulas are written once, in :func:`_accelerations` and :func:`rk4_components`, using only
 arithmetic on their arguments and the ``sin``/``cos`` callables they are given. The same code
 therefore runs on Python floats with :mod:`math` (the single env's fast path, where numpy's
-per-call overhead would dominate) and on numpy arrays of any shape (the batched API below and the
-vector env).
+per-call overhead would dominate) and on numpy arrays of any shape (the batched API below).
+The vector env steps :class:`pendulum_env.batch_kernel.BatchRK4`, the same operations in place on
+preallocated buffers (tested against :func:`rk4_components` to 1e-12).
 
 The fast-path kernel
 --------------------
@@ -52,6 +53,8 @@ __all__ = [
 ]
 
 _TWO_PI = 2.0 * math.pi
+# The same constants as 0-d arrays: numpy takes about 1 µs longer per call with a Python float.
+_TWO_PI_0D, _PI_0D = np.array(_TWO_PI), np.array(math.pi)
 
 
 @dataclass(frozen=True)
@@ -422,4 +425,4 @@ def wrap_angle(theta: Any) -> Any:
             return theta - _TWO_PI * math.ceil((theta - math.pi) / _TWO_PI)
         return math.nan
     theta = np.asarray(theta, dtype=np.float64)
-    return theta - _TWO_PI * np.ceil((theta - np.pi) / _TWO_PI)
+    return theta - _TWO_PI_0D * np.ceil((theta - _PI_0D) / _TWO_PI_0D)

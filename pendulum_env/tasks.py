@@ -202,11 +202,14 @@ class IdentificationTask(Task):
             raise ValueError("state_weights (4 values) and action_weight must be finite and >= 0")
         self.state_weights = q
         self.action_weight = float(action_weight)
+        weights = (*q, self.action_weight)
+        # Floats for math; 0-d arrays for numpy, which takes ~1 µs longer per Python-float operand.
+        self._weights = {math: weights, np: tuple(np.array(c) for c in weights)}
 
     def reward_at(self, x: Any, v: Any, th: Any, w: Any, u: Any, xp: ModuleType) -> Any:
-        qx, qv, qt, qw = self.state_weights
+        qx, qv, qt, qw, ru = self._weights.get(xp, self._weights[math])
         t = wrap_angle(th)
-        return -(qx * x * x + qv * v * v + qt * t * t + qw * w * w + self.action_weight * u * u)
+        return -(qx * x * x + qv * v * v + qt * t * t + qw * w * w + ru * u * u)
 
 
 class BalanceTask(Task):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any, ClassVar
 
 import numpy as np
@@ -10,8 +11,9 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from numpy.typing import ArrayLike, NDArray
 
+from pendulum_env.batch_kernel import BatchRK4
 from pendulum_env.constants import DT
-from pendulum_env.dynamics import CartPendulumParams, motion_constants, rk4_components
+from pendulum_env.dynamics import CartPendulumParams, motion_constants
 from pendulum_env.env import DEFAULT_SUBSTEPS
 from pendulum_env.env_setup import (
     SimulatorViews,
@@ -27,14 +29,16 @@ from pendulum_env.validation import check_integer
 __all__ = ["CartPendulumVectorEnv"]
 
 _REASON_STRINGS = np.array(REASONS)
+_KERNEL_ROWS = (0, 2, 1, 3)  # rows [x, θ, v, ω] of BatchRK4.state in the order [x, v, θ, ω]
 
 
 class CartPendulumVectorEnv(SimulatorViews, VectorEnv):
     """``num_envs`` independent cart-pendulums with the physics and tasks of CartPendulumEnv.
 
-    Every env follows :class:`pendulum_env.env.CartPendulumEnv` exactly (same equations, same RK4
-    code, same task objects); the state of all envs is advanced by one numpy RK4 on arrays of
-    length ``num_envs``, without per-env Python loops.
+    Every env follows :class:`pendulum_env.env.CartPendulumEnv` (same equations, same RK4 scheme,
+    same task objects); the state of all envs is advanced by one in-place numpy RK4 on arrays of
+    length ``num_envs`` (:class:`pendulum_env.batch_kernel.BatchRK4`, which agrees with the single
+    env's kernel to rounding), without per-env Python loops.
 
     Actions: an array of shape ``(num_envs, 1)`` (the batched ``action_space``) or
     ``(num_envs,)``; finite values outside [−1, 1] are clipped, NaN/inf or another shape raise
@@ -118,18 +122,28 @@ track_limit, substeps, angle_limit
         self._k = motion_constants(self._params)
         self._h = self._dt / self._substeps
         n = self.num_envs
-        # State rows [x, v, θ, ω], each contiguous over envs (faster than strided columns).
-        self._state = np.broadcast_to(
-            np.asarray(self._task.start_center, dtype=np.float64)[:, None], (4, n)
-        ).copy()
+        # The state lives in the kernel as rows [x, θ, v, ω], each contiguous over envs.
+        self._rk4 = BatchRK4(self._k, n, self._h, self._substeps)
+        self._rk4.set_state(np.asarray(self._task.start_center, dtype=np.float64)[:, None])
+        self._high_kernel = high[list(_KERNEL_ROWS)][:, None]
         self._steps = np.zeros(n, dtype=np.int64)
         self._prev_done = np.zeros(n, dtype=np.bool_)
+        # Preallocated per-step buffers, and constants as 0-d arrays (a Python float operand
+        # costs numpy about 1 µs more per call).
+        self._u = np.empty(n)
+        self._gu = np.empty(n)
+        self._abs = np.empty((4, n))
+        self._in_bounds = np.empty((4, n), dtype=np.bool_)
+        self._gain = np.array(self._k[6])
+        self._one, self._minus_one = np.array(1.0), np.array(-1.0)
+        self._one_step = np.array(1, dtype=np.int64)
+        self._max_steps = np.array(self.max_episode_steps, dtype=np.int64)
 
     # --- read-only views ----------------------------------------------------------------------
     @property
     def state(self) -> NDArray[np.float64]:
         """A copy of the true states, shape (num_envs, 4)."""
-        return self._state.T.copy()
+        return self._observation()
 
     @property
     def time(self) -> NDArray[np.float64]:
@@ -143,10 +157,21 @@ track_limit, substeps, angle_limit
         """Reset all envs; ``options={"state": ...}`` of shape (4,) or (num_envs, 4) sets starts."""
         super().reset(seed=seed)
         start = draw_start(self._task, options, self._high, self.np_random, self.num_envs)
-        self._state = np.array(start.T, order="C")  # always a copy, never the caller's array
+        self._rk4.set_state(start.T)  # copied into the kernel, never the caller's array
         self._steps[:] = 0
         self._prev_done[:] = False
-        return self._state.T.copy(), {}
+        return self._observation(), {}
+
+    def _observation(self) -> NDArray[np.float64]:
+        """A fresh (num_envs, 4) C-ordered copy of the kernel state, columns [x, v, θ, ω]."""
+        obs = np.empty((self.num_envs, 4))
+        x, th, v, w = self._rk4.state
+        # one column at a time: a (4, n) → (n, 4) transposing copy takes numpy about 3× longer
+        obs[:, 0] = x
+        obs[:, 1] = v
+        obs[:, 2] = th
+        obs[:, 3] = w
+        return obs
 
     def _actions(self, actions: ArrayLike) -> NDArray[np.float64]:
         n = self.num_envs
@@ -158,12 +183,17 @@ track_limit, substeps, angle_limit
             a = a[:, 0]
         elif a.shape != (n,):
             raise ValueError(f"actions must have shape ({n}, 1) or ({n},), got shape {a.shape}")
-        if not np.isfinite(a).all():
+        # One reduction finds no NaN/inf in the common case; a non-finite sum (which finite
+        # values near the float64 limit can also give) is checked element by element.
+        if not math.isfinite(np.add.reduce(a)) and not np.isfinite(a).all():
             what = "NaN" if np.isnan(a).any() else "inf"
             raise ValueError(
                 f"actions contain {what} (env indices {np.flatnonzero(~np.isfinite(a))[:10]})"
             )
-        return np.clip(a, -1.0, 1.0)
+        u = self._u
+        np.minimum(a, self._one, out=u)
+        np.maximum(u, self._minus_one, out=u)
+        return u
 
     def step(
         self, actions: ArrayLike
@@ -176,53 +206,40 @@ track_limit, substeps, angle_limit
     ]:
         """Step every env by ``dt`` (envs done on the previous step are reset instead)."""
         u = self._actions(actions)
-        s = self._state
-        k = self._k
+        np.multiply(u, self._gain, out=self._gu)
         with np.errstate(all="ignore"):  # overflow is detected below, not warned about
-            new = np.stack(
-                rk4_components(
-                    s[0], s[1], s[2], s[3], k[6] * u, self._h, self._substeps, k, np.sin, np.cos
-                )
-            )
+            new = self._rk4.step(self._gu)  # rows [x, θ, v, ω]
             # NaN compares False, so this also rejects non-finite states.
-            valid = (np.abs(new) <= self._high_col).all(axis=0)
-        all_valid = bool(valid.all())
+            np.abs(new, out=self._abs)
+            np.less_equal(self._abs, self._high_kernel, out=self._in_bounds)
+        all_valid = bool(self._in_bounds.all())
         if not all_valid:  # keep the last valid state of the envs whose step failed
+            valid = self._in_bounds.all(axis=0)
             finite = np.isfinite(new).all(axis=0)
-            new = np.where(valid, new, s)
-        track, angle = self._task.violations(new[0], new[2])
-        terminated = track | angle
-        if not all_valid:
-            terminated |= ~valid
-        code: NDArray[np.int8] | None = None
-        if terminated.any():
-            code = np.where(track, TRACK, np.where(angle, ANGLE, NONE)).astype(np.int8)
-            if not all_valid:
-                code[~valid & finite] = BOUNDS
-                code[~finite] = NONFINITE
-        reward = np.asarray(
-            self._task.reward_at(new[0], new[1], new[2], new[3], u, np), dtype=np.float64
-        )
+            failed = ~valid
+            new[:, failed] = self._rk4.previous_state[:, failed]
+        x, th, v, w = new
+        terminated, code = self._termination(x, th, None if all_valid else (valid, finite))
+        reward = np.asarray(self._task.reward_at(x, v, th, w, u, np), dtype=np.float64)
         if reward.shape != (self.num_envs,):
             reward = np.broadcast_to(reward, (self.num_envs,)).copy()
         if all_valid:
-            self._steps += 1
+            self._steps += self._one_step
         else:
             self._steps += valid
-        truncated = self._steps >= self.max_episode_steps
+        truncated = self._steps >= self._max_steps
 
         # NEXT_STEP autoreset: envs that ended on the previous step start anew now.
         done = self._prev_done
         if done.any():
             k_done = int(done.sum())
-            new[:, done] = self._task.initial_state(self.np_random, k_done).T
+            self._rk4.set_state(self._task.initial_state(self.np_random, k_done).T, done)
             self._steps[done] = 0
             reward[done] = 0.0
             terminated[done] = False
             truncated[done] = False
             if code is not None:
                 code[done] = NONE
-        self._state = new
         self._prev_done = terminated | truncated
         reasons = (
             np.zeros(self.num_envs, dtype=_REASON_STRINGS.dtype)  # all ""
@@ -230,7 +247,30 @@ track_limit, substeps, angle_limit
             else _REASON_STRINGS[code]
         )
         info = {"termination": reasons, "_termination": terminated}
-        return new.T.copy(), reward, terminated, truncated, info
+        return self._observation(), reward, terminated, truncated, info
+
+    def _termination(
+        self,
+        x: NDArray[np.float64],
+        th: NDArray[np.float64],
+        failed: tuple[NDArray[np.bool_], NDArray[np.bool_]] | None,
+    ) -> tuple[NDArray[np.bool_], NDArray[np.int8] | None]:
+        """Terminated flags (a fresh array) and codes (None when no env terminated).
+
+        ``failed`` is ``(valid, finite)`` when some env's step was not taken.
+        """
+        track, angle = self._task.violations(x, th)
+        terminated = track if angle is False else track | angle  # a fresh array either way
+        if failed is not None:
+            valid, finite = failed
+            terminated |= ~valid
+        if not terminated.any():
+            return terminated, None
+        code = np.where(track, TRACK, np.where(angle, ANGLE, NONE)).astype(np.int8)
+        if failed is not None:
+            code[~valid & finite] = BOUNDS
+            code[~finite] = NONFINITE
+        return terminated, code
 
     def render(self) -> tuple[NDArray[np.uint8], ...] | None:
         """One (H, W, 3) uint8 frame per env in ``"rgb_array"`` mode."""
@@ -238,4 +278,4 @@ track_limit, substeps, angle_limit
             return None
         from pendulum_env.rendering import render_frame
 
-        return tuple(render_frame(s, self._params, self._task.track_limit) for s in self._state.T)
+        return tuple(render_frame(s, self._params, self._task.track_limit) for s in self.state)

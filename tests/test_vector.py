@@ -1,4 +1,4 @@
-"""CartPendulumVectorEnv: agreement with the single env, autoreset, make_vec, bad input."""
+"""CartPendulumVectorEnv: agreement with the single env and its kernel, autoreset, bad input."""
 
 from __future__ import annotations
 
@@ -11,6 +11,8 @@ from gymnasium.vector import AutoresetMode
 
 import pendulum_env
 from pendulum_env import CartPendulumEnv, CartPendulumVectorEnv
+from pendulum_env.batch_kernel import POLY_TRIG_MIN_BATCH, BatchRK4
+from pendulum_env.dynamics import motion_constants, rk4_components
 
 
 def test_each_env_agrees_with_a_single_env():
@@ -171,3 +173,41 @@ def test_render_returns_one_frame_per_env():
     with pytest.raises(ValueError, match="render_mode must be one of"):
         CartPendulumVectorEnv(2, render_mode="human")  # the batch draws frames only
     assert CartPendulumVectorEnv(2, dt=0.02).metadata["render_fps"] == 50
+
+
+@pytest.mark.parametrize("n", [8, 600])  # 600 >= POLY_TRIG_MIN_BATCH: stage angles by polynomials
+@pytest.mark.parametrize("substeps", [1, 3])
+def test_batch_kernel_agrees_with_rk4_components(n, substeps):
+    """The in-place kernel against the plain one to 1e-12, from slow to fast swings (the fastest
+    batch needs every polynomial degree or, beyond them, libm)."""
+    assert (n >= POLY_TRIG_MIN_BATCH) == (n == 600)
+    k = motion_constants(pendulum_env.CartPendulumParams())
+    h = 0.01 / substeps
+    rng = np.random.default_rng(1)
+    for omega_scale in (0.2, 3.0, 12.0, 40.0, 95.0):
+        start = np.array(
+            [
+                rng.uniform(-0.4, 0.4, n),
+                rng.uniform(-1.0, 1.0, n),
+                rng.uniform(-4.0, 4.0, n),
+                rng.uniform(-omega_scale, omega_scale, n),
+            ]
+        )
+        kernel = BatchRK4(k, n, h, substeps)
+        kernel.set_state(start)
+        x, v, th, w = start
+        for _ in range(40):
+            gu = k.force_gain * rng.uniform(-1.0, 1.0, n)
+            x, v, th, w = rk4_components(x, v, th, w, gu, h, substeps, k, np.sin, np.cos)
+            got = kernel.step(gu)  # rows [x, θ, v, ω]
+            for row, want in zip(got, (x, th, v, w), strict=True):
+                np.testing.assert_allclose(row, want, rtol=1e-12, atol=1e-12)
+
+
+def test_failed_step_with_substeps_keeps_the_start_state():
+    venv = CartPendulumVectorEnv(2, force_gain=1e4, substeps=3)
+    obs0, _ = venv.reset(seed=0)
+    obs, _, term, _, info = venv.step(np.array([0.0, 1.0]))
+    assert list(info["termination"]) == ["", "bounds"]
+    np.testing.assert_array_equal(obs[1], obs0[1])
+    np.testing.assert_array_equal(term, [False, True])
