@@ -21,6 +21,7 @@ from koopman_models.bases.polynomials import FAMILIES, get_family
 from koopman_models.data import Trajectory, as_trajectories
 from koopman_models.io.loading import load_model
 from koopman_models.model_factory import make_model
+from koopman_models.options import BasisOptions, FitOptions, PredictorOptions
 from koopman_models.pq_edmd import PQEDMD, NotFittedError
 from koopman_models.selection.cv import CrossValidatedSweep, cross_validated_sweep, reselect
 from koopman_models.selection.rule import select_best
@@ -35,10 +36,13 @@ __all__ = [
     "FAMILIES",
     "PQEDMD",
     "AffineScaling",
+    "BasisOptions",
     "CrossValidatedSweep",
+    "FitOptions",
     "FunctionEmbedding",
     "NotFittedError",
     "PolynomialBasis",
+    "PredictorOptions",
     "SweepResult",
     "Trajectory",
     "TrigEmbedding",

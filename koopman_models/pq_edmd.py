@@ -79,6 +79,15 @@ from koopman_models.fit.state_recovery import recovery_matrix, state_rows
 from koopman_models.fit.symmetry import with_mirror_images
 from koopman_models.io.files import invalid_file, read_state, write_state
 from koopman_models.io.model_state import model_state, restore_state
+from koopman_models.options import (
+    DEFAULT_MAX_OBSERVABLES,
+    RECOMMENDED,
+    BasisOptions,
+    FitOptions,
+    PredictorOptions,
+    flat_params,
+    grouped,
+)
 from koopman_models.params import (
     STABLE_FIT_METHODS,
     ParamsMixin,
@@ -98,9 +107,6 @@ __all__ = [
     "NotFittedError",
     "independent_columns",
 ]
-
-#: Largest basis accepted by default (refused before any allocation).
-DEFAULT_MAX_OBSERVABLES: int = 5000
 
 
 class NotFittedError(ValueError, AttributeError):
@@ -303,6 +309,44 @@ class PQEDMD(ParamsMixin):
         self.dependency_tol = dependency_tol
         self.max_observables = max_observables
         self.index_tol = index_tol
+
+    # -- composition ---------------------------------------------------------------------------
+
+    @classmethod
+    def compose(
+        cls,
+        basis: BasisOptions | None = None,
+        fit: FitOptions | None = None,
+        predictor: PredictorOptions | None = None,
+    ) -> PQEDMD:
+        """The estimator of three parameter groups (:mod:`koopman_models.options`; None: the
+        group's defaults), as pykoop composes lifting functions and a regressor.
+
+        >>> from koopman_models import BasisOptions, FitOptions, PQEDMD
+        >>> PQEDMD.compose(BasisOptions("hermite", p=3), FitOptions(alpha=1e-6))
+        PQEDMD(family='hermite', p=3, alpha=1e-06)
+        """
+        return cls(**flat_params(basis, fit, predictor))
+
+    @classmethod
+    def recommended(cls, trig: Sequence[int] | None = None, **params: Any) -> PQEDMD:
+        """The recommended model, accurate and bounded over long horizons
+        (:data:`koopman_models.options.RECOMMENDED`): bilinear inputs, re-lifted predictor
+        clipped to the data's range + 25 %, the ``trig`` angle states replaced by
+        ``(cos θ, sin θ)``, Legendre ``p = 4``, ``q = 1``. ``params`` override any constructor
+        parameter (e.g. ``p=5``, ``alpha=1e-6``).
+
+        >>> PQEDMD.recommended(trig=[2]).get_params()["predictor"]
+        'relifted'
+        """
+        out = cls.compose(**RECOMMENDED)
+        return out.set_params(trig=None if trig is None else list(trig), **params)
+
+    def options(self) -> dict[str, Any]:
+        """The parameters in their groups: ``{"basis": BasisOptions, "fit": FitOptions,
+        "predictor": PredictorOptions}`` (``PQEDMD.compose(**model.options())`` is the same
+        estimator)."""
+        return grouped(self.get_params())
 
     # -- fit -----------------------------------------------------------------------------------
 

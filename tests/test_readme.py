@@ -21,5 +21,8 @@ def test_the_tour_runs(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     exec(compile(code, "README.md", "exec"), {"__name__": "readme_tour"})
     assert (tmp_path / "laguerre.npz").stat().st_size > 0
-    first = capsys.readouterr().out.splitlines()[0]
-    assert 0.0 < float(first) < 0.5  # ε of the stabilized trig model on the test rollouts
+    lines = capsys.readouterr().out.splitlines()
+    recommended, n_shape = lines[0].split(" ", 1)
+    assert 0.0 < float(recommended) < 0.05  # ε of the recommended model on the test rollouts
+    assert n_shape.startswith("(1, ")  # one input: N is (1, d, d)
+    assert 0.0 < float(lines[1]) < 0.5  # ε of the stabilized plain trig model
