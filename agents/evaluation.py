@@ -48,7 +48,6 @@ __all__ = [
     "evaluate_controller",
     "region_of_attraction",
     "simulate",
-    "small_angle_success",
 ]
 
 
@@ -380,12 +379,3 @@ def evaluate_controller(
         "omega_map": _roa(th, om, "omega", res.success[a:b], res.cost[a:b], f2),
         "small_angle_rate": float(res.success[b:].mean()),
     }
-
-
-def small_angle_success(
-    controller: Policy, max_angle: float = 0.2, n: int = 21, **simulate_kw: Any
-) -> float:
-    """Success rate from rest at the track centre, ``n`` angles in ``[−max_angle, max_angle]``."""
-    starts = np.zeros((n, 4))
-    starts[:, 2] = np.linspace(-max_angle, max_angle, n)
-    return float(simulate(controller, starts, **simulate_kw).success.mean())

@@ -4,7 +4,7 @@ The fits here are QR / least squares / eigen-decompositions of at most a few tho
 few hundred columns. Threaded BLAS gains nothing at that size and, as soon as another process
 keeps a core busy, its spinning threads stall: measured on 2 cores with one core busy, a trig
 Legendre fit (p = 5, q = 1.3, 201 observables, 1110 samples) took 3.1 s with 2 OpenBLAS threads
-and 0.17 s with 1, and a 2-family sweep 56 s against 1.0 s. Results also no longer depend on the
+and 0.17 s with 1, and a 2-family sweep 56 s against 1.0 s. Results also do not depend on the
 machine's thread count (ill-conditioned fits amplify its rounding differences).
 """
 

@@ -128,6 +128,7 @@ class CartPendulumEnv(SimulatorViews, gym.Env[NDArray[np.float64], NDArray[np.fl
     >>> import pendulum_env
     >>> env = gym.make("pendulum_env/CartPendulumBalance-v0", pole_length=0.4)
     >>> obs, info = env.reset(seed=0, options={"state": [0.0, 0.0, 0.1, 0.0]})
+
     ```
 
     | Parameter | Type | Default | Description |

@@ -147,7 +147,7 @@ def main(argv: list[str] | None = None) -> int:
                 methods = run_cell(proto, seed, folds=args.folds, quick=args.quick)
                 rec = {"quick": args.quick, "format": FORMAT, "folds": args.folds, **methods}
                 write_json(path, rec)
-            elif "split_mirror" not in rec:  # a cell of an earlier version: add the method
+            elif "split_mirror" not in rec:  # a cell cached without this method: add it
                 data = protocol_data(proto, seed, quick=args.quick)
                 rec["split_mirror"] = split_mirror(data, quick=args.quick)
                 write_json(path, rec)

@@ -170,7 +170,7 @@ def test_default_sweep_variants_and_bad_sweep_input(data) -> None:
     }
     for key in ("inputs", "predictor", "relift_margin"):
         assert all(key in cfg for cfg in res.configs)
-    # Any option dimension given: exactly that grid, the others plain (as before).
+    # Any option dimension given: exactly that grid, the others plain.
     plain = sweep(tr, va, families=["legendre"], p=[3], q=[1.0], trig=[2], stabilize=[None],
                   progress=False)  # fmt: skip
     assert {(r["trig_mode"], r["inputs"], r["predictor"]) for r in plain.table} == {

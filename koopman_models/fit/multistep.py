@@ -47,28 +47,11 @@ Acceptance
     cost or the criterion becomes non-finite (a diverging refinement), the one-step solution is
     returned with a ``RuntimeWarning`` and ``info["accepted"] = False``, ``info["reason"]``.
 
-Measured on the project's data (``collect_excitation_rollouts(11, 245, seed=S)``, S = 7, 8;
-5 train rollouts of 222 steps, 3 validation rollouts of 245 steps; ``ε`` = mean ``|x̂ - x|``,
-θ wrapped): see :data:`MEASURED` for the table. In short: without the acceptance test the
-refinement made the 245-step validation ε worse in 4 of 6 (seed, basis) cases (e.g. 0.040 ->
-0.24 at H = 10), whatever λ; with it, no accepted refinement made validation worse.
-
-Wiring in ``PQEDMD.fit`` (after the one-step solve, pruning and before stabilisation)::
-
-    from koopman_models.fit.multistep import refine_multistep
-    if self.multistep is not None:
-        z = [model_lift(t.states) for t in trajs]          # Ψ(x) of the final basis, (T+1, d)
-        y = [outputs_of(t.states) for t in trajs]          # what C z recovers, (T+1, n_out)
-        u = [t.inputs for t in trajs]
-        a, b, nb, info = refine_multistep(
-            lin.a, lin.b, n_mat_or_None, c_mat, z, y, u,
-            horizon=self.multistep, constant_index=lin.constant,
-            angle_outputs=angles_in_y,                    # [] in trig "replace" mode
-        )
-        fit_info["multistep"] = info
-
-``C`` must be known before the refinement (it is data-only: :func:`recovery_matrix` does not
-depend on ``A``/``B``), so compute ``c_mat`` first.
+In ``PQEDMD.fit`` the refinement comes after the one-step solve and pruning
+(:func:`refined_multistep`, its problem in a :class:`MultistepSetup`); ``C`` is known by then
+(it is data-only). Measured on pendulum data (``docs/benchmarks.md``, "Multi-step refinement"):
+without the acceptance test the refinement made the 245-step validation ε worse in 4 of 6
+cases; with it, no accepted refinement made validation worse.
 """
 
 from __future__ import annotations
@@ -91,7 +74,6 @@ __all__ = [
     "DEFAULT_GTOL",
     "DEFAULT_MAX_ITER",
     "DEFAULT_REG",
-    "MEASURED",
     "MultistepSetup",
     "open_loop_criterion",
     "open_loop_error",
@@ -107,31 +89,6 @@ DEFAULT_REG: float = 1.0
 DEFAULT_MAX_ITER: int = 50
 #: L-BFGS-B projected-gradient tolerance on the normalised cost ``J``.
 DEFAULT_GTOL: float = 1e-6
-
-#: Measured effect on the 245-step validation ε (2026-12-15, see the module docstring).
-MEASURED: str = """
-Lifted open-loop rollouts, linear inputs, trig=[2] append, 50 L-BFGS-B iterations (the cap was
-hit in every run), validation ε (mean |x̂ - x|, 245 steps) one-step -> refined:
-
-seed  basis              d   ρ(A)   one-step   H=10 (stride 5)      H=50 (stride 25)
-7     legendre p3 q1     27  1.008  0.0395     0.237-0.259 worse    0.185-0.211 worse
-7     chebyshev_t p4 .7  51  1.019  0.0421     18.4 worse           2.2-2.3 worse
-7     legendre p2 q1      7  1.001  0.0390     0.046-0.047 worse    0.0419 worse
-8     legendre p3 q1     27  1.117  2.6e6      3.7e6 worse          5.2e6 worse
-8     chebyshev_t p4 .7  53  1.112  8.9e5      3.0e5 better         7.0e3 better (diverges)
-8     legendre p2 q1      7  1.008  0.149      0.129 better         0.122 better
-
-λ in {0.1, 1, 10} changes ε by < 10 % (the data term dominates); H >= 200 (a full
-rollout) stops at iteration 1 (line search; ρ^H curvature). Under the acceptance rule with
-the default criterion (full-length open-loop error of the training rollouts) every refinement
-that made validation worse was rejected in these runs (its training full-length error rose,
-e.g. 0.021 -> 0.65), and the accepted ones improved validation (seed 8 legendre p2 H=10:
-0.149 -> 0.129; seed 8 chebyshev_t H=10/50, still diverging). So: in the lifted recursion the
-refinement rarely helps; it helps where the one-step model drifts (ρ ≈ 1, poor long-horizon
-fit) and only the acceptance test makes it safe. Defaults: H given by the caller, stride
-H // 2, λ = 1 (insensitive), 50 iterations. Not measured: the re-lifted predictor and bilinear
-N on pendulum data (the other branch), more seeds.
-"""
 
 Criterion = Callable[[np.ndarray, np.ndarray, np.ndarray], float]
 

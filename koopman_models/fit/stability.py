@@ -56,32 +56,12 @@ Recommended: :func:`stable_fit` (data-aware)
    ``B_r = E \tilde B``; the constant's row is ``e_c^T``. ``spec(A_r) = spec(Ã) ∪ \{0\}``
    (``D E = I_k``).
 
-Measured (``python scripts/bench_koopman.py --no-timing --no-sweep --stability``: 5 excited
-training rollouts of 222 samples, trig Legendre p-q bases, validation ε on 2 rollouts of 245,
-10× rollouts of 2 unseen excitations of 2450 samples; a model that outputs the training mean
-state scores 10× ε = 0.236, max 2.59):
-
-======== ===== ====== ========= ============ ========= ============ =========
-(p, q)   d     ρ lsq  ρ clip    val ε lsq    val ε clip 10× max lsq 10× max clip
-======== ===== ====== ========= ============ ========= ============ =========
-(3, 1.3) 78    1.0181 0.9990    0.0359       0.0490    5.6e15       0.76
-(4, 0.9) 69    1.0065 0.9990    0.0385       0.0456    4276         0.59
-(5, 0.7) 72    1.0100 0.9990    0.0394       0.0371    1.6e7        0.24
-(3, 0.9) 27    1.0020 0.9990    0.0398       0.0369    5.9          0.28
-======== ===== ====== ========= ============ ========= ============ =========
-
-``"norm"`` gives ρ ≈ 0.998 and 10× max ≈ 1.4 on all of them, but validation ε 0.33-0.39.
-On harder data (the test helper's seed 0, whose 10× rollouts swing twice as far as the training
-data) ``"clip"`` stays bounded but with transient growth (10× max 14-25 vs 12 for ``"norm"``,
-the mean predictor 8.9): the sweep's extended-rollout test rejects such models.
-
-Use in ``PQEDMD.fit`` (for ``stabilize="clip" | "norm"``)::
-
-    A, B = stability.stable_fit(psi_x_kept, psi_y_kept, inputs, method=self.stabilize,
-                                constant_index=const, **stabilize_kw)
-
-in place of the plain least squares (``alpha`` may be passed through); it returns the full
-``(A, B)`` of the kept observables, constant row ``e_c^T``, ``B[c] = 0``.
+Measured on excited pendulum data (``docs/benchmarks.md``, "Stable fits"): ``"clip"`` keeps
+validation ε within 0.7-1.4× of the plain least squares and bounds the 10× rollouts that the
+plain fits lose (10× max 0.24-0.76 against up to 5.6e15); ``"norm"`` is certified but 10× less
+accurate. In ``PQEDMD.fit`` (``stabilize="clip" | "norm" | "whiten"``) :func:`stable_fit`
+replaces the plain least squares of the kept observables (the stabilisation step,
+:func:`stabilized`); it returns the full ``(A, B)``, constant row ``e_c^T``, ``B[c] = 0``.
 
 :func:`stabilize` is the data-free fallback (Schur clipping of ``A_r`` in the model's own
 coordinates); without the whitened metric it can wreck accuracy (validation ε 8.5e3 for
@@ -104,7 +84,6 @@ from koopman_models.fit.least_squares import LinearFit, bilinear_regressors, spl
 from koopman_models.params import RENAMED_STABILIZE, STABLE_FIT_METHODS
 
 __all__ = [
-    "MEASURED",
     "METHODS",
     "WhitenedSnapshots",
     "eigenvalues",
@@ -563,33 +542,6 @@ def stabilize(
 
 
 # -- Stable least-squares fit by the SOC parameterisation.
-
-#: Measured comparison with ``stabilize="clip"`` (2026-12-15).
-MEASURED: str = """
-Project data collect_excitation_rollouts(11, 245, seed=S), 5 train rollouts (222 steps), 3
-validation rollouts (245 steps), trig=[2] append, the plain basis of PQEDMD(...).fit(train);
-one-step residual = mean squared lifted residual; ε = 245-step validation mean |x̂ - x|:
-
-seed basis           d  plain ρ / ε        clip res / ρ / ε / s        soc res / ρ / ε / s
-7  legendre p3 q1    27 1.008 / 0.0395     7.10e-5 .9990 0.0420 0.8    7.08e-5 .9999 0.0418 2.0
-7  chebyshev p4 .7   51 1.019 / 0.0421     1.47e-4 .9990 0.0530 3.1    1.47e-4 .9990 0.0547 60
-7  hermite p3 1.3    79 1.289 / 5.4e20     6.34e-4 .9990 0.0559 2.6    6.33e-4 .9990 0.0560 77
-7  legendre p4 q1    70 1.115 / 8.8e5      4.07e-5 .9992 0.212  0.3    4.08e-5 .9990 0.212  20
-8  legendre p3 q1    27 1.117 / 2.6e6      2.98e-5 .9990 0.189  0.1    2.98e-5 .9991 0.189  1.9
-8  chebyshev p4 .7   53 1.112 / 8.9e5      7.16e-5 .9990 0.208  2.3    7.13e-5 .9990 0.207  16
-8  hermite p3 1.3    83 1.342 / 1.5e25     3.93e-4 .9994 0.310  0.4    4.01e-4 .9991 0.307  9.7
-8  legendre p4 q1    71 1.250 / 5.3e17     1.75e-5 .9997 0.167  3.0    1.82e-5 .9993 0.170  10
-9  legendre p3 q1    27 1.095 / 1.5e5      5.31e-5 .9990 0.192  0.1    5.30e-5 .9991 0.192  0.8
-9  chebyshev p4 .7   53 1.084 / 4.7e3      1.13e-4 .9990 0.633  0.3    1.13e-4 .9990 0.632  9.8
-9  hermite p3 1.3    81 1.139 / 1.5e8      5.21e-4 .9991 0.283  0.9    5.22e-4 .9990 0.279  7.4
-9  legendre p4 q1    70 1.084 / 227        3.35e-5 .9990 2.01   0.3    3.35e-5 .9990 2.01   1.7
-
-SOC starts from the clipped solution and its projected gradient barely moves it: residual and
-ε within ±3 % of clip (better in 7 of 12, worse in 5), ρ ≤ 1 in all, but 3-60x slower.
-Recommendation: keep stabilize="clip" as the default everywhere; offer "soc" as the option
-whose bound is certified by construction (‖M‖₂ ≤ 1) for callers who need that guarantee
-(clip's guarantee relies on the Schur reconstruction, with a "norm" fallback).
-"""
 
 
 def _project_contraction(m: np.ndarray, radius: float) -> np.ndarray:

@@ -2,19 +2,21 @@ r"""Sweep of bases (families × p × q × options) with deduplication and stabil
 
 The one selection engine of the project, in small modules:
 
-- :mod:`koopman_models.selection.grid`: grid expansion; grid points with the same index set (for the
-  same family and options) are one candidate, fitted once, as the paper does;
+- :mod:`koopman_models.selection.grid`: grid expansion; grid points with the same index set
+  (for the same family and options) are one candidate, fitted once, as the paper does;
 - :mod:`koopman_models.selection.candidate`: evaluation of one candidate (fit on ``train``,
-validation
-  errors, the instability criterion, the optional ``extra_scores`` hook);
-- :mod:`koopman_models.selection.rule`: the rule "smallest validation ``criterion`` among the stable
-  candidates, first in grid order on ties" (:func:`~koopman_models.selection.rule.select_best`,
-  usable
-  on any table rows); if no model is stable, the least diverging one
-  (:func:`~koopman_models.selection.rule.select_least_diverging`) with a warning;
+  validation errors, the instability criterion, the optional ``extra_scores`` hook);
+- :mod:`koopman_models.selection.rule`: the rule "smallest validation ``criterion`` among the
+  stable candidates, first in grid order on ties"
+  (:func:`~koopman_models.selection.rule.select_best`, usable on any table rows); if no model is
+  stable, the least diverging one (:func:`~koopman_models.selection.rule.select_least_diverging`)
+  with a warning;
 - :mod:`koopman_models.model_factory`: :func:`~koopman_models.model_factory.make_model`, the
   estimator of a grid configuration;
 - :mod:`koopman_models.selection.result`: :class:`SweepResult` and its CSV / markdown export.
+
+:func:`sweep` is :func:`sweep_plan` (the grid built and every argument checked, nothing fitted)
+followed by :func:`run_sweep` (the fits and the selection).
 
 Every distinct basis is fitted on ``train`` and judged on ``validation`` only; the test set is
 never an argument (held-out scores can be added to the rows with ``extra_scores``).
@@ -29,34 +31,12 @@ re-lifting with clipping bounds every rollout (the lifted rollouts of the biline
 predicted there, and the 10× rule rejects those whose bound lies outside the box. 6 variants,
 119 distinct bases each with ``trig=[2]`` over the seven families (:data:`DEFAULT_FAMILIES`):
 714 candidates, 238 fits (the margins share one fit).
-The plain fits (``inputs="linear"``, lifted predictor) are no longer in it: in the 20 cells of
-the benchmark below they were selected in none, the sweep without them selects the same model
-in all 20, and they made up most of the stability checks (their lifted 10× rollouts diverge
-slowly); dropped, the default grid took 20-22 s against 112 s back to back on a loaded machine.
-An explicit ``inputs`` / ``predictor`` grid (e.g. ``inputs=["linear"]``) still fits them.
-
-Measured by ``scripts/bench_vs_pykoop.py`` (5 seeds 7-11 per protocol, every method selected on
-validation rollouts only, test ε over all states with θ wrapped; median [range]; 2026-12-20,
-angles measured on the circle in the stability rule):
-
-=========  ========================  ============================  ==========================
-protocol   default grid (ours)       pykoop best                   ours / pykoop
-=========  ========================  ============================  ==========================
-paper      0.0032 [0.00024-0.021]    0.0066 [0.0034-0.035]         0.32 [0.07-0.59]
-resonant   0.0059 [0.0026-0.27]      0.051 [0.022-0.27]            0.21 [0.05-1.02]
-large      0.034 [0.0053-0.076]      0.11 [0.039-0.14]             0.46 [0.14-0.60]
-upright    1.3e-05 [7.4e-06-2.1e-05] 4.4e-05 [2.7e-05-0.00022]     0.30 [0.08-0.41]
-=========  ========================  ============================  ==========================
-
-With the margin 0.25 only (an earlier default), the paper seeds 7 and 11 gave 0.0128 and
-0.095 (ours / pykoop 1.95 and 2.7): their validation rollouts swing beyond the training range
-(seed 11: training ≤ 0.52 rad, validation 1.2 rad from hanging) and the tight clipping cut them
-off. The plain grid alone (before the bilinear variants) returned no stable model on most of
-these data sets. Cost of the default grid (``n_jobs=1``, four jobs on the 2 cores): 9-39 s per
-data set, pykoop's grid 7-28 s beside it. CPU time on one core (``scripts/bench_koopman.py
---n-jobs 1``, the paper's data): the plain paper trig grid 3.6 s, the default grid 12.3 s.
-Re-lifted candidates whose bilinear regressors outnumber the snapshot pairs (large ``d``) are
-error rows ("too few snapshot pairs"), refused before any allocation.
+The plain fits (``inputs="linear"``, lifted predictor) are not in it: they were selected in
+none of the benchmark's cells and made up most of the stability checks; an explicit ``inputs`` /
+``predictor`` grid (e.g. ``inputs=["linear"]``) still fits them. Re-lifted candidates whose
+bilinear regressors outnumber the snapshot pairs (large ``d``) are error rows ("too few snapshot
+pairs"), refused before any allocation. Measurements of the grid (accuracy against pykoop, cost,
+the margins): ``docs/benchmarks.md``, "The default sweep grid".
 
 Parallelism and determinism
 ---------------------------
@@ -206,7 +186,7 @@ def sweep(
         (bilinear re-lifted fits in append and replace mode), without pruning or stabilisation.
         A caller who gives any of them gets exactly the product of the given dimensions, the
         others at the plain values ``"append"``, ``"linear"``, ``"lifted"``, no pruning, no
-        stabilisation (so ``stabilize=[None, "clip"]`` sweeps plain lifted fits only, as before;
+        stabilisation (so ``stabilize=[None, "clip"]`` sweeps plain lifted fits only;
         add ``inputs=["linear", "bilinear"]`` etc. to widen it).
     relift_margin : value or sequence of values, default (0.25, 1.0, 3.0)
         Clipping margins of the re-lifted candidates (None: no clipping); lifted candidates do
@@ -238,7 +218,7 @@ def sweep(
         trajectories' first states with their inputs repeated ``long_horizon`` times, and both
         with the inputs' sign flipped. Training and validation data only. None (default): all
         three for the recommended grid (no option dimension given, see ``trig_mode``), the
-        validation trajectories alone for an explicit grid (the rule as it was, e.g. for data of
+        validation trajectories alone for an explicit grid (e.g. for data of
         an open-loop unstable plant, whose faithful models leave the box under the training
         inputs repeated).
     check_all : bool, optional

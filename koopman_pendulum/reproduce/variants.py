@@ -12,7 +12,7 @@ with
   stabilised fit is not needed).
 
 Their held-out errors wrap θ (the replace-mode models return θ in (-π, π]). Three honest rows per
-model: the plain grid (sections 2 / 3, as before), the bilinear re-lifted sweep alone, and
+model: the plain grid (sections 2 / 3), the bilinear re-lifted sweep alone, and
 **all variants** (the validation selection over the union of both tables: the stable row with the
 smallest validation ε, first in order on ties). The rows go to ``results.csv`` as table
 ``variants``, after every row of the paper's tables (which stay as they were).
