@@ -164,3 +164,24 @@ def test_unknown_option_values_fail_the_sweep_up_front(option, value, monkeypatc
     traj = [(rng.standard_normal((30, 2)), rng.standard_normal((29, 1)), 0.1) for _ in range(2)]
     with pytest.raises(ValueError, match=f"{option} must be None or one of .*'{value}'"):
         bs.sweep(traj[:1], traj[1:], families=["legendre"], p=[2], **{option: [value]})
+
+
+def test_the_plan_is_the_sweep_grid_with_nothing_fitted(data, monkeypatch) -> None:
+    import koopman_models.pq_edmd as pq_edmd
+    from koopman_models.selection.sweep import run_sweep, sweep_plan
+
+    def no_fit(*args, **kwargs):
+        raise AssertionError("a plan fits nothing")
+
+    with monkeypatch.context() as m:
+        m.setattr(pq_edmd.PQEDMD, "fit", no_fit)
+        plan = sweep_plan(4, families=["legendre", "hermite"], p=[2, 3], q=[1.0], trig=[2])
+    assert plan.settings()["families"] == ("legendre", "hermite")
+    res = run_sweep(plan, data["train"], data["validation"], progress=False)
+    direct = sweep(data["train"], data["validation"], families=["legendre", "hermite"], p=[2, 3],
+                   q=[1.0], trig=[2], progress=False)  # fmt: skip
+    assert len(plan.candidates) == len(plan.configs) == len(direct.table)
+    assert res.best_row["id"] == direct.best_row["id"]
+    assert _strip(res.table) == _strip(direct.table)
+    with pytest.raises(ValueError, match="sweep_plan"):
+        sweep_plan(4, famlies=["legendre"])

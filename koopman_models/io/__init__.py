@@ -5,26 +5,7 @@ The names of :mod:`.files` are re-exported here (``from koopman_models.io import
 keeps working).
 """
 
-from koopman_models.io.files import (
-    ATTRIBUTES,
-    FLOAT_ARRAYS,
-    FORMAT_NAME,
-    FORMAT_VERSION,
-    INT_ARRAYS,
-    READABLE_VERSIONS,
-    invalid_file,
-    read_state,
-    write_state,
-)
+from koopman_models.io import files
+from koopman_models.io.files import *  # noqa: F403
 
-__all__ = [
-    "ATTRIBUTES",
-    "FLOAT_ARRAYS",
-    "FORMAT_NAME",
-    "FORMAT_VERSION",
-    "INT_ARRAYS",
-    "READABLE_VERSIONS",
-    "invalid_file",
-    "read_state",
-    "write_state",
-]
+__all__ = list(files.__all__)

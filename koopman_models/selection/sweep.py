@@ -51,6 +51,7 @@ another thread count (~1e-5 in ``ρ``); so the table does not depend on ``n_jobs
 
 from __future__ import annotations
 
+import inspect
 import itertools
 import math
 import time
@@ -266,17 +267,12 @@ def sweep(
     >>> res = sweep(train, validation, families=["laguerre"], p=[2, 3], trig=[2])  # doctest: +SKIP
     >>> print(res.best_row["family"], res.to_markdown())  # doctest: +SKIP
     """
+    options = dict(locals())  # the grid and rule arguments: sweep's signature is their one list
     t_start = time.perf_counter()
+    for name in ("train", "validation", "progress", "keep_models"):
+        del options[name]
     tr, va = _checked_data(train, validation)
-    plan = sweep_plan(
-        tr[0].n_states, families, p, q, trig, trig_mode=trig_mode, inputs=inputs,
-        predictor=predictor, relift_margin=relift_margin, alpha=alpha, prune=prune,
-        stabilize=stabilize, family_params=family_params, full_tensor=full_tensor,
-        criterion=criterion, long_horizon=long_horizon, divergence_factor=divergence_factor,
-        radius_tol=radius_tol, stress=stress, check_all=check_all,
-        max_observables=max_observables, n_jobs=n_jobs, model_kw=model_kw,
-        extra_scores=extra_scores,
-    )  # fmt: skip
+    plan = _plan(tr[0].n_states, options)
     return run_sweep(plan, tr, va, progress=progress, keep_models=keep_models, t_start=t_start)
 
 
@@ -330,35 +326,34 @@ class SweepPlan:
         }
 
 
-def sweep_plan(
-    n_states: int,
-    families: Sequence[str] | str = DEFAULT_FAMILIES,
-    p: Sequence[int] | int = DEFAULT_P,
-    q: Sequence[float] | float = DEFAULT_Q,
-    trig: Sequence[int] | None = None,
-    *,
-    trig_mode: Sequence[str] | str | None = None,
-    inputs: Sequence[str] | str | None = None,
-    predictor: Sequence[str] | str | None = None,
-    relift_margin: Sequence[float | None] | float | None = DEFAULT_RELIFT_MARGINS,
-    alpha: Sequence[float] | float = (0.0,),
-    prune: Sequence[str | None] | str | None = None,
-    stabilize: Sequence[str | None] | str | None = None,
-    family_params: Mapping[str, Mapping[str, float]] | None = None,
-    full_tensor: bool = False,
-    criterion: str = "mean_abs",
-    long_horizon: int = 10,
-    divergence_factor: float = 10.0,
-    radius_tol: float = 1e-3,
-    stress: Sequence[str] | str | None = None,
-    check_all: bool | None = None,
-    max_observables: int | None = None,
-    n_jobs: int = 1,
-    model_kw: Mapping[str, Any] | None = None,
-    extra_scores: ExtraScores | None = None,
-) -> SweepPlan:
-    """The grid of :func:`sweep` (same arguments, for data of ``n_states`` states), checked and
-    expanded into its distinct candidates; nothing is fitted. ValueError as :func:`sweep`."""
+def sweep_plan(n_states: int, **options: Any) -> SweepPlan:
+    """The grid of :func:`sweep` for data of ``n_states`` states, checked and expanded into its
+    distinct candidates; nothing is fitted.
+
+    ``options`` are :func:`sweep`'s grid and rule keywords (``families``, ``p``, ``q``, ``trig``,
+    ``inputs``, ..., ``extra_scores``; its defaults for the others). ValueError as :func:`sweep`,
+    and for a keyword :func:`sweep` does not take.
+    """
+    try:
+        bound = inspect.signature(sweep).bind(None, None, **options)
+    except TypeError as exc:
+        raise ValueError(f"sweep_plan: {exc}") from None
+    bound.apply_defaults()
+    args = dict(bound.arguments)
+    for name in ("train", "validation", "progress", "keep_models"):
+        del args[name]
+    return _plan(n_states, args)
+
+
+def _plan(n_states: int, a: Mapping[str, Any]) -> SweepPlan:
+    """:func:`sweep_plan` on the complete arguments ``a`` of :func:`sweep`."""
+    criterion, long_horizon, n_jobs = a["criterion"], a["long_horizon"], a["n_jobs"]
+    divergence_factor, radius_tol = a["divergence_factor"], a["radius_tol"]
+    extra_scores, stress, full_tensor = a["extra_scores"], a["stress"], a["full_tensor"]
+    trig, check_all, model_kw = a["trig"], a["check_all"], a["model_kw"]
+    trig_mode, inputs, predictor = a["trig_mode"], a["inputs"], a["predictor"]
+    prune, stabilize, family_params = a["prune"], a["stabilize"], a["family_params"]
+    max_observables = a["max_observables"]
     _check_run_options(criterion, long_horizon, divergence_factor, radius_tol, n_jobs)
     if extra_scores is not None and not callable(extra_scores):
         raise ValueError(
@@ -368,11 +363,11 @@ def sweep_plan(
     if stress is None:
         stress = DEFAULT_STRESS if recommended else ("validation",)
     grid = Grid(
-        families=grid_values(families),
-        p=grid_values(p),
-        q=(None,) if full_tensor else grid_values(q),
-        variants=_variants(trig_mode, inputs, predictor, relift_margin, recommended),
-        alpha=grid_values(alpha),
+        families=grid_values(a["families"]),
+        p=grid_values(a["p"]),
+        q=(None,) if full_tensor else grid_values(a["q"]),
+        variants=_variants(trig_mode, inputs, predictor, a["relift_margin"], recommended),
+        alpha=grid_values(a["alpha"]),
         prune=grid_values(prune),
         stabilize=grid_values(stabilize),
         trig=None if trig is None else [int(i) for i in grid_values(trig)],
