@@ -435,17 +435,17 @@ def _check_grid(grid: Grid) -> None:
 
 def run_sweep(
     plan: SweepPlan,
-    train: Sequence[Trajectory],
-    validation: Sequence[Trajectory],
+    train: Any,
+    validation: Any,
     *,
     progress: bool = True,
     keep_models: bool = False,
     t_start: float | None = None,
 ) -> SweepResult:
-    """Fit every candidate of ``plan`` on ``train``, judge it on ``validation`` and select
-    (:func:`sweep`'s run; the trajectories as :func:`_checked_data` returns them)."""
+    """Fit every candidate of ``plan`` on ``train``, judge it on ``validation`` (anything
+    :func:`koopman_models.data.as_trajectories` accepts) and select: :func:`sweep`'s run."""
     t_start = time.perf_counter() if t_start is None else t_start
-    tr, va = list(train), list(validation)
+    tr, va = _checked_data(train, validation)
     rule = StabilityRule.for_data(
         tr,
         va,
