@@ -185,3 +185,5 @@ def test_the_plan_is_the_sweep_grid_with_nothing_fitted(data, monkeypatch) -> No
     assert _strip(res.table) == _strip(direct.table)
     with pytest.raises(ValueError, match="sweep_plan"):
         sweep_plan(4, famlies=["legendre"])
+    with pytest.raises(ValueError, match="the plan is for 3 states"):
+        run_sweep(sweep_plan(3, families=["legendre"], p=[2]), data["train"], data["validation"])

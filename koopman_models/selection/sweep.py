@@ -284,6 +284,7 @@ class SweepPlan:
     :func:`run_sweep`.
     """
 
+    n_states: int
     grid: Grid
     candidates: list[Candidate]
     rows: list[dict[str, Any]]
@@ -381,6 +382,7 @@ def _plan(n_states: int, a: Mapping[str, Any]) -> SweepPlan:
     index_tol = float(mkw.get("index_tol", 1e-9))
     candidates, rows = grid.expand(n_states, mkw.get("functions"), index_tol)
     return SweepPlan(
+        n_states=int(n_states),
         grid=grid,
         candidates=candidates,
         rows=rows,
@@ -446,6 +448,8 @@ def run_sweep(
     :func:`koopman_models.data.as_trajectories` accepts) and select: :func:`sweep`'s run."""
     t_start = time.perf_counter() if t_start is None else t_start
     tr, va = _checked_data(train, validation)
+    if tr[0].n_states != plan.n_states:
+        raise ValueError(f"the plan is for {plan.n_states} states, the data have {tr[0].n_states}")
     rule = StabilityRule.for_data(
         tr,
         va,
