@@ -46,6 +46,8 @@ def run(args: argparse.Namespace) -> int:
     except LogError as exc:
         print(f"koopman-pendulum fit: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    for warning in data.summary.get("warnings", []):
+        print(f"koopman-pendulum fit: warning: {warning}", file=sys.stderr)
     row = result.best_row
     settings = {
         "families": list(args.families),

@@ -84,6 +84,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="the angle states are encoder counts: times 2π / this, in rad",
     )
     parser.add_argument(
+        "--angle-unit",
+        choices=("deg", "rad", "counts"),
+        help="unit of the --angles columns in the log (default: counts with --counts-per-rev, "
+        "else rad); a column that moves more than half a turn per sample is refused",
+    )
+    parser.add_argument(
         "--window",
         type=positive_int,
         default=200,

@@ -19,7 +19,26 @@ import numpy as np
 from koopman_pendulum.fit.config import FitConfig
 from koopman_pendulum.fit.log import LogError, RowNames, parse_numbers
 
-__all__ = ["FitData", "LogLayout", "episodes_from_columns", "split_and_window"]
+__all__ = [
+    "ANGLE_UNITS",
+    "MAX_ANGLE_SPAN",
+    "MAX_ANGLE_STEP",
+    "FitData",
+    "LogLayout",
+    "angle_plausibility",
+    "episodes_from_columns",
+    "split_and_window",
+    "swing_back_and_forth",
+]
+
+#: Units an angle column may be logged in (``--angle-unit``).
+ANGLE_UNITS = ("rad", "deg", "counts")
+#: Largest change of an angle between two samples [rad]: half a turn per sample cannot be told
+#: from the opposite turn (aliasing), so a larger step means the column is not in radians.
+MAX_ANGLE_STEP = math.pi
+#: Span of an angle within one rollout [rad] above which the report warns: two full turns, far
+#: beyond the excitation's swings (about ±1.5 rad around hanging); degrees read as radians.
+MAX_ANGLE_SPAN = 4 * math.pi
 
 Rollout = tuple[np.ndarray, np.ndarray, float]
 
@@ -37,6 +56,8 @@ class LogLayout:
     dt: float | None = None
     counts_per_meter: float | None = None
     counts_per_rev: float | None = None
+    #: unit of the angle columns in the log: "rad", "deg" or "counts" (``counts_per_rev``)
+    angle_unit: str = "rad"
 
     def columns(self) -> list[str]:
         """Every column read from the log."""
@@ -60,6 +81,34 @@ class LogLayout:
         both = set(self.states) & set(self.inputs)
         if both:
             raise LogError(f"columns {sorted(both)} are both states and inputs")
+        if self.angle_unit not in ANGLE_UNITS:
+            raise LogError(f"--angle-unit {self.angle_unit}: expected one of {ANGLE_UNITS}")
+        if (self.angle_unit == "counts") != (self.counts_per_rev is not None):
+            raise LogError(
+                "--angle-unit counts and --counts-per-rev go together (the angles are encoder "
+                f"counts, converted with counts per revolution); got --angle-unit "
+                f"{self.angle_unit} and --counts-per-rev {self.counts_per_rev}"
+            )
+
+    def column_units(self) -> dict[str, str]:
+        """The unit of every column read, as logged (and what it is converted to)."""
+        units = {self.time: "s"}
+        if self.episode:
+            units[self.episode] = "episode label"
+        for name in self.states:
+            if name in self.angles and self.angle_unit == "counts":
+                units[name] = (
+                    f"encoder counts, {self.counts_per_rev:g} per revolution, converted to rad"
+                )
+            elif name in self.angles:
+                units[name] = {"rad": "rad", "deg": "deg, converted to rad"}[self.angle_unit]
+            elif self.counts_per_meter is not None:
+                units[name] = f"encoder counts, {self.counts_per_meter:g} per m, converted to m"
+            else:
+                units[name] = "m" if self.estimate_velocities else "as logged"
+        for name in self.inputs:
+            units[name] = "as logged (the command)"
+        return units
 
     def state_names(self) -> list[str]:
         """Names of the model's states (velocities ``d<name>/dt`` added when estimated)."""
@@ -167,6 +216,7 @@ def episodes_from_columns(
             f"{cfg.min_total_samples} needed"
         )
     states = _convert_units(states, layout)
+    warnings = angle_plausibility(states, segments, rows, layout)
     rollouts = []
     for s in segments:
         x = states[s]
@@ -184,17 +234,82 @@ def episodes_from_columns(
         "dt_source": "--dt" if layout.dt is not None else "median time step",
         "duration_s": float(n_pairs * dt),
         "snapshot_pairs": int(n_pairs),
+        "column_units": layout.column_units(),
+        "warnings": warnings,
     }
     return rollouts, dt, summary
 
 
+def swing_back_and_forth(theta: np.ndarray) -> float:
+    """The largest ``h`` such that ``theta`` rises by ``h`` and falls back by ``h`` after it (or
+    falls and rises back): ``max_j min(θ_j - min θ_{≤j}, θ_j - min θ_{≥j})`` over peaks, and
+    the same over valleys. Vectorised with running minima."""
+    best = 0.0
+    for v in (theta, -theta):
+        left = np.minimum.accumulate(v)
+        right = np.minimum.accumulate(v[::-1])[::-1]
+        best = max(best, float(np.max(np.minimum(v - left, v - right))))
+    return best
+
+
+def angle_plausibility(
+    states: np.ndarray, segments: list[np.ndarray], rows: RowNames, layout: LogLayout
+) -> list[str]:
+    """Refuse angle columns that cannot be radians; warnings for ones that may not be.
+
+    ``states`` are converted to rad already. Within a rollout, a step above
+    :data:`MAX_ANGLE_STEP` between two samples, or a swing of more than a full turn and back
+    by more than a full turn (:func:`swing_back_and_forth`; a rod turns over the top and past
+    hanging, then all the way back: degrees read as radians do this on every swing), is a
+    LogError naming the rows and ``--angle-unit``. A span above :data:`MAX_ANGLE_SPAN`
+    otherwise gives a warning (a rod may really turn over twice in one direction).
+    """
+    warnings = []
+    unit = f"(--angle-unit {layout.angle_unit})"
+    advice = "if it is logged in degrees, pass --angle-unit deg"
+    for j, name in enumerate(layout.states):
+        if name not in layout.angles:
+            continue
+        span_max, span_at = 0.0, 0
+        for s in segments:
+            theta = states[s, j]
+            step = np.abs(np.diff(theta))
+            k = int(np.argmax(step))
+            if step[k] > MAX_ANGLE_STEP:
+                raise LogError(
+                    f"column {name!r} changes by {step[k]:.4g} rad {unit} from {rows(int(s[k]))} "
+                    f"to {rows(int(s[k + 1]))}, more than half a turn per sample: not an "
+                    f"angle in this unit; {advice}"
+                )
+            swing = swing_back_and_forth(theta)
+            if swing > 2 * math.pi:
+                raise LogError(
+                    f"column {name!r} swings {swing:.4g} rad {unit} and back in the rollout "
+                    f"starting at {rows(int(s[0]))}, more than a full turn each way: not an "
+                    f"angle in this unit; {advice}"
+                )
+            span = float(theta.max() - theta.min())
+            if span > span_max:
+                span_max, span_at = span, int(s[0])
+        if span_max > MAX_ANGLE_SPAN:
+            warnings.append(
+                f"column {name!r} spans {span_max / (2 * math.pi):.1f} turns {unit} in the "
+                f"rollout starting at {rows(span_at)}: if it is not in that unit, pass "
+                "--angle-unit deg, rad or counts"
+            )
+    return warnings
+
+
 def _convert_units(states: np.ndarray, layout: LogLayout) -> np.ndarray:
-    """Encoder counts to m (non-angles, ``/ counts_per_meter``) and rad (angles)."""
+    """Encoder counts to m (non-angles, ``/ counts_per_meter``); angles to rad (from counts,
+    ``× 2π / counts_per_rev``, or degrees)."""
     states = states.copy()
     for j, name in enumerate(layout.states):
         if name in layout.angles:
-            if layout.counts_per_rev is not None:
+            if layout.angle_unit == "counts":
                 states[:, j] *= 2.0 * math.pi / layout.counts_per_rev
+            elif layout.angle_unit == "deg":
+                states[:, j] *= math.pi / 180.0
         elif layout.counts_per_meter is not None:
             states[:, j] /= layout.counts_per_meter
     return states

@@ -71,6 +71,11 @@ def markdown(
                     or "none (SI units)",
                 ),
                 (
+                    "column units",
+                    "; ".join(f"{k}: {v}" for k, v in s.get("column_units", {}).items())
+                    or "as in the dataset",
+                ),
+                (
                     "split",
                     f"{s['split']}: {len(data.train)} train rollouts ({n_train} pairs), "
                     f"{len(data.validation)} validation and {len(data.test)} test windows",
@@ -78,6 +83,7 @@ def markdown(
             ],
         ),
         "",
+        *(f"**Warning:** {w}\n" for w in s.get("warnings", [])),
         "## Selected model",
         "",
         f"Sweep: families {settings['families']}, p {settings['p']}, q {settings['q']}, fits "

@@ -32,15 +32,24 @@ def layout_from_args(args: argparse.Namespace) -> LogLayout:
         dt=args.dt,
         counts_per_meter=args.counts_per_meter,
         counts_per_rev=args.counts_per_rev,
+        angle_unit=_angle_unit(args),
     )
     layout.check()
     return layout
 
 
+def _angle_unit(args: argparse.Namespace) -> str:
+    """``--angle-unit``; without it, counts when ``--counts-per-rev`` is given, else rad."""
+    if getattr(args, "angle_unit", None):
+        return str(args.angle_unit)
+    return "counts" if args.counts_per_rev is not None else "rad"
+
+
 def _load_log(args: argparse.Namespace, cfg: FitConfig) -> FitData:
     layout = layout_from_args(args)
     path = Path(args.log)
-    columns, rows = read_columns(path, layout.columns())
+    text = [layout.episode] if layout.episode else []
+    columns, rows = read_columns(path, layout.columns(), text=text)
     rollouts, dt, summary = episodes_from_columns(columns, rows, layout, cfg)
     train, val, test, how = split_and_window(rollouts, dt, args.window, cfg)
     summary = {
@@ -56,6 +65,7 @@ def _load_log(args: argparse.Namespace, cfg: FitConfig) -> FitData:
             "counts_per_meter": layout.counts_per_meter,
             "counts_per_rev": layout.counts_per_rev,
         },
+        "angle_unit": layout.angle_unit,
         "velocities": "offline Kalman filter (pendulum_env.estimation.kalman_velocity)"
         if layout.estimate_velocities
         else "from the log",
@@ -76,9 +86,15 @@ def _load_minari(args: argparse.Namespace, cfg: FitConfig) -> FitData:
             "reading a Minari dataset needs minari, which is not installed; install the data "
             "extra: pip install 'koopman-pendulum[data]'"
         ) from None
-    if args.estimate_velocities or args.counts_per_meter or args.counts_per_rev:
+    if (
+        args.estimate_velocities
+        or args.counts_per_meter
+        or args.counts_per_rev
+        or getattr(args, "angle_unit", None)
+    ):
         raise LogError(
-            "--estimate-velocities and --counts-per-* apply to logs, not to Minari datasets"
+            "--estimate-velocities, --angle-unit and --counts-per-* apply to logs, not to "
+            "Minari datasets"
         )
     from koopman_models.data import as_trajectories
 
