@@ -66,6 +66,13 @@ from koopman_models.bases.indices import IndexSetSpec, check_custom_indices, req
 from koopman_models.blas_threads import single_blas_thread
 from koopman_models.checks import as_float_array
 from koopman_models.data import as_trajectories
+from koopman_models.fit.blocked import (
+    as_dask_trajectories,
+    blocked_factorization,
+    blocked_recovery,
+    default_block_rows,
+    is_dask_array,
+)
 from koopman_models.fit.least_squares import (
     DEFAULT_DEPENDENCY_TOL,
     QRFactorization,
@@ -307,15 +314,30 @@ class PQEDMD(ParamsMixin):
     # -- fit -----------------------------------------------------------------------------------
 
     @single_blas_thread
-    def fit(self, trajectories: Any, y: None = None) -> PQEDMD:
+    def fit(
+        self,
+        trajectories: Any,
+        y: None = None,
+        *,
+        block_rows: int | None = None,
+        client: Any = None,
+    ) -> PQEDMD:
         """Fit the predictor on training trajectories.
 
         Parameters
         ----------
         trajectories : Trajectory, (states, inputs[, dt]) tuple, or a list of them
-            Snapshot pairs are taken inside each trajectory only.
+            Snapshot pairs are taken inside each trajectory only. Tuples of Dask arrays are
+            fitted blocked, chunk by chunk on the cluster.
         y : None
             Ignored (sklearn convention).
+        block_rows : int, optional
+            Fit blocked (:mod:`koopman_models.fit.blocked`): lift and reduce this many snapshot
+            pairs at a time, memory independent of the number of pairs; the same model as the
+            in-memory fit to rounding. Not with ``prune``, ``multistep``, a data-aware
+            ``stabilize`` or ``scaling="standard"``. Default: in memory (numpy data).
+        client : distributed.Client, optional
+            Scheduler of a Dask-backed fit (default: Dask's current one).
 
         Returns
         -------
@@ -328,35 +350,47 @@ class PQEDMD(ParamsMixin):
             On invalid parameters or data (nothing of a previous fit is changed then).
         """
         t_start = time.perf_counter()
-        trajs = as_trajectories(trajectories)
+        dask_trajs = as_dask_trajectories(trajectories)
+        trajs = dask_trajs or as_trajectories(trajectories)
         n, r, dt = trajs[0].n_states, trajs[0].n_inputs, trajs[0].dt
         cfg = check_params(self.get_params(), n, r)
-        trajs = with_mirror_images(trajs, cfg["symmetry"], cfg["trig"])
+        blocked = block_rows is not None or dask_trajs is not None
+        if blocked:
+            self._check_blocked(cfg, block_rows, dask_trajs is not None)
+        if dask_trajs is None:
+            trajs = with_mirror_images(trajs, cfg["symmetry"], cfg["trig"])
         functions = dict(self.functions) if self.functions else None
         embedding = build_embedding(
             n, trig=cfg["trig"] or None, trig_mode=self.trig_mode, functions=functions
         )
         n_pairs = sum(t.n_steps for t in trajs)
         alpha_set = self._index_set(embedding.n_outputs, n_pairs, r, cfg)
-        data = lift_training_data(trajs, embedding, cfg["family_obj"], alpha_set, self.scaling)
-        lin, keep, n_independent, pruned, fit_info = self._one_step_fit(data, alpha_set, cfg)
-
-        # Stabilisation and refinement keep the observables: C is known now.
-        final_mask = np.zeros(alpha_set.shape[0], dtype=bool)
-        final_mask[lin.kept] = True
-        basis = data.basis.subset(final_mask) if not final_mask.all() else data.basis
         replace = self.trig_mode == "replace" and bool(cfg["trig"])
         target_rows = None if replace else state_rows(embedding, n)
-        c_mat, recovery = recovery_matrix(
-            basis, data.psi_all[:, lin.kept], data.emb, data.states, target_rows
-        )
-        lin = self._refined_and_stabilized(lin, data, trajs, basis, c_mat, cfg, fit_info)
+        if blocked:
+            lin, keep, basis, c_mat, recovery, scaler, t_range, fit_info = self._blocked_fit(
+                trajs, embedding, alpha_set, target_rows, cfg, block_rows, client
+            )
+            n_independent, pruned = int(keep.sum()), np.zeros((0, alpha_set.shape[1]), int)
+        else:
+            data = lift_training_data(trajs, embedding, cfg["family_obj"], alpha_set, self.scaling)
+            lin, keep, n_independent, pruned, fit_info = self._one_step_fit(data, alpha_set, cfg)
+
+            # Stabilisation and refinement keep the observables: C is known now.
+            final_mask = np.zeros(alpha_set.shape[0], dtype=bool)
+            final_mask[lin.kept] = True
+            basis = data.basis.subset(final_mask) if not final_mask.all() else data.basis
+            c_mat, recovery = recovery_matrix(
+                basis, data.psi_all[:, lin.kept], data.emb, data.states, target_rows
+            )
+            lin = self._refined_and_stabilized(lin, data, trajs, basis, c_mat, cfg, fit_info)
+            scaler, t_range = data.scaler, scaled_range(data.scaler, data.emb)
 
         # Everything validated and computed: set the fitted state at once.
         final_alpha = alpha_set[lin.kept]
         self.family_ = cfg["family_obj"]
         self.embedding_ = embedding
-        self.scaling_ = data.scaler
+        self.scaling_ = scaler
         self.basis_ = basis
         self.indices_initial_ = alpha_set
         self.indices_ = final_alpha
@@ -373,7 +407,7 @@ class PQEDMD(ParamsMixin):
         self.B_ = lin.b
         self.N_ = np.ascontiguousarray(lin.n, dtype=float)
         self.C_ = c_mat
-        self.t_range_ = scaled_range(data.scaler, data.emb)
+        self.t_range_ = t_range
         self.recovery_ = recovery
         self.n_states_ = n
         self.n_inputs_ = r
@@ -396,6 +430,82 @@ class PQEDMD(ParamsMixin):
         )
         require_enough_pairs(n_pairs, spec.size(), r, cfg["bilinear"])
         return spec.build()
+
+    def _check_blocked(self, cfg: Mapping[str, Any], block_rows: Any, dask_data: bool) -> None:
+        """ValueError on the options a blocked fit does not have (see fit/blocked.py)."""
+        if block_rows is not None and (isinstance(block_rows, bool) or int(block_rows) < 1):
+            raise ValueError(f"block_rows must be a positive integer, got {block_rows!r}")
+        unsupported = [
+            name
+            for name, used in (
+                ("prune", self.prune is not None),
+                ("multistep", cfg["multistep"] is not None),
+                ("stabilize", cfg["stabilize"] in (*STABLE_FIT_METHODS, "soc")),
+                ("scaling='standard'", self.scaling == "standard"),
+                ("symmetry with Dask data", dask_data and cfg["symmetry"] is not None),
+            )
+            if used
+        ]
+        if unsupported:
+            raise ValueError(
+                f"a blocked fit (block_rows or Dask data) does not support {unsupported}; fit "
+                "in memory (numpy data, block_rows=None)"
+            )
+
+    def _blocked_fit(
+        self,
+        trajs: Sequence[Any],
+        embedding: Any,
+        alpha_set: np.ndarray,
+        target_rows: np.ndarray | None,
+        cfg: Mapping[str, Any],
+        block_rows: int | None,
+        client: Any,
+    ) -> tuple[Any, ...]:
+        """The one-step fit from blocks of lifted pairs, its recovery ``C`` and a data-free
+        stabilisation (:mod:`koopman_models.fit.blocked`)."""
+        const0 = int(np.flatnonzero(~alpha_set.any(axis=1))[0])
+        protected = np.abs(alpha_set).sum(axis=1) == 1
+        protected[const0] = True
+        qr_args = {
+            "protected": protected,
+            "tol": float(self.dependency_tol),
+            "bilinear_constant": const0 if cfg["bilinear"] else None,
+        }
+        fac, lifter, e_range = blocked_factorization(
+            trajs, embedding, cfg["family_obj"], alpha_set, self.scaling, qr_args, block_rows,
+            client,
+        )  # fmt: skip
+        independent = np.flatnonzero(fac.keep)
+        fac.project_targets(None, independent)
+        lin = solve_on(fac, independent, const0, cfg["alpha"])
+        fit_info: dict[str, Any] = {
+            "protected_rank": fac.protected_rank,
+            "n_protected": int(protected.sum()),
+            "dependency_residuals": fac.residuals,
+            "blocked": {"block_rows": block_rows, "dask": is_dask_array(trajs[0].states)},
+        }
+        mask = np.zeros(alpha_set.shape[0], dtype=bool)
+        mask[lin.kept] = True
+        basis = lifter.basis.subset(mask) if not mask.all() else lifter.basis
+        rec = basis.recovery_matrix(to="e")
+        if rec is not None:
+            rec = np.asarray(rec, dtype=float)
+            c_mat = np.ascontiguousarray(rec if target_rows is None else rec[target_rows])
+            recovery = "analytic"
+        else:
+            rows = block_rows or default_block_rows(alpha_set.shape[0])
+            c_mat, recovery = (
+                blocked_recovery(lifter, lin.kept, trajs, target_rows, rows),
+                "projection",
+            )
+        if cfg["stabilize"] is not None:  # data-free: A only
+            lin = stabilized(
+                lin, None, None, np.zeros((0, trajs[0].n_inputs)), cfg["stabilize"],
+                self.stabilize_kw, cfg["alpha"], fit_info, False,
+            )  # fmt: skip
+        t_range = scaled_range(lifter.scaler, e_range)
+        return lin, fac.keep, basis, c_mat, recovery, lifter.scaler, t_range, fit_info
 
     def _one_step_fit(
         self, data: Any, alpha_set: np.ndarray, cfg: Mapping[str, Any]

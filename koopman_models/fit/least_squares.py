@@ -98,15 +98,64 @@ class QRFactorization:
         tol: float,
         bilinear_constant: int | None = None,
     ) -> None:
-        d = psi_x.shape[1]
-        r = u.shape[1]
+        self._set_layout(psi_x.shape[1], u.shape[1], protected, bilinear_constant)
+        m_mat = self.regressors(psi_x, u)
+        norms = np.linalg.norm(m_mat, axis=0)
+        self.norms = np.where(norms > 0, norms, 1.0)
+        m_mat /= self.norms
+        self.q, self.r_fac = scipy.linalg.qr(m_mat, mode="economic", check_finite=False)
+        self._set_dependency(protected, tol)
+        self._qty_all: np.ndarray | None = None
+
+    @classmethod
+    def from_triangular(
+        cls,
+        r_full: np.ndarray,
+        d: int,
+        r: int,
+        protected: np.ndarray,
+        tol: float,
+        bilinear_constant: int | None = None,
+        layout_only: bool = False,
+    ) -> QRFactorization:
+        r"""The factorization from the triangular factor of ``[M  Ψ(Y)]`` (not normalised).
+
+        ``r_full`` is ``R`` of a QR of the regressors of :meth:`regressors` followed by the
+        ``d`` target columns, as a blocked reduction gives it (rows in any sign): the column
+        norms of ``M`` are those of ``R``'s first block, so
+        :math:`R \operatorname{diag}(1/\|m_j\|)` is the factor of the unit-normalised
+        regressors, and the block to the right of it is :math:`Q^\top \Psi(Y)`. No Q is held.
+        ``layout_only``: only the column layout (for :meth:`regressors`), ``r_full`` unused.
+        """
+        self = cls.__new__(cls)
+        self._set_layout(d, r, protected, bilinear_constant)
+        if layout_only:  # the column layout alone: regressors() of the blocks to reduce
+            return self
+        c = self.n_regressors
+        if r_full.shape[1] != c + d:
+            raise ValueError(f"r_full has {r_full.shape[1]} columns, expected {c + d}")
+        r_m = r_full[:c, :c]
+        if r_m.shape[0] < c:  # fewer samples than regressors: zero rows complete R
+            r_m = np.concatenate([r_m, np.zeros((c - r_m.shape[0], c))])
+        norms = np.linalg.norm(r_m, axis=0)
+        self.norms = np.where(norms > 0, norms, 1.0)
+        self.r_fac = np.triu(r_m) / self.norms
+        qty = r_full[:c, c:]
+        self._qty_all = (
+            np.concatenate([qty, np.zeros((c - qty.shape[0], d))]) if qty.shape[0] < c else qty
+        )
+        self._set_dependency(protected, tol)
+        return self
+
+    def _set_layout(
+        self, d: int, r: int, protected: np.ndarray, bilinear_constant: int | None
+    ) -> None:
         prot = np.flatnonzero(protected)
         rest = np.flatnonzero(~protected)
         self.d, self.r = d, r
         self.order = np.concatenate([prot, rest])  # column of M -> observable
         self.pos = np.empty(d, dtype=np.int64)  # observable -> column of M
         self.pos[self.order] = np.arange(d)
-        blocks = [psi_x[:, self.order], u]
         # Bilinear products u_i ψ_j (j != constant), after the inputs: the dependency test of
         # the observables (the leading columns) is the same as for the linear fit.
         self.bilinear = bilinear_constant is not None
@@ -116,30 +165,42 @@ class QRFactorization:
         if self.bilinear:
             self.bil_obs = np.array([j for j in self.order if j != bilinear_constant], dtype=int)
             self.bil_pos[self.bil_obs] = np.arange(self.bil_obs.size)
-            blocks += [u[:, i : i + 1] * psi_x[:, self.bil_obs] for i in range(r)]
-        m_mat = np.concatenate(blocks, axis=1)
-        norms = np.linalg.norm(m_mat, axis=0)
-        self.norms = np.where(norms > 0, norms, 1.0)
-        m_mat /= self.norms
-        self.q, self.r_fac = scipy.linalg.qr(m_mat, mode="economic", check_finite=False)
+        self.n_regressors = d + r + r * self.bil_obs.size
+        self._qty: np.ndarray | None = None
+        self._targets: np.ndarray | None = None
+
+    def regressors(self, psi_x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """The regressors ``M`` (not normalised) of the samples ``psi_x`` (N, d), ``u`` (N, r)."""
+        blocks = [psi_x[:, self.order], u]
+        if self.bilinear:
+            blocks += [u[:, i : i + 1] * psi_x[:, self.bil_obs] for i in range(self.r)]
+        return np.concatenate(blocks, axis=1)
+
+    def _set_dependency(self, protected: np.ndarray, tol: float) -> None:
+        d = self.d
+        n_prot = int(np.sum(protected))
         diag = np.abs(np.diag(self.r_fac))
         self.residuals = np.zeros(d)
         self.residuals[self.order] = diag[:d]
         keep = np.asarray(protected, dtype=bool).copy()
-        keep[rest] = diag[prot.size : d] > tol
+        keep[self.order[n_prot:]] = diag[n_prot:d] > tol
         self.keep = keep
-        self.protected_rank = int(np.sum(diag[: prot.size] > tol))
-        self._qty: np.ndarray | None = None
-        self._targets: np.ndarray | None = None
+        self.protected_rank = int(np.sum(diag[:n_prot] > tol))
 
-    def project_targets(self, psi_y: np.ndarray, targets: np.ndarray) -> None:
-        r"""Store :math:`Q^\top \Psi_T(Y)` for the target observables ``targets`` (sorted)."""
+    def project_targets(self, psi_y: np.ndarray | None, targets: np.ndarray) -> None:
+        r"""Store :math:`Q^\top \Psi_T(Y)` for the target observables ``targets`` (sorted);
+        ``psi_y`` is None for a factorization :meth:`from_triangular` (it holds them all)."""
         self._targets = targets
-        self._qty = self.q.T @ psi_y[:, targets]
+        if psi_y is None:
+            if self._qty_all is None:
+                raise ValueError("psi_y is needed: this factorization holds no targets")
+            self._qty = self._qty_all[:, targets]
+        else:
+            self._qty = self.q.T @ psi_y[:, targets]
 
     def release_q(self) -> None:
         """Drop the ``(N, d)`` factor Q once the targets are projected (R and QᵀY remain)."""
-        del self.q
+        self.__dict__.pop("q", None)
 
     def solve(self, subset: np.ndarray, alpha: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(A, B, N)`` of the least squares on the observables ``subset`` (sorted positions).

@@ -1,0 +1,336 @@
+r"""Blocked least squares: the fit's QR reduced block by block, in memory independent of N.
+
+The one QR of a fit (:class:`koopman_models.fit.least_squares.QRFactorization`) needs only the
+triangular factor of the stacked matrix :math:`[M\;\Psi(Y)]` (regressors, then targets): its
+first block is ``R`` of the regressors, the block to its right :math:`Q^\top\Psi(Y)`. That
+factor is reduced over blocks of snapshot pairs: with :math:`R_k` the factor of the first ``k``
+blocks, :math:`R_{k+1}` is the factor of :math:`[R_k;\,[M\;\Psi(Y)]_{k+1}]` (a Householder
+QR of a ``(c + b) × c`` matrix, LAPACK ``geqrf``), since
+:math:`[R_k; W_{k+1}]^\top [R_k; W_{k+1}] = \sum_{j \le k+1} W_j^\top W_j` without ever forming
+that product (no normal equations). Independent reductions merge the same way (TSQR), which is
+how a Dask array's chunks are reduced on a cluster (:func:`dask_triangular_factor`). Peak
+memory: one block of ``b`` pairs lifted, ``O(b c + c²)`` floats, ``c`` the regressors plus
+targets, independent of the number of pairs.
+
+What the blocked fit keeps of the in-memory one: the dependent-column test (on the same
+unit-normalised ``R``), ridge, bilinear regressors, the symmetry prior (mirror images are
+trajectories like the others) and the analytic state recovery (the projection fallback is one
+more blocked least squares). Pruning, the data-aware stable fits and the multi-step refinement
+read every lifted sample again and are refused (:data:`BLOCKED_UNSUPPORTED`).
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Iterable, Iterator, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import scipy.linalg
+import scipy.linalg.lapack
+
+__all__ = [
+    "BLOCKED_UNSUPPORTED",
+    "MIN_BLOCK_ROWS",
+    "BlockedLift",
+    "DaskTrajectory",
+    "TriangularReduction",
+    "as_dask_trajectories",
+    "blocked_factorization",
+    "default_block_rows",
+    "is_dask_array",
+    "pair_windows",
+    "triangular_factor",
+]
+
+#: Options of PQEDMD whose step reads every lifted sample again: not available blocked.
+BLOCKED_UNSUPPORTED = ("prune", "multistep", "stabilize (data-aware: clip, norm, whiten, soc)")
+
+#: Fewest pairs in a block: below this, LAPACK's per-call overhead dominates the reduction.
+MIN_BLOCK_ROWS = 2048
+
+
+def default_block_rows(n_columns: int) -> int:
+    """Pairs per block: 4 × the columns, so the stacked ``R`` adds at most 25 % of the work."""
+    return max(MIN_BLOCK_ROWS, 4 * int(n_columns))
+
+
+def triangular_factor(a: np.ndarray) -> np.ndarray:
+    """``R`` (``min(rows, cols) × cols``, upper triangular) of a Householder QR of ``a``."""
+    a = np.asarray(a, dtype=np.float64, order="F")
+    qr, _, _, info = scipy.linalg.lapack.dgeqrf(a, overwrite_a=True)
+    if info != 0:
+        raise RuntimeError(f"LAPACK dgeqrf failed (info={info})")
+    k = min(a.shape)
+    return np.triu(qr[:k])
+
+
+class TriangularReduction:
+    r"""The triangular factor of a tall matrix given block by block (or merged, TSQR)."""
+
+    def __init__(self, n_columns: int) -> None:
+        self.n_columns = int(n_columns)
+        self.r = np.zeros((0, self.n_columns))
+        self.rows = 0
+
+    def add(self, block: np.ndarray) -> None:
+        """Reduce ``block`` (rows × ``n_columns``) into the factor."""
+        if block.shape[1] != self.n_columns:
+            raise ValueError(f"block has {block.shape[1]} columns, expected {self.n_columns}")
+        self.rows += block.shape[0]
+        self.r = triangular_factor(np.concatenate([self.r, block], axis=0))
+
+    def merge(self, r_other: np.ndarray, rows: int) -> None:
+        """Merge another reduction's factor (of ``rows`` rows)."""
+        self.add(r_other)
+        self.rows += rows - r_other.shape[0]
+
+
+def is_dask_array(x: Any) -> bool:
+    """Whether ``x`` is a Dask array (tested without importing Dask)."""
+    return type(x).__module__.split(".")[0] == "dask" and hasattr(x, "chunks")
+
+
+def pair_windows(
+    states: np.ndarray, inputs: np.ndarray, block_rows: int
+) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+    """Consecutive windows ``(states[a : b + 1], inputs[a : b])`` of at most ``block_rows``
+    pairs of one trajectory: every pair of the trajectory in exactly one window."""
+    n_pairs = inputs.shape[0]
+    for a in range(0, n_pairs, block_rows):
+        b = min(a + block_rows, n_pairs)
+        yield states[a : b + 1], inputs[a:b]
+
+
+@dataclass
+class BlockedLift:
+    """Embedding, fitted scaling and full basis: what lifts one window of a trajectory.
+
+    Attributes
+    ----------
+    embedding, scaler, basis
+        As in :func:`koopman_models.bases.basis.lift_training_data`.
+    """
+
+    embedding: Any
+    scaler: Any
+    basis: Any
+
+    def lift(self, states: np.ndarray) -> np.ndarray:
+        """Ψ of ``states`` (rows); ValueError on non-finite values (as the in-memory lift)."""
+        emb = self.embedding.transform(states)
+        with np.errstate(over="ignore", invalid="ignore"):  # checked just below
+            psi = self.basis(self.scaler.transform(emb))
+        if not np.all(np.isfinite(psi)):
+            raise ValueError(
+                "the basis produced non-finite values on the training data (overflow of a "
+                "high-degree polynomial?); use a scaling or a smaller p"
+            )
+        return np.asarray(psi)
+
+    def pair_rows(self, fac: Any, states: np.ndarray, inputs: np.ndarray) -> np.ndarray:
+        """``[M  Ψ(Y)]`` of the pairs of one window: the rows the reduction takes."""
+        psi = self.lift(states)
+        return np.concatenate([fac.regressors(psi[:-1], inputs), psi[1:]], axis=1)
+
+
+def embedded_range(
+    trajs: Sequence[Any], embedding: Any, block_rows: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per-variable min and max of the embedded training states, one window at a time."""
+    lo = hi = None
+    for t in trajs:
+        for a in range(0, t.states.shape[0], block_rows):
+            emb = embedding.transform(np.asarray(t.states[a : a + block_rows], dtype=float))
+            if not np.all(np.isfinite(emb)):
+                raise ValueError("the embedding produced non-finite values on the training states")
+            b_lo, b_hi = emb.min(axis=0), emb.max(axis=0)
+            lo = b_lo if lo is None else np.minimum(lo, b_lo)
+            hi = b_hi if hi is None else np.maximum(hi, b_hi)
+    assert lo is not None and hi is not None
+    return lo, hi
+
+
+def reduce_pairs(
+    windows: Iterable[tuple[np.ndarray, np.ndarray]], lifter: BlockedLift, fac: Any
+) -> TriangularReduction:
+    """The factor of ``[M  Ψ(Y)]`` over every pair of ``windows`` (local, one at a time)."""
+    red = TriangularReduction(fac.n_regressors + fac.d)
+    for states, inputs in windows:
+        red.add(lifter.pair_rows(fac, np.asarray(states, float), np.asarray(inputs, float)))
+    return red
+
+
+def blocked_recovery(
+    lifter: BlockedLift,
+    kept: np.ndarray,
+    trajs: Sequence[Any],
+    target_rows: np.ndarray | None,
+    block_rows: int,
+) -> np.ndarray:
+    """Eq. (8), :math:`C = X\\Psi(X)^+`, as a blocked least squares over every training state
+    (the fallback when the basis has no analytic recovery); ``target_rows`` None: ``C`` to the
+    embedded variables."""
+    red = None
+    for t in trajs:
+        for a in range(0, t.states.shape[0], block_rows):
+            x = np.asarray(t.states[a : a + block_rows], dtype=float)
+            psi = lifter.lift(x)[:, kept]
+            target = lifter.embedding.transform(x) if target_rows is None else x
+            if red is None:
+                red = TriangularReduction(psi.shape[1] + target.shape[1])
+            red.add(np.concatenate([psi, target], axis=1))
+    assert red is not None
+    k = kept.size
+    r_psi = red.r[:k, :k]
+    rhs = red.r[:k, k:]
+    w, *_ = scipy.linalg.lstsq(r_psi, rhs, lapack_driver="gelsy", check_finite=False)
+    return np.ascontiguousarray(w.T)
+
+
+def dask_triangular_factor(
+    trajs: Sequence[Any], lifter: BlockedLift, fac: Any, client: Any = None
+) -> TriangularReduction:
+    """The factor of ``[M  Ψ(Y)]`` over Dask-backed trajectories, reduced on the cluster.
+
+    Each chunk of a trajectory's states (with the first row of the next chunk, so that the pair
+    across the boundary is not lost) is lifted and reduced to its ``R`` by a task; the factors
+    are merged pairwise in a tree of tasks (TSQR); only the final ``c × c`` factor comes back.
+    ``client`` is a ``distributed.Client`` (None: Dask's current scheduler).
+    """
+    import dask
+
+    n_cols = fac.n_regressors + fac.d
+
+    def chunk_factor(states: np.ndarray, inputs: np.ndarray) -> tuple[np.ndarray, int]:
+        rows = lifter.pair_rows(fac, np.asarray(states, float), np.asarray(inputs, float))
+        return triangular_factor(rows), rows.shape[0]
+
+    def merge(a: tuple[np.ndarray, int], b: tuple[np.ndarray, int]) -> tuple[np.ndarray, int]:
+        return triangular_factor(np.concatenate([a[0], b[0]], axis=0)), a[1] + b[1]
+
+    tasks = []
+    for t in trajs:
+        states, inputs = t.states, t.inputs
+        edges = np.cumsum((0, *states.chunks[0]))
+        for a, b in itertools.pairwise(edges):
+            stop = min(int(b), inputs.shape[0])  # pairs a .. stop - 1
+            if stop > a:
+                part = dask.delayed(chunk_factor)(states[a : stop + 1], inputs[a:stop])
+                tasks.append(part)
+    if not tasks:
+        raise ValueError("no snapshot pairs in the Dask-backed trajectories")
+    while len(tasks) > 1:  # a balanced tree of merges
+        pairs = [dask.delayed(merge)(x, y) for x, y in zip(tasks[::2], tasks[1::2], strict=False)]
+        tasks = pairs + ([tasks[-1]] if len(tasks) % 2 else [])
+    final = tasks[0]
+    r_fac, rows = client.compute(final).result() if client is not None else final.compute()
+    red = TriangularReduction(n_cols)
+    red.r, red.rows = r_fac, int(rows)
+    return red
+
+
+@dataclass(frozen=True)
+class DaskTrajectory:
+    """A trajectory whose ``states`` (T+1, n) and ``inputs`` (T, r) are Dask arrays."""
+
+    states: Any
+    inputs: Any
+    dt: float = 1.0
+
+    @property
+    def n_states(self) -> int:
+        return int(self.states.shape[1])
+
+    @property
+    def n_inputs(self) -> int:
+        return int(self.inputs.shape[1])
+
+    @property
+    def n_steps(self) -> int:
+        return int(self.inputs.shape[0])
+
+
+def as_dask_trajectories(data: Any) -> list[DaskTrajectory] | None:
+    """``(states, inputs[, dt])`` tuples (one, or a list) with Dask states as DaskTrajectory;
+    None when ``data`` holds no Dask array (the numpy path)."""
+    items = [data] if isinstance(data, tuple) else data
+    if not isinstance(items, (list, tuple)) or not items:
+        return None
+    if not all(isinstance(x, tuple) and x and is_dask_array(x[0]) for x in items):
+        return None
+    out = []
+    for i, item in enumerate(items):
+        states, inputs, *rest = item
+        if states.ndim != 2 or inputs.ndim != 2 or inputs.shape[0] != states.shape[0] - 1:
+            raise ValueError(
+                f"trajectory {i}: states {states.shape} and inputs {inputs.shape} must be "
+                "(T+1, n) and (T, r) Dask arrays"
+            )
+        out.append(DaskTrajectory(states, inputs, float(rest[0]) if rest else 1.0))
+    shapes = {(t.n_states, t.n_inputs, t.dt) for t in out}
+    if len(shapes) > 1:
+        raise ValueError(f"the trajectories differ in (n, r, dt): {sorted(shapes)}")
+    return out
+
+
+def dask_embedded_range(trajs: Sequence[DaskTrajectory], embedding: Any, client: Any = None):
+    """Per-variable min and max of the embedded states of Dask-backed trajectories."""
+    import dask
+    import dask.array as da
+
+    emb = [
+        t.states.map_blocks(
+            embedding.transform, dtype=float, chunks=(t.states.chunks[0], (embedding.n_outputs,))
+        )
+        for t in trajs
+    ]
+    stacked = da.concatenate(emb, axis=0)
+    lo, hi = stacked.min(axis=0), stacked.max(axis=0)
+    if client is not None:
+        lo, hi = client.compute([lo, hi], sync=True)
+    else:
+        lo, hi = dask.compute(lo, hi)
+    return np.asarray(lo), np.asarray(hi)
+
+
+def blocked_factorization(
+    trajs: Sequence[Any],
+    embedding: Any,
+    family: Any,
+    alpha_set: np.ndarray,
+    scaling: str,
+    qr_args: dict[str, Any],
+    block_rows: int | None,
+    client: Any = None,
+) -> tuple[Any, BlockedLift, np.ndarray]:
+    """The fit's :class:`QRFactorization` from blocks of lifted pairs, its lifter, and the
+    ``(2, m)`` min / max of the embedded states.
+
+    The scaling is fitted on the embedded states' min and max (``"domain"`` and ``"none"``
+    need nothing else; ``"standard"`` needs every sample and is refused). ``qr_args``:
+    ``protected``, ``tol``, ``bilinear_constant`` of the factorization.
+    """
+    from koopman_models.bases.basis import AffineScaling, PolynomialBasis
+    from koopman_models.fit.least_squares import QRFactorization
+
+    if scaling == "standard":
+        raise ValueError("a blocked fit supports scaling='domain' or 'none', not 'standard'")
+    dask_data = isinstance(trajs[0], DaskTrajectory)
+    d, r = alpha_set.shape[0], trajs[0].n_inputs
+    fac = QRFactorization.from_triangular(np.zeros((0, 0)), d, r, **qr_args, layout_only=True)
+    rows = block_rows or default_block_rows(fac.n_regressors + d)
+    if dask_data:
+        lo, hi = dask_embedded_range(trajs, embedding, client)
+    else:
+        lo, hi = embedded_range(trajs, embedding, rows)
+    e_range = np.stack([lo, hi])
+    scaler = AffineScaling.for_family(family, mode=scaling).fit(e_range)
+    lifter = BlockedLift(embedding, scaler, PolynomialBasis(family, alpha_set, scaler))
+    if dask_data:
+        red = dask_triangular_factor(trajs, lifter, fac, client)
+    else:
+        windows = (w for t in trajs for w in pair_windows(t.states, t.inputs, rows))
+        red = reduce_pairs(windows, lifter, fac)
+    return QRFactorization.from_triangular(red.r, d, r, **qr_args), lifter, e_range
