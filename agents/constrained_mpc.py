@@ -150,6 +150,8 @@ class ConstrainedKoopmanMPC(StatePolicy):
         max_iter: int = 200,
         tolerance: float = 1e-4,
     ) -> None:
+        #: The constructor keywords (all but the model): what a saved controller is rebuilt from.
+        self.options_ = {k: v for k, v in locals().items() if k not in ("self", "model")}
         self.track_limit, self.margin = float(track_limit), float(margin)
         self.x_max = self.track_limit - self.margin
         if not (math.isfinite(self.x_max) and self.x_max > 0):

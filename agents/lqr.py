@@ -69,7 +69,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import scipy.linalg
@@ -86,7 +86,9 @@ __all__ = [
     "KoopmanLQR",
     "LinearFeedbackPolicy",
     "LinearizedLQR",
+    "ModelLinearization",
     "lqr_gain",
+    "model_linearization",
 ]
 
 #: State weights ``diag(q_x [1/m²], q_v [s²/m²], q_θ [1/rad²], q_ω [s²/rad²])`` of the default cost
@@ -164,6 +166,37 @@ def lqr_gain(
             f"LQR solution is not stabilizing (closed-loop spectral radius {np.abs(E).max():.4g})"
         )
     return K, E
+
+
+class ModelLinearization(NamedTuple):
+    """The model-implied linearization at a state ``s*`` (module docstring, design (a))."""
+
+    A: NDArray[np.float64]  #: ``A_x = P C A ∂Ψ/∂x(s*)`` (n, n)
+    B: NDArray[np.float64]  #: ``B_x = P C B*`` (n, r)
+    C_x: NDArray[np.float64]  #: ``P C`` (n, d): state deviation ≈ ``C_x (z − z*)``
+    J: NDArray[np.float64]  #: ``∂Ψ/∂x(s*)`` (d, n)
+    B_op: NDArray[np.float64]  #: lifted input matrix at ``s*``, ``B + Σ_i N_i Ψ(s*)`` (d, r)
+
+
+def model_linearization(model: Any, target: ArrayLike) -> ModelLinearization:
+    """The linear state model ``e⁺ = A_x e + B_x u`` a fitted model implies at ``target``.
+
+    ``P = I`` when ``C`` returns the states, else the pseudo-inverse of the embedding's Jacobian
+    at the target (``C`` returns embedded variables, ``trig_mode="replace"``).
+    """
+    tgt = np.asarray(target, dtype=float)
+    n = int(model.n_states_)
+    J = np.asarray(model.lift_jacobian(tgt), dtype=float)  # (d, n)
+    C = np.asarray(model.C, dtype=float)
+    if C.shape[0] == n:
+        P = np.eye(n)
+    else:
+        P = np.linalg.pinv(np.asarray(model.embedding_.jacobian(tgt), dtype=float))
+    C_x = P @ C
+    # Input matrix at the target (bilinear models; exactly B when N = 0).
+    B_op = np.asarray(model.operating_point(tgt)[1], dtype=float)
+    A = np.asarray(model.A, dtype=float)
+    return ModelLinearization(C_x @ A @ J, C_x @ B_op, C_x, J, B_op)
 
 
 class LinearFeedbackPolicy(StatePolicy):
@@ -376,19 +409,10 @@ class KoopmanLQR(LinearFeedbackPolicy):
             raise ValueError(f"keep must be 'controllable' or 'matched', got {keep!r}")
         self.keep = keep
 
-        # Output map P: state deviation ≈ P C (z − z*). In replace mode C gives embedded variables.
-        J = np.asarray(model.lift_jacobian(tgt), dtype=float)  # (d, n)
-        C = np.asarray(model.C, dtype=float)
-        if C.shape[0] == n:
-            P = np.eye(n)
-        else:
-            P = np.linalg.pinv(np.asarray(model.embedding_.jacobian(tgt), dtype=float))
-        self.J_, self.C_x_ = J, P @ C
-        # Input matrix at the target (bilinear models; exactly B when N = 0).
-        B = np.asarray(model.operating_point(tgt)[1], dtype=float)
-        self.B_op_ = B
-        self.A_lin_ = self.C_x_ @ A @ J
-        self.B_lin_ = self.C_x_ @ B
+        lin = model_linearization(model, tgt)
+        self.J_, self.C_x_, self.B_op_ = lin.J, lin.C_x, lin.B_op
+        self.A_lin_, self.B_lin_ = lin.A, lin.B
+        B = lin.B_op
         self.info_: dict[str, Any] = {}
         self.design_errors_: dict[str, str] = {}
         order = DEFAULT_DESIGN_ORDER if design == "auto" else (design,)
@@ -403,7 +427,7 @@ class KoopmanLQR(LinearFeedbackPolicy):
         else:
             reasons = "; ".join(f"{k}: {v}" for k, v in self.design_errors_.items())
             raise ValueError(f"no LQR design exists for this model ({reasons})")
-        self.K_state_ = self.K_ @ J
+        self.K_state_ = self.K_ @ self.J_
         self._phi_ref = np.asarray(model.lift(tgt), dtype=float)
 
     # -- designs -----------------------------------------------------------------------------

@@ -41,6 +41,10 @@ __all__ = ["add_arguments", "run"]
 
 def run(args: argparse.Namespace) -> int:
     """Run the LQR job with ``args`` of :func:`add_arguments`; returns the exit code."""
+    if getattr(args, "model", None) is not None:
+        from koopman_pendulum.lqr.rig import run_on_model
+
+        return run_on_model(args)
     import numpy as np
 
     from agents.evaluation import simulate
