@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from koopman_pendulum.cli import build_parser, main
@@ -41,6 +42,12 @@ def test_job_writes_its_files(tmp_path: Path) -> None:
     with Image.open(out / "episode.gif") as gif:
         assert gif.n_frames > 1
     assert not list(out.glob(".*tmp*"))  # atomic writes leave no temporary file
+    from agents.controller_files import load_controller
+
+    loaded = load_controller(out / "controller.npz")  # the learned controller, reloaded
+    obs = np.array([[0.0, 0.0, np.pi, 0.0], [0.1, -0.2, 0.3, 1.0]])
+    actions = [loaded.predict(o[None], None, np.array([True]))[0] for o in obs]
+    assert np.all(np.isfinite(actions))
 
 
 def test_options_parse() -> None:

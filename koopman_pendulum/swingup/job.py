@@ -11,7 +11,8 @@ Outputs in ``--out``: ``results.json`` (success, real_steps, history), ``summary
 (largest swing and return against real steps), ``recovery.png`` (the final controller from rest
 at each start angle: time to catch and largest |x| against θ0; per angle in results.json and
 summary.md), ``episode.gif`` (the final episode, rendered from its recorded true states by a twin
-env), ``model.npz`` (the final model). Heavy imports stay in
+env), ``model.npz`` (the final model) and ``controller.npz`` (its controller,
+:func:`agents.load_controller`), both written as soon as learning ends. Heavy imports stay in
 :func:`run` so that the CLI's ``--help`` is instant.
 """
 
@@ -54,6 +55,13 @@ def run(args: argparse.Namespace) -> int:
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
     result = stages.learn(cfg, seed=args.seed, encoder=args.encoder, env_kwargs=rig, log=print)
+    if result.controller is not None:
+        # Real interaction time is in these two files: write them before the recovery sweep, so
+        # that a run stopped during the sweep keeps them.
+        from agents.controller_files import save_controller
+
+        result.model.save(out / "model.npz")
+        save_controller(result.controller, out / "controller.npz")
     settings = {
         "seed": args.seed, "quick": cfg.quick, "encoder": bool(args.encoder), "env_kwargs": rig,
         **cfg.learn_options(),
