@@ -2,19 +2,21 @@ r"""Sweep of bases (families × p × q × options) with deduplication and stabil
 
 The one selection engine of the project, in small modules:
 
-- :mod:`koopman_models.selection.grid`: grid expansion; grid points with the same index set (for the
-  same family and options) are one candidate, fitted once, as the paper does;
+- :mod:`koopman_models.selection.grid`: grid expansion; grid points with the same index set
+  (for the same family and options) are one candidate, fitted once, as the paper does;
 - :mod:`koopman_models.selection.candidate`: evaluation of one candidate (fit on ``train``,
-validation
-  errors, the instability criterion, the optional ``extra_scores`` hook);
-- :mod:`koopman_models.selection.rule`: the rule "smallest validation ``criterion`` among the stable
-  candidates, first in grid order on ties" (:func:`~koopman_models.selection.rule.select_best`,
-  usable
-  on any table rows); if no model is stable, the least diverging one
-  (:func:`~koopman_models.selection.rule.select_least_diverging`) with a warning;
+  validation errors, the instability criterion, the optional ``extra_scores`` hook);
+- :mod:`koopman_models.selection.rule`: the rule "smallest validation ``criterion`` among the
+  stable candidates, first in grid order on ties"
+  (:func:`~koopman_models.selection.rule.select_best`, usable on any table rows); if no model is
+  stable, the least diverging one (:func:`~koopman_models.selection.rule.select_least_diverging`)
+  with a warning;
 - :mod:`koopman_models.model_factory`: :func:`~koopman_models.model_factory.make_model`, the
   estimator of a grid configuration;
 - :mod:`koopman_models.selection.result`: :class:`SweepResult` and its CSV / markdown export.
+
+:func:`sweep` is :func:`sweep_plan` (the grid built and every argument checked, nothing fitted)
+followed by :func:`run_sweep` (the fits and the selection).
 
 Every distinct basis is fitted on ``train`` and judged on ``validation`` only; the test set is
 never an argument (held-out scores can be added to the rows with ``extra_scores``).
@@ -29,34 +31,12 @@ re-lifting with clipping bounds every rollout (the lifted rollouts of the biline
 predicted there, and the 10× rule rejects those whose bound lies outside the box. 6 variants,
 119 distinct bases each with ``trig=[2]`` over the seven families (:data:`DEFAULT_FAMILIES`):
 714 candidates, 238 fits (the margins share one fit).
-The plain fits (``inputs="linear"``, lifted predictor) are no longer in it: in the 20 cells of
-the benchmark below they were selected in none, the sweep without them selects the same model
-in all 20, and they made up most of the stability checks (their lifted 10× rollouts diverge
-slowly); dropped, the default grid took 20-22 s against 112 s back to back on a loaded machine.
-An explicit ``inputs`` / ``predictor`` grid (e.g. ``inputs=["linear"]``) still fits them.
-
-Measured by ``scripts/bench_vs_pykoop.py`` (5 seeds 7-11 per protocol, every method selected on
-validation rollouts only, test ε over all states with θ wrapped; median [range]; 2026-12-20,
-angles measured on the circle in the stability rule):
-
-=========  ========================  ============================  ==========================
-protocol   default grid (ours)       pykoop best                   ours / pykoop
-=========  ========================  ============================  ==========================
-paper      0.0032 [0.00024-0.021]    0.0066 [0.0034-0.035]         0.32 [0.07-0.59]
-resonant   0.0059 [0.0026-0.27]      0.051 [0.022-0.27]            0.21 [0.05-1.02]
-large      0.034 [0.0053-0.076]      0.11 [0.039-0.14]             0.46 [0.14-0.60]
-upright    1.3e-05 [7.4e-06-2.1e-05] 4.4e-05 [2.7e-05-0.00022]     0.30 [0.08-0.41]
-=========  ========================  ============================  ==========================
-
-With the margin 0.25 only (an earlier default), the paper seeds 7 and 11 gave 0.0128 and
-0.095 (ours / pykoop 1.95 and 2.7): their validation rollouts swing beyond the training range
-(seed 11: training ≤ 0.52 rad, validation 1.2 rad from hanging) and the tight clipping cut them
-off. The plain grid alone (before the bilinear variants) returned no stable model on most of
-these data sets. Cost of the default grid (``n_jobs=1``, four jobs on the 2 cores): 9-39 s per
-data set, pykoop's grid 7-28 s beside it. CPU time on one core (``scripts/bench_koopman.py
---n-jobs 1``, the paper's data): the plain paper trig grid 3.6 s, the default grid 12.3 s.
-Re-lifted candidates whose bilinear regressors outnumber the snapshot pairs (large ``d``) are
-error rows ("too few snapshot pairs"), refused before any allocation.
+The plain fits (``inputs="linear"``, lifted predictor) are not in it: they were selected in
+none of the benchmark's cells and made up most of the stability checks; an explicit ``inputs`` /
+``predictor`` grid (e.g. ``inputs=["linear"]``) still fits them. Re-lifted candidates whose
+bilinear regressors outnumber the snapshot pairs (large ``d``) are error rows ("too few snapshot
+pairs"), refused before any allocation. Measurements of the grid (accuracy against pykoop, cost,
+the margins): ``docs/benchmarks.md``, "The default sweep grid".
 
 Parallelism and determinism
 ---------------------------
@@ -71,6 +51,7 @@ another thread count (~1e-5 in ``ρ``); so the table does not depend on ``n_jobs
 
 from __future__ import annotations
 
+import inspect
 import itertools
 import math
 import time
@@ -206,7 +187,7 @@ def sweep(
         (bilinear re-lifted fits in append and replace mode), without pruning or stabilisation.
         A caller who gives any of them gets exactly the product of the given dimensions, the
         others at the plain values ``"append"``, ``"linear"``, ``"lifted"``, no pruning, no
-        stabilisation (so ``stabilize=[None, "clip"]`` sweeps plain lifted fits only, as before;
+        stabilisation (so ``stabilize=[None, "clip"]`` sweeps plain lifted fits only;
         add ``inputs=["linear", "bilinear"]`` etc. to widen it).
     relift_margin : value or sequence of values, default (0.25, 1.0, 3.0)
         Clipping margins of the re-lifted candidates (None: no clipping); lifted candidates do
@@ -238,7 +219,7 @@ def sweep(
         trajectories' first states with their inputs repeated ``long_horizon`` times, and both
         with the inputs' sign flipped. Training and validation data only. None (default): all
         three for the recommended grid (no option dimension given, see ``trig_mode``), the
-        validation trajectories alone for an explicit grid (the rule as it was, e.g. for data of
+        validation trajectories alone for an explicit grid (e.g. for data of
         an open-loop unstable plant, whose faithful models leave the box under the training
         inputs repeated).
     check_all : bool, optional
@@ -286,17 +267,12 @@ def sweep(
     >>> res = sweep(train, validation, families=["laguerre"], p=[2, 3], trig=[2])  # doctest: +SKIP
     >>> print(res.best_row["family"], res.to_markdown())  # doctest: +SKIP
     """
+    options = dict(locals())  # the grid and rule arguments: sweep's signature is their one list
     t_start = time.perf_counter()
+    for name in ("train", "validation", "progress", "keep_models"):
+        del options[name]
     tr, va = _checked_data(train, validation)
-    plan = sweep_plan(
-        tr[0].n_states, families, p, q, trig, trig_mode=trig_mode, inputs=inputs,
-        predictor=predictor, relift_margin=relift_margin, alpha=alpha, prune=prune,
-        stabilize=stabilize, family_params=family_params, full_tensor=full_tensor,
-        criterion=criterion, long_horizon=long_horizon, divergence_factor=divergence_factor,
-        radius_tol=radius_tol, stress=stress, check_all=check_all,
-        max_observables=max_observables, n_jobs=n_jobs, model_kw=model_kw,
-        extra_scores=extra_scores,
-    )  # fmt: skip
+    plan = _plan(tr[0].n_states, options)
     return run_sweep(plan, tr, va, progress=progress, keep_models=keep_models, t_start=t_start)
 
 
@@ -308,6 +284,7 @@ class SweepPlan:
     :func:`run_sweep`.
     """
 
+    n_states: int
     grid: Grid
     candidates: list[Candidate]
     rows: list[dict[str, Any]]
@@ -350,35 +327,34 @@ class SweepPlan:
         }
 
 
-def sweep_plan(
-    n_states: int,
-    families: Sequence[str] | str = DEFAULT_FAMILIES,
-    p: Sequence[int] | int = DEFAULT_P,
-    q: Sequence[float] | float = DEFAULT_Q,
-    trig: Sequence[int] | None = None,
-    *,
-    trig_mode: Sequence[str] | str | None = None,
-    inputs: Sequence[str] | str | None = None,
-    predictor: Sequence[str] | str | None = None,
-    relift_margin: Sequence[float | None] | float | None = DEFAULT_RELIFT_MARGINS,
-    alpha: Sequence[float] | float = (0.0,),
-    prune: Sequence[str | None] | str | None = None,
-    stabilize: Sequence[str | None] | str | None = None,
-    family_params: Mapping[str, Mapping[str, float]] | None = None,
-    full_tensor: bool = False,
-    criterion: str = "mean_abs",
-    long_horizon: int = 10,
-    divergence_factor: float = 10.0,
-    radius_tol: float = 1e-3,
-    stress: Sequence[str] | str | None = None,
-    check_all: bool | None = None,
-    max_observables: int | None = None,
-    n_jobs: int = 1,
-    model_kw: Mapping[str, Any] | None = None,
-    extra_scores: ExtraScores | None = None,
-) -> SweepPlan:
-    """The grid of :func:`sweep` (same arguments, for data of ``n_states`` states), checked and
-    expanded into its distinct candidates; nothing is fitted. ValueError as :func:`sweep`."""
+def sweep_plan(n_states: int, **options: Any) -> SweepPlan:
+    """The grid of :func:`sweep` for data of ``n_states`` states, checked and expanded into its
+    distinct candidates; nothing is fitted.
+
+    ``options`` are :func:`sweep`'s grid and rule keywords (``families``, ``p``, ``q``, ``trig``,
+    ``inputs``, ..., ``extra_scores``; its defaults for the others). ValueError as :func:`sweep`,
+    and for a keyword :func:`sweep` does not take.
+    """
+    try:
+        bound = inspect.signature(sweep).bind(None, None, **options)
+    except TypeError as exc:
+        raise ValueError(f"sweep_plan: {exc}") from None
+    bound.apply_defaults()
+    args = dict(bound.arguments)
+    for name in ("train", "validation", "progress", "keep_models"):
+        del args[name]
+    return _plan(n_states, args)
+
+
+def _plan(n_states: int, a: Mapping[str, Any]) -> SweepPlan:
+    """:func:`sweep_plan` on the complete arguments ``a`` of :func:`sweep`."""
+    criterion, long_horizon, n_jobs = a["criterion"], a["long_horizon"], a["n_jobs"]
+    divergence_factor, radius_tol = a["divergence_factor"], a["radius_tol"]
+    extra_scores, stress, full_tensor = a["extra_scores"], a["stress"], a["full_tensor"]
+    trig, check_all, model_kw = a["trig"], a["check_all"], a["model_kw"]
+    trig_mode, inputs, predictor = a["trig_mode"], a["inputs"], a["predictor"]
+    prune, stabilize, family_params = a["prune"], a["stabilize"], a["family_params"]
+    max_observables = a["max_observables"]
     _check_run_options(criterion, long_horizon, divergence_factor, radius_tol, n_jobs)
     if extra_scores is not None and not callable(extra_scores):
         raise ValueError(
@@ -388,11 +364,11 @@ def sweep_plan(
     if stress is None:
         stress = DEFAULT_STRESS if recommended else ("validation",)
     grid = Grid(
-        families=grid_values(families),
-        p=grid_values(p),
-        q=(None,) if full_tensor else grid_values(q),
-        variants=_variants(trig_mode, inputs, predictor, relift_margin, recommended),
-        alpha=grid_values(alpha),
+        families=grid_values(a["families"]),
+        p=grid_values(a["p"]),
+        q=(None,) if full_tensor else grid_values(a["q"]),
+        variants=_variants(trig_mode, inputs, predictor, a["relift_margin"], recommended),
+        alpha=grid_values(a["alpha"]),
         prune=grid_values(prune),
         stabilize=grid_values(stabilize),
         trig=None if trig is None else [int(i) for i in grid_values(trig)],
@@ -406,6 +382,7 @@ def sweep_plan(
     index_tol = float(mkw.get("index_tol", 1e-9))
     candidates, rows = grid.expand(n_states, mkw.get("functions"), index_tol)
     return SweepPlan(
+        n_states=int(n_states),
         grid=grid,
         candidates=candidates,
         rows=rows,
@@ -460,17 +437,19 @@ def _check_grid(grid: Grid) -> None:
 
 def run_sweep(
     plan: SweepPlan,
-    train: Sequence[Trajectory],
-    validation: Sequence[Trajectory],
+    train: Any,
+    validation: Any,
     *,
     progress: bool = True,
     keep_models: bool = False,
     t_start: float | None = None,
 ) -> SweepResult:
-    """Fit every candidate of ``plan`` on ``train``, judge it on ``validation`` and select
-    (:func:`sweep`'s run; the trajectories as :func:`_checked_data` returns them)."""
+    """Fit every candidate of ``plan`` on ``train``, judge it on ``validation`` (anything
+    :func:`koopman_models.data.as_trajectories` accepts) and select: :func:`sweep`'s run."""
     t_start = time.perf_counter() if t_start is None else t_start
-    tr, va = list(train), list(validation)
+    tr, va = _checked_data(train, validation)
+    if tr[0].n_states != plan.n_states:
+        raise ValueError(f"the plan is for {plan.n_states} states, the data have {tr[0].n_states}")
     rule = StabilityRule.for_data(
         tr,
         va,
