@@ -17,9 +17,9 @@ Per unit: success, total real steps, steps before the successful episode, the su
 episode's steps, recovery from rest over the default 30 start angles
 (:func:`agents.rest_recovery.recovery_sweep`; ``--recovery-stride k`` keeps every k-th to save
 time), the hold (the last ``hold_time`` of the successful episode: RMS command and mean |x|,
-final |x|), the swing before it (command energy ``Σ u² dt`` and largest |x|), the control-step
-CPU time of the last episode (median and p99, :func:`agents.step_timing.step_time_stats`) and the
-QP steps that fell back on invalid data.
+final |x|; and over its last 2 s, after the catch), the swing before it (command energy
+``Σ u² dt`` and largest |x|), the control-step CPU time of the last episode (median and p99,
+:func:`agents.step_timing.step_time_stats`) and the QP steps that fell back on invalid data.
 
 Units are cached in ``<out>/units/<name>.json`` (written atomically, with their spec): a rerun
 skips a unit whose cached spec matches, so an interrupted benchmark resumes; a failed unit is
@@ -53,6 +53,7 @@ RIG_RANGES = {
 #: Budgets of the issue's targets: env steps clean / through encoders.
 BUDGETS = {"clean": 5000, "encoder": 8000}
 HOLD_TIME = 5.0  # s, the hold of learn_swingup and recovery_sweep
+SETTLED_TIME = 2.0  # s, the end of the hold, after the catch's transient
 
 
 def draw_rig(rng: np.random.Generator) -> dict[str, float]:
@@ -109,7 +110,8 @@ def _make_env(rig: dict[str, float], encoder: bool, max_episode_steps: int | Non
 
 
 def episode_effort(result: Any) -> dict[str, float]:
-    """The successful episode's hold (its last :data:`HOLD_TIME`) and swing (before it)."""
+    """The successful episode's hold (its last :data:`HOLD_TIME`, the catch's transient
+    included; ``settled_*``: its last :data:`SETTLED_TIME`) and swing (before it)."""
     ep, dt = result.final_episode, result.dt
     if not result.success or ep is None:
         return {}
@@ -117,8 +119,11 @@ def episode_effort(result: Any) -> dict[str, float]:
     u, x = ep.inputs, ep.true_states[1:, 0]
     hold_u, hold_x = u[-n_hold:], x[-n_hold:]
     swing_u, swing_x = u[:-n_hold], x[:-n_hold]
+    settled = round(SETTLED_TIME / dt)
     return {
         "hold_rms_u": float(np.sqrt(np.mean(hold_u**2))),
+        "settled_rms_u": float(np.sqrt(np.mean(hold_u[-settled:] ** 2))),
+        "settled_mean_abs_x": float(np.mean(np.abs(hold_x[-settled:]))),
         "hold_mean_abs_x": float(np.mean(np.abs(hold_x))),
         "hold_final_abs_x": float(abs(hold_x[-1])),
         "swing_energy_u": float(np.sum(swing_u**2) * dt),

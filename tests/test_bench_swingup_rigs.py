@@ -41,11 +41,13 @@ def test_a_cached_unit_is_reused_only_for_its_own_spec(tmp_path) -> None:
 
 def test_hold_and_swing_are_split_at_the_last_hold_time() -> None:
     dt, n_swing, n_hold = 0.01, 300, 500
-    u = np.r_[np.full(n_swing, 0.5), np.full(n_hold, 0.1)]
+    u = np.r_[np.full(n_swing, 0.5), np.full(n_hold - 200, 0.3), np.full(200, 0.1)]
     x = np.r_[np.zeros(1), np.linspace(0, 0.3, n_swing), np.full(n_hold, -0.02)]
     ep = SimpleNamespace(inputs=u, true_states=np.column_stack([x, 0 * x, 0 * x, 0 * x]))
     effort = bench.episode_effort(SimpleNamespace(final_episode=ep, dt=dt, success=True))
-    assert effort["hold_rms_u"] == pytest.approx(0.1)
+    assert effort["hold_rms_u"] == pytest.approx(np.sqrt((300 * 0.09 + 200 * 0.01) / 500))
+    assert effort["settled_rms_u"] == pytest.approx(0.1)  # the last 2 s of the hold
+    assert effort["settled_mean_abs_x"] == pytest.approx(0.02)
     assert effort["hold_mean_abs_x"] == pytest.approx(0.02)
     assert effort["swing_energy_u"] == pytest.approx(0.25 * n_swing * dt)
     assert effort["swing_max_abs_x"] == pytest.approx(0.3)
