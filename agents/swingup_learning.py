@@ -10,10 +10,11 @@ r"""Learn a swing-up from data only: excitation, then fit → constrained MPC ep
    (the benchmarks' best: trig ``"replace"`` embedding of θ, Legendre, ``p`` in ``grid_p``) on all
    data so far, cut into rollouts of at most ``segment`` steps; every ``holdout``-th rollout is
    held out for validation (the selection), then the selected configuration is refitted on all
-   data. Through a :class:`pendulum_env.wrappers.KalmanVelocityEstimator` the fits use the
-   Rauch-Tung-Striebel smoothed readings of each episode (the env's own filter run forwards and
-   backwards, :meth:`pendulum_env.estimation.ConstantAccelerationKalman.smooth`): the causal
-   estimates lag a fast swing, and a model fitted on them learns that lag.
+   data. With ``smooth_estimates`` (off by default, see there) and a
+   :class:`pendulum_env.wrappers.KalmanVelocityEstimator`, the fits use the Rauch-Tung-Striebel
+   smoothed readings of each episode (the env's own filter run forwards and backwards,
+   :meth:`pendulum_env.estimation.ConstantAccelerationKalman.smooth`) instead of the causal
+   estimates, which lag a fast swing.
 3. **Episode**: one episode on the env with :class:`agents.constrained_mpc.ConstrainedKoopmanMPC`
    of that model (horizon, blocks, margin and state weights derived from the swing period
    measured on the excitation and the track, :mod:`agents.swingup_settings`); its transitions are
@@ -487,7 +488,7 @@ def learn_swingup(
     mpc_options: dict[str, Any] | None = None,
     final_fit: bool = True,
     log: Callable[[str], None] | None = None,
-    smooth_estimates: bool = True,
+    smooth_estimates: bool = False,
 ) -> SwingUpResult:
     """Learn to swing up and balance from data only (module docstring).
 
@@ -528,7 +529,11 @@ def learn_swingup(
         Through a :class:`pendulum_env.wrappers.KalmanVelocityEstimator`, fit on the
         Rauch-Tung-Striebel smoothed readings of every episode (:meth:`EpisodeRecord.smooth_with`,
         the env's own filter settings) instead of the causal estimates, which lag; the controller
-        still acts on the causal ones. No effect on an env without that filter.
+        still acts on the causal ones. No effect on an env without that filter. Off by default:
+        measured on the nominal rig through encoders (``docs/benchmarks.md``, Swing-up) it
+        learned in fewer steps on seeds 0-1 but its final controllers recovered from rest less
+        often, and seed 2 failed within 8000 steps (its catches fell: the model, fitted without
+        the filter's lag, meets lagging estimates at control time).
 
     Raises
     ------

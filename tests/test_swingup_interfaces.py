@@ -162,3 +162,22 @@ def test_non_finite_model_output_falls_back_without_osqp(lin: PQEDMD) -> None:
     u2, plan = mpc.predict(x0, plan, episode_start=np.array([False]))
     assert not plan[0].status.startswith("invalid") and plan[0].x is not None
     assert np.isfinite(u2[0]) and mpc.invalid_steps == 1
+
+
+def test_smoothed_fit_states_come_from_the_env_filter() -> None:
+    from agents.swingup_learning import env_filter, run_episode, training_rollouts
+    from pendulum_env.estimation import state_estimate
+    from pendulum_env.wrappers import EncoderNoise, KalmanVelocityEstimator
+
+    env = KalmanVelocityEstimator(EncoderNoise(gym.make(SWINGUP)))
+    assert env_filter(gym.make(SWINGUP)) is None
+    kalman = env_filter(env)
+    ep = run_episode(env, lambda _o, k: np.sin(0.05 * k), seed=0, max_steps=120)
+    assert ep.measurements.shape == (121, 2) and ep.fit_states is ep.observations
+    ep.smooth_with(kalman)
+    np.testing.assert_allclose(ep.fit_states, state_estimate(kalman.smooth(ep.measurements)))
+    # The causal filter reproduces the observations; the smoothed states differ from them.
+    np.testing.assert_allclose(state_estimate(kalman.filter(ep.measurements)), ep.observations)
+    assert np.abs(ep.fit_states[:-1, 3] - ep.observations[:-1, 3]).max() > 1e-3
+    train, _ = training_rollouts([ep], 0.01, 60, 2)
+    np.testing.assert_array_equal(train[0][0], ep.smoothed[:61])
