@@ -10,6 +10,8 @@ from koopman_pendulum.cli import main
 
 CONTROLLERS = ("linearized_lqr", "koopman_lqr_a", "koopman_lqr_b", "koopman_mpc_c")
 
+pytestmark = pytest.mark.slow  # one module fixture runs the whole lqr job
+
 
 @pytest.fixture(scope="module")
 def out(tmp_path_factory):

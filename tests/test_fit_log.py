@@ -73,6 +73,7 @@ def test_fit_writes_model_report_and_figure(tmp_path, table, capsys):
     assert "test ε" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_mirror_fits_every_rollout_with_its_mirror_image(tmp_path, table):
     log = write_csv(tmp_path / "log.csv", table)
     assert main(fit_argv(log, tmp_path / "plain")) == 0

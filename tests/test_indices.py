@@ -218,6 +218,7 @@ def _run_isolated(code: str, timeout: float = 20.0) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+@pytest.mark.slow
 def test_huge_p_count_is_instant_and_exact_for_q_one():
     res = _run_isolated(
         "from koopman_models.bases.indices import count_pq_indices\n"
@@ -228,6 +229,7 @@ def test_huge_p_count_is_instant_and_exact_for_q_one():
     assert res["t"] < 1.0
 
 
+@pytest.mark.slow
 def test_huge_p_count_without_limit_is_refused_quickly():
     res = _run_isolated(
         "from koopman_models.bases.indices import count_pq_indices\n"

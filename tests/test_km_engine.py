@@ -74,6 +74,7 @@ def test_full_tensor_sweep_runs(data) -> None:
 # -- extra_scores ----------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_extra_scores_land_in_every_fitted_row(swept) -> None:
     fitted = [r for r in swept.table if r["status"] != "error"]
     assert fitted and any(not r["stable"] for r in fitted)  # unstable rows scored too
@@ -83,6 +84,7 @@ def test_extra_scores_land_in_every_fitted_row(swept) -> None:
         assert row["test_mean_abs"] == float(model.score(make_dataset(0)["test"])["mean_abs"])
 
 
+@pytest.mark.slow
 def test_extra_scores_same_with_workers(swept, data) -> None:
     hook = functools.partial(_test_scores, test=data["test"])
     par = sweep(data["train"], data["validation"], families=["legendre", "laguerre"], p=[2, 3],

@@ -140,6 +140,7 @@ def test_sweep_judges_relifted_candidates_by_the_rollout(data) -> None:
     assert res.best_row["selected_as"] == "stable" and res.best_row["predictor"] == "relifted"
 
 
+@pytest.mark.slow
 def test_sweep_always_selects_the_least_diverging_model(data) -> None:
     with pytest.warns(UserWarning, match="no stable candidate .* least diverging"):
         res = sweep(

@@ -6,6 +6,8 @@ import importlib
 import subprocess
 import sys
 
+import pytest
+
 
 def test_koopman_models_sweep_is_the_function_even_after_submodule_imports():
     code = (
@@ -34,6 +36,7 @@ def test_all_names_exist():
             assert getattr(module, name) is not None, (package, name)
 
 
+@pytest.mark.slow
 def test_agents_exports_resolve_lazily():
     code = (
         "import sys, agents\n"

@@ -5,6 +5,8 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text()
 
@@ -16,6 +18,7 @@ def test_the_two_opening_commands_are_the_main_job_and_the_ci_test_command():
     assert "bash scripts/test.sh" in (ROOT / ".ci" / "run").read_text()
 
 
+@pytest.mark.slow
 def test_the_tour_runs(tmp_path, monkeypatch, capsys):
     code = re.search(r"```python\n(.*?)```", README, flags=re.S).group(1)
     monkeypatch.chdir(tmp_path)

@@ -111,6 +111,7 @@ def _controllers(model):
     }
 
 
+@pytest.mark.slow
 def test_every_agent_runs_through_evaluate_policy(trained_agents, balance_model):
     agents = {**trained_agents, **_controllers(balance_model)}
     for (name, task), agent in agents.items():

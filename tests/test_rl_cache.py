@@ -136,6 +136,7 @@ def test_errors_are_reported_but_never_reused(out, monkeypatch, capsys):
     assert "final" in json.loads((out / "units" / KLQR_UNIT).read_text())
 
 
+@pytest.mark.slow
 def test_ctrl_c_exits_130_keeps_finished_units_and_resumes(tmp_path):
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "koopman_pendulum.cli", "rl", "--quick", "--task", "balance"]
@@ -162,6 +163,7 @@ def test_ctrl_c_exits_130_keeps_finished_units_and_resumes(tmp_path):
     assert "[run] balance__ppo__seed2" in rerun.stdout
 
 
+@pytest.mark.slow
 def test_the_data_margin_is_in_the_surrogate_units_signature_only(out, capsys):
     """The re-lifted surrogate's HALT margin (0.25 by default, --surrogate-data-margin): recorded
     by (and so re-running) the surrogate-trained units, while the cached classical units of the

@@ -28,6 +28,7 @@ def small_sac(seed: int):
     return make_agent("sac", "balance", seed=seed, learning_starts=40, buffer_size=5000)
 
 
+@pytest.mark.slow
 def test_sac_round_trip_restores_policy_counters_and_replay_buffer(tmp_path):
     agent = small_sac(0)
     agent.learn(100)
@@ -103,6 +104,7 @@ class Interrupt(Exception):
     pass
 
 
+@pytest.mark.slow
 def test_an_interrupted_unit_resumes_from_its_last_checkpoint(tmp_path, monkeypatch, capsys):
     """Kill the run after the second mid-training checkpoint; the rerun goes on from it: the
     curve has one record per checkpoint of the uninterrupted grid, the unit says where it was
@@ -140,6 +142,7 @@ def test_an_interrupted_unit_resumes_from_its_last_checkpoint(tmp_path, monkeypa
     assert walls == sorted(walls)  # the clock goes on across the interruption
 
 
+@pytest.mark.slow
 def test_a_checkpoint_of_another_budget_is_discarded(tmp_path, capsys):
     out = tmp_path / "out"
     argv = ["rl", "--quick", "--task", "balance", "--method", "sac", "--eval-points", "2"]
@@ -154,6 +157,7 @@ def test_a_checkpoint_of_another_budget_is_discarded(tmp_path, capsys):
     assert "resumed_at" not in unit and unit["curve"][0]["train_steps"] == 0
 
 
+@pytest.mark.slow
 def test_a_unit_on_a_worker_resumes_in_the_next_job_run(tmp_path, monkeypatch):
     """On a cluster the job's scratch folder goes with the job run; the checkpoints do not: a
     unit stopped with one job run goes on in the next (a new job id) from its checkpoint."""

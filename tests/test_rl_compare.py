@@ -15,6 +15,7 @@ QUICK = ["--quick", "--no-progress", "--steps-scale", "0.25", "--eval-episodes",
 QUICK += ["--eval-points", "1", "--stress"]
 
 
+@pytest.mark.slow
 def test_quick_run_writes_every_output_and_resumes(tmp_path, capsys):
     out = tmp_path / "rl"
     assert main(["rl", "--out", str(out), *QUICK]) == 0

@@ -28,8 +28,6 @@ from koopman_pendulum.rl.distributed import (  # noqa: E402
     run_units,
 )
 
-pytestmark = pytest.mark.slow
-
 TASKS = ("balance", "swingup")
 #: Cheap deterministic units: 2 seedless controllers, 2 Koopman LQRs on the quick models.
 METHODS = ("lqr", "koopman_lqr", "energy_swingup", "energy_koopman_lqr")
@@ -74,6 +72,7 @@ def test_the_specs_follow_the_jobs_units(tmp_path):
     ]
 
 
+@pytest.mark.slow
 def test_quick_units_on_a_cluster_equal_the_local_run_and_resume_across_backends(client, tmp_path):
     local_out, cluster_out = tmp_path / "local", tmp_path / "cluster"
     assert run_rl_units(_args(local_out), QUICK, TASKS, METHODS) == "local"
@@ -130,6 +129,7 @@ def failing_unit(spec: dict) -> dict:
     return {"value": spec["x"]}
 
 
+@pytest.mark.slow
 def test_a_killed_worker_costs_its_unit_only(client, tmp_path):
     done_calls: list[str] = []
 
@@ -172,6 +172,7 @@ def test_a_killed_worker_costs_its_unit_only(client, tmp_path):
     assert json.loads((tmp_path / "slow.json").read_text())["worker"] in workers
 
 
+@pytest.mark.slow
 def test_a_failing_unit_is_reported_after_the_others_finished(client, tmp_path):
     got: list[str] = []
     specs = [{"name": f"u{x}", "x": x} for x in range(3)]
@@ -213,6 +214,7 @@ def test_an_unreachable_scheduler_is_one_line_and_exit_code_2(tmp_path, capsys):
     assert not list((tmp_path / "rl" / "units").glob("*.json"))  # no unit was run
 
 
+@pytest.mark.slow
 def test_the_cluster_bench_refuses_no_workers_and_reports_a_failed_run(tmp_path, capsys):
     from _scripts import load_script
 

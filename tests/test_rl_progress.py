@@ -109,6 +109,7 @@ def test_cached_units_are_done_only_with_the_jobs_signature(tmp_path):
     assert "| balance | lqr | 0 | 0 | 0 | 1 |" in table and "1 units: 0 done" in table
 
 
+@pytest.mark.slow
 def test_report_only_reports_the_finished_units_and_trains_nothing(tmp_path, capsys):
     out = tmp_path / "out"
     argv = ["rl", "--quick", "--task", "balance", "--out", str(out), "--no-progress"]

@@ -109,6 +109,7 @@ def _strip(table: list[dict]) -> list[dict]:
     return [{k: norm(v) for k, v in r.items() if k != "fit_time"} for r in table]
 
 
+@pytest.mark.slow
 def test_n_jobs_2_gives_the_same_table(data) -> None:
     kw = dict(families=["legendre", "hermite"], p=[2, 3], q=[0.5, 1.1], trig=[2], progress=False)
     one = sweep(data["train"], data["validation"], n_jobs=1, **kw)

@@ -142,6 +142,7 @@ def test_bad_arguments_are_refused(rollouts) -> None:
         cross_validated_sweep(rollouts, 7, **GRID)
 
 
+@pytest.mark.slow
 def test_the_selected_configuration_passes_every_fold_and_the_refit() -> None:
     """On pendulum data: the candidates ranked before the selected one each failed a fold's
     rule or the refit's; the selected one's fold models pass their folds' rules (refitted and

@@ -144,6 +144,7 @@ def lazy_and_full(data):
     return lazy, full
 
 
+@pytest.mark.slow
 def test_checks_in_order_select_what_checking_every_candidate_selects(lazy_and_full) -> None:
     lazy, full = lazy_and_full
     assert lazy.best_row["id"] == full.best_row["id"]
@@ -211,6 +212,7 @@ def test_a_margin_that_never_clipped_gives_its_scores_to_the_larger_ones(data, m
     assert out[0][0]["val_mean_abs"] != out[1][0]["val_mean_abs"]
 
 
+@pytest.mark.slow
 def test_bench_subgrid_selection_is_the_sweep_of_the_subgrid(data) -> None:
     from koopman_pendulum.bench.subgrids import SUBGRIDS, subgrid_selections
 
@@ -248,6 +250,7 @@ def test_bench_subgrid_selection_is_the_sweep_of_the_subgrid(data) -> None:
         np.testing.assert_array_equal(model.A, res.best.A)
 
 
+@pytest.mark.slow
 def test_bench_refit_tries_the_passing_candidates_in_order(data) -> None:
     from koopman_pendulum.bench.methods import refit_ours, selected_fitted
     from koopman_pendulum.bench.subgrids import passing_in_order

@@ -53,6 +53,7 @@ def test_quick_loop_runs_end_to_end_and_swings_higher(monkeypatch: pytest.Monkey
     assert sum(ep.n_steps for ep in res.episodes) == res.real_steps
 
 
+@pytest.mark.slow
 def test_results_are_deterministic_per_seed(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(CartPendulumEnv, "params", property(_no_params))
     runs = [learn_swingup(gym.make(SWINGUP), max_real_steps=650, seed=s, **QUICK) for s in (3, 3)]
