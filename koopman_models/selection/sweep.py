@@ -233,7 +233,7 @@ def sweep(
     n_jobs : int, default 1
         joblib workers (``-1``: all cores).
     progress : bool, default True
-        Show a tqdm progress bar.
+        Show a tqdm progress bar (on a terminal only: none when stderr is redirected).
     keep_models : bool, default False
         Keep every fitted model in ``result.models`` (otherwise only the best, refitted).
     model_kw : dict, optional
@@ -623,7 +623,8 @@ def evaluate_all(
         delayed(evaluate_group)([configs[c] for c in g], [sizes[c] for c in g], *shared)
         for g in groups
     )
-    bar = tqdm(total=len(configs), disable=not progress, desc="sweep", unit="fit")
+    # disable=None: a bar only on a terminal, so a log redirected to a file gets no \r lines
+    bar = tqdm(total=len(configs), disable=None if progress else True, desc="sweep", unit="fit")
     results: list[Any] = [None] * len(configs)
     outputs = (
         (fn(*a, **kw) for fn, a, kw in jobs)
