@@ -6,13 +6,18 @@ from __future__ import annotations
 import math
 from typing import Any
 
-__all__ = ["basis_label", "fmt"]
+__all__ = ["PLAIN_BELOW", "basis_label", "fmt"]
+
+#: Magnitude from which :func:`fmt` writes whole numbers in scientific notation: a count of
+#: steps or samples (up to 10⁶) stays whole, a diverged rollout's error does not run to 50 digits.
+PLAIN_BELOW = 1e6
 
 
 def fmt(value: Any, digits: int = 3) -> str:
     """``value`` with ``digits`` significant digits: ``0.7791210164315772`` -> ``0.779``,
-    ``2.3000000000000003`` -> ``2.3``, ``12345.6`` -> ``12346`` (whole numbers are never cut to
-    scientific notation), ``3.2e-05`` stays scientific. Integers as they are, booleans
+    ``2.3000000000000003`` -> ``2.3``, ``12345.6`` -> ``12346`` (numbers below a million are
+    never cut to scientific notation), ``3.2e-05`` and ``2.81e+55`` stay scientific (a diverged
+    error of 56 digits reads nothing). Integers as they are, booleans
     ``yes`` / ``no``, ``None`` and NaN ``–``, infinities ``inf`` / ``-inf``; anything else
     (text) as ``str``."""
     if value is None:
@@ -30,7 +35,7 @@ def fmt(value: Any, digits: int = 3) -> str:
     if math.isinf(v):
         return "inf" if v > 0 else "-inf"
     text = f"{v:.{digits}g}"
-    return f"{v:.0f}" if "e" in text and abs(v) >= 1 else text
+    return f"{v:.0f}" if "e" in text and 1 <= abs(v) < PLAIN_BELOW else text
 
 
 def basis_label(row: dict[str, Any]) -> str:

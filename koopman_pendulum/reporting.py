@@ -95,10 +95,13 @@ def agg_pyplot() -> Any:
 
 
 def save_figure(fig: Any, path: str | Path, *, dpi: int) -> Path:
-    """Lay out ``fig``, write it to ``path`` atomically at ``dpi``, close it; returns the path."""
-    fig.tight_layout()
+    """Lay out ``fig`` (tight, unless it has a layout engine of its own), write it to ``path``
+    atomically at ``dpi``, close it; returns the path. The saved box is the drawn artists'
+    (``bbox_inches="tight"``), so a legend or colour bar beside the axes is never clipped."""
+    if fig.get_layout_engine() is None:
+        fig.tight_layout()
     with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=dpi)
+        fig.savefig(tmp, dpi=dpi, bbox_inches="tight", pad_inches=0.05)
     agg_pyplot().close(fig)
     return Path(path)
 

@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from koopman_pendulum.numbers import fmt
 from koopman_pendulum.reporting import agg_pyplot, save_figure
 from pendulum_env.dynamics import wrap_angle
 
@@ -19,23 +20,46 @@ __all__ = ["plot_success_map", "plot_trajectories"]
 
 
 def plot_success_map(roa: Any, path: Any, title: str = "") -> Any:
-    """Save a :class:`~agents.evaluation.RegionOfAttraction` as a PNG heat map; returns the path."""
+    """Save a :class:`~agents.evaluation.RegionOfAttraction` as a PNG heat map; returns the path.
+
+    Green cells are starts (θ0 and x0 [m] or ω0 [rad/s], the other states at ``roa.fixed`` or
+    zero) from which the controller balanced, red ones where it failed; the title gives the
+    success region's area [rad·m or rad²/s] and its share of the grid.
+    """
     plt = agg_pyplot()
+    from matplotlib.patches import Patch
+
     fig, ax = plt.subplots(figsize=(6, 4.2))
+    cmap = plt.get_cmap("RdYlGn")
     ax.imshow(
         roa.success.astype(float),
         origin="lower",
         aspect="auto",
         extent=roa.extent(),
-        cmap="RdYlGn",
+        cmap=cmap,
         vmin=0,
         vmax=1,
         interpolation="nearest",
     )
-    unit = "m" if roa.axis == "x" else "rad/s"
-    ax.set_xlabel("θ0 [rad]")
-    ax.set_ylabel(("x0" if roa.axis == "x" else "ω0") + f" [{unit}]")
-    ax.set_title(f"{title}\narea {roa.area:.3g}, success {100 * roa.fraction:.0f} %", fontsize=9)
+    x_map = roa.axis == "x"
+    second = "cart position x0 [m]" if x_map else "angular velocity ω0 [rad/s]"
+    ax.set_xlabel("start angle θ0 from upright [rad]")
+    ax.set_ylabel(f"start {second}")
+    ax.legend(
+        [Patch(color=cmap(1.0)), Patch(color=cmap(0.0))],
+        ["balanced", "failed"],
+        fontsize=8,
+        loc="upper left",
+        bbox_to_anchor=(1.01, 1.0),
+        title="closed loop",
+        title_fontsize=8,
+    )
+    area_unit = "rad·m" if x_map else "rad²/s"
+    head = f"{title}: region of attraction" if title else "Region of attraction"
+    ax.set_title(
+        f"{head}\narea {fmt(roa.area)} {area_unit}, {fmt(100 * roa.fraction, 2)} % of the starts",
+        fontsize=9,
+    )
     save_figure(fig, path, dpi=110)
     return path
 
@@ -50,7 +74,9 @@ def plot_trajectories(results: dict[str, Any], path: Any, title: str = "") -> An
         When a result was not recorded (``simulate(..., record=True)``).
     """
     plt = agg_pyplot()
-    labels = ["x [m]", "v [m/s]", "θ [rad]", "ω [rad/s]", "u [-]"]
+    from matplotlib.lines import Line2D
+
+    labels = ["x [m]", "v [m/s]", "θ [rad]", "ω [rad/s]", "normalised\ncommand u [-]"]
     fig, axes = plt.subplots(5, 1, figsize=(8, 9), sharex=True)
     styles = ["-", "--", ":", "-."]
     for c, (name, res) in enumerate(results.items()):
@@ -67,8 +93,19 @@ def plot_trajectories(results: dict[str, Any], path: Any, title: str = "") -> An
     for ax, lab in zip(axes, labels, strict=True):
         ax.set_ylabel(lab)
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8)
+    handles = [
+        Line2D([], [], color="k", ls=styles[c % 4], lw=1, label=name)
+        for c, name in enumerate(results)
+    ]
+    axes[0].legend(
+        handles=handles,
+        fontsize=8,
+        loc="upper left",
+        bbox_to_anchor=(1.01, 1.0),
+        title="line style: controller\ncolour: start",
+        title_fontsize=8,
+    )
     axes[-1].set_xlabel("t [s]")
-    fig.suptitle(title)
+    axes[0].set_title(title or "Closed loops of the controllers from the same starts")
     save_figure(fig, path, dpi=110)
     return path

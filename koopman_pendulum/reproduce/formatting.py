@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from typing import Any
 
 from koopman_models.selection.result import format_cell
+from koopman_pendulum.numbers import fmt
 from koopman_pendulum.reproduce.config import TrigGrid
 from koopman_pendulum.reproduce.selection import SweepOutcome
 
@@ -34,22 +34,9 @@ def csv_cell(value: Any) -> str:
 
 
 def md_num(value: Any, digits: int = 4) -> str:
-    """A markdown number: ``digits`` decimals (scientific if tiny or huge), '–' if missing."""
-    if value is None:
-        return "–"
-    if isinstance(value, (int,)) and not isinstance(value, bool):
-        return str(value)
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        return str(value)
-    if math.isnan(v):
-        return "–"
-    if math.isinf(v):
-        return "inf"
-    if v != 0 and (abs(v) >= 1e5 or abs(v) < 1e-3):
-        return f"{v:.2e}"
-    return f"{v:.{digits}f}"
+    """A markdown number with ``digits`` significant digits (:func:`koopman_pendulum.numbers.fmt`:
+    '–' if missing, scientific above a million and below 1e-4)."""
+    return fmt(value, digits)
 
 
 def score(r: Mapping[str, Any], split: str, stat: str = "mean_abs") -> Any:

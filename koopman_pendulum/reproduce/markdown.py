@@ -262,7 +262,7 @@ def build_markdown(ctx, paper_data, res_data, paper_res, enc, res_res, radii) ->
         "",
         markdown_table(
             ["model", "spectral radius (constant mode removed)"],
-            [[k, md_num(v, 5)] for k, v in radii.items()],
+            [[k, md_num(v, 6)] for k, v in radii.items()],
         ),
         "",
         *_section_variants(ctx, paper_data, res_data, paper_res, res_res),

@@ -24,7 +24,7 @@ __all__ = [
 ]
 
 STATE_LABELS: tuple[str, ...] = ("x [m]", "v [m/s]", "θ [rad]", "ω [rad/s]")
-INPUT_LABEL = "u [-]"
+INPUT_LABEL = "normalised\ncommand u [-]"
 DPI = 110
 # Line styles of the paper's figures: truth solid, EDMD dash-dotted, p-q-EDMD dashed.
 _STYLES = ("-.", "--", ":", (0, (5, 1, 1, 1)), (0, (1, 1)))
@@ -62,7 +62,7 @@ def plot_rollouts(
         ax.set_ylabel(lab)
         ax.grid(alpha=0.3)
     if labels is not None and len(labels) <= 12:
-        axes[0].legend(fontsize=7, ncol=min(len(labels), 6), loc="upper left")
+        axes[0].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), title="rollout")
     axes[-1].set_xlabel("t [s]")
     fig.suptitle(title)
     return save_figure(fig, path, dpi=DPI)
@@ -114,6 +114,7 @@ def plot_predictions(
                     alpha=0.9,
                     label=name if i == 0 else None,
                 )
+    _legend_styles_and_colours(axes[0], truth_label, list(predictions), len(truths), colors)
     all_true = np.concatenate([np.asarray(x) for x in truths], axis=0)
     lo, hi = all_true.min(axis=0), all_true.max(axis=0)
     pad = 0.5 * (ylim_factor - 1.0) * np.maximum(hi - lo, 1e-6)
@@ -121,7 +122,6 @@ def plot_predictions(
         ax.set_ylabel(STATE_LABELS[j])
         ax.set_ylim(lo[j] - pad[j], hi[j] + pad[j])
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8, loc="upper left", ncol=len(predictions) + 1)
     axes[-1].set_xlabel("t [s]")
     fig.suptitle(title)
     return save_figure(fig, path, dpi=DPI)
@@ -150,10 +150,37 @@ def plot_kalman(
         axes[j].plot(t, e[:, j], "--", color="C2", lw=1.0, label="Kalman estimate")
         axes[j].set_ylabel(STATE_LABELS[j])
         axes[j].grid(alpha=0.3)
-    axes[0].legend(fontsize=8, loc="upper left", ncol=3)
+    axes[0].legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), markerscale=4)
     axes[-1].set_xlabel("t [s]")
     fig.suptitle(title)
     return save_figure(fig, path, dpi=DPI)
+
+
+def _legend_styles_and_colours(
+    ax: object, truth_label: str, models: list[str], n_rollouts: int, colors: list[str]
+) -> None:
+    """A legend beside ``ax`` that names what line style (truth or model) and colour (rollout)
+    mean; the plotted lines carry a colour per rollout, so their own labels would mislead."""
+    from matplotlib.lines import Line2D
+
+    handles = [Line2D([], [], color="k", ls="-", lw=1.4, label=truth_label)]
+    handles += [
+        Line2D([], [], color="k", ls=_STYLES[k % len(_STYLES)], lw=1.0, label=name)
+        for k, name in enumerate(models)
+    ]
+    if n_rollouts > 1:
+        handles += [
+            Line2D([], [], color=colors[i % len(colors)], lw=3, label=f"rollout {i}")
+            for i in range(min(n_rollouts, 8))
+        ]
+    ax.legend(
+        handles=handles,
+        fontsize=8,
+        loc="upper left",
+        bbox_to_anchor=(1.01, 1.0),
+        title="style: model, colour: rollout" if n_rollouts > 1 else None,
+        title_fontsize=8,
+    )
 
 
 def plot_eigenvalues(
@@ -171,8 +198,8 @@ def plot_eigenvalues(
         a.plot(np.cos(phi), np.sin(phi), "k-", lw=0.8, label="unit circle")
         a.axhline(0, color="0.7", lw=0.5)
         a.axvline(0, color="0.7", lw=0.5)
-        a.set_xlabel("Re λ")
-        a.set_ylabel("Im λ")
+        a.set_xlabel("Re λ (per step of dt)")
+        a.set_ylabel("Im λ (per step of dt)")
         a.grid(alpha=0.3)
     for k, (name, lam) in enumerate(eigenvalues.items()):
         lam = np.asarray(lam, dtype=complex)
@@ -187,10 +214,10 @@ def plot_eigenvalues(
                 label=f"{name} (ρ = {rho:.4f})" if a is ax else None,
             )
     ax.set_aspect("equal", adjustable="datalim")
-    ax.set_title("all")
+    ax.set_title("all eigenvalues")
     axz.set_xlim(0.85, 1.1)
     axz.set_ylim(-0.15, 0.15)
     axz.set_title("zoom near λ = 1")
-    ax.legend(fontsize=7, loc="lower left")
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(0.0, -0.12), ncol=2)
     fig.suptitle(title)
     return save_figure(fig, path, dpi=DPI)

@@ -19,13 +19,18 @@ from koopman_pendulum.rl.config import (
     SURROGATE_METHODS,
 )
 
-__all__ = ["plot", "plot_failures", "plot_profiles"]
+__all__ = ["BAND_LABEL", "plot", "plot_failures", "plot_profiles"]
+
+#: Legend entry of the performance profiles' shaded intervals.
+BAND_LABEL = "shaded: 95 % CI (stratified bootstrap over seeds)"
 
 
 def plot(task: str, units: list[dict[str, Any]], rows: list[dict[str, Any]], path: Path) -> Path:
     """Return against real env steps for every method of ``task`` (see the module docstring)."""
     plt = agg_pyplot()
-    fig, ax = plt.subplots(figsize=(8, 5))
+    from matplotlib.patches import Patch
+
+    fig, ax = plt.subplots(figsize=(10.5, 5))
     colors = {m: f"C{i}" for i, m in enumerate(METHODS)}
     for algo in ALGORITHMS:  # model-free learning curves, mean ± std over seeds on the eval grid
         curves = [
@@ -65,12 +70,17 @@ def plot(task: str, units: list[dict[str, Any]], rows: list[dict[str, Any]], pat
                 label=m.replace("_", " ") + " (vs data N)",
             )
     ax.set_xscale("symlog", linthresh=100)
-    ax.set_xlabel("real env steps (training for model-free, the model's data for Koopman)")
-    ax.set_ylabel("real-env return (mean over episodes; band/bars: std over seeds)")
-    ax.set_title(f"{task}: return on the real env vs real env steps")
+    ax.set_xlabel(
+        "real env interactions [steps] (training for model-free, the model's data for Koopman)"
+    )
+    ax.set_ylabel("real-env return (sum of rewards, mean over episodes)")
+    ax.set_title(f"{task}: return on the real env against real env steps")
     ax.grid(alpha=0.3)
     if ax.get_legend_handles_labels()[0]:  # nothing to label when every unit failed
-        ax.legend(fontsize=8, loc="best")
+        handles, labels = ax.get_legend_handles_labels()
+        handles.append(Patch(color="0.5", alpha=0.2))
+        labels.append("band / error bars: ± 1 std over seeds")
+        ax.legend(handles, labels, fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     return save_figure(fig, path, dpi=120)
 
 
@@ -84,6 +94,8 @@ def plot_profiles(task: str, units: list[dict[str, Any]], path: Path, *, seed: i
     from koopman_pendulum.rl.statistics import group_units, performance_profiles
 
     plt = agg_pyplot()
+    from matplotlib.patches import Patch
+
     groups = {k: us for k, us in group_units(units).items() if k[0] == task}
     scores = {
         m if n is None else f"{m} N={n}": [u["final"]["mean_return"] for u in us]
@@ -91,7 +103,7 @@ def plot_profiles(task: str, units: list[dict[str, Any]], path: Path, *, seed: i
             groups.items(), key=lambda kv: (METHODS.index(kv[0][1]), kv[0][2] or 0)
         )
     }
-    fig, ax = plt.subplots(figsize=(8, 5))
+    fig, ax = plt.subplots(figsize=(10.5, 5))
     if scores:
         values = np.concatenate([np.asarray(v, dtype=float) for v in scores.values()])
         lo, hi = float(np.min(values)), float(np.max(values))
@@ -102,21 +114,24 @@ def plot_profiles(task: str, units: list[dict[str, Any]], path: Path, *, seed: i
             ls = "-" if k < 10 else "--"
             ax.plot(prof["tau"], prof["profile"], ls, color=color, label=label, lw=1.5)
             ax.fill_between(prof["tau"], prof["low"], prof["high"], color=color, alpha=0.12)
-        ax.legend(fontsize=7, loc="lower left", ncol=2)
-    ax.set_xlabel("final real-env return τ")
+        handles, labels = ax.get_legend_handles_labels()
+        handles.append(Patch(color="0.5", alpha=0.25))
+        labels.append(BAND_LABEL)
+        ax.legend(handles, labels, fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    ax.set_xlabel("final real-env return τ (sum of rewards)")
     ax.set_ylabel("fraction of runs with return > τ")
     ax.set_ylim(-0.02, 1.02)
-    ax.set_title(f"{task}: performance profiles (bands: 95 % bootstrap over seeds)")
+    ax.set_title(f"{task}: performance profiles of the final return, per method and data N")
     ax.grid(alpha=0.3)
     return save_figure(fig, path, dpi=120)
 
 
 #: Panels of :func:`plot_failures`: checkpoint key, axis label.
 FAILURE_PANELS: tuple[tuple[str, str], ...] = (
-    ("mean_return", "real-env return"),
-    ("track_terminations", "episodes ended at the track end"),
-    ("upright_fraction", "time within 0.2 rad of upright"),
-    ("closest_to_upright", "closest approach to upright [rad]"),
+    ("mean_return", "real-env return\n(sum of rewards)"),
+    ("track_terminations", "fraction of episodes\nended at the track end"),
+    ("upright_fraction", "fraction of time within\n0.2 rad of upright"),
+    ("closest_to_upright", "closest approach\nto upright [rad]"),
 )
 
 
@@ -139,7 +154,9 @@ def plot_failures(task: str, units: list[dict[str, Any]], path: Path) -> Path | 
     if not any(curves.values()):
         return None
     plt = agg_pyplot()
-    fig, axes = plt.subplots(len(FAILURE_PANELS), 1, figsize=(8, 9), sharex=True)
+    from matplotlib.lines import Line2D
+
+    fig, axes = plt.subplots(len(FAILURE_PANELS), 1, figsize=(10, 9), sharex=True)
     for k, algo in enumerate(ALGORITHMS):
         for i, (key, label) in enumerate(FAILURE_PANELS):
             ax = axes[i]
@@ -155,7 +172,12 @@ def plot_failures(task: str, units: list[dict[str, Any]], path: Path) -> Path | 
                 ax.plot(ys[0][0][:n], mean, "-o", ms=3, color=f"C{k}", label=algo.upper())
             ax.set_ylabel(label, fontsize=8)
             ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8)
-    axes[-1].set_xlabel("real env steps of training")
-    axes[0].set_title(f"{task}: how the model-free agents fail (deterministic evaluations)")
+    handles, labels = axes[0].get_legend_handles_labels()
+    handles.append(Line2D([], [], color="0.4", lw=0.6, alpha=0.6))
+    labels.append("thin lines: single seeds")
+    axes[0].legend(handles, labels, fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    axes[-1].set_xlabel("real env interactions of training [steps]")
+    axes[0].set_title(
+        f"{task}: how the model-free agents fail (deterministic evaluations, mean over seeds)"
+    )
     return save_figure(fig, path, dpi=120)

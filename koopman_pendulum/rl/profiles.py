@@ -42,16 +42,23 @@ def task_profiles(
 def plot_profiles(units: list[dict[str, Any]], task: str, path: Path, **kwargs: Any) -> Path:
     """Performance-profile figure of ``task`` (keywords: :func:`task_profiles`)."""
     plt = agg_pyplot()
+    from matplotlib.patches import Patch
+
+    from koopman_pendulum.rl.figures import BAND_LABEL
+
     profiles = task_profiles(units, task, **kwargs)
-    fig, ax = plt.subplots(figsize=(7, 4.5))
+    fig, ax = plt.subplots(figsize=(9.5, 4.5))
     for i, (label, p) in enumerate(profiles.items()):
         ax.plot(p["tau"], p["profile"], color=f"C{i % 10}", label=label)
         ax.fill_between(p["tau"], p["low"], p["high"], color=f"C{i % 10}", alpha=0.15)
-    ax.set_xlabel("final real-env return τ")
+    ax.set_xlabel("final real-env return τ (sum of rewards)")
     ax.set_ylabel("fraction of runs with return > τ")
     ax.set_ylim(-0.02, 1.02)
-    ax.set_title(f"{task}: performance profiles (95 % stratified-bootstrap bands)")
-    ax.legend(fontsize=7, ncol=2)
+    ax.set_title(f"{task}: performance profiles of the final return, per method and data N")
+    handles, labels = ax.get_legend_handles_labels()
+    handles.append(Patch(color="0.5", alpha=0.25))
+    labels.append(BAND_LABEL)
+    ax.legend(handles, labels, fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     ax.grid(alpha=0.3)
     return save_figure(fig, path, dpi=120)
 
@@ -61,13 +68,24 @@ def plot_iqm(rows: list[dict[str, Any]], task: str, path: Path) -> Path:
     (rows after :func:`koopman_pendulum.rl.statistics.add_statistics`)."""
     plt = agg_pyplot()
     trows = [r for r in rows if r["task"] == task and r.get("iqm") == r.get("iqm")]
-    fig, ax = plt.subplots(figsize=(7, 0.4 * len(trows) + 1.2))
+    fig, ax = plt.subplots(figsize=(7, 0.4 * len(trows) + 1.6))
     for i, r in enumerate(trows):
         lo, hi = r["iqm_ci"]
-        ax.plot([lo, hi], [i, i], color="C0", lw=6, alpha=0.4, solid_capstyle="butt")
-        ax.plot([r["iqm"]], [i], "k|", ms=12)
+        ax.plot(
+            [lo, hi],
+            [i, i],
+            color="C0",
+            lw=6,
+            alpha=0.4,
+            solid_capstyle="butt",
+            label="95 % CI (stratified bootstrap over seeds)" if i == 0 else None,
+        )
+        ax.plot([r["iqm"]], [i], "k|", ms=12, label="IQM over seeds" if i == 0 else None)
     ax.set_yticks(range(len(trows)), [label_of(r["method"], r.get("n_real")) for r in trows])
-    ax.set_xlabel("IQM of the final real-env return (95 % CI)")
-    ax.set_title(task)
+    ax.set_ylabel("method (data N)")
+    ax.set_xlabel("IQM of the final real-env return (sum of rewards)")
+    ax.set_title(f"{task}: interquartile mean of the final return with its 95 % CI")
+    if trows:
+        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     ax.grid(axis="x", alpha=0.3)
     return save_figure(fig, path, dpi=120)

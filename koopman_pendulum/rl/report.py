@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from koopman_pendulum.numbers import fmt
 from koopman_pendulum.reporting import markdown_table
 from koopman_pendulum.rl.config import METHODS, REFERENCE_METHODS, TASKS, Budget
 
@@ -16,10 +17,10 @@ __all__ = ["HEADER", "MODEL_HEADER", "cell", "interval", "markdown", "mean_std",
 HEADER: tuple[str, ...] = (
     "method",
     "N",
-    "real steps",
+    "real steps [steps]",
     "return IQM [95 % CI]",
     "return mean ± std",
-    "success",
+    "success [%]",
     "real steps to 95 % (IQM [95 % CI])",
     "best checkpoint",
     "levelled off",
@@ -36,7 +37,7 @@ MODEL_HEADER: tuple[str, ...] = (
     "open-loop H50",
     "H100",
     "stress return",
-    "stress success",
+    "stress success [%]",
 )
 
 
@@ -78,7 +79,8 @@ def summarize(units: list[dict[str, Any]]) -> list[dict[str, Any]]:
             row["model_val_error"] = mean_std([m.get("val_mean_abs") for m in models])[0]
             row["model_basis"] = sorted(
                 {
-                    f"{m.get('family')} p={m.get('p')} q={m.get('q')} d={m.get('n_final')}"
+                    f"{m.get('family')} p={fmt(m.get('p'))} q={fmt(m.get('q'))} "
+                    f"d={m.get('n_final')}"
                     for m in models
                 }
             )
@@ -227,7 +229,7 @@ def markdown(
                     cell(r["real_steps"], ".0f"),
                     interval(r.get("iqm"), r.get("iqm_ci")),
                     f"{cell(r['return_mean'])} ± {cell(r['return_std'])}",
-                    cell(None if success != success else 100 * success, ".0f") + "%",
+                    cell(None if success != success else 100 * success, ".0f"),
                     interval(r.get("steps_to_95"), r.get("steps_to_95_ci"), _steps),
                     cell(r["best_checkpoint_return"]),
                     _levelled(r.get("levelled_off")),
