@@ -55,6 +55,14 @@ def test_markdown_has_every_section_and_labels(run_dir):
         assert heading in md
     assert HONEST in md and PAPER_STYLE in md
     assert "0.1712" in md and "1.31" in md  # the paper's numbers stand beside ours
+    assert "2.4686" in md and "1.3100" not in md  # as published, without invented zeros
+
+
+def test_markdown_numbers_have_at_most_six_significant_digits(run_dir):
+    from tests._report_checks import overprecise_numbers
+
+    md = (run_dir / "results.md").read_text(encoding="utf-8")
+    assert overprecise_numbers(md) == []
 
 
 def test_csv_parses_with_expected_columns(run_dir):

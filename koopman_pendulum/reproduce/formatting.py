@@ -33,9 +33,10 @@ def csv_cell(value: Any) -> str:
     return format_cell(value, digits=4)
 
 
-def md_num(value: Any, digits: int = 4) -> str:
+def md_num(value: Any, digits: int = 5) -> str:
     """A markdown number with ``digits`` significant digits (:func:`koopman_pendulum.numbers.fmt`:
-    '–' if missing, scientific above a million and below 1e-4)."""
+    '–' if missing, scientific from a million and below 1e-4); 5 digits keep the paper's
+    numbers (2.4686) as published."""
     return fmt(value, digits)
 
 

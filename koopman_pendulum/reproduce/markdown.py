@@ -24,11 +24,12 @@ __all__ = ["build_markdown", "md_differences"]
 
 
 def _same_family_count(res: dict[str, Any]) -> int:
-    """How many families share the most common test ε (4 digits) of their test-selected basis."""
+    """How many families share the most common test ε (4 significant digits) of their
+    test-selected basis."""
     from collections import Counter
 
     vals = [
-        md_num(v["paper_style"].get("test_mean_abs"))
+        md_num(v["paper_style"].get("test_mean_abs"), 4)
         for v in res["trig_families"].values()
         if v["paper_style"] is not None
     ]
@@ -112,7 +113,8 @@ def md_differences(
             "conditioning (DESIGN.md); the paper's ranking reflects its numerics and its test-set "
             f"selection. Here {_same_family_count(paper_res)} of the "
             f"{len(paper_res['trig_families'])} families' test-selected bases give the same test "
-            "ε to 4 digits. The trig bases are nearly rank-deficient (cos² + sin² = 1, and "
+            "ε to 4 significant digits. The trig bases are nearly rank-deficient (cos² + sin² = 1, "
+            "and "
             "sin θ ≈ π − θ near hanging), so the plain least-squares fit often has spurious "
             "eigenvalues above 1 and diverges over long horizons; we sweep the paper's plain fit "
             "and koopman_models' stability-constrained fit (`stabilize='clip'`) side by side and "
