@@ -378,8 +378,9 @@ class PQEDMD(ParamsMixin):
         block_rows : int, optional
             Fit blocked (:mod:`koopman_models.fit.blocked`): lift and reduce this many snapshot
             pairs at a time, memory independent of the number of pairs; the same model as the
-            in-memory fit to rounding. Not with ``prune``, ``multistep``, a data-aware
-            ``stabilize`` or ``scaling="standard"``. Default: in memory (numpy data).
+            in-memory fit to rounding (the stable fits too, on the reduced pairs). Not with
+            ``prune``, ``multistep`` or ``scaling="standard"``. Default: in memory (numpy
+            data).
         client : distributed.Client, optional
             Scheduler of a Dask-backed fit (default: Dask's current one).
 
@@ -484,7 +485,6 @@ class PQEDMD(ParamsMixin):
             for name, used in (
                 ("prune", self.prune is not None),
                 ("multistep", cfg["multistep"] is not None),
-                ("stabilize", cfg["stabilize"] in (*STABLE_FIT_METHODS, "soc")),
                 ("scaling='standard'", self.scaling == "standard"),
                 ("symmetry with Dask data", dask_data and cfg["symmetry"] is not None),
             )
@@ -506,7 +506,7 @@ class PQEDMD(ParamsMixin):
         block_rows: int | None,
         client: Any,
     ) -> tuple[Any, ...]:
-        """The one-step fit from blocks of lifted pairs, its recovery ``C`` and a data-free
+        """The one-step fit from blocks of lifted pairs, its recovery ``C`` and the
         stabilisation (:mod:`koopman_models.fit.blocked`)."""
         const0 = int(np.flatnonzero(~alpha_set.any(axis=1))[0])
         protected = np.abs(alpha_set).sum(axis=1) == 1
@@ -516,7 +516,7 @@ class PQEDMD(ParamsMixin):
             "tol": float(self.dependency_tol),
             "bilinear_constant": const0 if cfg["bilinear"] else None,
         }
-        fac, lifter, e_range = blocked_factorization(
+        fac, lifter, e_range, reduced = blocked_factorization(
             trajs, embedding, cfg["family_obj"], alpha_set, self.scaling, qr_args, block_rows,
             client,
         )  # fmt: skip
@@ -543,10 +543,10 @@ class PQEDMD(ParamsMixin):
                 blocked_recovery(lifter, lin.kept, trajs, target_rows, rows),
                 "projection",
             )
-        if cfg["stabilize"] is not None:  # data-free: A only
+        if cfg["stabilize"] is not None:  # the stable fits on the reduced pairs
             lin = stabilized(
-                lin, None, None, np.zeros((0, trajs[0].n_inputs)), cfg["stabilize"],
-                self.stabilize_kw, cfg["alpha"], fit_info, False,
+                lin, None, None, None, cfg["stabilize"], self.stabilize_kw, cfg["alpha"],
+                fit_info, cfg["bilinear"], reduced=reduced,
             )  # fmt: skip
         t_range = scaled_range(lifter.scaler, e_range)
         return lin, fac.keep, basis, c_mat, recovery, lifter.scaler, t_range, fit_info

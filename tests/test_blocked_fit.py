@@ -94,9 +94,53 @@ def test_blocked_fit_on_the_pendulum_matches_in_memory():
     assert abs(e_blk - e_ref) <= max(20 * abs(e_rev - e_ref), 1e-9 * e_ref)
 
 
+@pytest.mark.parametrize("stabilize", ["clip", "norm", "whiten", "soc"])
+@pytest.mark.parametrize("inputs", ["linear", "bilinear"])
+def test_blocked_stable_fit_on_reduced_pairs_equals_in_memory(stabilize, inputs):
+    """The whitened stable fits (centring, truncated SVD, Schur clip / norm bound / SOC) need
+    only inner products of the data's columns: the rows of R give the in-memory model. States
+    (x1, x2, x1²): the observable x1² duplicates the order-one x3 (a dependent column), and
+    ``max_radius`` 0.85 below the x1 mode's 0.9 makes a mode to clip or bound."""
+    train = [(np.column_stack([s[:, :2], s[:, 0] ** 2]), u, dt) for s, u, dt in bilinear_data(4)]
+    kw = dict(family="legendre", p=3, q=1.0, inputs=inputs, stabilize=stabilize, alpha=1e-8)
+    kw["stabilize_kw"] = {"max_radius": 0.85}
+    ref = PQEDMD(**kw).fit(train)
+    assert ref.dropped_["dependent"].shape[0] > 0
+    assert stabilize == "whiten" or ref.fit_info_["stability"]["radius_lstsq"] > 0.85
+    tol = 1e-6 if stabilize == "soc" else 1e-10  # SOC: an iterative solver's stopping rule
+    for block_rows in (13, 5000):
+        blk = PQEDMD(**kw).fit(train, block_rows=block_rows)
+        np.testing.assert_array_equal(blk.indices_, ref.indices_)
+        assert blk.fit_info_["stability"]["rank"] == ref.fit_info_["stability"]["rank"]
+        for name in ("A_", "B_", "N_", "C_"):
+            assert _rel(getattr(blk, name), getattr(ref, name)) <= tol, (name, block_rows)
+
+
+@pytest.mark.parametrize("inputs", ["linear", "bilinear"])
+def test_blocked_stable_fit_on_the_pendulum_within_the_in_memory_sensitivity(inputs):
+    """Trig bases: cond(R) ~ 1e6 and the whitening keeps directions down to 1e-8 of the
+    largest, so the in-memory fit itself moves by 1e-9 - 3e-8 when the states change by one
+    rounding unit (measured; trajectory order alone moves it by 6e-10 - 5e-9). The blocked
+    fit is held to 20x that sensitivity (measured 1-10x)."""
+    data = make_dataset(0)
+    train = data["train"]
+    kw = dict(family="legendre", p=4, q=0.7, trig=[2], stabilize="clip", inputs=inputs)
+    ref = PQEDMD(**kw).fit(train)
+    rng = np.random.default_rng(0)
+    ulp = [(s * (1 + 2.2e-16 * rng.standard_normal(s.shape)), u, dt) for s, u, dt in train]
+    moved = [PQEDMD(**kw).fit(ulp), PQEDMD(**kw).fit(train[::-1])]
+    blk = PQEDMD(**kw).fit(train, block_rows=97)
+    assert blk.fit_info_["stability"]["rank"] == ref.fit_info_["stability"]["rank"]
+    for name in ("A_", "B_", "N_"):
+        own = max(_rel(getattr(m, name), getattr(ref, name)) for m in moved)
+        assert _rel(getattr(blk, name), getattr(ref, name)) <= max(20 * own, 1e-10), name
+    e_ref, e_blk, *e_moved = (m.score(data["validation"])["mean_abs"] for m in (ref, blk, *moved))
+    assert abs(e_blk - e_ref) <= max(20 * max(abs(e - e_ref) for e in e_moved), 1e-9 * e_ref)
+
+
 def test_blocked_fit_refuses_what_it_cannot_do():
     train = bilinear_data()
-    for kw in (dict(prune="robust"), dict(stabilize="clip"), dict(scaling="standard")):
+    for kw in (dict(prune="robust"), dict(multistep=5), dict(scaling="standard")):
         with pytest.raises(ValueError, match="a blocked fit"):
             PQEDMD(p=2, **kw).fit(train, block_rows=100)
     with pytest.raises(ValueError, match="block_rows must be a positive integer"):

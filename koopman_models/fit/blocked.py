@@ -14,9 +14,12 @@ targets, independent of the number of pairs.
 
 What the blocked fit keeps of the in-memory one: the dependent-column test (on the same
 unit-normalised ``R``), ridge, bilinear regressors, the symmetry prior (mirror images are
-trajectories like the others) and the analytic state recovery (the projection fallback is one
-more blocked least squares). Pruning, the data-aware stable fits and the multi-step refinement
-read every lifted sample again and are refused (:data:`BLOCKED_UNSUPPORTED`).
+trajectories like the others), the analytic state recovery (the projection fallback is one
+more blocked least squares) and the data-aware stable fits: their objectives are quadratic
+forms of the data, so the rows of ``R`` stand in for the samples (:class:`ReducedPairs`,
+:class:`koopman_models.fit.stability.ReducedRows`). Pruning (a mean of per-sample ratios) and
+the multi-step refinement (rollouts over the samples) read every lifted sample again and are
+refused (:data:`BLOCKED_UNSUPPORTED`).
 """
 
 from __future__ import annotations
@@ -30,11 +33,14 @@ import numpy as np
 import scipy.linalg
 import scipy.linalg.lapack
 
+from koopman_models.fit.stability import ReducedRows
+
 __all__ = [
     "BLOCKED_UNSUPPORTED",
     "MIN_BLOCK_ROWS",
     "BlockedLift",
     "DaskTrajectory",
+    "ReducedPairs",
     "TriangularReduction",
     "as_dask_trajectories",
     "blocked_factorization",
@@ -45,7 +51,7 @@ __all__ = [
 ]
 
 #: Options of PQEDMD whose step reads every lifted sample again: not available blocked.
-BLOCKED_UNSUPPORTED = ("prune", "multistep", "stabilize (data-aware: clip, norm, whiten, soc)")
+BLOCKED_UNSUPPORTED = ("prune", "multistep")
 
 #: Fewest pairs in a block: below this, LAPACK's per-call overhead dominates the reduction.
 MIN_BLOCK_ROWS = 2048
@@ -85,6 +91,47 @@ class TriangularReduction:
         """Merge another reduction's factor (of ``rows`` rows)."""
         self.add(r_other)
         self.rows += rows - r_other.shape[0]
+
+
+@dataclass(frozen=True)
+class ReducedPairs:
+    r"""The snapshot pairs of a blocked fit as the rows of the triangular factor ``R`` of
+    :math:`[M\;\Psi(Y)]` (:math:`= Q^\top [M\;\Psi(Y)]`): what a fit whose objective is a
+    quadratic form of the data needs of them (:func:`koopman_models.fit.stability.stabilized`).
+
+    Attributes
+    ----------
+    r_full : ndarray, shape (rows, c + d)
+        The factor, columns in the layout of ``fac`` (regressors), then ``Ψ(Y)`` (observables
+        in index-set order).
+    fac : QRFactorization
+        Its column layout.
+    n_samples : int
+        Number of snapshot pairs reduced.
+    """
+
+    r_full: np.ndarray
+    fac: Any
+    n_samples: int
+
+    def rows(
+        self, kept: np.ndarray, constant: int, bilinear: bool
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, ReducedRows]:
+        """Reduced ``Ψ(X)``, ``Ψ(Y)`` of the observables ``kept`` (sorted positions), the
+        input regressors (``U``, then for a ``bilinear`` fit ``u_i Ψ(X)`` without the
+        constant, as :func:`koopman_models.fit.least_squares.bilinear_regressors` orders
+        them) and their :class:`ReducedRows`; ``constant``: the constant's position in
+        ``kept`` (its reduced column is :math:`Q^\top 1`, as ``ψ_c = 1``)."""
+        fac, rf = self.fac, self.r_full
+        px = rf[:, fac.pos[kept]]
+        py = rf[:, fac.n_regressors + kept]
+        u_reg = rf[:, fac.d + np.arange(fac.r)]
+        if bilinear:
+            others = kept[np.arange(kept.size) != constant]
+            nb, start = fac.bil_obs.size, fac.d + fac.r
+            products = [rf[:, start + i * nb + fac.bil_pos[others]] for i in range(fac.r)]
+            u_reg = np.concatenate([u_reg, *products], axis=1)
+        return px, py, u_reg, ReducedRows(int(self.n_samples), px[:, constant].copy())
 
 
 def is_dask_array(x: Any) -> bool:
@@ -304,9 +351,9 @@ def blocked_factorization(
     qr_args: dict[str, Any],
     block_rows: int | None,
     client: Any = None,
-) -> tuple[Any, BlockedLift, np.ndarray]:
-    """The fit's :class:`QRFactorization` from blocks of lifted pairs, its lifter, and the
-    ``(2, m)`` min / max of the embedded states.
+) -> tuple[Any, BlockedLift, np.ndarray, ReducedPairs]:
+    """The fit's :class:`QRFactorization` from blocks of lifted pairs, its lifter, the
+    ``(2, m)`` min / max of the embedded states and the pairs reduced (:class:`ReducedPairs`).
 
     The scaling is fitted on the embedded states' min and max (``"domain"`` and ``"none"``
     need nothing else; ``"standard"`` needs every sample and is refused). ``qr_args``:
@@ -333,4 +380,5 @@ def blocked_factorization(
     else:
         windows = (w for t in trajs for w in pair_windows(t.states, t.inputs, rows))
         red = reduce_pairs(windows, lifter, fac)
-    return QRFactorization.from_triangular(red.r, d, r, **qr_args), lifter, e_range
+    full = QRFactorization.from_triangular(red.r, d, r, **qr_args)
+    return full, lifter, e_range, ReducedPairs(red.r, fac, red.rows)

@@ -85,6 +85,7 @@ from koopman_models.params import RENAMED_STABILIZE, STABLE_FIT_METHODS
 
 __all__ = [
     "METHODS",
+    "ReducedRows",
     "WhitenedSnapshots",
     "eigenvalues",
     "schur_clip",
@@ -248,6 +249,30 @@ def _norm_constrained(
 
 
 @dataclass(frozen=True)
+class ReducedRows:
+    r"""Snapshot pairs given by the rows of :math:`Q^\top[\Psi(X)\;U\;\Psi(Y)]` instead of
+    the samples (``Q`` an orthonormal basis of the data's columns, e.g. from the triangular
+    factor of a blocked fit, :mod:`koopman_models.fit.blocked`).
+
+    Every step of :func:`stable_fit` and :func:`stable_fit_soc` depends on the data through
+    inner products of their columns only (the SVD's singular values and right vectors, the
+    projections, the least squares), which ``Q^\top`` keeps; what it loses is the sample
+    count ``N`` (the ``1/N`` of the whitening and the cost) and the column of ones (centring,
+    the affine term), given here.
+
+    Attributes
+    ----------
+    n_samples : int
+        Number ``N`` of snapshot pairs.
+    ones : ndarray, shape (rows,)
+        :math:`Q^\top \mathbf 1` (the constant observable's reduced column, as ``ψ_c = 1``).
+    """
+
+    n_samples: int
+    ones: NDArray[np.float64]
+
+
+@dataclass(frozen=True)
 class WhitenedSnapshots:
     """Snapshot pairs in the whitened coordinates of :func:`stable_fit` (module docstring, step 1).
 
@@ -309,13 +334,16 @@ def whiten_snapshots(
     uu: NDArray[np.float64],
     constant_index: int | None,
     rtol: float,
+    reduced: ReducedRows | None = None,
 ) -> WhitenedSnapshots:
     """Whiten checked snapshot pairs ``px``, ``py`` (N, d) with inputs ``uu`` (N, r).
 
     The truncated SVD keeps the singular directions with ``s_i > rtol · s_1``;
-    ``constant_index`` as in :func:`stable_fit`.
+    ``constant_index`` as in :func:`stable_fit`. ``reduced``: the rows are not samples but
+    :math:`Q^\top` of them (:class:`ReducedRows`).
     """
-    n, d = px.shape
+    d = px.shape[1]
+    n = px.shape[0] if reduced is None else reduced.n_samples
     keep = np.ones(d, dtype=bool)
     c_idx = None
     if constant_index is not None:
@@ -323,12 +351,15 @@ def whiten_snapshots(
         keep[c_idx] = False
     zx, zy = px[:, keep], py[:, keep]
     if constant_index is not None:
-        mu = zx.mean(axis=0)
-        g = np.concatenate([np.ones((n, 1)), uu], axis=1)
+        # Centring needs the column sums 1ᵀZ: with reduced rows, (Qᵀ1)ᵀ(QᵀZ).
+        ones = np.ones(n) if reduced is None else reduced.ones
+        mu = zx.mean(axis=0) if reduced is None else ones @ zx / n
+        g = np.concatenate([ones[:, None], uu], axis=1)
+        x0, y0 = zx - ones[:, None] * mu, zy - ones[:, None] * mu
     else:
         mu = np.zeros(zx.shape[1])
         g = uu
-    x0, y0 = zx - mu, zy - mu
+        x0, y0 = zx, zy
 
     # Orthonormal coordinates of the training data (truncated SVD).
     if x0.shape[1]:
@@ -363,6 +394,7 @@ def stable_fit(
     max_iter: int = 500,
     tol: float = 1e-8,
     return_info: bool = False,
+    reduced: ReducedRows | None = None,
 ) -> Any:
     r"""Least-squares EDMD fit ``Ψ(y) ≈ A Ψ(x) + B u`` with ``ρ(A_r) ≤ max_radius``.
 
@@ -396,6 +428,9 @@ def stable_fit(
     return_info : bool, default False
         Also return a dict of diagnostics (``rank``, ``radius_lstsq``, ``radius``, ``method``,
         ``iterations``, ``changed``).
+    reduced : ReducedRows, optional
+        The rows of ``psi_x``, ``psi_y``, ``u`` are the reduced rows of :class:`ReducedRows`
+        (the same minimiser as the samples they reduce).
 
     Returns
     -------
@@ -417,16 +452,17 @@ def stable_fit(
         raise ValueError(f"margin must be in [0, 1), got {margin}")
     px = as_2d(psi_x, "psi_x", finite=True)
     py = as_2d(psi_y, "psi_y", finite=True)
-    n, d = px.shape
-    if py.shape != (n, d):
-        raise ValueError(f"psi_y has shape {py.shape}, expected {(n, d)} like psi_x")
-    uu = np.zeros((n, 0)) if u is None else as_2d(u, "u", finite=True)
-    if uu.shape[0] != n:
-        raise ValueError(f"u has {uu.shape[0]} rows, psi_x has {n}")
+    rows, d = px.shape
+    if py.shape != (rows, d):
+        raise ValueError(f"psi_y has shape {py.shape}, expected {(rows, d)} like psi_x")
+    uu = np.zeros((rows, 0)) if u is None else as_2d(u, "u", finite=True)
+    if uu.shape[0] != rows:
+        raise ValueError(f"u has {uu.shape[0]} rows, psi_x has {rows}")
+    n = rows if reduced is None else int(reduced.n_samples)
     if n < 2:
         raise ValueError("stable_fit needs at least 2 snapshot pairs")
 
-    ws = whiten_snapshots(px, py, uu, constant_index, rtol)
+    ws = whiten_snapshots(px, py, uu, constant_index, rtol, reduced)
     k, wx, wy = ws.k, ws.wx, ws.wy
     # Eliminate c and B~: project off span(g).
     pwx = ws.project(wx)
@@ -613,6 +649,7 @@ def stable_fit_soc(
     rtol: float = 1e-8,
     max_iter: int = 300,
     tol: float = 1e-9,
+    reduced: ReducedRows | None = None,
 ) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
     r"""Least-squares EDMD fit ``Ψ(y) ≈ A Ψ(x) + B u`` with ``ρ(A_r) ≤ max_radius`` (SOC).
 
@@ -632,6 +669,8 @@ def stable_fit_soc(
         Whitening truncation (as :func:`koopman_models.fit.stability.stable_fit`).
     max_iter, tol : int, float
         Projected-gradient stopping rule.
+    reduced : ReducedRows, optional
+        The rows are reduced rows, as in :func:`stable_fit`.
 
     Returns
     -------
@@ -646,16 +685,17 @@ def stable_fit_soc(
     px = as_2d(psi_x, "psi_x", finite=True)
     py = as_2d(psi_y, "psi_y", finite=True)
     uu = as_2d(u, "u", finite=True)
-    n, d = px.shape
-    if py.shape != (n, d) or uu.shape[0] != n:
+    rows, d = px.shape
+    if py.shape != (rows, d) or uu.shape[0] != rows:
         raise ValueError(f"psi_x {px.shape}, psi_y {py.shape} and u {uu.shape} do not match")
+    n = rows if reduced is None else int(reduced.n_samples)
     # Initial stable solution (also the whitening, the projection and the refit rule).
     a_init, _, init_info = stable_fit(
         px, py, uu, method="clip", max_radius=max_radius, alpha=alpha,
-        constant_index=constant_index, rtol=rtol, return_info=True,
+        constant_index=constant_index, rtol=rtol, return_info=True, reduced=reduced,
     )  # fmt: skip
 
-    ws = whiten_snapshots(px, py, uu, constant_index, rtol)
+    ws = whiten_snapshots(px, py, uu, constant_index, rtol, reduced)
     k, keep, dmat, emat = ws.k, ws.keep, ws.dmat, ws.emat
     pwx, pwy = ws.project(ws.wx), ws.project(ws.wy)
     h = pwx.T @ pwx / n + alpha * np.eye(k)
@@ -715,45 +755,49 @@ def stable_fit_soc(
 
 def stabilized(
     fit: LinearFit,
-    psi_x: np.ndarray,
-    psi_y: np.ndarray,
-    inputs: np.ndarray,
+    psi_x: np.ndarray | None,
+    psi_y: np.ndarray | None,
+    inputs: np.ndarray | None,
     method: str,
     method_kw: Mapping[str, Any] | None,
     alpha: float,
     fit_info: dict[str, Any],
     bilinear: bool = False,
+    reduced: Any = None,
 ) -> LinearFit:
     """``fit`` stabilised by ``method``; ``psi_x`` / ``psi_y`` hold the full basis.
 
     The diagnostics of ``stable_fit`` go to ``fit_info["stability"]``. A bad ``method_kw``
     raises ValueError. A ``bilinear`` fit passes the products ``u_i ψ_j`` to ``stable_fit`` /
     ``stable_fit_soc`` as further inputs (``ρ(A)`` is constrained; ``N`` is refitted with ``B``);
-    the data-free methods change ``A`` only.
+    the data-free methods change ``A`` only (no data needed: ``psi_x`` … may be None).
+    ``reduced``: instead of the samples, an object with ``rows(kept, constant, bilinear) ->
+    (psi_x, psi_y, input regressors, ReducedRows)`` of the kept observables (a blocked fit's
+    triangular factor, :class:`koopman_models.fit.blocked.ReducedPairs`).
     """
     kept, const = fit.kept, fit.constant
     a_mat, b_mat, n_mat = fit.a, fit.b, fit.n
-    r = inputs.shape[1]
-    u_reg = bilinear_regressors(psi_x[:, kept], inputs, const) if bilinear else inputs
+    r = b_mat.shape[1]
     kw = dict(method_kw or {})
     kw.pop("return_info", None)
     try:
+        if method in STABLE_FIT_METHODS:
+            if reduced is not None:
+                px, py, u_reg, rows = reduced.rows(kept, const, bilinear)
+            else:
+                assert psi_x is not None and psi_y is not None and inputs is not None
+                px, py, rows = psi_x[:, kept], psi_y[:, kept], None
+                u_reg = bilinear_regressors(px, inputs, const) if bilinear else inputs
         if method == "soc":  # SOC parameterisation, started from the "clip" solution
             a_mat, b_mat, st_info = stable_fit_soc(
-                psi_x[:, kept], psi_y[:, kept], u_reg, alpha=alpha, constant_index=const, **kw
+                px, py, u_reg, alpha=alpha, constant_index=const, reduced=rows, **kw
             )
         elif method in STABLE_FIT_METHODS:
             # Data-aware: replaces the final least squares (whitened coordinates).
             a_mat, b_mat, st_info = stable_fit(
-                psi_x[:, kept],
-                psi_y[:, kept],
-                u_reg,
-                method=method,
-                alpha=alpha,
-                constant_index=const,
-                return_info=True,
-                **kw,
-            )
+                px, py, u_reg, method=method, alpha=alpha, constant_index=const,
+                return_info=True, reduced=rows, **kw,
+            )  # fmt: skip
         if method in STABLE_FIT_METHODS:
             fit_info["stability"] = st_info
             if bilinear:
