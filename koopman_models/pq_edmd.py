@@ -365,6 +365,7 @@ class PQEDMD(ParamsMixin):
         *,
         block_rows: int | None = None,
         client: Any = None,
+        reductions: dict[Any, Any] | None = None,
     ) -> PQEDMD:
         """Fit the predictor on training trajectories.
 
@@ -383,6 +384,11 @@ class PQEDMD(ParamsMixin):
             data).
         client : distributed.Client, optional
             Scheduler of a Dask-backed fit (default: Dask's current one).
+        reductions : dict, optional
+            A cache of blocked reductions shared by fits on the same ``trajectories`` (the
+            same objects), filled and read by a blocked fit: fits that differ only in
+            stabilisation, ridge, dependency tolerance or predictor lift the data once (a
+            sweep's variants of a basis).
 
         Returns
         -------
@@ -413,9 +419,11 @@ class PQEDMD(ParamsMixin):
         replace = self.trig_mode == "replace" and bool(cfg["trig"])
         target_rows = None if replace else state_rows(embedding, n)
         if blocked:
+            key = self._reduction_key(trajectories, alpha_set, cfg, block_rows)
             lin, keep, basis, c_mat, recovery, scaler, t_range, fit_info = self._blocked_fit(
-                trajs, embedding, alpha_set, target_rows, cfg, block_rows, client
-            )
+                trajs, embedding, alpha_set, target_rows, cfg, block_rows, client,
+                reductions, key,
+            )  # fmt: skip
             n_independent, pruned = int(keep.sum()), np.zeros((0, alpha_set.shape[1]), int)
         else:
             data = lift_training_data(trajs, embedding, cfg["family_obj"], alpha_set, self.scaling)
@@ -476,6 +484,18 @@ class PQEDMD(ParamsMixin):
         require_enough_pairs(n_pairs, spec.size(), r, cfg["bilinear"])
         return spec.build()
 
+    def _reduction_key(
+        self, data: Any, alpha_set: np.ndarray, cfg: Mapping[str, Any], block_rows: Any
+    ) -> tuple[Any, ...]:
+        """What determines a blocked fit's reduced pairs: the data (the caller's objects, by
+        identity), the embedding, the basis, the scaling, the regressors, the mirror images."""
+        items = data if isinstance(data, list) else [data]
+        data_ids = tuple(id(getattr(t, "states", t)) for t in items)
+        embedding = repr((cfg["trig"], self.trig_mode, self.functions))
+        basis = (self.family, repr(self.family_params), alpha_set.shape, alpha_set.tobytes())
+        return (data_ids, embedding, basis, self.scaling, cfg["bilinear"],
+                repr(cfg["symmetry"]), block_rows)  # fmt: skip
+
     def _check_blocked(self, cfg: Mapping[str, Any], block_rows: Any, dask_data: bool) -> None:
         """ValueError on the options a blocked fit does not have (see fit/blocked.py)."""
         if block_rows is not None and (isinstance(block_rows, bool) or int(block_rows) < 1):
@@ -505,6 +525,8 @@ class PQEDMD(ParamsMixin):
         cfg: Mapping[str, Any],
         block_rows: int | None,
         client: Any,
+        reductions: dict[Any, Any] | None = None,
+        reduction_key: Any = None,
     ) -> tuple[Any, ...]:
         """The one-step fit from blocks of lifted pairs, its recovery ``C`` and the
         stabilisation (:mod:`koopman_models.fit.blocked`)."""
@@ -518,7 +540,7 @@ class PQEDMD(ParamsMixin):
         }
         fac, lifter, e_range, reduced = blocked_factorization(
             trajs, embedding, cfg["family_obj"], alpha_set, self.scaling, qr_args, block_rows,
-            client,
+            client, reductions, reduction_key,
         )  # fmt: skip
         independent = np.flatnonzero(fac.keep)
         fac.project_targets(None, independent)

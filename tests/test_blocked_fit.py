@@ -166,3 +166,51 @@ def test_dask_fit_on_a_local_cluster_equals_the_local_fit():
     for name in ("A_", "B_", "N_", "C_"):
         assert _rel(getattr(remote, name), getattr(local, name)) <= 1e-10, name
     assert remote.n_samples_ == local.n_samples_
+
+
+def test_blocked_sweep_selects_the_in_memory_model_and_lifts_each_basis_once(monkeypatch):
+    from koopman_models.fit import blocked
+    from koopman_models.selection.sweep import sweep
+
+    data = make_dataset(0)
+    grid = dict(families=["legendre"], p=[2, 3], q=[1.0], trig=[2], stabilize=[None, "clip"])
+    ref = sweep(data["train"], data["validation"], progress=False, **grid)
+    calls = []
+    reduce_pairs = blocked.reduce_pairs
+    monkeypatch.setattr(
+        blocked, "reduce_pairs", lambda *a: calls.append(1) or reduce_pairs(*a)
+    )
+    blk = sweep(
+        data["train"], data["validation"], progress=False, fit_kw={"block_rows": 300}, **grid
+    )
+    # 2 bases x 2 stabilisations; each basis reduced once (the winner's refit reuses it too)
+    assert len(calls) == 2
+    assert blk.best_row["id"] == ref.best_row["id"]
+    for a, b in zip(blk.table, ref.table, strict=True):
+        assert a["status"] == b["status"]
+        # open-loop rollouts amplify the 1e-8 differences of A (measured 2.5e-6 relative)
+        assert abs(a["val_mean_abs"] - b["val_mean_abs"]) <= 1e-4 * b["val_mean_abs"]
+    with pytest.raises(ValueError, match="fit_kw: unknown"):
+        sweep(data["train"], data["validation"], fit_kw={"prune": "robust"}, **grid)
+
+
+def test_fit_job_fits_blocked_above_its_memory_limit(tmp_path):
+    import dataclasses
+
+    from koopman_pendulum.cli import build_parser
+    from koopman_pendulum.fit.config import DEFAULT
+    from koopman_pendulum.fit.stages import load_data, select_model
+    from tests.test_fit_log import fit_argv, table, write_csv
+
+    log = write_csv(tmp_path / "log.csv", table.__wrapped__())
+    args = build_parser().parse_args(fit_argv(log, tmp_path / "out"))
+    outcomes = {}
+    for limit in (DEFAULT.in_memory_lifted_bytes, 0):
+        cfg = dataclasses.replace(DEFAULT, in_memory_lifted_bytes=limit)
+        data = load_data(args, cfg)
+        model, _, test = select_model(data, args, cfg)
+        outcomes[data.summary["fit"]["mode"]] = (model, test["mean_abs"])
+    (m_mem, e_mem), (m_blk, e_blk) = outcomes["in memory"], outcomes["blocked"]
+    assert m_blk.fit_info_["blocked"]["block_rows"] >= 2048
+    assert _rel(m_blk.B_, m_mem.B_) <= 1e-6
+    assert abs(e_blk - e_mem) <= 1e-6 * e_mem

@@ -351,13 +351,19 @@ def blocked_factorization(
     qr_args: dict[str, Any],
     block_rows: int | None,
     client: Any = None,
+    reductions: dict[Any, Any] | None = None,
+    reduction_key: Any = None,
 ) -> tuple[Any, BlockedLift, np.ndarray, ReducedPairs]:
     """The fit's :class:`QRFactorization` from blocks of lifted pairs, its lifter, the
     ``(2, m)`` min / max of the embedded states and the pairs reduced (:class:`ReducedPairs`).
 
     The scaling is fitted on the embedded states' min and max (``"domain"`` and ``"none"``
     need nothing else; ``"standard"`` needs every sample and is refused). ``qr_args``:
-    ``protected``, ``tol``, ``bilinear_constant`` of the factorization.
+    ``protected``, ``tol``, ``bilinear_constant`` of the factorization. ``reductions``: a
+    cache of the embedded range and factor under ``reduction_key`` (which must name
+    everything that determines them: data, embedding, basis, scaling, regressors), so that fits
+    that differ only after the reduction (stabilisation, ridge, the dependency tolerance, the
+    predictor) lift and reduce the data once.
     """
     from koopman_models.bases.basis import AffineScaling, PolynomialBasis
     from koopman_models.fit.least_squares import QRFactorization
@@ -368,17 +374,23 @@ def blocked_factorization(
     d, r = alpha_set.shape[0], trajs[0].n_inputs
     fac = QRFactorization.from_triangular(np.zeros((0, 0)), d, r, **qr_args, layout_only=True)
     rows = block_rows or default_block_rows(fac.n_regressors + d)
-    if dask_data:
-        lo, hi = dask_embedded_range(trajs, embedding, client)
+    cached = None if reductions is None else reductions.get(reduction_key)
+    if cached is not None:
+        e_range = cached[0]
+    elif dask_data:
+        e_range = np.stack(dask_embedded_range(trajs, embedding, client))
     else:
-        lo, hi = embedded_range(trajs, embedding, rows)
-    e_range = np.stack([lo, hi])
+        e_range = np.stack(embedded_range(trajs, embedding, rows))
     scaler = AffineScaling.for_family(family, mode=scaling).fit(e_range)
     lifter = BlockedLift(embedding, scaler, PolynomialBasis(family, alpha_set, scaler))
-    if dask_data:
+    if cached is not None:
+        red = cached[1]
+    elif dask_data:
         red = dask_triangular_factor(trajs, lifter, fac, client)
     else:
         windows = (w for t in trajs for w in pair_windows(t.states, t.inputs, rows))
         red = reduce_pairs(windows, lifter, fac)
+    if reductions is not None:  # only a finished reduction is kept (an error raised above)
+        reductions[reduction_key] = (e_range, red)
     full = QRFactorization.from_triangular(red.r, d, r, **qr_args)
     return full, lifter, e_range, ReducedPairs(red.r, fac, red.rows)

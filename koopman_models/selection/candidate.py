@@ -331,16 +331,18 @@ def evaluate_group(
     extra_scores: ExtraScores | None = None,
     reserved: Sequence[str] = (),
     judge: bool = True,
+    fit_kw: Mapping[str, Any] | None = None,
 ) -> list[tuple[dict[str, Any], dict[str, Any], Any]]:
     """Fit the model of ``configs[0]`` once and evaluate it with every config's
     ``relift_margin`` (the configs must differ in nothing else; one BLAS thread).
 
     Returns, per config, ``(result, extra, model)`` as :func:`evaluate_candidate`; the fit time
     (of the one shared fit) is on every result. ``judge=False``: rule 1 only (module doc).
+    ``fit_kw``: keywords of ``fit`` (e.g. ``block_rows``).
     """
     t0 = time.perf_counter()
     try:
-        fitted = make_model(configs[0]).fit(train)
+        fitted = make_model(configs[0]).fit(train, **dict(fit_kw or {}))
     except (ValueError, np.linalg.LinAlgError, FloatingPointError) as exc:
         results = []
         for size in n_initials:
@@ -415,12 +417,13 @@ def check_group(
     train: list[Trajectory],
     rule: StabilityRule,
     model: Any = None,
+    fit_kw: Mapping[str, Any] | None = None,
 ) -> list[tuple[dict[str, Any], Any]]:
     """Rule 2 for ``"unchecked"`` candidates that share one fit (as in :func:`evaluate_group`):
     per config, ``(columns to update, fitted model with that config's margin)``. The model is
     refitted from ``configs[0]`` when not given (the fit is deterministic)."""
     if model is None:
-        model = make_model(configs[0]).fit(train)
+        model = make_model(configs[0]).fit(train, **dict(fit_kw or {}))
     radius = float(model.spectral_radius())
     checked = []
     for config, result in zip(configs, results, strict=True):

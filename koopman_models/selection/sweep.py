@@ -95,6 +95,7 @@ __all__ = [
     "DEFAULT_STRESS",
     "DEFAULT_VARIANTS",
     "FAMILIES",
+    "SWEEP_FIT_KEYWORDS",
     "TABLE_COLUMNS",
     "SweepPlan",
     "SweepResult",
@@ -165,6 +166,7 @@ def sweep(
     keep_models: bool = False,
     model_kw: Mapping[str, Any] | None = None,
     extra_scores: ExtraScores | None = None,
+    fit_kw: Mapping[str, Any] | None = None,
 ) -> SweepResult:
     r"""Fit every distinct basis of a grid and select on validation rollouts.
 
@@ -246,6 +248,11 @@ def sweep(
         e.g. held-out test scores computed in parallel with the fits. It must be picklable for
         ``n_jobs != 1`` (a module-level function or a :func:`functools.partial` of one), must not
         return a key of :data:`TABLE_COLUMNS` (ValueError), and its exceptions fail the sweep.
+    fit_kw : dict, optional
+        Keywords of :meth:`~koopman_models.pq_edmd.PQEDMD.fit` for every fit
+        (:data:`SWEEP_FIT_KEYWORDS`: ``block_rows``, the blocked fit in memory independent of
+        the number of pairs; with ``n_jobs=1`` the fits of a basis that differ only after the
+        reduction share one lifted block stream).
 
     Returns
     -------
@@ -290,6 +297,7 @@ class SweepPlan:
     rows: list[dict[str, Any]]
     configs: list[dict[str, Any]]
     model_kw: dict[str, Any]
+    fit_kw: dict[str, Any]
     criterion: str
     long_horizon: int
     divergence_factor: float
@@ -323,6 +331,7 @@ class SweepPlan:
             "check_all": self.check_all,
             "n_jobs": self.n_jobs,
             "model_kw": self.model_kw,
+            "fit_kw": self.fit_kw,
             "extra_scores": self.extra_scores,
         }
 
@@ -388,6 +397,7 @@ def _plan(n_states: int, a: Mapping[str, Any]) -> SweepPlan:
         rows=rows,
         configs=[{**c.config, **mkw} for c in candidates],
         model_kw=mkw,
+        fit_kw=_checked_fit_kw(a["fit_kw"]),
         criterion=criterion,
         long_horizon=int(long_horizon),
         divergence_factor=float(divergence_factor),
@@ -397,6 +407,30 @@ def _plan(n_states: int, a: Mapping[str, Any]) -> SweepPlan:
         n_jobs=int(n_jobs),
         extra_scores=extra_scores,
     )
+
+
+#: Keywords of ``PQEDMD.fit`` a sweep passes on (``fit_kw``).
+SWEEP_FIT_KEYWORDS: tuple[str, ...] = ("block_rows",)
+
+
+def _checked_fit_kw(fit_kw: Mapping[str, Any] | None) -> dict[str, Any]:
+    kw = dict(fit_kw or {})
+    unknown = sorted(set(kw) - set(SWEEP_FIT_KEYWORDS))
+    if unknown:
+        raise ValueError(f"fit_kw: unknown {unknown}; a sweep passes {SWEEP_FIT_KEYWORDS}")
+    rows = kw.get("block_rows")
+    if rows is not None and (not is_integer(rows) or rows < 1):
+        raise ValueError(f"fit_kw: block_rows must be a positive integer, got {rows!r}")
+    return kw
+
+
+def _run_fit_kw(plan: SweepPlan) -> dict[str, Any]:
+    """The plan's ``fit_kw`` for this run: blocked fits in this process share their
+    reductions (one lifted block stream per basis across margins and variants)."""
+    kw = dict(plan.fit_kw)
+    if kw.get("block_rows") is not None and plan.n_jobs == 1:
+        kw["reductions"] = {}
+    return kw
 
 
 def _check_run_options(
@@ -460,10 +494,11 @@ def run_sweep(
         angles=tuple(plan.grid.trig or ()),  # the trig states are angles: deviations on the circle
     )
     configs = plan.configs
+    fit_kw = _run_fit_kw(plan)
     results = evaluate_all(
         configs, [c.n_initial for c in plan.candidates], tr, va, rule,
         keep_models=bool(keep_models), extra_scores=plan.extra_scores, reserved=TABLE_COLUMNS,
-        judge=plan.check_all, n_jobs=plan.n_jobs, progress=progress,
+        judge=plan.check_all, n_jobs=plan.n_jobs, progress=progress, fit_kw=fit_kw,
     )  # fmt: skip
     table: list[dict[str, Any]] = []
     models: dict[int, Any] = {}
@@ -475,11 +510,13 @@ def run_sweep(
             models[cid] = model
     checked: dict[int, Any] = {}
     if not plan.check_all:  # the stress rollouts of the candidates in the selection's order only
-        checked = check_in_order(table, configs, tr, rule, models, plan.criterion, plan.n_jobs)
+        checked = check_in_order(
+            table, configs, tr, rule, models, plan.criterion, plan.n_jobs, fit_kw
+        )
     best_row = _selected_row(table, plan.criterion)
     cid = best_row["id"]
     if cid not in models:
-        models[cid] = checked[cid] if cid in checked else make_model(configs[cid]).fit(tr)
+        models[cid] = checked[cid] if cid in checked else make_model(configs[cid]).fit(tr, **fit_kw)
     return SweepResult(
         best=models[cid],
         best_row=best_row,
@@ -612,13 +649,14 @@ def evaluate_all(
     judge: bool,
     n_jobs: int,
     progress: bool,
+    fit_kw: Mapping[str, Any] | None = None,
 ) -> list[tuple[dict[str, Any], dict[str, Any], Any]]:
     """``(result, extra, model)`` of every candidate, in candidate order (one fit per group)."""
     from joblib import Parallel, delayed
     from tqdm.auto import tqdm
 
     groups = _groups(configs, range(len(configs)))
-    shared = (tr, va, rule, keep_models, extra_scores, reserved, judge)
+    shared = (tr, va, rule, keep_models, extra_scores, reserved, judge, fit_kw)
     jobs = (
         delayed(evaluate_group)([configs[c] for c in g], [sizes[c] for c in g], *shared)
         for g in groups
@@ -656,6 +694,7 @@ def check_in_order(
     models: Mapping[int, Any],
     criterion: str,
     n_jobs: int,
+    fit_kw: Mapping[str, Any] | None = None,
 ) -> dict[int, Any]:
     """Apply the stability rule to the ``"unchecked"`` rows of ``table`` (updated in place) in
     the order of ``val_<criterion>`` (module doc) until one passes.
@@ -696,7 +735,11 @@ def check_in_order(
             key = fit_key(g[0], configs[g[0]])
             model = models.get(g[0], cache.get(key))
             jobs.append(
-                (check_group, ([configs[c] for c in g], [table[c] for c in g], tr, rule, model), {})
+                (
+                    check_group,
+                    ([configs[c] for c in g], [table[c] for c in g], tr, rule, model),
+                    {"fit_kw": fit_kw},
+                )
             )
         outputs = _parallel(jobs, n_jobs)
         cache = {}

@@ -43,6 +43,10 @@ class FitConfig:
     min_total_samples: int = 100
     #: test predictions plotted
     n_plotted: int = 3
+    #: bytes of the largest candidate's lifted regressors (pairs × columns × 8) above which
+    #: the sweep fits blocked: the in-memory fit holds about 6 copies of them (measured,
+    #: docs/benchmarks.md "Fits that scale"), so its peak stays under about 0.8 GB
+    in_memory_lifted_bytes: int = 128 * 2**20
 
 
 DEFAULT = FitConfig()

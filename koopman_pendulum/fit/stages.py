@@ -15,7 +15,7 @@ from koopman_pendulum.fit.prepare import (
     split_and_window,
 )
 
-__all__ = ["layout_from_args", "load_data", "select_model"]
+__all__ = ["fit_memory_plan", "layout_from_args", "load_data", "select_model"]
 
 
 def layout_from_args(args: argparse.Namespace) -> LogLayout:
@@ -149,6 +149,28 @@ def load_data(args: argparse.Namespace, cfg: FitConfig) -> FitData:
     return _load_log(args, cfg)
 
 
+def fit_memory_plan(data: FitData, plan: Any, r: int, copies: int, cfg: FitConfig) -> dict:
+    """In memory or blocked: blocked when the largest candidate's lifted regressors (pairs ×
+    columns × 8 bytes; ``copies`` 2 with mirror images) exceed ``cfg.in_memory_lifted_bytes``.
+    """
+    from koopman_models.fit.blocked import default_block_rows
+
+    n_pairs = copies * sum(len(u) for _, u, _ in data.train)
+    columns = 0
+    for cand in plan.candidates:
+        d = int(cand.n_initial)
+        bilinear = cand.config.get("inputs") == "bilinear"
+        columns = max(columns, d + r + (r * (d - 1) if bilinear else 0))
+    lifted = 8 * n_pairs * columns
+    blocked = lifted > cfg.in_memory_lifted_bytes
+    return {
+        "mode": "blocked" if blocked else "in memory",
+        "block_rows": default_block_rows(columns) if blocked else None,
+        "lifted_bytes": int(lifted),
+        "in_memory_limit_bytes": int(cfg.in_memory_lifted_bytes),
+    }
+
+
 def select_model(
     data: FitData, args: argparse.Namespace, cfg: FitConfig
 ) -> tuple[Any, Any, dict[str, Any]]:
@@ -160,28 +182,31 @@ def select_model(
         On an unknown family, or when no candidate passes the stability filter.
     """
     from koopman_models.bases.polynomials import FAMILIES
-    from koopman_models.selection.sweep import sweep
+    from koopman_models.selection.sweep import run_sweep, sweep_plan
 
     unknown = [f for f in args.families if f not in FAMILIES]
     if unknown:
         raise LogError(f"--families: unknown {unknown}; the families are {list(FAMILIES)}")
+    states, inputs, _ = data.train[0]
+    n, r = states.shape[1], inputs.shape[1]
     model_kw = None
     if args.mirror:  # every state and input negated: PQEDMD(symmetry=)
-        states, inputs, _ = data.train[0]
-        n, r = states.shape[1], inputs.shape[1]
         model_kw = {"symmetry": ((-1.0,) * n, (-1.0,) * r)}
-    result = sweep(
-        data.train,
-        data.validation,
-        model_kw=model_kw,
-        families=list(args.families),
-        p=list(args.p),
-        q=list(args.q),
-        trig=list(data.angle_indices) or None,
-        stabilize=list(cfg.stabilize),
-        n_jobs=args.n_jobs,
-        progress=False,
-    )
+    options = {
+        "model_kw": model_kw,
+        "families": list(args.families),
+        "p": list(args.p),
+        "q": list(args.q),
+        "trig": list(data.angle_indices) or None,
+        "stabilize": list(cfg.stabilize),
+        "n_jobs": args.n_jobs,
+    }
+    plan = sweep_plan(n, **options)
+    fitting = fit_memory_plan(data, plan, r, 2 if args.mirror else 1, cfg)
+    data.summary["fit"] = fitting
+    if fitting["block_rows"] is not None:
+        plan = sweep_plan(n, **options, fit_kw={"block_rows": fitting["block_rows"]})
+    result = run_sweep(plan, data.train, data.validation, progress=False)
     if result.best is None:
         statuses = sorted({r["status"] for r in result.table})
         raise LogError(
