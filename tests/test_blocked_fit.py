@@ -177,9 +177,7 @@ def test_blocked_sweep_selects_the_in_memory_model_and_lifts_each_basis_once(mon
     ref = sweep(data["train"], data["validation"], progress=False, **grid)
     calls = []
     reduce_pairs = blocked.reduce_pairs
-    monkeypatch.setattr(
-        blocked, "reduce_pairs", lambda *a: calls.append(1) or reduce_pairs(*a)
-    )
+    monkeypatch.setattr(blocked, "reduce_pairs", lambda *a: calls.append(1) or reduce_pairs(*a))
     blk = sweep(
         data["train"], data["validation"], progress=False, fit_kw={"block_rows": 300}, **grid
     )
