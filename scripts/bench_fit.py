@@ -7,11 +7,19 @@ default encoders: cart position and angle only, quantized and noisy) as CSV, the
 the log and outputs.
 
     python scripts/bench_fit.py            # prints e.g. "fit on 10000 rows: 3.1 s"
+
+``--scaling 1e4,1e5,1e6,1e7`` prints the scaling table instead: for each size a log made on the
+fly (``--distinct`` simulated episodes of 500 samples, repeated under new episode labels up to
+the size, written in chunks to a temporary folder and deleted after its fits), fitted by the
+default command (``--fit-mode auto``) and, up to ``--memory-up-to`` rows, by ``--fit-mode
+memory`` beside it; wall time, CPU time (user + system: less sensitive to a loaded machine) and
+peak RSS of each command (``/usr/bin/time``).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import subprocess
 import sys
 import tempfile
@@ -42,11 +50,87 @@ def make_log(path: Path, rows: int, samples: int = 500, seed: int = 0) -> Path:
     return path
 
 
+def make_tiled_log(path: Path, rows: int, distinct: int, samples: int = 500) -> Path:
+    """A CSV log of ``rows`` rows: ``distinct`` simulated episodes repeated under new episode
+    labels (time restarting per episode), written chunk by chunk (never all rows in memory)."""
+    from pendulum_env.datasets import collect_excitation_rollouts
+
+    rollouts = collect_excitation_rollouts(distinct, samples - 1, seed=0, measurement="encoder")
+    episodes = []
+    for r in rollouts:
+        n = len(r.measurements)
+        u = np.append(r.inputs[:, 0], 0.0)
+        episodes.append(np.column_stack([np.arange(n) * r.dt, r.measurements, u]))
+    with path.open("w") as fh:
+        fh.write("t,ep,x,theta,u\n")
+        written, ep = 0, 0
+        while written < rows:
+            block = episodes[ep % distinct][: rows - written]
+            table = np.column_stack([block[:, :1], np.full(len(block), ep), block[:, 1:]])
+            np.savetxt(fh, table, delimiter=",", fmt="%.9g")
+            written += len(block)
+            ep += 1
+    return path
+
+
+def timed_fit(log: Path, out: Path, mode: str) -> dict:
+    """Wall, CPU and peak RSS of ``koopman-pendulum fit LOG --fit-mode MODE`` (a subprocess)."""
+    cmd = [
+        "/usr/bin/time", "-f", "TIME %e %U %S %M", sys.executable, "-m", "koopman_pendulum.cli",
+        "fit", str(log), "--time", "t", "--episode", "ep", "--states", "x,theta", "--inputs",
+        "u", "--angles", "theta", "--estimate-velocities", "--fit-mode", mode, "--out",
+        str(out), "--force",
+    ]  # fmt: skip
+    proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
+    line = [ln for ln in proc.stderr.splitlines() if ln.startswith("TIME ")]
+    if proc.returncode != 0 or not line:
+        return {"status": f"exit {proc.returncode}: {proc.stderr.strip()[-200:]}"}
+    wall, user, system, kb = (float(v) for v in line[-1].split()[1:])
+    fit = json.loads((out / "fit.json").read_text())
+    return {
+        "status": "ok",
+        "wall": wall,
+        "cpu": user + system,
+        "peak_mb": kb / 1024,
+        "how": fit["data"].get("fit", {}).get("mode", "?"),
+        "test": fit["test"]["mean_abs"],
+        "selected": f"p={fit['selected']['p']} q={fit['selected']['q']} "
+        f"{fit['selected'].get('stabilize')}",
+    }
+
+
+def scaling_table(sizes: list[int], distinct: int, memory_up_to: int) -> int:
+    """Print the scaling table (markdown) of ``sizes`` rows, one line per size as it ends."""
+    print("| rows | command | fit | wall [s] | CPU [s] | peak RSS [MB] | test ε | selected |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- |", flush=True)
+    for rows in sizes:
+        with tempfile.TemporaryDirectory() as tmp:
+            log = make_tiled_log(Path(tmp) / "log.csv", rows, distinct)
+            modes = ["auto"] + (["memory"] if rows <= memory_up_to else [])
+            for mode in modes:
+                r = timed_fit(log, Path(tmp) / f"fit-{mode}", mode)
+                if r["status"] != "ok":
+                    print(f"| {rows:,} | --fit-mode {mode} | {r['status']} | | | | | |")
+                    continue
+                print(
+                    f"| {rows:,} | --fit-mode {mode} | {r['how']} | {r['wall']:.1f} | "
+                    f"{r['cpu']:.1f} | {r['peak_mb']:.0f} | {r['test']:.4g} | {r['selected']} |",
+                    flush=True,
+                )
+    return 0
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--rows", type=int, default=10_000)
     parser.add_argument("--keep", type=Path, help="folder for the log and outputs")
+    parser.add_argument("--scaling", help="comma-separated row counts, e.g. 1e4,1e5,1e6,1e7")
+    parser.add_argument("--distinct", type=int, default=40, help="simulated episodes (tiled)")
+    parser.add_argument("--memory-up-to", type=float, default=1e6, help="in-memory fit up to")
     args = parser.parse_args()
+    if args.scaling:
+        sizes = [int(float(v)) for v in args.scaling.split(",")]
+        return scaling_table(sizes, args.distinct, int(args.memory_up_to))
     with tempfile.TemporaryDirectory() as tmp:
         folder = args.keep or Path(tmp)
         folder.mkdir(parents=True, exist_ok=True)

@@ -108,3 +108,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--q", type=_positive_floats, default=list(DEFAULT.q), help="q values of the sweep"
     )
     parser.add_argument("--n-jobs", type=n_jobs, default=1, help="joblib workers of the sweep")
+    parser.add_argument(
+        "--fit-mode",
+        choices=("auto", "memory", "blocked"),
+        default="auto",
+        help="least squares in memory, or blocked (memory independent of the log's length); "
+        "auto: blocked when the lifted data would exceed the in-memory limit (default)",
+    )

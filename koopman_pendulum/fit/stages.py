@@ -149,9 +149,12 @@ def load_data(args: argparse.Namespace, cfg: FitConfig) -> FitData:
     return _load_log(args, cfg)
 
 
-def fit_memory_plan(data: FitData, plan: Any, r: int, copies: int, cfg: FitConfig) -> dict:
-    """In memory or blocked: blocked when the largest candidate's lifted regressors (pairs ×
-    columns × 8 bytes; ``copies`` 2 with mirror images) exceed ``cfg.in_memory_lifted_bytes``.
+def fit_memory_plan(
+    data: FitData, plan: Any, r: int, copies: int, cfg: FitConfig, mode: str = "auto"
+) -> dict:
+    """In memory or blocked (``--fit-mode``); ``"auto"``: blocked when the largest candidate's
+    lifted regressors (pairs × columns × 8 bytes; ``copies`` 2 with mirror images) exceed
+    ``cfg.in_memory_lifted_bytes``.
     """
     from koopman_models.fit.blocked import default_block_rows
 
@@ -162,7 +165,7 @@ def fit_memory_plan(data: FitData, plan: Any, r: int, copies: int, cfg: FitConfi
         bilinear = cand.config.get("inputs") == "bilinear"
         columns = max(columns, d + r + (r * (d - 1) if bilinear else 0))
     lifted = 8 * n_pairs * columns
-    blocked = lifted > cfg.in_memory_lifted_bytes
+    blocked = mode == "blocked" or (mode == "auto" and lifted > cfg.in_memory_lifted_bytes)
     return {
         "mode": "blocked" if blocked else "in memory",
         "block_rows": default_block_rows(columns) if blocked else None,
@@ -202,7 +205,8 @@ def select_model(
         "n_jobs": args.n_jobs,
     }
     plan = sweep_plan(n, **options)
-    fitting = fit_memory_plan(data, plan, r, 2 if args.mirror else 1, cfg)
+    mode = getattr(args, "fit_mode", "auto")
+    fitting = fit_memory_plan(data, plan, r, 2 if args.mirror else 1, cfg, mode)
     data.summary["fit"] = fitting
     if fitting["block_rows"] is not None:
         plan = sweep_plan(n, **options, fit_kw={"block_rows": fitting["block_rows"]})
