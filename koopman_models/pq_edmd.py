@@ -70,8 +70,10 @@ from koopman_models.fit.blocked import (
     as_dask_trajectories,
     blocked_factorization,
     blocked_recovery,
+    check_blocked_options,
     default_block_rows,
     is_dask_array,
+    reduction_key,
 )
 from koopman_models.fit.least_squares import (
     DEFAULT_DEPENDENCY_TOL,
@@ -407,7 +409,7 @@ class PQEDMD(ParamsMixin):
         cfg = check_params(self.get_params(), n, r)
         blocked = block_rows is not None or dask_trajs is not None
         if blocked:
-            self._check_blocked(cfg, block_rows, dask_trajs is not None)
+            check_blocked_options(self.get_params(), cfg, block_rows, dask_trajs is not None)
         if dask_trajs is None:
             trajs = with_mirror_images(trajs, cfg["symmetry"], cfg["trig"])
         functions = dict(self.functions) if self.functions else None
@@ -419,7 +421,7 @@ class PQEDMD(ParamsMixin):
         replace = self.trig_mode == "replace" and bool(cfg["trig"])
         target_rows = None if replace else state_rows(embedding, n)
         if blocked:
-            key = self._reduction_key(trajectories, alpha_set, cfg, block_rows)
+            key = reduction_key(self.get_params(), trajectories, alpha_set, cfg, block_rows)
             lin, keep, basis, c_mat, recovery, scaler, t_range, fit_info = self._blocked_fit(
                 trajs, embedding, alpha_set, target_rows, cfg, block_rows, client,
                 reductions, key,
@@ -483,38 +485,6 @@ class PQEDMD(ParamsMixin):
         )
         require_enough_pairs(n_pairs, spec.size(), r, cfg["bilinear"])
         return spec.build()
-
-    def _reduction_key(
-        self, data: Any, alpha_set: np.ndarray, cfg: Mapping[str, Any], block_rows: Any
-    ) -> tuple[Any, ...]:
-        """What determines a blocked fit's reduced pairs: the data (the caller's objects, by
-        identity), the embedding, the basis, the scaling, the regressors, the mirror images."""
-        items = data if isinstance(data, list) else [data]
-        data_ids = tuple(id(getattr(t, "states", t)) for t in items)
-        embedding = repr((cfg["trig"], self.trig_mode, self.functions))
-        basis = (self.family, repr(self.family_params), alpha_set.shape, alpha_set.tobytes())
-        return (data_ids, embedding, basis, self.scaling, cfg["bilinear"],
-                repr(cfg["symmetry"]), block_rows)  # fmt: skip
-
-    def _check_blocked(self, cfg: Mapping[str, Any], block_rows: Any, dask_data: bool) -> None:
-        """ValueError on the options a blocked fit does not have (see fit/blocked.py)."""
-        if block_rows is not None and (isinstance(block_rows, bool) or int(block_rows) < 1):
-            raise ValueError(f"block_rows must be a positive integer, got {block_rows!r}")
-        unsupported = [
-            name
-            for name, used in (
-                ("prune", self.prune is not None),
-                ("multistep", cfg["multistep"] is not None),
-                ("scaling='standard'", self.scaling == "standard"),
-                ("symmetry with Dask data", dask_data and cfg["symmetry"] is not None),
-            )
-            if used
-        ]
-        if unsupported:
-            raise ValueError(
-                f"a blocked fit (block_rows or Dask data) does not support {unsupported}; fit "
-                "in memory (numpy data, block_rows=None)"
-            )
 
     def _blocked_fit(
         self,

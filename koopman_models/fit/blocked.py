@@ -44,9 +44,11 @@ __all__ = [
     "TriangularReduction",
     "as_dask_trajectories",
     "blocked_factorization",
+    "check_blocked_options",
     "default_block_rows",
     "is_dask_array",
     "pair_windows",
+    "reduction_key",
     "triangular_factor",
 ]
 
@@ -132,6 +134,43 @@ class ReducedPairs:
             products = [rf[:, start + i * nb + fac.bil_pos[others]] for i in range(fac.r)]
             u_reg = np.concatenate([u_reg, *products], axis=1)
         return px, py, u_reg, ReducedRows(int(self.n_samples), px[:, constant].copy())
+
+
+def check_blocked_options(
+    params: dict[str, Any], cfg: dict[str, Any], block_rows: Any, dask_data: bool
+) -> None:
+    """ValueError on the options of a PQEDMD (``params``: its parameters, ``cfg``: checked)
+    that a blocked fit does not have (:data:`BLOCKED_UNSUPPORTED`, ``scaling="standard"``)."""
+    if block_rows is not None and (isinstance(block_rows, bool) or int(block_rows) < 1):
+        raise ValueError(f"block_rows must be a positive integer, got {block_rows!r}")
+    unsupported = [
+        name
+        for name, used in (
+            ("prune", params["prune"] is not None),
+            ("multistep", cfg["multistep"] is not None),
+            ("scaling='standard'", params["scaling"] == "standard"),
+            ("symmetry with Dask data", dask_data and cfg["symmetry"] is not None),
+        )
+        if used
+    ]
+    if unsupported:
+        raise ValueError(
+            f"a blocked fit (block_rows or Dask data) does not support {unsupported}; fit "
+            "in memory (numpy data, block_rows=None)"
+        )
+
+
+def reduction_key(
+    params: dict[str, Any], data: Any, alpha_set: np.ndarray, cfg: dict[str, Any], block_rows: Any
+) -> tuple[Any, ...]:
+    """What determines a blocked fit's reduced pairs: the data (the caller's objects, by
+    identity), the embedding, the basis, the scaling, the regressors, the mirror images."""
+    items = data if isinstance(data, list) else [data]
+    data_ids = tuple(id(getattr(t, "states", t)) for t in items)
+    embedding = repr((cfg["trig"], params["trig_mode"], params["functions"]))
+    basis = (params["family"], repr(params["family_params"]), alpha_set.shape, alpha_set.tobytes())
+    return (data_ids, embedding, basis, params["scaling"], cfg["bilinear"],
+            repr(cfg["symmetry"]), block_rows)  # fmt: skip
 
 
 def is_dask_array(x: Any) -> bool:

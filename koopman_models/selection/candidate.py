@@ -94,6 +94,9 @@ ExtraScores = Callable[[Any, Mapping[str, Any]], Mapping[str, Any]]
 STRESS_SOURCES: tuple[str, ...] = ("validation", "train", "mirrored")
 #: The sweep's default: all of them.
 DEFAULT_STRESS: tuple[str, ...] = STRESS_SOURCES
+#: Lifted values of one batch of stress rollouts (8 MiB floats = 64 MiB): long logs give
+#: thousands of validation windows, whose lifted rollouts at once took 2 GB at 1 M rows.
+STRESS_BATCH_FLOATS: int = 8 * 2**20
 
 
 def state_deviations(
@@ -176,14 +179,22 @@ class StressRollouts:
     ) -> np.ndarray:
         """Largest ``|x̂_j - c_j| / w_j`` of every rollout over its own length, shape (B,);
         inf where a rollout is non-finite; for the states ``angles`` the difference is wrapped
-        to ``[-π, π)``."""
-        with np.errstate(all="ignore"):
-            x_hat = np.asarray(model.predict(self.x0, self.inputs), dtype=float)
-            dev = state_deviations(x_hat, center, width, angles)  # (B, T+1, n)
-        valid = np.arange(x_hat.shape[1])[None, :] <= self.n_steps[:, None]  # (B, T+1)
-        dev = np.where(valid[:, :, None], dev, 0.0)
-        dev = np.where(np.isfinite(dev), dev, np.inf)
-        return dev.max(axis=(1, 2))
+        to ``[-π, π)``. The rollouts run in batches of at most :data:`STRESS_BATCH_FLOATS`
+        lifted values (a lifted rollout holds ``(B, T+1, d)``)."""
+        n_steps = self.inputs.shape[1]
+        d = int(np.asarray(getattr(model, "A_", np.zeros((1, 1)))).shape[0])
+        batch = max(1, STRESS_BATCH_FLOATS // ((n_steps + 1) * max(d, self.x0.shape[1])))
+        out = np.empty(self.x0.shape[0])
+        for a in range(0, self.x0.shape[0], batch):
+            sl = slice(a, a + batch)
+            with np.errstate(all="ignore"):
+                x_hat = np.asarray(model.predict(self.x0[sl], self.inputs[sl]), dtype=float)
+                dev = state_deviations(x_hat, center, width, angles)  # (b, T+1, n)
+            valid = np.arange(x_hat.shape[1])[None, :] <= self.n_steps[sl, None]  # (b, T+1)
+            dev = np.where(valid[:, :, None], dev, 0.0)
+            dev = np.where(np.isfinite(dev), dev, np.inf)
+            out[sl] = dev.max(axis=(1, 2))
+        return out
 
 
 @dataclass(frozen=True)
