@@ -14,9 +14,12 @@ targets, independent of the number of pairs.
 
 What the blocked fit keeps of the in-memory one: the dependent-column test (on the same
 unit-normalised ``R``), ridge, bilinear regressors, the symmetry prior (mirror images are
-trajectories like the others) and the analytic state recovery (the projection fallback is one
-more blocked least squares). Pruning, the data-aware stable fits and the multi-step refinement
-read every lifted sample again and are refused (:data:`BLOCKED_UNSUPPORTED`).
+trajectories like the others), the analytic state recovery (the projection fallback is one
+more blocked least squares) and the data-aware stable fits: their objectives are quadratic
+forms of the data, so the rows of ``R`` stand in for the samples (:class:`ReducedPairs`,
+:class:`koopman_models.fit.stability.ReducedRows`). Pruning (a mean of per-sample ratios) and
+the multi-step refinement (rollouts over the samples) read every lifted sample again and are
+refused (:data:`BLOCKED_UNSUPPORTED`).
 """
 
 from __future__ import annotations
@@ -30,22 +33,27 @@ import numpy as np
 import scipy.linalg
 import scipy.linalg.lapack
 
+from koopman_models.fit.stability import ReducedRows
+
 __all__ = [
     "BLOCKED_UNSUPPORTED",
     "MIN_BLOCK_ROWS",
     "BlockedLift",
     "DaskTrajectory",
+    "ReducedPairs",
     "TriangularReduction",
     "as_dask_trajectories",
     "blocked_factorization",
+    "check_blocked_options",
     "default_block_rows",
     "is_dask_array",
     "pair_windows",
+    "reduction_key",
     "triangular_factor",
 ]
 
 #: Options of PQEDMD whose step reads every lifted sample again: not available blocked.
-BLOCKED_UNSUPPORTED = ("prune", "multistep", "stabilize (data-aware: clip, norm, whiten, soc)")
+BLOCKED_UNSUPPORTED = ("prune", "multistep")
 
 #: Fewest pairs in a block: below this, LAPACK's per-call overhead dominates the reduction.
 MIN_BLOCK_ROWS = 2048
@@ -85,6 +93,84 @@ class TriangularReduction:
         """Merge another reduction's factor (of ``rows`` rows)."""
         self.add(r_other)
         self.rows += rows - r_other.shape[0]
+
+
+@dataclass(frozen=True)
+class ReducedPairs:
+    r"""The snapshot pairs of a blocked fit as the rows of the triangular factor ``R`` of
+    :math:`[M\;\Psi(Y)]` (:math:`= Q^\top [M\;\Psi(Y)]`): what a fit whose objective is a
+    quadratic form of the data needs of them (:func:`koopman_models.fit.stability.stabilized`).
+
+    Attributes
+    ----------
+    r_full : ndarray, shape (rows, c + d)
+        The factor, columns in the layout of ``fac`` (regressors), then ``Ψ(Y)`` (observables
+        in index-set order).
+    fac : QRFactorization
+        Its column layout.
+    n_samples : int
+        Number of snapshot pairs reduced.
+    """
+
+    r_full: np.ndarray
+    fac: Any
+    n_samples: int
+
+    def rows(
+        self, kept: np.ndarray, constant: int, bilinear: bool
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, ReducedRows]:
+        """Reduced ``Ψ(X)``, ``Ψ(Y)`` of the observables ``kept`` (sorted positions), the
+        input regressors (``U``, then for a ``bilinear`` fit ``u_i Ψ(X)`` without the
+        constant, as :func:`koopman_models.fit.least_squares.bilinear_regressors` orders
+        them) and their :class:`ReducedRows`; ``constant``: the constant's position in
+        ``kept`` (its reduced column is :math:`Q^\top 1`, as ``ψ_c = 1``)."""
+        fac, rf = self.fac, self.r_full
+        px = rf[:, fac.pos[kept]]
+        py = rf[:, fac.n_regressors + kept]
+        u_reg = rf[:, fac.d + np.arange(fac.r)]
+        if bilinear:
+            others = kept[np.arange(kept.size) != constant]
+            nb, start = fac.bil_obs.size, fac.d + fac.r
+            products = [rf[:, start + i * nb + fac.bil_pos[others]] for i in range(fac.r)]
+            u_reg = np.concatenate([u_reg, *products], axis=1)
+        return px, py, u_reg, ReducedRows(int(self.n_samples), px[:, constant].copy())
+
+
+def check_blocked_options(
+    params: dict[str, Any], cfg: dict[str, Any], block_rows: Any, dask_data: bool
+) -> None:
+    """ValueError on the options of a PQEDMD (``params``: its parameters, ``cfg``: checked)
+    that a blocked fit does not have (:data:`BLOCKED_UNSUPPORTED`, ``scaling="standard"``)."""
+    if block_rows is not None and (isinstance(block_rows, bool) or int(block_rows) < 1):
+        raise ValueError(f"block_rows must be a positive integer, got {block_rows!r}")
+    unsupported = [
+        name
+        for name, used in (
+            ("prune", params["prune"] is not None),
+            ("multistep", cfg["multistep"] is not None),
+            ("scaling='standard'", params["scaling"] == "standard"),
+            ("symmetry with Dask data", dask_data and cfg["symmetry"] is not None),
+        )
+        if used
+    ]
+    if unsupported:
+        raise ValueError(
+            f"a blocked fit (block_rows or Dask data) does not support {unsupported}; fit "
+            "in memory (numpy data, block_rows=None)"
+        )
+
+
+def reduction_key(
+    params: dict[str, Any], data: Any, alpha_set: np.ndarray, cfg: dict[str, Any], block_rows: Any
+) -> tuple[Any, ...]:
+    """What determines a blocked fit's reduced pairs: the data (the caller's objects, by
+    identity), the embedding, the basis, the scaling, the regressors, the mirror images."""
+    items = data if isinstance(data, list) else [data]
+    data_ids = tuple(id(getattr(t, "states", t)) for t in items)
+    embedding = repr((cfg["trig"], params["trig_mode"], params["functions"]))
+    basis = (params["family"], repr(params["family_params"]), alpha_set.shape, alpha_set.tobytes())
+    return (data_ids, embedding, basis, params["scaling"], cfg["bilinear"],
+            repr(cfg["symmetry"]), block_rows)  # fmt: skip
 
 
 def is_dask_array(x: Any) -> bool:
@@ -304,13 +390,19 @@ def blocked_factorization(
     qr_args: dict[str, Any],
     block_rows: int | None,
     client: Any = None,
-) -> tuple[Any, BlockedLift, np.ndarray]:
-    """The fit's :class:`QRFactorization` from blocks of lifted pairs, its lifter, and the
-    ``(2, m)`` min / max of the embedded states.
+    reductions: dict[Any, Any] | None = None,
+    reduction_key: Any = None,
+) -> tuple[Any, BlockedLift, np.ndarray, ReducedPairs]:
+    """The fit's :class:`QRFactorization` from blocks of lifted pairs, its lifter, the
+    ``(2, m)`` min / max of the embedded states and the pairs reduced (:class:`ReducedPairs`).
 
     The scaling is fitted on the embedded states' min and max (``"domain"`` and ``"none"``
     need nothing else; ``"standard"`` needs every sample and is refused). ``qr_args``:
-    ``protected``, ``tol``, ``bilinear_constant`` of the factorization.
+    ``protected``, ``tol``, ``bilinear_constant`` of the factorization. ``reductions``: a
+    cache of the embedded range and factor under ``reduction_key`` (which must name
+    everything that determines them: data, embedding, basis, scaling, regressors), so that fits
+    that differ only after the reduction (stabilisation, ridge, the dependency tolerance, the
+    predictor) lift and reduce the data once.
     """
     from koopman_models.bases.basis import AffineScaling, PolynomialBasis
     from koopman_models.fit.least_squares import QRFactorization
@@ -321,16 +413,23 @@ def blocked_factorization(
     d, r = alpha_set.shape[0], trajs[0].n_inputs
     fac = QRFactorization.from_triangular(np.zeros((0, 0)), d, r, **qr_args, layout_only=True)
     rows = block_rows or default_block_rows(fac.n_regressors + d)
-    if dask_data:
-        lo, hi = dask_embedded_range(trajs, embedding, client)
+    cached = None if reductions is None else reductions.get(reduction_key)
+    if cached is not None:
+        e_range = cached[0]
+    elif dask_data:
+        e_range = np.stack(dask_embedded_range(trajs, embedding, client))
     else:
-        lo, hi = embedded_range(trajs, embedding, rows)
-    e_range = np.stack([lo, hi])
+        e_range = np.stack(embedded_range(trajs, embedding, rows))
     scaler = AffineScaling.for_family(family, mode=scaling).fit(e_range)
     lifter = BlockedLift(embedding, scaler, PolynomialBasis(family, alpha_set, scaler))
-    if dask_data:
+    if cached is not None:
+        red = cached[1]
+    elif dask_data:
         red = dask_triangular_factor(trajs, lifter, fac, client)
     else:
         windows = (w for t in trajs for w in pair_windows(t.states, t.inputs, rows))
         red = reduce_pairs(windows, lifter, fac)
-    return QRFactorization.from_triangular(red.r, d, r, **qr_args), lifter, e_range
+    if reductions is not None:  # only a finished reduction is kept (an error raised above)
+        reductions[reduction_key] = (e_range, red)
+    full = QRFactorization.from_triangular(red.r, d, r, **qr_args)
+    return full, lifter, e_range, ReducedPairs(red.r, fac, red.rows)

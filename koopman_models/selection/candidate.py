@@ -94,6 +94,9 @@ ExtraScores = Callable[[Any, Mapping[str, Any]], Mapping[str, Any]]
 STRESS_SOURCES: tuple[str, ...] = ("validation", "train", "mirrored")
 #: The sweep's default: all of them.
 DEFAULT_STRESS: tuple[str, ...] = STRESS_SOURCES
+#: Lifted values of one batch of stress rollouts (8 MiB floats = 64 MiB): long logs give
+#: thousands of validation windows, whose lifted rollouts at once took 2 GB at 1 M rows.
+STRESS_BATCH_FLOATS: int = 8 * 2**20
 
 
 def state_deviations(
@@ -176,14 +179,22 @@ class StressRollouts:
     ) -> np.ndarray:
         """Largest ``|x̂_j - c_j| / w_j`` of every rollout over its own length, shape (B,);
         inf where a rollout is non-finite; for the states ``angles`` the difference is wrapped
-        to ``[-π, π)``."""
-        with np.errstate(all="ignore"):
-            x_hat = np.asarray(model.predict(self.x0, self.inputs), dtype=float)
-            dev = state_deviations(x_hat, center, width, angles)  # (B, T+1, n)
-        valid = np.arange(x_hat.shape[1])[None, :] <= self.n_steps[:, None]  # (B, T+1)
-        dev = np.where(valid[:, :, None], dev, 0.0)
-        dev = np.where(np.isfinite(dev), dev, np.inf)
-        return dev.max(axis=(1, 2))
+        to ``[-π, π)``. The rollouts run in batches of at most :data:`STRESS_BATCH_FLOATS`
+        lifted values (a lifted rollout holds ``(B, T+1, d)``)."""
+        n_steps = self.inputs.shape[1]
+        d = int(np.asarray(getattr(model, "A_", np.zeros((1, 1)))).shape[0])
+        batch = max(1, STRESS_BATCH_FLOATS // ((n_steps + 1) * max(d, self.x0.shape[1])))
+        out = np.empty(self.x0.shape[0])
+        for a in range(0, self.x0.shape[0], batch):
+            sl = slice(a, a + batch)
+            with np.errstate(all="ignore"):
+                x_hat = np.asarray(model.predict(self.x0[sl], self.inputs[sl]), dtype=float)
+                dev = state_deviations(x_hat, center, width, angles)  # (b, T+1, n)
+            valid = np.arange(x_hat.shape[1])[None, :] <= self.n_steps[sl, None]  # (b, T+1)
+            dev = np.where(valid[:, :, None], dev, 0.0)
+            dev = np.where(np.isfinite(dev), dev, np.inf)
+            out[sl] = dev.max(axis=(1, 2))
+        return out
 
 
 @dataclass(frozen=True)
@@ -331,16 +342,18 @@ def evaluate_group(
     extra_scores: ExtraScores | None = None,
     reserved: Sequence[str] = (),
     judge: bool = True,
+    fit_kw: Mapping[str, Any] | None = None,
 ) -> list[tuple[dict[str, Any], dict[str, Any], Any]]:
     """Fit the model of ``configs[0]`` once and evaluate it with every config's
     ``relift_margin`` (the configs must differ in nothing else; one BLAS thread).
 
     Returns, per config, ``(result, extra, model)`` as :func:`evaluate_candidate`; the fit time
     (of the one shared fit) is on every result. ``judge=False``: rule 1 only (module doc).
+    ``fit_kw``: keywords of ``fit`` (e.g. ``block_rows``).
     """
     t0 = time.perf_counter()
     try:
-        fitted = make_model(configs[0]).fit(train)
+        fitted = make_model(configs[0]).fit(train, **dict(fit_kw or {}))
     except (ValueError, np.linalg.LinAlgError, FloatingPointError) as exc:
         results = []
         for size in n_initials:
@@ -415,12 +428,13 @@ def check_group(
     train: list[Trajectory],
     rule: StabilityRule,
     model: Any = None,
+    fit_kw: Mapping[str, Any] | None = None,
 ) -> list[tuple[dict[str, Any], Any]]:
     """Rule 2 for ``"unchecked"`` candidates that share one fit (as in :func:`evaluate_group`):
     per config, ``(columns to update, fitted model with that config's margin)``. The model is
     refitted from ``configs[0]`` when not given (the fit is deterministic)."""
     if model is None:
-        model = make_model(configs[0]).fit(train)
+        model = make_model(configs[0]).fit(train, **dict(fit_kw or {}))
     radius = float(model.spectral_radius())
     checked = []
     for config, result in zip(configs, results, strict=True):
