@@ -168,6 +168,44 @@ class StressRollouts:
         to ``[-π, π)``."""
         with np.errstate(all="ignore"):
             x_hat = np.asarray(model.predict(self.x0, self.inputs), dtype=float)
+        return self._largest(x_hat, center, width, angles)
+
+    def deviations_by_margin(
+        self,
+        model: Any,
+        margins: Sequence[float],
+        center: np.ndarray,
+        width: np.ndarray,
+        angles: Sequence[int] = (),
+    ) -> list[np.ndarray]:
+        """:meth:`deviations` of a re-lifted ``model`` with each clipping margin of ``margins``
+        (none None), from one rollout of the batch repeated per margin with a box per rollout.
+
+        The same numbers as one :meth:`deviations` per margin (a column's arithmetic in the
+        batched rollout does not depend on the other columns), for one loop over the time steps
+        instead of one per margin: the loop's cost is per step, hardly per rollout.
+        """
+        from koopman_models.relift import StepLifter, relifted_rollout
+
+        nb = len(self.x0)
+        boxes = [np.repeat(model.relift_box(mu)[:, :, None], nb, axis=2) for mu in margins]
+        lifter = StepLifter(
+            model.embedding_, model.scaling_, model.basis_, np.concatenate(boxes, axis=2)
+        )
+        x0 = np.tile(self.x0, (len(margins), 1))
+        inputs = np.tile(self.inputs, (len(margins), 1, 1))
+        with np.errstate(all="ignore"):
+            x_hat = relifted_rollout(lifter, x0, inputs, model.A_, model.B_, model.N_, model.C_)
+        return [
+            self._largest(x_hat[i * nb : (i + 1) * nb], center, width, angles)
+            for i in range(len(margins))
+        ]
+
+    def _largest(
+        self, x_hat: np.ndarray, center: np.ndarray, width: np.ndarray, angles: Sequence[int]
+    ) -> np.ndarray:
+        """Largest deviation of every rollout of ``x_hat`` (B, T+1, n) over its own length."""
+        with np.errstate(all="ignore"):
             dev = state_deviations(x_hat, center, width, angles)  # (B, T+1, n)
         valid = np.arange(x_hat.shape[1])[None, :] <= self.n_steps[:, None]  # (B, T+1)
         dev = np.where(valid[:, :, None], dev, 0.0)
@@ -266,15 +304,24 @@ class StabilityRule:
             return True
         return False
 
-    def judge(self, model: Any, out: dict[str, Any], radius: float | None = None) -> None:
+    def judge(
+        self,
+        model: Any,
+        out: dict[str, Any],
+        radius: float | None = None,
+        deviations: np.ndarray | None = None,
+    ) -> None:
         """Set ``spectral_radius``, ``long_max_dev``, ``status`` and ``stable`` in ``out``.
 
         ``out`` holds the validation errors ``val_mean_abs`` / ``val_max_abs`` already;
-        ``radius``: the model's spectral radius when known.
+        ``radius``: the model's spectral radius when known; ``deviations``: the model's
+        :meth:`StressRollouts.deviations` when known.
         """
         if self.unstable_by_spectrum(model, out, radius):
             return
-        dev = float(self.stress.deviations(model, self.center, self.width, self.angles).max())
+        if deviations is None:
+            deviations = self.stress.deviations(model, self.center, self.width, self.angles)
+        dev = float(deviations.max())
         out["long_max_dev"] = dev
         finite = bool(np.isfinite(out["val_mean_abs"]) and np.isfinite(out["val_max_abs"]))
         out["status"] = "ok" if finite and dev <= self.divergence_factor else "diverged"
@@ -340,9 +387,10 @@ def evaluate_group(
         return results
     fit_time = time.perf_counter() - t0
     radius = float(fitted.spectral_radius())  # one per fit: the margin does not change A
+    devs = _stress_by_margin(rule, fitted, configs) if judge else None
     results = []
     unclipped: dict[str, float] | None = None  # the scores of a smaller margin that never clipped
-    for config, size in zip(configs, n_initials, strict=True):
+    for idx, (config, size) in enumerate(zip(configs, n_initials, strict=True)):
         model = _with_margin(fitted, config.get("relift_margin", fitted.relift_margin))
         out = _empty_result(size)
         out["fit_time"] = fit_time
@@ -355,13 +403,28 @@ def evaluate_group(
                 m = model.relift_margin
                 unclipped = {"margin": m, "mean": out["val_mean_abs"], "max": out["val_max_abs"]}
         if judge:
-            rule.judge(model, out, radius)
+            rule.judge(model, out, radius, None if devs is None else devs[idx])
         elif not rule.unstable_by_spectrum(model, out, radius):
             out["long_max_dev"] = math.nan
             out["status"] = "unchecked"
         extra = _extra(extra_scores, model, config, out, reserved)
         results.append((out, extra, model if keep_models else None))
     return results
+
+
+def _stress_by_margin(
+    rule: StabilityRule, fitted: Any, configs: Sequence[Mapping[str, Any]]
+) -> list[np.ndarray] | None:
+    """The stress deviations of every config's margin of one re-lifted fit, from one batched
+    rollout (:meth:`StressRollouts.deviations_by_margin`); None for a single config, a lifted
+    fit, a margin without a clipping box or a single stress rollout (then judged one by one:
+    one rollout alone takes a matrix-vector product, rounded otherwise than a batch)."""
+    if len(configs) < 2 or fitted.predictor != "relifted" or len(rule.stress.x0) < 2:
+        return None
+    margins = [c.get("relift_margin", fitted.relift_margin) for c in configs]
+    if any(mu is None or fitted.relift_box(mu) is None for mu in margins):
+        return None
+    return rule.stress.deviations_by_margin(fitted, margins, rule.center, rule.width, rule.angles)
 
 
 def evaluate_candidate(

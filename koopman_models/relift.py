@@ -65,8 +65,9 @@ class StepLifter:
     Parameters
     ----------
     embedding, scaling, basis : the fitted pipeline of a model.
-    box : ndarray, shape (2, m), or None
-        Clipping box of the scaled variables ``t`` (None: no clipping).
+    box : ndarray, shape (2, m) or (2, m, B), or None
+        Clipping box of the scaled variables ``t`` (None: no clipping); ``(2, m, B)``: one box
+        per rollout of a batch of ``B``.
     """
 
     def __init__(self, embedding: Any, scaling: Any, basis: Any, box: np.ndarray | None) -> None:
@@ -75,8 +76,11 @@ class StepLifter:
         self.m = self.kept.size + len(self.features)
         self.scale = np.asarray(scaling.scale_, dtype=float)[:, None]
         self.offset = np.asarray(scaling.offset_, dtype=float)[:, None]
-        self.lo = None if box is None else np.asarray(box[0], dtype=float)[:, None]
-        self.hi = None if box is None else np.asarray(box[1], dtype=float)[:, None]
+        bounds = None if box is None else np.asarray(box, dtype=float)
+        if bounds is not None and bounds.ndim == 2:
+            bounds = bounds[:, :, None]
+        self.lo = None if bounds is None else bounds[0]  # (m, 1), or (m, B): a box per rollout
+        self.hi = None if bounds is None else bounds[1]
         alpha = np.asarray(basis.indices, dtype=np.int64)
         self.d = alpha.shape[0]
         self.kmax = int(alpha.max())

@@ -37,7 +37,10 @@ __all__ = [
 
 
 def score_rollouts(
-    model: Any, trajs: list[tuple[Any, Any, float]], angle_states: tuple[int, ...] = ()
+    model: Any,
+    trajs: list[tuple[Any, Any, float]],
+    angle_states: tuple[int, ...] = (),
+    preds: list[Any] | None = None,
 ) -> dict[str, Any]:
     """ε, ε_M and the largest predicted |state| from one open-loop rollout per trajectory.
 
@@ -45,12 +48,14 @@ def score_rollouts(
     states and samples, ``x_0`` included), computed from a single prediction so that the peak of
     the prediction comes for free. A diverging model gives inf, without a warning.
     ``angle_states`` are compared modulo 2π (the variant rows, whose replace-mode models return
-    θ in (-π, π]; the paper's rows keep ``()``, their numbers unchanged).
+    θ in (-π, π]; the paper's rows keep ``()``, their numbers unchanged). ``preds``: the
+    predictions of ``trajs`` when already computed (:mod:`~koopman_pendulum.reproduce.heldout`).
     """
     from koopman_models.metrics import trajectory_errors
 
     with np.errstate(all="ignore"):
-        preds = [model.predict(t[0][0], t[1]) for t in trajs]
+        if preds is None:
+            preds = [model.predict(t[0][0], t[1]) for t in trajs]
         true = np.concatenate([np.asarray(t[0]) for t in trajs])
         pred = np.concatenate(preds)
         e = trajectory_errors(true, pred, angle_states)
@@ -123,15 +128,22 @@ def heldout_scores(
     *,
     evalsets: dict[str, list[Any]],
     angle_states: tuple[int, ...] = (),
+    margins: tuple[float, ...] = (),
 ) -> dict[str, Any]:
     """The sweep's ``extra_scores`` hook: basis size and ``"<set>_<metric>"`` held-out scores.
 
     Runs in the sweep's workers on every fitted candidate (``row`` is unused: the scores depend
-    on the model only). The spectral radius is the sweep's own column already.
+    on the model only). The spectral radius is the sweep's own column already. ``margins``: the
+    sweep's clipping margins; a re-lifted fit's rollouts for all of them are computed together
+    (:func:`~koopman_pendulum.reproduce.heldout.relifted_predictions`, the same numbers).
     """
+    from koopman_pendulum.reproduce.heldout import relifted_predictions
+
     out: dict[str, Any] = {"n_observables": int(model.n_observables_)}
+    shared = relifted_predictions(model, evalsets, margins)
     for name, trajs in evalsets.items():
-        for key, value in score_rollouts(model, trajs, angle_states).items():
+        preds = None if shared is None else shared[name]
+        for key, value in score_rollouts(model, trajs, angle_states, preds).items():
             out[f"{name}_{key}"] = value
     return out
 
@@ -158,7 +170,11 @@ def heldout_sweep(
     from koopman_models.selection import select_best
 
     t0 = time.perf_counter()
-    hook = functools.partial(heldout_scores, evalsets=evalsets, angle_states=tuple(angle_states))
+    mus = grid.get("relift_margin", ())
+    margins = tuple(mus) if isinstance(mus, (list, tuple)) else (mus,)
+    hook = functools.partial(
+        heldout_scores, evalsets=evalsets, angle_states=tuple(angle_states), margins=margins
+    )
     with warnings.catch_warnings(record=True):
         warnings.simplefilter("always", UserWarning)
         res = sweep(train, val, n_jobs=ctx.n_jobs, progress=ctx.progress, extra_scores=hook, **grid)
