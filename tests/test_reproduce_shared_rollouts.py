@@ -2,9 +2,8 @@
 
 :func:`koopman_pendulum.reproduce.heldout.relifted_predictions` (held-out hook) and
 :meth:`koopman_models.selection.candidate.StressRollouts.deviations_by_margin` (the sweep's
-stability rule)
-run every margin of a fit in one batched rollout; each result must equal, bit for bit, the one
-computed on its own by ``model.predict`` as before.
+stability rule) run every margin of a fit in one batched rollout; each result must equal, bit for
+bit, the one computed on its own by ``model.predict``.
 """
 
 from __future__ import annotations
