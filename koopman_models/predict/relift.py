@@ -197,12 +197,16 @@ def relifted_rollout(
     b: np.ndarray,
     n: np.ndarray,
     c: np.ndarray,
+    *,
+    columnwise: bool = False,
 ) -> np.ndarray:
     """States ``x̂_0 … x̂_T``, shape ``(B, T+1, n)``, of the re-lifted predictor (module doc).
 
     ``x0`` (B, n), ``u`` (B, T, r); ``a`` (d, d), ``b`` (d, r), ``n`` (r, d, d), ``c`` (rows, d)
     with rows = n (append mode) or m (replace mode). Overflow (only possible without clipping)
-    gives inf/nan silently.
+    gives inf/nan silently. ``columnwise``: the step's product ``G Ψ`` as one matrix-vector
+    product per rollout, so that each rollout of the batch gets the bits it gets alone (a
+    matrix-matrix product rounds by the batch).
     """
     nb, n_steps, r = u.shape
     rows = c.shape[0]
@@ -211,10 +215,15 @@ def relifted_rollout(
     cbu = np.ascontiguousarray((u @ (c @ b).T).transpose(1, 2, 0))  # (T, rows, B)
     ut = np.ascontiguousarray(u.transpose(1, 2, 0))  # (T, r, B)
     y_all = np.empty((n_steps + 1, rows, nb))
+    w_cols = np.empty((nb, g.shape[0], 1)) if columnwise else None
     e = lifter.embedded(x0.T)
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
         for k in range(n_steps):
-            w = g @ lifter(e)
+            if w_cols is None:
+                w = g @ lifter(e)
+            else:
+                np.matmul(g, np.ascontiguousarray(lifter(e).T)[:, :, None], out=w_cols)
+                w = w_cols[:, :, 0].T
             y = y_all[k + 1]
             np.add(w[:rows], cbu[k], out=y)
             for i in range(r):

@@ -5,8 +5,8 @@ other, and the held-out hook predicts every evaluation trajectory on its own for
 three margins and four trajectories, twelve rollouts of up to 10× a test rollout whose cost per
 step is the overhead of numpy calls, not arithmetic. :func:`relifted_predictions` runs them as the
 columns of one rollout, the loop of :func:`koopman_models.predict.relift.relifted_rollout` with a
-clipping box per column. The elementwise steps are the same operations column by column; the one product
-whose rounding depends on the batch (``G Ψ``: a matrix-vector product for one trajectory, a
+clipping box per column. The elementwise steps are the same operations column by column; the one
+product whose rounding depends on the batch (``G Ψ``: a matrix-vector product for one trajectory, a
 matrix-matrix product for several) is done column by column as the matrix-vector product of a
 single rollout. So every prediction is ``model.predict(x0, u)`` of its own trajectory, bit for bit
 (``tests/test_reproduce.py`` and the full run's tables check it).
@@ -89,33 +89,7 @@ def _columnwise_rollout(
 ) -> np.ndarray:
     """``relifted_rollout`` of ``model`` with the clipping box ``boxes[j]`` in column ``j`` and
     ``G Ψ`` column by column (module doc); shape ``(B, T+1, n)``."""
-    from koopman_models.predict.relift import StepLifter
+    from koopman_models.predict.relift import StepLifter, relifted_rollout
 
-    a, b, n, c = model.A_, model.B_, model.N_, model.C_
     lifter = StepLifter(model.embedding_, model.scaling_, model.basis_, np.stack(boxes, axis=2))
-    nb, n_steps, r = u.shape
-    rows = c.shape[0]
-    g = np.concatenate([c @ a] + [c @ n[i] for i in range(r)], axis=0)
-    cbu = np.ascontiguousarray((u @ (c @ b).T).transpose(1, 2, 0))  # (T, rows, B)
-    ut = np.ascontiguousarray(u.transpose(1, 2, 0))  # (T, r, B)
-    y_all = np.empty((n_steps + 1, rows, nb))
-    w = np.empty((nb, g.shape[0], 1))
-    e = lifter.embedded(x0.T)
-    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-        for k in range(n_steps):
-            # one matrix-vector product per column, as in a rollout of one trajectory
-            np.matmul(g, np.ascontiguousarray(lifter(e).T)[:, :, None], out=w)
-            wt = w[:, :, 0].T
-            y = y_all[k + 1]
-            np.add(wt[:rows], cbu[k], out=y)
-            for i in range(r):
-                y += ut[k, i] * wt[(i + 1) * rows : (i + 2) * rows]
-            e = lifter.embedded_from_output(y)
-        x = lifter.states_from_output(y_all[1:].transpose(1, 0, 2))  # (n, T, B)
-    out = np.empty((nb, n_steps + 1, x0.shape[1]))
-    out[:, 0] = x0
-    out[:, 1:] = x.transpose(2, 1, 0)
-    if lifter.replace:  # continuous angles, from θ_0 on (as the model's own rollout)
-        for i in lifter.embedding.angle_indices:
-            out[:, :, i] = np.unwrap(out[:, :, i], axis=1)
-    return out
+    return relifted_rollout(lifter, x0, u, model.A_, model.B_, model.N_, model.C_, columnwise=True)
