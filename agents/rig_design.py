@@ -53,6 +53,7 @@ __all__ = [
     "RuntimePolicy",
     "UprightCheck",
     "bryson_weights",
+    "condensed_mpc",
     "design_rig_lqr",
     "design_rig_mpc",
     "file_sha256",
@@ -297,18 +298,50 @@ def design_rig_mpc(
     ``block``, ``Q``, ``R`` of :func:`design_rig_lqr`, ``P`` its Riccati solution; constraint
     ``|x_k| ≤ track_limit − margin`` at the block ends.
     """
+    _check_mpc_sizes(horizon, block, iterations)
+    track_max = float(track_limit) - float(margin)
+    if not (math.isfinite(track_max) and track_max > 0 and margin >= 0):
+        raise ValueError(f"track_limit − margin must be > 0 m with margin >= 0, got {track_max}")
+    lqr = design_rig_lqr(model, track_limit=track_limit, u_min=u_min, u_max=u_max)
+    H, F, S, free = condensed_mpc(lqr.A_lin, lqr.B_lin, lqr.Q, lqr.R, int(horizon), int(block))
+    # ADMM step: the scale of H against that of the constraint rows (OSQP's heuristic, without
+    # its adaptation: a fixed step keeps the iteration count's accuracy the same every step).
+    rows = np.vstack([np.eye(H.shape[0]), S])
+    rho = float(np.trace(H) / np.trace(rows.T @ rows))
+    ctrl = lqr.controller
+    lqr.controller = LinearMPC(
+        H, F, S, free, track_state=0, track_max=track_max, block=int(block),
+        iterations=int(iterations), rho=rho, x_op=ctrl.x_op, u_op=ctrl.u_op, u_min=ctrl.u_min,
+        u_max=ctrl.u_max, angle_states=ctrl.angle_states, dt=ctrl.dt,
+    )  # fmt: skip
+    return lqr
+
+
+def _check_mpc_sizes(horizon: Any, block: Any, iterations: Any) -> None:
     for name, val in (("horizon", horizon), ("block", block), ("iterations", iterations)):
         if isinstance(val, bool) or int(val) != val or val < 1:
             raise ValueError(f"{name} must be an integer >= 1, got {val!r}")
     if horizon % block:
         raise ValueError(f"horizon ({horizon}) must be a multiple of block ({block})")
-    track_max = float(track_limit) - float(margin)
-    if not (math.isfinite(track_max) and track_max > 0 and margin >= 0):
-        raise ValueError(f"track_limit − margin must be > 0 m with margin >= 0, got {track_max}")
-    lqr = design_rig_lqr(model, track_limit=track_limit, u_min=u_min, u_max=u_max)
-    A, b = lqr.A_lin, lqr.B_lin[:, 0]
-    P = _riccati(A, lqr.B_lin, lqr.Q, lqr.R)
-    n, N, nb = A.shape[0], int(horizon), int(horizon) // int(block)
+
+
+def condensed_mpc(
+    A: NDArray[np.float64],
+    B: NDArray[np.float64],
+    Q: NDArray[np.float64],
+    R: NDArray[np.float64],
+    horizon: int,
+    block: int,
+) -> tuple[NDArray[np.float64], ...]:
+    """Condensed QP of the blocked linear MPC (single input, track state 0).
+
+    Returns ``H`` (nb, nb), ``F`` (nb, n) of the cost ``½ Uᵀ H U + (F e)ᵀ U`` over the
+    ``nb = horizon / block`` block inputs, and the track rows ``S`` (nb, nb) and free response
+    ``Φ`` (nb, n) of the cart position at the block ends: ``x_end = Φ e + S U``.
+    """
+    b = B[:, 0]
+    P = _riccati(A, B, Q, R)
+    n, N, nb = A.shape[0], horizon, horizon // block
     # Free response Φ_k = A^k and forced response Γ_k (n, nb) of e_k, k = 1..N.
     phi = np.empty((N, n, n))
     gam = np.zeros((N, n, nb))
@@ -318,26 +351,12 @@ def design_rig_mpc(
         g_k = A @ g_k
         g_k[:, k // block] += b
         phi[k], gam[k] = Ak, g_k
-    w = np.broadcast_to(lqr.Q, (N, n, n)).copy()
+    w = np.broadcast_to(Q, (N, n, n)).copy()
     w[-1] += P
-    H = 2.0 * np.einsum("kia,kij,kjb->ab", gam, w, gam) + 2.0 * block * float(lqr.R[0, 0]) * (
-        np.eye(nb)
-    )
+    H = 2.0 * np.einsum("kia,kij,kjb->ab", gam, w, gam) + 2.0 * block * float(R[0, 0]) * np.eye(nb)
     F = 2.0 * np.einsum("kia,kij,kjd->ad", gam, w, phi)
     ends = np.arange(block - 1, N, block)
-    S, free = gam[ends, 0, :], phi[ends, 0, :]
-    # ADMM step: the scale of H against that of the constraint rows (OSQP's heuristic, without
-    # its adaptation: a fixed step keeps the iteration count's accuracy the same every step).
-    rows = np.vstack([np.eye(nb), S])
-    rho = float(np.trace(H) / np.trace(rows.T @ rows))
-    ctrl = lqr.controller
-    mpc = LinearMPC(
-        0.5 * (H + H.T), F, S, free, track_state=0, track_max=track_max, block=int(block),
-        iterations=int(iterations), rho=rho, x_op=ctrl.x_op, u_op=ctrl.u_op, u_min=ctrl.u_min,
-        u_max=ctrl.u_max, angle_states=ctrl.angle_states, dt=ctrl.dt,
-    )  # fmt: skip
-    lqr.controller = mpc
-    return lqr
+    return 0.5 * (H + H.T), F, gam[ends, 0, :], phi[ends, 0, :]
 
 
 def _riccati(

@@ -28,7 +28,8 @@ nearest ``x_op`` (a rod that turned over is the same upright):
     cart has already crossed (no feasible plan) still gives a bounded command.
 
 Both accept one observation ``(n,)`` or a batch ``(N, n)`` and are memoryless (the MPC starts
-every solve from the same point), so a step depends on the observation only.
+every solve from the same point), so a step depends on the observation only. The MPC keeps its
+ADMM work buffers on the instance: one instance per thread.
 
 The file is JSON: every number of a Python float is written with ``repr`` (shortest round trip),
 so the loaded arrays equal the exported ones bit for bit.
@@ -219,33 +220,61 @@ class LinearMPC(_Law):
         self._Ac = np.vstack([np.eye(nb), self.track_rows])
         kkt = self.H + self.sigma * np.eye(nb) + self.rho * self._Ac.T @ self._Ac
         self._kkt_inv = np.linalg.inv(kkt)
+        # One iteration, with the scaled dual ȳ = y / ρ and w = z − ȳ, as one product
+        #   [U⁺, ẑ] = [U, w] M + [c, c A_cᵀ],  M = [[σ K, σ K A_cᵀ], [ρ A_c K, ρ A_c K A_cᵀ]],
+        # K the KKT inverse, c = −g K per solve; then z = clip(ẑ + ȳ), ȳ += ẑ − z (OSQP's order).
+        # The loop runs on buffers allocated once per batch size: no allocation per iteration.
+        top = self.sigma * self._kkt_inv
+        bottom = self.rho * self._Ac @ self._kkt_inv
+        self._step_matrix = np.block([[top, top @ self._Ac.T], [bottom, bottom @ self._Ac.T]])
+        self._offset_matrix = -(self.F.T @ np.hstack([self._kkt_inv, self._kkt_inv @ self._Ac.T]))
         self._Ft = np.ascontiguousarray(self.F.T)
         self._free_t = np.ascontiguousarray(self.track_free.T)
         lo = float(self.u_min[0] - self.u_op[0])
         hi = float(self.u_max[0] - self.u_op[0])
         self._box = (lo, hi)
+        self._buffers: dict[str, np.ndarray] = {}
+
+    def _work(self, count: int) -> dict[str, np.ndarray]:
+        """Buffers of the ADMM loop for ``count`` observations, allocated once per batch size."""
+        if self._buffers.get("v", np.empty((0, 0))).shape[0] != count:
+            nb = self.n_blocks
+            v, out = np.zeros((count, 3 * nb)), np.zeros((count, 3 * nb))
+            self._buffers = {
+                "v": v, "out": out, "offset": np.zeros((count, 3 * nb)),
+                "z": np.zeros((count, 2 * nb)), "ybar": np.zeros((count, 2 * nb)),
+                "lower": np.zeros((count, 2 * nb)), "upper": np.zeros((count, 2 * nb)),
+            }  # fmt: skip
+        return self._buffers
 
     def plan(self, observation: Any) -> tuple[np.ndarray, bool]:
         """Block inputs ``(N, nb)`` (deviations from ``u_op``) and whether one observation came."""
         e, single = self.deviation(observation)
-        g = e @ self._Ft  # (N, nb)
-        x_free = self.x_op[self.track_state] + e @ self._free_t  # (N, nb)
         nb = self.n_blocks
-        lower = np.concatenate(
-            [np.full_like(g, self._box[0]), -self.track_max - x_free], axis=1
-        )  # (N, 2 nb)
-        upper = np.concatenate([np.full_like(g, self._box[1]), self.track_max - x_free], axis=1)
-        Ac, Act, Minv = self._Ac, self._Ac.T, self._kkt_inv
-        rho, sigma = self.rho, self.sigma
-        U = np.zeros_like(g)
-        z = np.zeros((g.shape[0], 2 * nb))
-        y = np.zeros_like(z)
+        w = self._work(e.shape[0])
+        v, out, offset, z, ybar = w["v"], w["out"], w["offset"], w["z"], w["ybar"]
+        lower, upper = w["lower"], w["upper"]
+        np.matmul(e, self._offset_matrix, out=offset)
+        # Box rows: the input bound; track rows: |x_op + Φ e + S U| ≤ track_max.
+        lower[:, :nb], upper[:, :nb] = self._box
+        x_free = upper[:, nb:]
+        np.matmul(e, self._free_t, out=x_free)
+        x_free += self.x_op[self.track_state]
+        np.subtract(-self.track_max, x_free, out=lower[:, nb:])
+        np.subtract(self.track_max, x_free, out=upper[:, nb:])
+        v.fill(0.0)
+        ybar.fill(0.0)
+        u_next, z_hat, w_next = out[:, :nb], out[:, nb:], v[:, nb:]
         for _ in range(self.iterations):
-            U = (sigma * U - g + (rho * z - y) @ Ac) @ Minv
-            zt = U @ Act
-            z = np.clip(zt + y / rho, lower, upper)
-            y = y + rho * (zt - z)
-        return U, single
+            np.matmul(v, self._step_matrix, out=out)
+            out += offset
+            np.add(z_hat, ybar, out=z)
+            np.clip(z, lower, upper, out=z)
+            ybar += z_hat
+            ybar -= z
+            v[:, :nb] = u_next
+            np.subtract(z, ybar, out=w_next)
+        return v[:, :nb].copy(), single
 
     def step(self, observation: Any) -> np.ndarray:
         """Command ``(1,)`` for an observation ``(n,)``, ``(N, 1)`` for ``(N, n)``."""

@@ -1,109 +1,142 @@
 """Balance from a hanging-only log, on randomized rigs: fit, then the rig LQR, judged on the rig.
 
-For each rig (parameters drawn per seed, see :func:`random_rig`; the nominal rig first):
-12 excitation rollouts from hanging (the paper's sinusoids, 400 steps, never upright), fitted
-with the ``fit`` job's grid (Legendre, p ∈ {2, 3, 4}, q ∈ {0.7, 1.0}, trig on θ appended or
-replacing it, bilinear inputs, validation selection); then the LQR on the model's
-linearization at the upright with (a) the nominal rig's
-``DEFAULT_Q`` (``KoopmanLQR`` defaults) and (b) Bryson weights from the track, the input bound
-and the data (:func:`agents.rig_design.design_rig_lqr`). Each is run on the rig for 10 s from
-rest at θ0 ∈ {±0.05, ±0.1, ±0.15} rad; a rig counts as balanced when every start stays within
-0.1 rad in the last seconds and the cart within the track (``BALANCE_SETTLED``).
+For each rig (the nominal rig first, then :func:`pendulum_env.rigs.draw_rig` per draw):
 
-Run: ``nice python scripts/bench_rig_balance.py --rigs 20 > /tmp/rig_balance.log``.
+1. **Feasible?** The LQR on the rig's TRUE linearization (:class:`agents.lqr.LinearizedLQR`
+   with the rig's parameters) must balance every start; rigs where it does not are dropped and
+   counted (no controller designed on data could be expected to do better from those starts).
+2. **Log** from hanging, two excitations, 12 rollouts each, never upright:
+   ``resonant``: :func:`pendulum_env.resonant_excitation.resonant_hanging_log` (frequency from a
+   free swing, amplitude staircase to swings of 1.6-2.2 rad, ≤ 2.3 rad kept);
+   ``paper``: the paper's sinusoids (A ∈ (0.1, 1), ω ∈ (π, 3π)), 400 steps.
+3. **Fit** as ``koopman-pendulum fit LOG --angles theta`` does: its grid
+   (:data:`koopman_pendulum.fit.config.DEFAULT`: Legendre, p ∈ {2, 3, 4}, q ∈ {0.7, 1.0}, plain
+   and clipped fits) with trig on θ and the sweep's default bilinear re-lifted candidates; 9
+   rollouts train, 3 validate.
+4. **Design**: (a) :class:`agents.lqr.KoopmanLQR` with its defaults (the nominal rig's
+   ``DEFAULT_Q``), (b) :func:`agents.rig_design.design_rig_lqr` (Bryson weights from the rig's
+   track, the input bound and the data), run by the rig runtime.
+5. **Judge** on the rig for 10 s from rest at θ0 ∈ {±0.05, ±0.1, ±0.15} rad:
+   :data:`agents.success.BALANCE_SETTLED` with the rig's track; a rig counts as balanced when
+   all 6 starts succeed.
+
+Run: ``nice python scripts/bench_rig_balance.py --rigs 24 > /tmp/rig_balance.log``.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import math
 import time
+from typing import Any
 
 import numpy as np
 
-
-def random_rig(rng: np.random.Generator) -> dict[str, float]:
-    """Rig parameters: pole 0.2-0.8 m and 0.04-0.25 kg, cart 0.6-2 kg, cart friction 0.05-12
-    N·s/m (log-uniform: almost frictionless rigs included), motor gain 5-12 N."""
-    return {
-        "cart_mass": float(rng.uniform(0.6, 2.0)),
-        "pole_mass": float(rng.uniform(0.04, 0.25)),
-        "pole_length": float(rng.uniform(0.2, 0.8)),
-        "cart_friction": float(np.exp(rng.uniform(np.log(0.05), np.log(12.0)))),
-        "force_gain": float(rng.uniform(5.0, 12.0)),
-    }
+THETAS = np.array([-0.15, -0.1, -0.05, 0.05, 0.1, 0.15])
+NOMINAL = {"cart_mass": 1.12, "pole_mass": 0.0905, "pole_length": 0.365, "cart_friction": 6.65,
+           "force_gain": 7.5, "track_limit": 0.5}  # fmt: skip
 
 
-def hanging_log(rig: dict[str, float], seed: int) -> list:
+def judge(policy: Any, rig: dict[str, float]) -> int:
+    """Starts of :data:`THETAS` balanced on the rig for 10 s."""
+    from agents.evaluation import simulate
+    from agents.success import BALANCE_SETTLED
+    from pendulum_env.rigs import rig_params
+
+    starts = np.zeros((THETAS.size, 4))
+    starts[:, 2] = THETAS
+    crit = dataclasses.replace(BALANCE_SETTLED, track_limit=rig["track_limit"])
+    res = simulate(policy, starts, params=rig_params(rig), duration=10.0, criterion=crit)
+    return int(np.sum(res.success))
+
+
+def paper_log(rig: dict[str, float], seed: int) -> list:
     from pendulum_env.datasets import collect_excitation_rollouts
 
     rolls = collect_excitation_rollouts(12, 400, seed=seed, env_kwargs=rig)
-    return [(r.states, r.inputs, r.dt) for r in rolls]
+    return [r.as_tuple() for r in rolls]
 
 
-def fit(rollouts: list) -> object:
+def fit(rollouts: list) -> Any:
     from koopman_models.selection.sweep import sweep
+    from koopman_pendulum.fit.config import DEFAULT
 
-    train, val = rollouts[:9], rollouts[9:]
-    # Bilinear inputs: the input enters the rod through cos θ, whose sign flips between hanging
-    # and upright; a constant input matrix fitted at hanging has the wrong sign at the upright.
-    res = sweep(train, val, families=["legendre"], p=[2, 3, 4], q=[0.7, 1.0], trig=[2],
-                trig_mode=["append", "replace"], inputs=["bilinear"], stabilize=[None, "clip"],
+    res = sweep(rollouts[:9], rollouts[9:], families=list(DEFAULT.families), p=list(DEFAULT.p),
+                q=list(DEFAULT.q), trig=[2], stabilize=list(DEFAULT.stabilize),
                 progress=False)  # fmt: skip
     return res.best
 
 
-def judge(policy: object, rig: dict[str, float]) -> tuple[int, int]:
-    from agents.evaluation import simulate
-    from pendulum_env.dynamics import CartPendulumParams
-
-    thetas = np.array([-0.15, -0.1, -0.05, 0.05, 0.1, 0.15])
-    starts = np.zeros((thetas.size, 4))
-    starts[:, 2] = thetas
-    res = simulate(policy, starts, params=CartPendulumParams(**rig), duration=10.0)
-    return int(np.sum(res.success)), thetas.size
-
-
-def main() -> None:
+def controllers(model: Any, rig: dict[str, float]) -> tuple[dict[str, int], str]:
+    """Starts balanced by each design, and the upright check's verdict."""
     from agents.lqr import KoopmanLQR
     from agents.rig_design import RuntimePolicy, design_rig_lqr
 
+    out, check = {}, ""
+    try:
+        out["default_Q"] = judge(KoopmanLQR(model), rig)
+    except ValueError:
+        out["default_Q"] = 0
+    try:
+        design = design_rig_lqr(model, track_limit=rig["track_limit"])
+        out["bryson"] = judge(RuntimePolicy(design.controller), rig)
+        check = "ok" if design.check.ok else "; ".join(design.check.messages)[:100]
+    except ValueError as exc:
+        out["bryson"], check = 0, f"design failed: {exc}"[:100]
+    return out, check
+
+
+def run_rig(k: int, rig: dict[str, float], excitations: list[str]) -> dict[str, Any] | None:
+    from agents.lqr import LinearizedLQR
+    from pendulum_env.resonant_excitation import resonant_hanging_log
+    from pendulum_env.rigs import rig_params
+
+    t0 = time.perf_counter()
+    vals = " ".join(f"{rig[p]:.3g}" for p in NOMINAL)
+    if judge(LinearizedLQR(rig_params(rig)), rig) < THETAS.size:
+        print(f"{k} | {vals} | dropped: the true-linearization LQR fails", flush=True)
+        return None
+    row: dict[str, Any] = {}
+    for exc in excitations:
+        if exc == "resonant":
+            rolls, info = resonant_hanging_log(rig_params(rig), rig["track_limit"], seed=k)
+            extra = f"ω_n {info['omega_n']:.2f}, {info['steps']} steps"
+        else:
+            rolls, extra = paper_log(rig, seed=1000 + k), "400 steps"
+        swing = max(float(np.max(np.abs(s[:, 2] - math.pi))) for s, _, _ in rolls)
+        res, check = controllers(fit(rolls), rig)
+        row[exc] = res
+        print(f"{k} | {vals} | {exc}: swing {swing:.2f} rad ({extra}) | default_Q "
+              f"{res['default_Q']}/6 | bryson {res['bryson']}/6 | {check}", flush=True)  # fmt: skip
+    print(f"  ({time.perf_counter() - t0:.0f} s)", flush=True)
+    return row
+
+
+def main() -> None:
+    from koopman_pendulum.threads import limit_blas_threads
+    from pendulum_env.rigs import draw_rig
+
+    limit_blas_threads()
     ap = argparse.ArgumentParser()
-    ap.add_argument("--rigs", type=int, default=20)
+    ap.add_argument("--rigs", type=int, default=24, help="randomized rigs after the nominal one")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--excitations", default="resonant,paper")
     args = ap.parse_args()
+    excitations = args.excitations.split(",")
     rng = np.random.default_rng(args.seed)
-    totals = {"default_Q": 0, "bryson": 0}
-    print("rig | M m l mu G | max swing from hanging [rad] | default_Q | bryson | upright check")
-    for k in range(args.rigs):
-        rig = {} if k == 0 else random_rig(rng)
-        t0 = time.perf_counter()
-        rolls = hanging_log(rig, seed=1000 + k)
-        swing = max(float(np.max(np.abs(s[:, 2] - np.pi))) for s, _, _ in rolls)
-        model = fit(rolls)
-        row = {}
-        try:
-            row["default_Q"] = judge(KoopmanLQR(model, design="linearization"), rig)
-        except ValueError as exc:
-            row["default_Q"] = (0, 6)
-            print(f"  default_Q: {exc}")
-        try:
-            design = design_rig_lqr(model, track_limit=0.5)
-            row["bryson"] = judge(RuntimePolicy(design.controller), rig)
-            check = "ok" if design.check.ok else "; ".join(design.check.messages)[:120]
-        except ValueError as exc:
-            row["bryson"], check = (0, 6), f"design failed: {exc}"[:120]
-        for key, (ok, total) in row.items():
-            totals[key] += ok == total
-        vals = " ".join(f"{rig.get(p, d):.3g}" for p, d in (
-            ("cart_mass", 1.12), ("pole_mass", 0.0905), ("pole_length", 0.365),
-            ("cart_friction", 6.65), ("force_gain", 7.5)))  # fmt: skip
-        print(f"{k} | {vals} | {swing:.2f} | {row['default_Q'][0]}/6 | {row['bryson'][0]}/6 | "
-              f"{check} ({time.perf_counter() - t0:.0f} s)", flush=True)  # fmt: skip
-    for key, n in totals.items():
-        print(
-            f"{key}: balanced (all 6 starts) on {n} of {args.rigs} rigs "
-            f"({100 * n / args.rigs:.0f} %)"
-        )
+    print("rig | " + " ".join(NOMINAL) + " | excitation | default_Q | bryson | upright check")
+    rows = []
+    for k in range(args.rigs + 1):
+        rig = dict(NOMINAL) if k == 0 else draw_rig(rng)
+        rows.append(run_rig(k, rig, excitations))
+    kept = [r for r in rows if r is not None]
+    print(f"feasible rigs: {len(kept)} of {len(rows)} ({len(rows) - len(kept)} dropped)")
+    for exc in excitations:
+        for key in ("default_Q", "bryson"):
+            n = sum(r[exc][key] == THETAS.size for r in kept)
+            print(f"{exc} / {key}: balanced (all 6 starts) on {n} of {len(kept)} feasible rigs "
+                  f"({100 * n / max(len(kept), 1):.0f} %)")  # fmt: skip
 
 
 if __name__ == "__main__":

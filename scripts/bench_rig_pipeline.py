@@ -1,0 +1,83 @@
+"""From a CSV log to ``controller.json`` in two commands: wall time of each, for a 10,000-row log.
+
+Writes a log of the nominal simulator (20 episodes of 500 samples, columns ``t, ep, x, theta,
+u``, θ = 0 upright; the resonant large-swing excitation of
+:mod:`pendulum_env.resonant_excitation`), then times, as a user runs them::
+
+    koopman-pendulum fit LOG --time t --episode ep --states x,theta --inputs u --angles theta
+        --estimate-velocities --out DIR
+    koopman-pendulum lqr --model DIR/model.npz --track-limit 0.5 --out DIR2
+
+each as a new process (``python -m koopman_pendulum.cli``, interpreter start and imports
+included), ``--repeat`` times; prints every wall time and the median total.
+
+Run: ``nice python scripts/bench_rig_pipeline.py [--rows 10000] [--repeat 3]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def write_log(path: Path, rows: int, seed: int = 0) -> None:
+    """A CSV log of about ``rows`` samples (episodes of the resonant excitation)."""
+    from pendulum_env.dynamics import CartPendulumParams
+    from pendulum_env.resonant_excitation import resonant_hanging_log
+
+    rolls, info = resonant_hanging_log(CartPendulumParams(), 0.5, 1, seed=seed)
+    n_ep = -(-rows // info["steps"])
+    rolls, _ = resonant_hanging_log(CartPendulumParams(), 0.5, n_ep, seed=seed)
+    lines = ["t,ep,x,theta,u"]
+    count = 0
+    for ep, (states, inputs, dt) in enumerate(rolls):
+        for k in range(len(inputs)):
+            if count == rows:
+                break
+            s = states[k]
+            lines.append(f"{k * dt:.4f},{ep},{s[0]!r},{s[2]!r},{inputs[k, 0]!r}")
+            count += 1
+    path.write_text("\n".join(lines) + "\n")
+
+
+def timed(cmd: list[str]) -> float:
+    t0 = time.perf_counter()
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    elapsed = time.perf_counter() - t0
+    if proc.returncode != 0:
+        raise RuntimeError(f"{' '.join(cmd)} failed ({proc.returncode}): {proc.stderr[-800:]}")
+    return elapsed
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--rows", type=int, default=10_000)
+    ap.add_argument("--repeat", type=int, default=3)
+    args = ap.parse_args()
+    cli = [sys.executable, "-m", "koopman_pendulum.cli"]
+    totals = []
+    with tempfile.TemporaryDirectory() as tmp:
+        log = Path(tmp) / "runs.csv"
+        write_log(log, args.rows)
+        print(f"log: {args.rows} rows, {log.stat().st_size / 1e6:.2f} MB")
+        for r in range(args.repeat):
+            fit_dir, lqr_dir = Path(tmp) / f"fit{r}", Path(tmp) / f"rig{r}"
+            t_fit = timed([*cli, "fit", str(log), "--time", "t", "--episode", "ep", "--states",
+                           "x,theta", "--inputs", "u", "--angles", "theta",
+                           "--estimate-velocities", "--out", str(fit_dir)])  # fmt: skip
+            t_lqr = timed([*cli, "lqr", "--model", str(fit_dir / "model.npz"), "--track-limit",
+                           "0.5", "--out", str(lqr_dir)])  # fmt: skip
+            totals.append(t_fit + t_lqr)
+            print(f"run {r}: fit {t_fit:.2f} s + lqr {t_lqr:.2f} s = {t_fit + t_lqr:.2f} s",
+                  flush=True)  # fmt: skip
+    print(f"median total {np.median(totals):.2f} s over {len(totals)} runs (target < 10 s)")
+
+
+if __name__ == "__main__":
+    main()
