@@ -5,12 +5,13 @@ Designs the rig LQR and the linear MPC on a model fitted on simulator logs aroun
 :func:`agents.runtime.load_runtime` and times ``step(observation)`` on single observations, as
 the rig loop calls it (``time.perf_counter`` around each call, 20,000 calls after 500 warm-up).
 
-Run: ``nice python scripts/bench_controller.py``.
+Run: ``taskset -c 1 nice python scripts/bench_controller.py`` (one core).
 """
 
 from __future__ import annotations
 
 import json
+import os
 import tempfile
 import time
 from pathlib import Path
@@ -18,15 +19,19 @@ from pathlib import Path
 import numpy as np
 
 
-def time_steps(ctrl: object, obs: np.ndarray, warmup: int = 500) -> np.ndarray:
+def time_steps(ctrl: object, obs: np.ndarray, warmup: int = 500) -> tuple[np.ndarray, np.ndarray]:
+    """Wall time and CPU time of the thread [s] of each ``step``: on a loaded machine the wall
+    time's tail is the scheduler's (the process waits for a core), the CPU time's the code's."""
     for o in obs[:warmup]:
         ctrl.step(o)
-    out = np.empty(len(obs))
+    wall, cpu = np.empty(len(obs)), np.empty(len(obs))
     for i, o in enumerate(obs):
+        c0 = time.thread_time()
         t0 = time.perf_counter()
         ctrl.step(o)
-        out[i] = time.perf_counter() - t0
-    return out
+        wall[i] = time.perf_counter() - t0
+        cpu[i] = time.thread_time() - c0
+    return wall, cpu
 
 
 def main() -> None:
@@ -53,9 +58,12 @@ def main() -> None:
             path = Path(tmp) / "controller.json"
             path.write_text(json.dumps(design.controller.to_document()))
             ctrl = load_runtime(path)
-            t = time_steps(ctrl, obs) * 1e6
-            print(f"{name}: median {np.median(t):.1f} µs, p99 {np.percentile(t, 99):.1f} µs, "
-                  f"max {t.max():.1f} µs over {t.size} steps")  # fmt: skip
+            wall, cpu = time_steps(ctrl, obs)
+            for kind, t in (("wall", wall * 1e6), ("thread CPU", cpu * 1e6)):
+                p99, top = np.percentile(t, 99), t.max()
+                print(f"{name}, {kind}: median {np.median(t):.1f} µs, p99 {p99:.1f} µs, "
+                      f"max {top:.1f} µs over {t.size} steps")  # fmt: skip
+    print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
 
 
 if __name__ == "__main__":

@@ -40,8 +40,8 @@ def write_log(path: Path, rows: int, seed: int = 0) -> None:
         for k in range(len(inputs)):
             if count == rows:
                 break
-            s = states[k]
-            lines.append(f"{k * dt:.4f},{ep},{s[0]!r},{s[2]!r},{inputs[k, 0]!r}")
+            x, theta, u = float(states[k, 0]), float(states[k, 2]), float(inputs[k, 0])
+            lines.append(f"{k * dt:.4f},{ep},{x!r},{theta!r},{u!r}")
             count += 1
     path.write_text("\n".join(lines) + "\n")
 
