@@ -138,7 +138,10 @@ def _weights(
 def lqr_gain(
     A: ArrayLike, B: ArrayLike, Q: ArrayLike, R: ArrayLike
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Discrete LQR gain ``K`` (``u = −K x``) and closed-loop eigenvalues, via ``control.dlqr``.
+    """Discrete LQR gain ``K`` (``u = −K x``) and closed-loop eigenvalues.
+
+    ``P`` from :func:`scipy.linalg.solve_discrete_are` (what ``control.dlqr`` calls without
+    slycot), ``K = (R + BᵀPB)⁻¹ BᵀPA``; python-control is not imported, its import costs seconds.
 
     Raises
     ------
@@ -146,13 +149,18 @@ def lqr_gain(
         When the Riccati equation has no stabilizing solution (the pair is not stabilizable, or an
         unstable mode is not seen by ``Q``), with the open-loop spectral radius in the message.
     """
-    import control
+    import scipy.linalg
 
     a = np.asarray(A, dtype=float)
     b = np.asarray(B, dtype=float)
+    q = np.asarray(Q, dtype=float)
+    r = np.asarray(R, dtype=float)
     try:
-        K, _, E = control.dlqr(a, b, Q, R)
-    except Exception as exc:  # python-control raises several types (ValueError, LinAlgError, ...)
+        P = scipy.linalg.solve_discrete_are(a, b, q, r)
+        btp = b.T @ P
+        K = np.linalg.solve(r + btp @ b, btp @ a)
+        E = np.linalg.eigvals(a - b @ K)
+    except (ValueError, np.linalg.LinAlgError) as exc:
         rho = float(np.abs(np.linalg.eigvals(a)).max()) if a.size else 0.0
         raise ValueError(
             f"no stabilizing LQR solution for this {a.shape[0]}-state model (open-loop spectral "

@@ -9,7 +9,8 @@ u``, θ = 0 upright; the resonant large-swing excitation of
     koopman-pendulum lqr --model DIR/model.npz --track-limit 0.5 --out DIR2
 
 each as a new process (``python -m koopman_pendulum.cli``, interpreter start and imports
-included), ``--repeat`` times; prints every wall time and the median total.
+included), ``--repeat`` times; prints every wall time and CPU time (user + system) and the
+median totals.
 
 Run: ``nice python scripts/bench_rig_pipeline.py [--rows 10000] [--repeat 3]``.
 """
@@ -17,6 +18,8 @@ Run: ``nice python scripts/bench_rig_pipeline.py [--rows 10000] [--repeat 3]``.
 from __future__ import annotations
 
 import argparse
+import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -46,13 +49,18 @@ def write_log(path: Path, rows: int, seed: int = 0) -> None:
     path.write_text("\n".join(lines) + "\n")
 
 
-def timed(cmd: list[str]) -> float:
+def timed(cmd: list[str]) -> tuple[float, float]:
+    """Wall time and CPU time (user + system of the child) [s] of a command: the CPU time does
+    not grow with the other jobs on a shared machine."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     proc = subprocess.run(cmd, capture_output=True, text=True)
     elapsed = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if proc.returncode != 0:
         raise RuntimeError(f"{' '.join(cmd)} failed ({proc.returncode}): {proc.stderr[-800:]}")
-    return elapsed
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return elapsed, cpu
 
 
 def main() -> None:
@@ -73,10 +81,13 @@ def main() -> None:
                            "--estimate-velocities", "--out", str(fit_dir)])  # fmt: skip
             t_lqr = timed([*cli, "lqr", "--model", str(fit_dir / "model.npz"), "--track-limit",
                            "0.5", "--out", str(lqr_dir)])  # fmt: skip
-            totals.append(t_fit + t_lqr)
-            print(f"run {r}: fit {t_fit:.2f} s + lqr {t_lqr:.2f} s = {t_fit + t_lqr:.2f} s",
-                  flush=True)  # fmt: skip
-    print(f"median total {np.median(totals):.2f} s over {len(totals)} runs (target < 10 s)")
+            totals.append((t_fit[0] + t_lqr[0], t_fit[1] + t_lqr[1]))
+            print(f"run {r}: wall fit {t_fit[0]:.2f} s + lqr {t_lqr[0]:.2f} s; CPU fit "
+                  f"{t_fit[1]:.2f} s + lqr {t_lqr[1]:.2f} s", flush=True)  # fmt: skip
+    wall, cpu = np.median(np.array(totals), axis=0)
+    print(f"median total over {len(totals)} runs: wall {wall:.2f} s, CPU {cpu:.2f} s "
+          "(target < 10 s); "
+          f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")  # fmt: skip
 
 
 if __name__ == "__main__":
