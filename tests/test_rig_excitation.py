@@ -56,7 +56,8 @@ def test_free_swing_frequency_of_the_plant_matches_the_small_oscillation_limits(
     if friction:
         expected = math.sqrt(p.gravity / p.pole_length)
     else:
-        expected = math.sqrt((p.cart_mass + p.pole_mass) * p.gravity / (p.cart_mass * p.pole_length))
+        total = p.cart_mass + p.pole_mass
+        expected = math.sqrt(total * p.gravity / (p.cart_mass * p.pole_length))
     assert free_swing_frequency(theta, 0.01) == pytest.approx(expected, rel=1e-2)
 
 
