@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
 import tempfile
 import zipfile
 from pathlib import Path
@@ -35,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from koopman_models.io.files import npz_path, write_npz
 from koopman_models.version import VERSION
 
 __all__ = ["CONTROLLER_FORMAT", "CONTROLLER_VERSION", "KINDS", "load_controller", "save_controller"]
@@ -122,9 +122,7 @@ def save_controller(controller: Any, path: str | Path) -> Path:
     ValueError
         For another kind of controller, or options that are not JSON (nothing is written then).
     """
-    path = Path(path)
-    if path.suffix != ".npz":
-        path = path.with_name(path.name + ".npz")
+    path = npz_path(path)
     kind, options, arrays, model = _describe(controller)
     members = dict(arrays)
     if model is not None:
@@ -138,15 +136,7 @@ def save_controller(controller: Any, path: str | Path) -> Path:
         text = json.dumps(header, allow_nan=False)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"cannot save the {kind}: its options are not JSON ({exc})") from exc
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            np.savez(fh, __controller__=np.array(text), **members)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    return write_npz(path, {"__controller__": np.array(text), **members})
 
 
 def _read(path: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:

@@ -27,7 +27,7 @@ import numpy as np
 
 from koopman_models.io.minari import is_minari_dataset, minari_rollouts
 
-__all__ = ["Trajectory", "TrajectoryLike", "as_trajectories", "snapshot_pairs"]
+__all__ = ["Trajectory", "TrajectoryLike", "TrajectoryShape", "as_trajectories", "snapshot_pairs"]
 
 
 def _where(index: int | None) -> str:
@@ -46,8 +46,30 @@ def _check_finite(arr: np.ndarray, what: str, index: int | None) -> None:
         )
 
 
+class TrajectoryShape:
+    """The sizes of a trajectory with ``states`` (T+1, n) and ``inputs`` (T, r) arrays."""
+
+    states: Any
+    inputs: Any
+
+    @property
+    def n_states(self) -> int:
+        """Number of state variables ``n``."""
+        return int(self.states.shape[1])
+
+    @property
+    def n_inputs(self) -> int:
+        """Number of inputs ``r``."""
+        return int(self.inputs.shape[1])
+
+    @property
+    def n_steps(self) -> int:
+        """Number of steps ``T`` (= number of snapshot pairs)."""
+        return int(self.inputs.shape[0])
+
+
 @dataclass(frozen=True, eq=False)
-class Trajectory:
+class Trajectory(TrajectoryShape):
     """One rollout of a controlled system, validated on construction.
 
     Parameters
@@ -122,21 +144,6 @@ class Trajectory:
         object.__setattr__(self, "states", states)
         object.__setattr__(self, "inputs", inputs)
         object.__setattr__(self, "dt", dt)
-
-    @property
-    def n_states(self) -> int:
-        """Number of state variables ``n``."""
-        return int(self.states.shape[1])
-
-    @property
-    def n_inputs(self) -> int:
-        """Number of inputs ``r``."""
-        return int(self.inputs.shape[1])
-
-    @property
-    def n_steps(self) -> int:
-        """Number of steps ``T`` (= number of snapshot pairs)."""
-        return int(self.inputs.shape[0])
 
     def __len__(self) -> int:
         return self.n_steps + 1

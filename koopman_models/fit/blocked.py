@@ -33,6 +33,7 @@ import numpy as np
 import scipy.linalg
 import scipy.linalg.lapack
 
+from koopman_models.data import TrajectoryShape
 from koopman_models.fit.stability import ReducedRows
 
 __all__ = [
@@ -318,24 +319,12 @@ def dask_triangular_factor(
 
 
 @dataclass(frozen=True)
-class DaskTrajectory:
+class DaskTrajectory(TrajectoryShape):
     """A trajectory whose ``states`` (T+1, n) and ``inputs`` (T, r) are Dask arrays."""
 
     states: Any
     inputs: Any
     dt: float = 1.0
-
-    @property
-    def n_states(self) -> int:
-        return int(self.states.shape[1])
-
-    @property
-    def n_inputs(self) -> int:
-        return int(self.inputs.shape[1])
-
-    @property
-    def n_steps(self) -> int:
-        return int(self.inputs.shape[0])
 
 
 def as_dask_trajectories(data: Any) -> list[DaskTrajectory] | None:

@@ -65,7 +65,9 @@ __all__ = [
     "INT_ARRAYS",
     "READABLE_VERSIONS",
     "invalid_file",
+    "npz_path",
     "read_state",
+    "write_npz",
     "write_state",
 ]
 
@@ -113,9 +115,7 @@ def write_state(state: Mapping[str, Any], path: str | Path) -> Path:
     ValueError
         If ``config`` is not JSON-serialisable (nothing is written then).
     """
-    path = Path(path)
-    if path.suffix != ".npz":
-        path = path.with_name(path.name + ".npz")
+    path = npz_path(path)
     arrays = {k: np.asarray(v) for k, v in state["arrays"].items()}
     config = {
         "format": FORMAT_NAME,
@@ -129,11 +129,24 @@ def write_state(state: Mapping[str, Any], path: str | Path) -> Path:
     except (TypeError, ValueError) as exc:
         msg = f"cannot save the model: its configuration is not serialisable ({exc})"
         raise ValueError(msg) from exc
-    # Temporary file in the target folder (same file system), then an atomic rename.
+    return write_npz(path, {"__config__": np.array(text), **arrays})
+
+
+def npz_path(path: str | Path) -> Path:
+    """``path`` with ``.npz`` appended when it has another suffix (as ``np.savez`` does)."""
+    path = Path(path)
+    return path if path.suffix == ".npz" else path.with_name(path.name + ".npz")
+
+
+def write_npz(path: str | Path, members: Mapping[str, np.ndarray]) -> Path:
+    """``members`` written to ``path`` as an ``.npz`` archive, atomically: a temporary file in
+    the target folder (same file system) with the mode ``open()`` would give, then one rename;
+    on any failure nothing is left and an existing file keeps its content."""
+    path = Path(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as fh:
-            np.savez(fh, __config__=np.array(text), **arrays)
+            np.savez(fh, **members)
         os.chmod(tmp, 0o666 & ~_umask())  # mkstemp's 0600 -> the mode open() would give
         os.replace(tmp, path)
     except BaseException:
