@@ -11,6 +11,7 @@ import argparse
 import math
 import tempfile
 from pathlib import Path
+from typing import Any
 
 __all__ = [
     "add_force",
@@ -23,11 +24,19 @@ __all__ = [
 ]
 
 
-def _int(text: str) -> int:
+def _parsed(text: str, kind: type, what: str) -> Any:
     try:
-        return int(text)
+        return kind(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+        raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
+
+
+def _int(text: str) -> int:
+    return _parsed(text, int, "an integer")
+
+
+def _float(text: str) -> float:
+    return _parsed(text, float, "a number")
 
 
 def positive_int(text: str) -> int:
@@ -44,13 +53,6 @@ def nonnegative_int(text: str) -> int:
     if value < 0:
         raise argparse.ArgumentTypeError(f"must be a non-negative integer, got {value}")
     return value
-
-
-def _float(text: str) -> float:
-    try:
-        return float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
 
 
 def positive_float(text: str) -> float:
