@@ -3,7 +3,8 @@
 Single env: steps/s through ``gym.make`` (same wrapper stack for both), random actions, resets
 included. Vector env: env-steps/s of CartPendulumVectorEnv against CartPoleVectorEnv at
 ``--num-envs`` envs, actions sampled once beforehand so both time only ``step``. Prints both ratios
-(targets: single >= 0.5, vector >= 0.25).
+(targets: single >= 0.5, vector >= 1.0; the vector env steps RK4, four derivative evaluations a
+step, where CartPoleVectorEnv steps Euler: docs/benchmarks.md, "Vector env").
 
     python scripts/bench_env.py --seconds 3 --num-envs 1024
 """
@@ -93,7 +94,8 @@ def main(argv: list[str] | None = None) -> None:
         f"vector  CartPendulumVectorEnv {vours:14,.0f} env-steps/s   "
         f"CartPoleVectorEnv {vcart:14,.0f} env-steps/s  ({args.num_envs} envs)"
     )
-    print(f"vector  ratio {vours / vcart:.2f}  (target >= 0.25)")
+    verdict = "met" if vours >= vcart else "not met"
+    print(f"vector  ratio {vours / vcart:.2f}  (target >= 1.0: {verdict})")
 
 
 if __name__ == "__main__":
