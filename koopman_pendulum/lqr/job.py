@@ -51,8 +51,6 @@ def run(args: argparse.Namespace) -> int:
     from koopman_pendulum.lqr import stages
     from koopman_pendulum.lqr.figures import plot_trajectories
     from koopman_pendulum.lqr.report import write_outputs
-    from koopman_pendulum.reporting import atomic_path
-    from pendulum_env.control_data import collect_upright_rollouts, split_rollouts
 
     t0 = time.perf_counter()
     cfg = config_for(args)
@@ -60,35 +58,8 @@ def run(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
 
     # 1-2. data and model
-    rollouts = collect_upright_rollouts(cfg.n_rollouts, seed=args.seed)
-    train, val, test = split_rollouts(rollouts)
-    model, label, sweeps, test_score = stages.select_model(
-        train,
-        stages.windows(val, cfg.window),
-        stages.windows(test, cfg.window),
-        cfg,
-        args.n_jobs,
-    )
-    with atomic_path(out / "model.npz") as tmp:
-        model.save(tmp)
-    for name, res in sweeps.items():
-        with atomic_path(out / f"sweep_{name}.csv") as tmp:
-            res.to_csv(tmp)
-    row = sweeps[label].best_row
-    model_info = {
-        "embedding": label,
-        "family": row["family"],
-        "p": row["p"],
-        "q": row["q"],
-        "n_observables": int(model.n_observables_),
-        "spectral_radius": float(model.spectral_radius()),
-        "val_mean_abs_25": float(row["val_mean_abs"]),
-        "test_mean_abs_25": float(test_score["mean_abs"]),
-        "test_max_abs_25": float(test_score["max_abs"]),
-        "n_train_rollouts": len(train),
-        "n_train_pairs": int(sum(len(u) for _, u, _ in train)),
-    }
-    print(f"model: {model_info}  ({time.perf_counter() - t0:.1f} s)")
+    model, label, sweeps, model_info = _selected_model(args, cfg, out)
+    print(f"model: {_one_line(model_info)}  ({time.perf_counter() - t0:.1f} s)")
 
     # 3. controllers
     controllers, design_errors, b_info = stages.design_controllers(model, label, sweeps)
@@ -135,6 +106,53 @@ def run(args: argparse.Namespace) -> int:
     print(f"default Koopman LQR design: {best_design}; outputs in {out}")
     print(f"elapsed {time.perf_counter() - t0:.1f} s")
     return 0
+
+
+def _selected_model(
+    args: argparse.Namespace, cfg: Any, out: Path
+) -> tuple[Any, str, dict[str, Any], dict[str, Any]]:
+    """Rollouts around the upright, the validation-selected model (saved with its sweeps into
+    ``out``): ``(model, embedding label, sweeps, model summary)``."""
+    from koopman_pendulum.lqr import stages
+    from koopman_pendulum.reporting import atomic_path
+    from pendulum_env.control_data import collect_upright_rollouts, split_rollouts
+
+    rollouts = collect_upright_rollouts(cfg.n_rollouts, seed=args.seed)
+    train, val, test = split_rollouts(rollouts)
+    model, label, sweeps, test_score = stages.select_model(
+        train,
+        stages.windows(val, cfg.window),
+        stages.windows(test, cfg.window),
+        cfg,
+        args.n_jobs,
+    )
+    with atomic_path(out / "model.npz") as tmp:
+        model.save(tmp)
+    for name, res in sweeps.items():
+        with atomic_path(out / f"sweep_{name}.csv") as tmp:
+            res.to_csv(tmp)
+    row = sweeps[label].best_row
+    info = {
+        "embedding": label,
+        "family": row["family"],
+        "p": row["p"],
+        "q": row["q"],
+        "n_observables": int(model.n_observables_),
+        "spectral_radius": float(model.spectral_radius()),
+        "val_mean_abs_25": float(row["val_mean_abs"]),
+        "test_mean_abs_25": float(test_score["mean_abs"]),
+        "test_max_abs_25": float(test_score["max_abs"]),
+        "n_train_rollouts": len(train),
+        "n_train_pairs": int(sum(len(u) for _, u, _ in train)),
+    }
+    return model, label, sweeps, info
+
+
+def _one_line(info: dict[str, Any]) -> str:
+    """``key value`` pairs, numbers to their precision."""
+    from koopman_pendulum.numbers import fmt
+
+    return ", ".join(f"{k} {fmt(v) if isinstance(v, float) else v}" for k, v in info.items())
 
 
 if __name__ == "__main__":
