@@ -1,5 +1,5 @@
 """Sanity anchor: env steps for the project's PPO / SAC to reach a return of 950 on MuJoCo
-``InvertedPendulum-v5`` (issue 12 target: SAC ≤ 25 k, PPO ≤ 35 k on ≥ 4 of 5 seeds).
+``InvertedPendulum-v5`` (target: SAC ≤ 25 k, PPO ≤ 35 k on ≥ 4 of 5 seeds).
 
     python scripts/bench_rl_anchor.py --algos sac ppo --seeds 0 1 2 3 4 --out results/anchor.json
 

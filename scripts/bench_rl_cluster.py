@@ -1,6 +1,6 @@
 """Wall time of ``koopman-pendulum rl --quick`` in one local process and through a Dask
-``LocalCluster`` of K single-threaded worker processes, measured in the same run (issue 12
-target: ≤ 150 s through a 2-worker cluster).
+``LocalCluster`` of K single-threaded worker processes, measured in the same run (target:
+≤ 150 s through a 2-worker cluster).
 
     python scripts/bench_rl_cluster.py --workers 2 --repeats 2
 

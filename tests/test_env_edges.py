@@ -1,4 +1,4 @@
-"""Edge cases of issue 13 (item 7): clear errors and gymnasium's warnings at the envs' edges."""
+"""Edge cases: clear errors and gymnasium's warnings at the envs' edges."""
 
 from __future__ import annotations
 

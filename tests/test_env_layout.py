@@ -1,4 +1,4 @@
-"""The public pieces issue 9 gave pendulum_env: kernel, task hooks, shared helpers, constants,
+"""The public pieces of pendulum_env: kernel, task hooks, shared helpers, constants,
 the rollout type."""
 
 from __future__ import annotations

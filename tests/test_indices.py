@@ -185,7 +185,7 @@ def test_count_with_limit_stops_early_and_the_refusal_says_so():
 
 
 # --------------------------------------------------------------------------------------------
-# issue 13, item 1: huge p is bounded and refused without materialising p numbers
+# huge p is bounded and refused without materialising p numbers
 # --------------------------------------------------------------------------------------------
 def _run_isolated(code: str, timeout: float = 20.0) -> dict:
     """Run ``code`` (which prints one JSON line) in a fresh interpreter of this worktree.

@@ -190,7 +190,7 @@ def test_load_model_errors(fitted, tmp_path, data) -> None:
         load_model(broken)
 
 
-# -- dt (issue 13 b, c) ----------------------------------------------------------------------
+# -- dt -------------------------------------------------------------------------------------
 
 
 def test_score_and_sweep_refuse_another_dt(fitted, data) -> None:

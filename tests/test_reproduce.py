@@ -176,7 +176,7 @@ FIXTURE_TOLERANCES = {"kalman": (1e-2, 1e-3), "default": (1e-6, 1e-5)}
 def test_results_csv_equals_the_committed_fixture(run_dir):
     """Refactors keep the numbers: the quick run (seed 3) equals the fixture written before them.
 
-    The last 24 rows (table ``variants``, issue 10) were appended to the fixture when section 8
+    The last 24 rows (table ``variants``) were appended to the fixture when section 8
     was added; the rows before them are unchanged.
 
     Text cells (bases, selections, statuses) must match exactly. Numbers are compared with the

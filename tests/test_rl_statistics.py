@@ -1,4 +1,4 @@
-"""koopman_pendulum.rl.statistics: IQM, bootstrap intervals, steps to 95 %, the issue-12 ratio."""
+"""koopman_pendulum.rl.statistics: IQM, bootstrap intervals, steps to 95 %, the step ratio."""
 
 from __future__ import annotations
 

@@ -3,7 +3,7 @@
 Open loop from near the upright under ``0.3 sin(2π t)``: the real balance env leaves the angle
 band after 48-73 steps; the surrogate built on the default grid's selection (here a sub-grid of
 it, p 3-4 in two families, for time) must terminate at the same step, in the same state, where a
-plain lifted trig fit (the issue's example) falls 15-40 steps early at 20-33 rad/s.
+plain lifted trig fit falls 15-40 steps early at 20-33 rad/s.
 """
 
 from __future__ import annotations
