@@ -70,8 +70,10 @@ from koopman_models.fit.blocked import (
     as_dask_trajectories,
     blocked_factorization,
     blocked_recovery,
+    check_blocked_options,
     default_block_rows,
     is_dask_array,
+    reduction_key,
 )
 from koopman_models.fit.least_squares import (
     DEFAULT_DEPENDENCY_TOL,
@@ -365,6 +367,7 @@ class PQEDMD(ParamsMixin):
         *,
         block_rows: int | None = None,
         client: Any = None,
+        reductions: dict[Any, Any] | None = None,
     ) -> PQEDMD:
         """Fit the predictor on training trajectories.
 
@@ -378,10 +381,16 @@ class PQEDMD(ParamsMixin):
         block_rows : int, optional
             Fit blocked (:mod:`koopman_models.fit.blocked`): lift and reduce this many snapshot
             pairs at a time, memory independent of the number of pairs; the same model as the
-            in-memory fit to rounding. Not with ``prune``, ``multistep``, a data-aware
-            ``stabilize`` or ``scaling="standard"``. Default: in memory (numpy data).
+            in-memory fit to rounding (the stable fits too, on the reduced pairs). Not with
+            ``prune``, ``multistep`` or ``scaling="standard"``. Default: in memory (numpy
+            data).
         client : distributed.Client, optional
             Scheduler of a Dask-backed fit (default: Dask's current one).
+        reductions : dict, optional
+            A cache of blocked reductions shared by fits on the same ``trajectories`` (the
+            same objects), filled and read by a blocked fit: fits that differ only in
+            stabilisation, ridge, dependency tolerance or predictor lift the data once (a
+            sweep's variants of a basis).
 
         Returns
         -------
@@ -400,7 +409,7 @@ class PQEDMD(ParamsMixin):
         cfg = check_params(self.get_params(), n, r)
         blocked = block_rows is not None or dask_trajs is not None
         if blocked:
-            self._check_blocked(cfg, block_rows, dask_trajs is not None)
+            check_blocked_options(self.get_params(), cfg, block_rows, dask_trajs is not None)
         if dask_trajs is None:
             trajs = with_mirror_images(trajs, cfg["symmetry"], cfg["trig"])
         functions = dict(self.functions) if self.functions else None
@@ -412,9 +421,11 @@ class PQEDMD(ParamsMixin):
         replace = self.trig_mode == "replace" and bool(cfg["trig"])
         target_rows = None if replace else state_rows(embedding, n)
         if blocked:
+            key = reduction_key(self.get_params(), trajectories, alpha_set, cfg, block_rows)
             lin, keep, basis, c_mat, recovery, scaler, t_range, fit_info = self._blocked_fit(
-                trajs, embedding, alpha_set, target_rows, cfg, block_rows, client
-            )
+                trajs, embedding, alpha_set, target_rows, cfg, block_rows, client,
+                reductions, key,
+            )  # fmt: skip
             n_independent, pruned = int(keep.sum()), np.zeros((0, alpha_set.shape[1]), int)
         else:
             data = lift_training_data(trajs, embedding, cfg["family_obj"], alpha_set, self.scaling)
@@ -475,27 +486,6 @@ class PQEDMD(ParamsMixin):
         require_enough_pairs(n_pairs, spec.size(), r, cfg["bilinear"])
         return spec.build()
 
-    def _check_blocked(self, cfg: Mapping[str, Any], block_rows: Any, dask_data: bool) -> None:
-        """ValueError on the options a blocked fit does not have (see fit/blocked.py)."""
-        if block_rows is not None and (isinstance(block_rows, bool) or int(block_rows) < 1):
-            raise ValueError(f"block_rows must be a positive integer, got {block_rows!r}")
-        unsupported = [
-            name
-            for name, used in (
-                ("prune", self.prune is not None),
-                ("multistep", cfg["multistep"] is not None),
-                ("stabilize", cfg["stabilize"] in (*STABLE_FIT_METHODS, "soc")),
-                ("scaling='standard'", self.scaling == "standard"),
-                ("symmetry with Dask data", dask_data and cfg["symmetry"] is not None),
-            )
-            if used
-        ]
-        if unsupported:
-            raise ValueError(
-                f"a blocked fit (block_rows or Dask data) does not support {unsupported}; fit "
-                "in memory (numpy data, block_rows=None)"
-            )
-
     def _blocked_fit(
         self,
         trajs: Sequence[Any],
@@ -505,8 +495,10 @@ class PQEDMD(ParamsMixin):
         cfg: Mapping[str, Any],
         block_rows: int | None,
         client: Any,
+        reductions: dict[Any, Any] | None = None,
+        reduction_key: Any = None,
     ) -> tuple[Any, ...]:
-        """The one-step fit from blocks of lifted pairs, its recovery ``C`` and a data-free
+        """The one-step fit from blocks of lifted pairs, its recovery ``C`` and the
         stabilisation (:mod:`koopman_models.fit.blocked`)."""
         const0 = int(np.flatnonzero(~alpha_set.any(axis=1))[0])
         protected = np.abs(alpha_set).sum(axis=1) == 1
@@ -516,9 +508,9 @@ class PQEDMD(ParamsMixin):
             "tol": float(self.dependency_tol),
             "bilinear_constant": const0 if cfg["bilinear"] else None,
         }
-        fac, lifter, e_range = blocked_factorization(
+        fac, lifter, e_range, reduced = blocked_factorization(
             trajs, embedding, cfg["family_obj"], alpha_set, self.scaling, qr_args, block_rows,
-            client,
+            client, reductions, reduction_key,
         )  # fmt: skip
         independent = np.flatnonzero(fac.keep)
         fac.project_targets(None, independent)
@@ -543,10 +535,10 @@ class PQEDMD(ParamsMixin):
                 blocked_recovery(lifter, lin.kept, trajs, target_rows, rows),
                 "projection",
             )
-        if cfg["stabilize"] is not None:  # data-free: A only
+        if cfg["stabilize"] is not None:  # the stable fits on the reduced pairs
             lin = stabilized(
-                lin, None, None, np.zeros((0, trajs[0].n_inputs)), cfg["stabilize"],
-                self.stabilize_kw, cfg["alpha"], fit_info, False,
+                lin, None, None, None, cfg["stabilize"], self.stabilize_kw, cfg["alpha"],
+                fit_info, cfg["bilinear"], reduced=reduced,
             )  # fmt: skip
         t_range = scaled_range(lifter.scaler, e_range)
         return lin, fac.keep, basis, c_mat, recovery, lifter.scaler, t_range, fit_info

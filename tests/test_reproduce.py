@@ -55,6 +55,14 @@ def test_markdown_has_every_section_and_labels(run_dir):
         assert heading in md
     assert HONEST in md and PAPER_STYLE in md
     assert "0.1712" in md and "1.31" in md  # the paper's numbers stand beside ours
+    assert "2.4686" in md and "1.3100" not in md  # as published, without invented zeros
+
+
+def test_markdown_numbers_have_at_most_six_significant_digits(run_dir):
+    from tests._report_checks import overprecise_numbers
+
+    md = (run_dir / "results.md").read_text(encoding="utf-8")
+    assert overprecise_numbers(md) == []
 
 
 def test_csv_parses_with_expected_columns(run_dir):
@@ -168,7 +176,7 @@ FIXTURE_TOLERANCES = {"kalman": (1e-2, 1e-3), "default": (1e-6, 1e-5)}
 def test_results_csv_equals_the_committed_fixture(run_dir):
     """Refactors keep the numbers: the quick run (seed 3) equals the fixture written before them.
 
-    The last 24 rows (table ``variants``, issue 10) were appended to the fixture when section 8
+    The last 24 rows (table ``variants``) were appended to the fixture when section 8
     was added; the rows before them are unchanged.
 
     Text cells (bases, selections, statuses) must match exactly. Numbers are compared with the

@@ -94,6 +94,9 @@ ExtraScores = Callable[[Any, Mapping[str, Any]], Mapping[str, Any]]
 STRESS_SOURCES: tuple[str, ...] = ("validation", "train", "mirrored")
 #: The sweep's default: all of them.
 DEFAULT_STRESS: tuple[str, ...] = STRESS_SOURCES
+#: Lifted values of one batch of stress rollouts (8 MiB floats = 64 MiB): long logs give
+#: thousands of validation windows, whose lifted rollouts at once took 2 GB at 1 M rows.
+STRESS_BATCH_FLOATS: int = 8 * 2**20
 
 
 def state_deviations(
@@ -176,11 +179,72 @@ class StressRollouts:
     ) -> np.ndarray:
         """Largest ``|x̂_j - c_j| / w_j`` of every rollout over its own length, shape (B,);
         inf where a rollout is non-finite; for the states ``angles`` the difference is wrapped
-        to ``[-π, π)``."""
+        to ``[-π, π)``. The rollouts run in batches of at most :data:`STRESS_BATCH_FLOATS`
+        lifted values (a lifted rollout holds ``(B, T+1, d)``)."""
+        out = np.empty(self.x0.shape[0])
+        for sl in self._batches(model, 1):
+            with np.errstate(all="ignore"):
+                x_hat = np.asarray(model.predict(self.x0[sl], self.inputs[sl]), dtype=float)
+            out[sl] = self._largest(x_hat, self.n_steps[sl], center, width, angles)
+        return out
+
+    def deviations_by_margin(
+        self,
+        model: Any,
+        margins: Sequence[float],
+        center: np.ndarray,
+        width: np.ndarray,
+        angles: Sequence[int] = (),
+    ) -> list[np.ndarray]:
+        """:meth:`deviations` of a re-lifted ``model`` with each clipping margin of ``margins``
+        (none None), from one rollout of the batch repeated per margin with a box per rollout.
+
+        The same numbers as one :meth:`deviations` per margin (a column's arithmetic in the
+        batched rollout does not depend on the other columns), for one loop over the time steps
+        instead of one per margin: the loop's cost is per step, hardly per rollout.
+        """
+        from koopman_models.predict.relift import StepLifter, relifted_rollout
+
+        k = len(margins)
+        out = [np.empty(self.x0.shape[0]) for _ in margins]
+        for sl in self._batches(model, k):
+            x0, inputs, n_steps = self.x0[sl], self.inputs[sl], self.n_steps[sl]
+            nb = len(x0)
+            boxes = [np.repeat(model.relift_box(mu)[:, :, None], nb, axis=2) for mu in margins]
+            lifter = StepLifter(
+                model.embedding_, model.scaling_, model.basis_, np.concatenate(boxes, axis=2)
+            )
+            x0_all, u_all = np.tile(x0, (k, 1)), np.tile(inputs, (k, 1, 1))
+            with np.errstate(all="ignore"):
+                x_hat = relifted_rollout(
+                    lifter, x0_all, u_all, model.A_, model.B_, model.N_, model.C_
+                )
+            for i in range(k):
+                part = x_hat[i * nb : (i + 1) * nb]
+                out[i][sl] = self._largest(part, n_steps, center, width, angles)
+        return out
+
+    def _batches(self, model: Any, copies: int) -> list[slice]:
+        """Slices of the rollouts so that ``copies`` lifted copies of a batch hold at most
+        :data:`STRESS_BATCH_FLOATS` values."""
+        n_steps = self.inputs.shape[1]
+        d = int(np.asarray(getattr(model, "A_", np.zeros((1, 1)))).shape[0])
+        per = (n_steps + 1) * max(d, self.x0.shape[1]) * copies
+        batch = max(1, STRESS_BATCH_FLOATS // per)
+        return [slice(a, a + batch) for a in range(0, self.x0.shape[0], batch)]
+
+    @staticmethod
+    def _largest(
+        x_hat: np.ndarray,
+        n_steps: np.ndarray,
+        center: np.ndarray,
+        width: np.ndarray,
+        angles: Sequence[int],
+    ) -> np.ndarray:
+        """Largest deviation of every rollout of ``x_hat`` (B, T+1, n) over its own length."""
         with np.errstate(all="ignore"):
-            x_hat = np.asarray(model.predict(self.x0, self.inputs), dtype=float)
             dev = state_deviations(x_hat, center, width, angles)  # (B, T+1, n)
-        valid = np.arange(x_hat.shape[1])[None, :] <= self.n_steps[:, None]  # (B, T+1)
+        valid = np.arange(x_hat.shape[1])[None, :] <= n_steps[:, None]  # (B, T+1)
         dev = np.where(valid[:, :, None], dev, 0.0)
         dev = np.where(np.isfinite(dev), dev, np.inf)
         return dev.max(axis=(1, 2))
@@ -277,15 +341,24 @@ class StabilityRule:
             return True
         return False
 
-    def judge(self, model: Any, out: dict[str, Any], radius: float | None = None) -> None:
+    def judge(
+        self,
+        model: Any,
+        out: dict[str, Any],
+        radius: float | None = None,
+        deviations: np.ndarray | None = None,
+    ) -> None:
         """Set ``spectral_radius``, ``long_max_dev``, ``status`` and ``stable`` in ``out``.
 
         ``out`` holds the validation errors ``val_mean_abs`` / ``val_max_abs`` already;
-        ``radius``: the model's spectral radius when known.
+        ``radius``: the model's spectral radius when known; ``deviations``: the model's
+        :meth:`StressRollouts.deviations` when known.
         """
         if self.unstable_by_spectrum(model, out, radius):
             return
-        dev = float(self.stress.deviations(model, self.center, self.width, self.angles).max())
+        if deviations is None:
+            deviations = self.stress.deviations(model, self.center, self.width, self.angles)
+        dev = float(deviations.max())
         out["long_max_dev"] = dev
         finite = bool(np.isfinite(out["val_mean_abs"]) and np.isfinite(out["val_max_abs"]))
         out["status"] = "ok" if finite and dev <= self.divergence_factor else "diverged"
@@ -331,16 +404,18 @@ def evaluate_group(
     extra_scores: ExtraScores | None = None,
     reserved: Sequence[str] = (),
     judge: bool = True,
+    fit_kw: Mapping[str, Any] | None = None,
 ) -> list[tuple[dict[str, Any], dict[str, Any], Any]]:
     """Fit the model of ``configs[0]`` once and evaluate it with every config's
     ``relift_margin`` (the configs must differ in nothing else; one BLAS thread).
 
     Returns, per config, ``(result, extra, model)`` as :func:`evaluate_candidate`; the fit time
     (of the one shared fit) is on every result. ``judge=False``: rule 1 only (module doc).
+    ``fit_kw``: keywords of ``fit`` (e.g. ``block_rows``).
     """
     t0 = time.perf_counter()
     try:
-        fitted = make_model(configs[0]).fit(train)
+        fitted = make_model(configs[0]).fit(train, **dict(fit_kw or {}))
     except (ValueError, np.linalg.LinAlgError, FloatingPointError) as exc:
         results = []
         for size in n_initials:
@@ -351,9 +426,10 @@ def evaluate_group(
         return results
     fit_time = time.perf_counter() - t0
     radius = float(fitted.spectral_radius())  # one per fit: the margin does not change A
+    devs = _stress_by_margin(rule, fitted, configs) if judge else None
     results = []
     unclipped: dict[str, float] | None = None  # the scores of a smaller margin that never clipped
-    for config, size in zip(configs, n_initials, strict=True):
+    for idx, (config, size) in enumerate(zip(configs, n_initials, strict=True)):
         model = _with_margin(fitted, config.get("relift_margin", fitted.relift_margin))
         out = _empty_result(size)
         out["fit_time"] = fit_time
@@ -366,13 +442,28 @@ def evaluate_group(
                 m = model.relift_margin
                 unclipped = {"margin": m, "mean": out["val_mean_abs"], "max": out["val_max_abs"]}
         if judge:
-            rule.judge(model, out, radius)
+            rule.judge(model, out, radius, None if devs is None else devs[idx])
         elif not rule.unstable_by_spectrum(model, out, radius):
             out["long_max_dev"] = math.nan
             out["status"] = "unchecked"
         extra = _extra(extra_scores, model, config, out, reserved)
         results.append((out, extra, model if keep_models else None))
     return results
+
+
+def _stress_by_margin(
+    rule: StabilityRule, fitted: Any, configs: Sequence[Mapping[str, Any]]
+) -> list[np.ndarray] | None:
+    """The stress deviations of every config's margin of one re-lifted fit, from one batched
+    rollout (:meth:`StressRollouts.deviations_by_margin`); None for a single config, a lifted
+    fit, a margin without a clipping box or a single stress rollout (then judged one by one:
+    one rollout alone takes a matrix-vector product, rounded otherwise than a batch)."""
+    if len(configs) < 2 or fitted.predictor != "relifted" or len(rule.stress.x0) < 2:
+        return None
+    margins = [c.get("relift_margin", fitted.relift_margin) for c in configs]
+    if any(mu is None or fitted.relift_box(mu) is None for mu in margins):
+        return None
+    return rule.stress.deviations_by_margin(fitted, margins, rule.center, rule.width, rule.angles)
 
 
 def evaluate_candidate(
@@ -415,12 +506,13 @@ def check_group(
     train: list[Trajectory],
     rule: StabilityRule,
     model: Any = None,
+    fit_kw: Mapping[str, Any] | None = None,
 ) -> list[tuple[dict[str, Any], Any]]:
     """Rule 2 for ``"unchecked"`` candidates that share one fit (as in :func:`evaluate_group`):
     per config, ``(columns to update, fitted model with that config's margin)``. The model is
     refitted from ``configs[0]`` when not given (the fit is deterministic)."""
     if model is None:
-        model = make_model(configs[0]).fit(train)
+        model = make_model(configs[0]).fit(train, **dict(fit_kw or {}))
     radius = float(model.spectral_radius())
     checked = []
     for config, result in zip(configs, results, strict=True):
