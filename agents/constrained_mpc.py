@@ -36,12 +36,11 @@ columns), so the solver is set up once and only its numbers are updated; it is w
 with the previous solution. ``rho`` is a trust region (the linearisation is valid near the
 nominal plan).
 
-Timing (defaults: horizon 120 steps = 1.2 s in 24 blocks, d = 20-50 bilinear model): median
-control step **5.1 ms CPU on one core** (:data:`MEASURED_STEP_TIME`; target ≤ 10 ms met, goal
-≤ 1 ms not met; 3.4 ms measured earlier on a less loaded machine). Of one step, about 1.4 ms is
-the sequential re-lifted rollout (120 steps of ~12 µs of numpy calls), 0.5 ms the Jacobians,
-0.5 ms the condensing and 0.8 ms OSQP; the 1 ms goal would need a compiled rollout or a
-shorter horizon.
+Timing: one control step of the defaults (horizon 120 steps in 24 blocks, a bilinear model of
+d = 20-50) takes a few milliseconds of CPU on one core, most of it the sequential re-lifted
+rollout, then the Jacobians, the condensing and OSQP; the measurements are in
+``docs/benchmarks.md`` ("Swing-up"), and ``history["p99_step_cpu_time"]`` of
+:func:`agents.learn_swingup` reports every run's own.
 """
 
 from __future__ import annotations
@@ -58,16 +57,7 @@ from numpy.typing import NDArray
 from agents.koopman_dynamics import KoopmanDynamics
 from agents.policy import StatePolicy
 
-__all__ = ["MEASURED_STEP_TIME", "ConstrainedKoopmanMPC", "MPCPlan", "problem_defect"]
-
-#: Median control-step time [s] of the defaults on one core: CPU time of the control thread
-#: (``time.thread_time``), the median over the MPC episodes of the 15 benchmark runs of
-#: :func:`agents.learn_swingup` (nominal, encoders + Kalman, other rig; seeds 0-4; 2026-12-20;
-#: per-run medians 3.0-6.5 ms). Measured on a 2-core machine shared with 3-4 other jobs (load
-#: 4-6), where one step's CPU time rises with the contention (3.4 ms on 2026-12-15 under a lighter
-#: load) and its wall time reached about 11 ms. Target ≤ 10 ms: met; goal ≤ 1 ms: not met (the
-#: module docstring says where the time goes).
-MEASURED_STEP_TIME = 5.1e-3
+__all__ = ["ConstrainedKoopmanMPC", "MPCPlan", "problem_defect"]
 
 _INF = 1e20
 #: Which state weights enter quadratically (x, v, ω); θ enters through 1 − cos θ.

@@ -44,26 +44,11 @@ judge success (``max |θ|`` and the hold are reported on it), never for learning
 Deterministic per ``seed`` (the env is reset with seeds derived from it; the fits and OSQP are
 deterministic).
 
-Measured before the derived settings and the smoothed fits (5 seeds each, real env steps to
-success and recovery from rest of the final controller, :func:`agents.rest_recovery.recovery_sweep`
-over its 30 default angles; 2026-12-20, ``koopman-pendulum swingup --seed N [--encoder |
---env-kwargs ...]``; other rig: pole 0.25 m, 0.06 kg, cart friction 9 N·s/m; the current
-figures, nominal and on randomized rigs, are printed by ``scripts/bench_swingup_rigs.py`` and
-kept in ``docs/benchmarks.md``):
-
-==========================  ========================  ======  =======  ================
-rig                         steps per seed 0-4        median  success  recovery (of 30)
-==========================  ========================  ======  =======  ================
-nominal (target 5000)       2798 2581 2800 2959 2458  2798    5/5      30 30 30 30 30
-encoders + Kalman (8000)    4546 3179 5683 5819 3448  4546    5/5      0 4 11 0 0
-other rig (8000)            1717 1650 1893 1823 1741  1741    5/5      29 25 30 21 28
-==========================  ========================  ======  =======  ================
-
-One successful episode costs about 800 steps by itself (about 3 s of swing-up, then the 5 s
-hold) and the excitation 400, so PILCO's 1750 leaves room for at most one short failed catch;
-the failed catches are what the extra iterations pay for (the rod reaches the top with too much
-speed, or the cart arrives at the track constraint while balancing, on a model that has seen
-little of the upright yet).
+Measured steps to success, recovery from rest and the hold, on the nominal rig, through
+encoders + Kalman and on randomized rigs: ``docs/benchmarks.md`` ("Swing-up"), printed by
+``scripts/bench_swingup_rigs.py``. One successful episode costs about 800 steps by itself (about
+3 s of swing-up, then the 5 s hold) and the excitation 400, so PILCO's 1750 leaves room for at
+most one short failed catch.
 """
 
 from __future__ import annotations
