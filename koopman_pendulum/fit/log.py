@@ -1,23 +1,25 @@
 """Reading a rig's log: CSV or Parquet columns as float arrays, with errors that name the row.
 
-A log has one row per sample and a header of column names. :func:`read_columns` returns the
-requested columns as float64 arrays (the episode column as text) and a :class:`RowNames` that
-turns a sample index back into the row as the user sees it in the file: ``line 7`` of a CSV
-(the header is line 1), ``row 6`` of a Parquet table (data rows counted from 1). Every problem is
-a :class:`LogError` (a ``ValueError``) with a one-line message.
+A log has one row per sample and a header of column names. :func:`iter_chunks` yields the
+requested columns a chunk of rows at a time, as float64 arrays (the episode column as text),
+with a :class:`RowNames` that turns a sample index back into the row as the user sees it in the
+file: ``line 7`` of a CSV (the header is line 1), ``row 6`` of a Parquet table (data rows
+counted from 1), ``part-01.parquet row 6`` in a folder of Parquet files. Every problem is a
+:class:`LogError` (a ``ValueError``) with a one-line message.
 """
 
 from __future__ import annotations
 
+import bisect
 import csv
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TextIO
+from typing import Any, TextIO
 
 import numpy as np
 
-__all__ = ["LogError", "RowNames", "parse_numbers", "read_columns"]
+__all__ = ["Chunk", "LogError", "RowNames", "iter_chunks", "parse_numbers", "read_columns"]
 
 #: File suffixes read as Parquet (anything else is read as CSV).
 PARQUET_SUFFIXES = (".parquet", ".pq")
@@ -41,12 +43,33 @@ class LogError(ValueError):
 class RowNames:
     """Names of samples as rows of the file: ``line N`` (CSV) or ``row N`` (Parquet)."""
 
-    #: file line (CSV) or 1-based data row (Parquet) of each sample
+    #: file line (CSV) or 1-based data row (Parquet) of each sample; for a folder of Parquet
+    #: files, the rows are counted across the files in order
     numbers: np.ndarray
     word: str
+    #: for a folder: ``(rows before the file, file name)`` of each file, in order
+    files: tuple[tuple[int, str], ...] = ()
 
     def __call__(self, index: int) -> str:
-        return f"{self.word} {int(self.numbers[index])}"
+        return self.name(int(self.numbers[index]))
+
+    def name(self, number: int) -> str:
+        """The row ``number`` (as in :attr:`numbers`) as the user finds it."""
+        if not self.files:
+            return f"{self.word} {number}"
+        k = bisect.bisect_left([first for first, _ in self.files], number) - 1
+        first, file = self.files[k]
+        return f"{file} {self.word} {number - first}"
+
+    def subset(self, numbers: np.ndarray) -> RowNames:
+        """The names of other rows of the same log."""
+        return RowNames(numbers, self.word, self.files)
+
+
+#: One chunk of a log: its columns and the names of its rows.
+Chunk = tuple[dict[str, np.ndarray], RowNames]
+#: An opened Parquet file and its path.
+ParquetSource = tuple[Any, Path]
 
 
 def parse_numbers(cells: np.ndarray, column: str, rows: RowNames, *, finite: bool = True):
@@ -134,33 +157,24 @@ class _ChunkedColumns:
         self.names, self.text = names, text
         self.cells: dict[str, list[str]] = {n: [] for n in names}
         self.lines: list[int] = []
-        self.parts: dict[str, list[np.ndarray]] = {n: [] for n in names}
-        self.line_parts: list[np.ndarray] = []
 
-    def add(self, cells: list[str], line: int) -> None:
+    def add(self, cells: list[str], line: int) -> bool:
+        """Add one row; whether a chunk is full (then :meth:`take` it)."""
         for name, cell in zip(self.names, cells, strict=True):
             self.cells[name].append(cell)
         self.lines.append(line)
-        if len(self.lines) >= CHUNK_ROWS:
-            self.flush()
+        return len(self.lines) >= CHUNK_ROWS
 
-    def flush(self) -> None:
-        if not self.lines:
-            return
-        rows = RowNames(np.asarray(self.lines), "line")
+    def take(self) -> tuple[dict[str, np.ndarray], RowNames]:
+        """The rows added since the last call, parsed (a bad cell named by its line)."""
+        rows = RowNames(np.asarray(self.lines, dtype=np.int64), "line")
+        columns = {}
         for name in self.names:
             cells = np.array(self.cells[name], dtype=str)
-            if name not in self.text:
-                cells = parse_numbers(cells, name, rows)
-            self.parts[name].append(cells)
+            columns[name] = cells if name in self.text else parse_numbers(cells, name, rows)
             self.cells[name] = []
-        self.line_parts.append(rows.numbers)
         self.lines = []
-
-    def result(self) -> tuple[dict[str, np.ndarray], RowNames]:
-        self.flush()
-        columns = {n: np.concatenate(self.parts[n]) for n in self.names}
-        return columns, RowNames(np.concatenate(self.line_parts), "line")
+        return columns, rows
 
 
 def _read_header(fh: TextIO, path: Path, wanted: list[str]) -> tuple[list[str], dict[str, int]]:
@@ -173,9 +187,8 @@ def _read_header(fh: TextIO, path: Path, wanted: list[str]) -> tuple[list[str], 
     return header, positions
 
 
-def _read_csv(
-    path: Path, wanted: list[str], text: set[str]
-) -> tuple[dict[str, np.ndarray], RowNames]:
+def _csv_chunks(path: Path, wanted: list[str], text: set[str]) -> Iterator[Chunk]:
+    n_rows = 0
     try:
         with path.open(newline="", encoding="utf-8-sig") as fh:
             header, positions = _read_header(fh, path, wanted)
@@ -197,17 +210,32 @@ def _read_csv(
                         f"{path}: line {line}, column {header[long[0]]!r}: a cell of "
                         f"{len(row[long[0]])} characters (at most {MAX_CELL_CHARS})"
                     )
-                chunks.add([row[j] for j in index], line)
+                n_rows += 1
+                if chunks.add([row[j] for j in index], line):
+                    yield chunks.take()
+            if chunks.lines:
+                yield chunks.take()
     except UnicodeDecodeError as exc:
         raise LogError(f"{path}: not a UTF-8 text (CSV) file ({exc.reason})") from None
     except csv.Error as exc:
         raise LogError(f"{path}: not a readable CSV file ({exc})") from None
-    if not chunks.lines and not chunks.line_parts:
+    if n_rows == 0:
         raise LogError(f"{path}: the log has a header but no rows")
-    return chunks.result()
 
 
-def _read_parquet(path: Path, wanted: list[str]) -> tuple[dict[str, np.ndarray], RowNames]:
+def _parquet_files(path: Path) -> list[Path]:
+    """``path``, or the Parquet files of the folder ``path`` in name order."""
+    if not path.is_dir():
+        return [path]
+    files = sorted(f for f in path.iterdir() if f.suffix.lower() in PARQUET_SUFFIXES)
+    if not files:
+        raise LogError(f"{path}: a folder without Parquet files ({', '.join(PARQUET_SUFFIXES)})")
+    return files
+
+
+def _parquet_chunks(path: Path, wanted: list[str], text: set[str]) -> Iterator[Chunk]:
+    """Batches of :data:`CHUNK_ROWS` rows of a Parquet file, or of the files of a folder
+    (rows named ``<file> row N`` then), checked batch by batch."""
     try:
         import pyarrow.parquet as pq
     except ImportError:
@@ -215,49 +243,88 @@ def _read_parquet(path: Path, wanted: list[str]) -> tuple[dict[str, np.ndarray],
             f"{path}: reading Parquet needs pyarrow, which is not installed; install the data "
             "extra: pip install 'koopman-pendulum[data]' (or pip install pyarrow)"
         ) from None
-    try:
-        schema = pq.read_schema(path)
-        _positions(list(schema.names), wanted, path)
-        _missing(wanted, list(schema.names), path)
-        table = pq.read_table(path, columns=wanted)
-    except LogError:
-        raise
-    except Exception as exc:  # pyarrow raises its own error types on a damaged file
-        raise LogError(f"{path}: not a readable Parquet file ({exc})") from None
-    rows = RowNames(np.arange(1, table.num_rows + 1), "row")
-    if table.num_rows == 0:
+    paths = _parquet_files(path)
+    offsets, offset = [], 0
+    files: list[ParquetSource] = []
+    for f in paths:  # every file's columns checked before any row is read
+        try:
+            pf = pq.ParquetFile(f)
+        except Exception as exc:  # pyarrow raises its own error types on a damaged file
+            raise LogError(f"{f}: not a readable Parquet file ({exc})") from None
+        _positions(list(pf.schema_arrow.names), wanted, f)
+        _missing(wanted, list(pf.schema_arrow.names), f)
+        files.append((pf, f))
+        offsets.append((offset, f.name))
+        offset += pf.metadata.num_rows
+    if offset == 0:
         raise LogError(f"{path}: the log has no rows")
+    named = tuple(offsets) if path.is_dir() else ()
+    for (pf, f), (first, _) in zip(files, offsets, strict=True):
+        start = first
+        try:
+            batches = pf.iter_batches(batch_size=CHUNK_ROWS, columns=wanted)
+            for batch in batches:
+                rows = RowNames(np.arange(start + 1, start + batch.num_rows + 1), "row", named)
+                start += batch.num_rows
+                yield _parquet_columns(batch, wanted, text, rows)
+        except LogError:
+            raise
+        except Exception as exc:  # a damaged page or row group
+            raise LogError(f"{f}: not a readable Parquet file ({exc})") from None
+
+
+def _parquet_columns(batch: Any, wanted: list[str], text: set[str], rows: RowNames) -> Chunk:
+    """The columns of one record batch: text columns as strings, the others checked floats."""
     columns = {}
     for name in wanted:
-        col = table.column(name)
+        col = batch.column(batch.schema.get_field_index(name))
         if col.null_count:
             first = int(np.flatnonzero(col.is_null().to_numpy(zero_copy_only=False))[0])
             raise LogError(f"{rows(first)}, column {name!r}: an empty (null) cell")
-        columns[name] = col.to_numpy(zero_copy_only=False)
+        values = col.to_numpy(zero_copy_only=False)
+        columns[name] = values.astype(str) if name in text else parse_numbers(values, name, rows)
     return columns, rows
 
 
-def read_columns(
-    path: Path, wanted: list[str], text: Iterable[str] = ()
-) -> tuple[dict[str, np.ndarray], RowNames]:
-    """The ``wanted`` columns of the log at ``path`` and the rows' names.
+def iter_chunks(path: Path, wanted: list[str], text: Iterable[str] = ()) -> Iterator[Chunk]:
+    """The ``wanted`` columns of the log at ``path``, :data:`CHUNK_ROWS` rows at a time.
 
-    A CSV is streamed: lines and cells longer than :data:`MAX_CELL_CHARS` allow are refused
-    as soon as they are read, and every :data:`CHUNK_ROWS` rows the numeric columns are
-    converted to float64 (a bad cell named by its line); the ``text`` columns (an episode
-    label) stay strings. A Parquet file's columns are returned as stored (cells checked later
-    by :func:`parse_numbers`).
+    Each chunk is ``(columns, rows)``: every numeric column as float64 (checked: a
+    non-numeric, empty or non-finite cell is a LogError naming its line or row), the ``text``
+    columns (an episode label) as strings, and the :class:`RowNames` of the chunk's rows. A
+    CSV is streamed line by line (lines and cells longer than :data:`MAX_CELL_CHARS` allow
+    are refused as soon as they are read); a Parquet file (or a folder of them, in name order)
+    through pyarrow's batch reader. Only one chunk is held at a time.
 
     Raises
     ------
     LogError
         If the file does not exist or cannot be read, a column is missing (the message lists
         the columns found, and the delimiter the header seems to use) or named twice in the
-        header, a line or cell is too long, or a numeric cell of a CSV is not a finite number.
+        header, a line or cell is too long, a numeric cell is not a finite number, or the log
+        has no rows. Raised when the chunk that shows the problem is read.
     """
     path = Path(path)
-    if not path.is_file():
+    parquet = path.suffix.lower() in PARQUET_SUFFIXES or path.is_dir()
+    if not (path.is_file() or (parquet and path.is_dir())):
         raise LogError(f"{path}: no such file")
-    if path.suffix.lower() in PARQUET_SUFFIXES:
-        return _read_parquet(path, wanted)
-    return _read_csv(path, wanted, set(text))
+    if parquet:
+        return _parquet_chunks(path, list(wanted), set(text))
+    return _csv_chunks(path, list(wanted), set(text))
+
+
+def read_columns(
+    path: Path, wanted: list[str], text: Iterable[str] = ()
+) -> tuple[dict[str, np.ndarray], RowNames]:
+    """The ``wanted`` columns of the log at ``path`` whole, and the rows' names: the chunks of
+    :func:`iter_chunks` joined (for small logs and tests; ``fit`` consumes the chunks).
+
+    Raises
+    ------
+    LogError
+        As :func:`iter_chunks`.
+    """
+    parts = list(iter_chunks(path, wanted, text))
+    columns = {n: np.concatenate([c[n] for c, _ in parts]) for n in parts[0][0]}
+    numbers = np.concatenate([r.numbers for _, r in parts])
+    return columns, RowNames(numbers, parts[0][1].word, parts[0][1].files)

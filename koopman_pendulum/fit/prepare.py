@@ -11,13 +11,14 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from koopman_pendulum.fit.config import FitConfig
-from koopman_pendulum.fit.log import LogError, RowNames, parse_numbers
+from koopman_pendulum.fit.log import Chunk, LogError, RowNames, parse_numbers
 
 __all__ = [
     "ANGLE_UNITS",
@@ -26,6 +27,7 @@ __all__ = [
     "FitData",
     "LogLayout",
     "angle_plausibility",
+    "episodes_from_chunks",
     "episodes_from_columns",
     "split_and_window",
     "swing_back_and_forth",
@@ -147,30 +149,99 @@ def _episode_groups(values: np.ndarray) -> list[np.ndarray]:
     return np.split(sorted_rows, np.cumsum(counts)[:-1])
 
 
-def _sampling_period(t: np.ndarray, groups: list[np.ndarray], rows: RowNames, layout: LogLayout):
+@dataclass
+class _Episode:
+    """One episode's samples: time [s], states (converted units), inputs and row numbers."""
+
+    t: np.ndarray
+    states: np.ndarray
+    inputs: np.ndarray
+    rows: RowNames
+
+
+def _gather_episodes(chunks: Iterable[Chunk], layout: LogLayout) -> tuple[list[_Episode], int]:
+    """The chunks' samples grouped by episode (in order of first appearance; one episode when
+    the log has no episode column) and the number of rows. Each chunk is checked, converted
+    to the model's units and split at once; only its float data are kept (the labels are not),
+    and an episode's parts are joined one episode at a time."""
+    parts: dict[str, list[tuple[np.ndarray, ...]]] = {}
+    rows0: RowNames | None = None
+    n_rows = 0
+    for columns, rows in chunks:
+        t = parse_numbers(columns[layout.time], layout.time, rows)
+        states = np.column_stack([parse_numbers(columns[c], c, rows) for c in layout.states])
+        inputs = np.column_stack([parse_numbers(columns[c], c, rows) for c in layout.inputs])
+        _convert_units(states, layout)
+        rows0, n_rows = rows, n_rows + t.size
+        if layout.episode is None:
+            parts.setdefault("", []).append((t, states, inputs, rows.numbers))
+            continue
+        labels = np.asarray(columns[layout.episode]).astype(str)
+        for g in _episode_groups(labels):
+            piece = (t[g], states[g], inputs[g], rows.numbers[g])
+            parts.setdefault(str(labels[g[0]]), []).append(piece)
+        del columns, labels
+    assert rows0 is not None  # the reader refuses a log without rows
+    episodes = []
+    for key in list(parts):
+        t, states, inputs, numbers = (np.concatenate(p) for p in zip(*parts.pop(key), strict=True))
+        episodes.append(_Episode(t, states, inputs, rows0.subset(numbers)))
+    return episodes, n_rows
+
+
+def _sampling_period(episodes: list[_Episode], layout: LogLayout) -> tuple[float, list]:
     """Checked ``dt`` and the within-episode steps (time increasing, constant up to gaps)."""
     steps = []
-    for g in groups:
-        d = np.diff(t[g])
+    for ep in episodes:
+        d = np.diff(ep.t)
         bad = np.flatnonzero(d <= 0)
         if bad.size:
             k = int(bad[0])
             raise LogError(
-                f"{rows(int(g[k + 1]))}: time {t[g[k + 1]]:g} s is not after the previous "
-                f"sample's {t[g[k]]:g} s ({rows(int(g[k]))}) of the same episode"
+                f"{ep.rows(k + 1)}: time {ep.t[k + 1]:g} s is not after the previous "
+                f"sample's {ep.t[k]:g} s ({ep.rows(k)}) of the same episode"
             )
         steps.append(d)
-    all_steps = np.concatenate(steps) if steps else np.empty(0)
-    if all_steps.size == 0:
+    if sum(d.size for d in steps) == 0:
         raise LogError("too few samples: no episode has two samples")
-    dt = float(layout.dt) if layout.dt is not None else float(np.median(all_steps))
+    dt = float(layout.dt) if layout.dt is not None else float(np.median(np.concatenate(steps)))
     return dt, steps
 
 
-def episodes_from_columns(
-    columns: dict[str, np.ndarray], rows: RowNames, layout: LogLayout, cfg: FitConfig
+def _segments(
+    episodes: list[_Episode], steps: list[np.ndarray], dt: float, layout: LogLayout, cfg: FitConfig
+) -> tuple[list[tuple[_Episode, int, int]], int]:
+    """``(episode, first, stop)`` sample ranges of the rollouts (episodes cut at time gaps),
+    and the number of gaps; a step off ``dt`` by more than the tolerance is a LogError."""
+    tol = cfg.dt_tolerance
+    segments = []
+    n_gaps = 0
+    for ep, d in zip(episodes, steps, strict=True):
+        gap = d > cfg.gap_factor * dt
+        off = np.flatnonzero(~gap & (np.abs(d - dt) > tol * dt))
+        if off.size:
+            k = int(off[0])
+            raise LogError(
+                f"{ep.rows(k + 1)}: the time step from {ep.rows(k)} is {d[k]:.6g} s, "
+                f"dt is {dt:.6g} s (tolerance {tol:.0%}); inconsistent sampling"
+                + ("" if layout.dt is None else " (dt from --dt)")
+            )
+        edges = [0, *(np.flatnonzero(gap) + 1).tolist(), ep.t.size]
+        n_gaps += len(edges) - 2
+        segments.extend((ep, a, b) for a, b in itertools.pairwise(edges))
+    return segments, n_gaps
+
+
+def episodes_from_chunks(
+    chunks: Iterable[Chunk], layout: LogLayout, cfg: FitConfig
 ) -> tuple[list[tuple[np.ndarray, np.ndarray]], float, dict[str, Any]]:
-    """Checked rollouts ``(states (T+1, n), inputs (T, r))``, ``dt`` [s] and a data summary.
+    """Checked rollouts ``(states (T+1, n), inputs (T, r))``, ``dt`` [s] and a data summary,
+    from the chunks of :func:`koopman_pendulum.fit.log.iter_chunks`.
+
+    Held at the peak: the float columns read (time, states, inputs: 8 bytes each per row) and
+    the row numbers (8 bytes per row) once, plus one episode's join; each rollout's Kalman
+    estimate replaces its readings as it is made, and the time column and row numbers are
+    released with the last check.
 
     Raises
     ------
@@ -178,56 +249,41 @@ def episodes_from_columns(
         On a non-numeric or non-finite cell (naming the row and column), time not increasing
         within an episode, a time step off ``dt`` by more than the tolerance, too few samples.
     """
-    t = parse_numbers(columns[layout.time], layout.time, rows)
-    states = np.column_stack([parse_numbers(columns[c], c, rows) for c in layout.states])
-    inputs = np.column_stack([parse_numbers(columns[c], c, rows) for c in layout.inputs])
-    if layout.episode:
-        groups = _episode_groups(np.asarray(columns[layout.episode]).astype(str))
-    else:
-        groups = [np.arange(t.size)]
-    dt, steps = _sampling_period(t, groups, rows, layout)
-    tol = cfg.dt_tolerance
-    segments: list[np.ndarray] = []
-    n_gaps = 0
-    for g, d in zip(groups, steps, strict=True):
-        gap = d > cfg.gap_factor * dt
-        off = np.flatnonzero(~gap & (np.abs(d - dt) > tol * dt))
-        if off.size:
-            k = int(off[0])
-            raise LogError(
-                f"{rows(int(g[k + 1]))}: the time step from {rows(int(g[k]))} is {d[k]:.6g} s, "
-                f"dt is {dt:.6g} s (tolerance {tol:.0%}); inconsistent sampling"
-                + ("" if layout.dt is None else " (dt from --dt)")
-            )
-        cuts = np.flatnonzero(gap) + 1
-        n_gaps += cuts.size
-        segments.extend(np.split(g, cuts))
-    short = [s for s in segments if s.size < cfg.min_episode_samples]
+    episodes, n_rows = _gather_episodes(chunks, layout)
+    dt, steps = _sampling_period(episodes, layout)
+    segments, n_gaps = _segments(episodes, steps, dt, layout, cfg)
+    del steps
+    short = [(ep, a, b) for ep, a, b in segments if b - a < cfg.min_episode_samples]
     if short:
-        s = short[0]
+        ep, a, b = short[0]
         raise LogError(
-            f"too few samples: the episode starting at {rows(int(s[0]))} has {s.size} samples "
+            f"too few samples: the episode starting at {ep.rows(a)} has {b - a} samples "
             f"(at least {cfg.min_episode_samples} needed; {len(short)} such episodes)"
         )
-    n_pairs = sum(s.size - 1 for s in segments)
+    n_pairs = sum(b - a - 1 for _, a, b in segments)
     if n_pairs < cfg.min_total_samples:
         raise LogError(
             f"too few samples: {n_pairs} snapshot pairs in all, at least "
             f"{cfg.min_total_samples} needed"
         )
-    states = _convert_units(states, layout)
-    warnings = angle_plausibility(states, segments, rows, layout)
+    warnings = angle_plausibility(
+        [(ep.states[a:b], ep.rows.subset(ep.rows.numbers[a:b])) for ep, a, b in segments], layout
+    )
     rollouts = []
-    for s in segments:
-        x = states[s]
+    for i, (ep, a, b) in enumerate(segments):
+        x = ep.states[a:b]
         if layout.estimate_velocities:
             from pendulum_env.estimation import kalman_velocity
 
-            x = kalman_velocity(x, dt)
-        rollouts.append((x, inputs[s][:-1]))
+            x = kalman_velocity(x, dt)  # the causal filter, started at rest per rollout
+        rollouts.append((x, ep.inputs[a : b - 1]))
+        if i + 1 == len(segments) or segments[i + 1][0] is not ep:  # the episode's last one
+            ep.t = np.empty(0)
+            if layout.estimate_velocities:  # the readings are replaced by the estimate
+                ep.states = np.empty((0, ep.states.shape[1]))
     summary = {
-        "rows": int(t.size),
-        "episodes": len(groups),
+        "rows": int(n_rows),
+        "episodes": len(episodes),
         "rollouts": len(rollouts),
         "time_gaps_split": int(n_gaps),
         "dt": dt,
@@ -238,6 +294,13 @@ def episodes_from_columns(
         "warnings": warnings,
     }
     return rollouts, dt, summary
+
+
+def episodes_from_columns(
+    columns: dict[str, np.ndarray], rows: RowNames, layout: LogLayout, cfg: FitConfig
+) -> tuple[list[tuple[np.ndarray, np.ndarray]], float, dict[str, Any]]:
+    """:func:`episodes_from_chunks` of a log held whole (one chunk)."""
+    return episodes_from_chunks([(columns, rows)], layout, cfg)
 
 
 def swing_back_and_forth(theta: np.ndarray) -> float:
@@ -252,17 +315,16 @@ def swing_back_and_forth(theta: np.ndarray) -> float:
     return best
 
 
-def angle_plausibility(
-    states: np.ndarray, segments: list[np.ndarray], rows: RowNames, layout: LogLayout
-) -> list[str]:
+def angle_plausibility(rollouts: list[tuple[np.ndarray, RowNames]], layout: LogLayout) -> list[str]:
     """Refuse angle columns that cannot be radians; warnings for ones that may not be.
 
-    ``states`` are converted to rad already. Within a rollout, a step above
-    :data:`MAX_ANGLE_STEP` between two samples, or a swing of more than a full turn and back
-    by more than a full turn (:func:`swing_back_and_forth`; a rod turns over the top and past
-    hanging, then all the way back: degrees read as radians do this on every swing), is a
-    LogError naming the rows and ``--angle-unit``. A span above :data:`MAX_ANGLE_SPAN`
-    otherwise gives a warning (a rod may really turn over twice in one direction).
+    ``rollouts``: the states of each rollout (converted to rad already) and its rows' names.
+    Within a rollout, a step above :data:`MAX_ANGLE_STEP` between two samples, or a swing of
+    more than a full turn and back by more than a full turn (:func:`swing_back_and_forth`; a
+    rod turns over the top and past hanging, then all the way back: degrees read as radians do
+    this on every swing), is a LogError naming the rows and ``--angle-unit``. A span above
+    :data:`MAX_ANGLE_SPAN` otherwise gives a warning (a rod may really turn over twice in one
+    direction).
     """
     warnings = []
     unit = f"(--angle-unit {layout.angle_unit})"
@@ -270,40 +332,39 @@ def angle_plausibility(
     for j, name in enumerate(layout.states):
         if name not in layout.angles:
             continue
-        span_max, span_at = 0.0, 0
-        for s in segments:
-            theta = states[s, j]
+        span_max, span_at = 0.0, ""
+        for states, rows in rollouts:
+            theta = states[:, j]
             step = np.abs(np.diff(theta))
             k = int(np.argmax(step))
             if step[k] > MAX_ANGLE_STEP:
                 raise LogError(
-                    f"column {name!r} changes by {step[k]:.4g} rad {unit} from {rows(int(s[k]))} "
-                    f"to {rows(int(s[k + 1]))}, more than half a turn per sample: not an "
+                    f"column {name!r} changes by {step[k]:.4g} rad {unit} from {rows(k)} "
+                    f"to {rows(k + 1)}, more than half a turn per sample: not an "
                     f"angle in this unit; {advice}"
                 )
             swing = swing_back_and_forth(theta)
             if swing > 2 * math.pi:
                 raise LogError(
                     f"column {name!r} swings {swing:.4g} rad {unit} and back in the rollout "
-                    f"starting at {rows(int(s[0]))}, more than a full turn each way: not an "
+                    f"starting at {rows(0)}, more than a full turn each way: not an "
                     f"angle in this unit; {advice}"
                 )
             span = float(theta.max() - theta.min())
             if span > span_max:
-                span_max, span_at = span, int(s[0])
+                span_max, span_at = span, rows(0)
         if span_max > MAX_ANGLE_SPAN:
             warnings.append(
                 f"column {name!r} spans {span_max / (2 * math.pi):.1f} turns {unit} in the "
-                f"rollout starting at {rows(span_at)}: if it is not in that unit, pass "
+                f"rollout starting at {span_at}: if it is not in that unit, pass "
                 "--angle-unit deg, rad or counts"
             )
     return warnings
 
 
-def _convert_units(states: np.ndarray, layout: LogLayout) -> np.ndarray:
-    """Encoder counts to m (non-angles, ``/ counts_per_meter``); angles to rad (from counts,
-    ``× 2π / counts_per_rev``, or degrees)."""
-    states = states.copy()
+def _convert_units(states: np.ndarray, layout: LogLayout) -> None:
+    """In place: encoder counts to m (non-angles, ``/ counts_per_meter``); angles to rad (from
+    counts, ``× 2π / counts_per_rev``, or degrees)."""
     for j, name in enumerate(layout.states):
         if name in layout.angles:
             if layout.angle_unit == "counts":
@@ -312,7 +373,6 @@ def _convert_units(states: np.ndarray, layout: LogLayout) -> np.ndarray:
                 states[:, j] *= math.pi / 180.0
         elif layout.counts_per_meter is not None:
             states[:, j] /= layout.counts_per_meter
-    return states
 
 
 def _windows(rollouts: list[Rollout], width: int) -> list[Rollout]:

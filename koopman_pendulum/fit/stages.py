@@ -7,11 +7,11 @@ from pathlib import Path
 from typing import Any
 
 from koopman_pendulum.fit.config import MINARI_PREFIX, FitConfig
-from koopman_pendulum.fit.log import LogError, read_columns
+from koopman_pendulum.fit.log import LogError, iter_chunks
 from koopman_pendulum.fit.prepare import (
     FitData,
     LogLayout,
-    episodes_from_columns,
+    episodes_from_chunks,
     split_and_window,
 )
 
@@ -49,8 +49,8 @@ def _load_log(args: argparse.Namespace, cfg: FitConfig) -> FitData:
     layout = layout_from_args(args)
     path = Path(args.log)
     text = [layout.episode] if layout.episode else []
-    columns, rows = read_columns(path, layout.columns(), text=text)
-    rollouts, dt, summary = episodes_from_columns(columns, rows, layout, cfg)
+    chunks = iter_chunks(path, layout.columns(), text=text)
+    rollouts, dt, summary = episodes_from_chunks(chunks, layout, cfg)
     train, val, test, how = split_and_window(rollouts, dt, args.window, cfg)
     summary = {
         "source": str(path),
