@@ -385,7 +385,9 @@ class PQEDMD(ParamsMixin):
             ``prune``, ``multistep`` or ``scaling="standard"``. Default: in memory (numpy
             data).
         client : distributed.Client, optional
-            Scheduler of a Dask-backed fit (default: Dask's current one).
+            Scheduler of a Dask-backed fit (default: Dask's current one). With numpy data and
+            ``block_rows``, the blocks are sent to its cluster as Dask arrays and reduced
+            there (the same model as the local blocked fit).
         reductions : dict, optional
             A cache of blocked reductions shared by fits on the same ``trajectories`` (the
             same objects), filled and read by a blocked fit: fits that differ only in

@@ -25,7 +25,7 @@ refused (:data:`BLOCKED_UNSUPPORTED`).
 from __future__ import annotations
 
 import itertools
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -45,6 +45,7 @@ __all__ = [
     "as_dask_trajectories",
     "blocked_factorization",
     "check_blocked_options",
+    "dask_backed",
     "default_block_rows",
     "is_dask_array",
     "pair_windows",
@@ -238,13 +239,48 @@ def embedded_range(
     return lo, hi
 
 
+Factor = tuple[np.ndarray, int]
+
+
+def merge_factors(a: Factor, b: Factor) -> Factor:
+    """The factor of two stacked reductions ``(R, rows)``."""
+    return triangular_factor(np.concatenate([a[0], b[0]], axis=0)), a[1] + b[1]
+
+
+def tree_reduce(leaves: Iterable[Any], merge: Callable[[Any, Any], Any]) -> Any:
+    """``leaves`` merged pairwise as a binary counter does (two nodes of the same level merge
+    as soon as both exist; what is left merges right to left at the end): one node per level
+    is held, ``log2`` of the leaves, whether they stream in or are Dask tasks; the same tree
+    for both, so that the local and the cluster's reductions do the same operations."""
+    stack: list[tuple[int, Any]] = []
+    for leaf in leaves:
+        level, node = 0, leaf
+        while stack and stack[-1][0] == level:
+            node, level = merge(stack.pop()[1], node), level + 1
+        stack.append((level, node))
+    if not stack:
+        raise ValueError("no snapshot pairs to reduce")
+    node = stack.pop()[1]
+    while stack:
+        node = merge(stack.pop()[1], node)
+    return node
+
+
+def window_factor(lifter: BlockedLift, fac: Any, states: Any, inputs: Any) -> Factor:
+    """The factor of ``[M  Ψ(Y)]`` of one window's pairs, and their number."""
+    rows = lifter.pair_rows(fac, np.asarray(states, float), np.asarray(inputs, float))
+    return triangular_factor(rows), rows.shape[0]
+
+
 def reduce_pairs(
     windows: Iterable[tuple[np.ndarray, np.ndarray]], lifter: BlockedLift, fac: Any
 ) -> TriangularReduction:
-    """The factor of ``[M  Ψ(Y)]`` over every pair of ``windows`` (local, one at a time)."""
+    """The factor of ``[M  Ψ(Y)]`` over every pair of ``windows`` (local, one at a time, in
+    the tree of :func:`tree_reduce`)."""
+    leaves = (window_factor(lifter, fac, s, u) for s, u in windows)
+    r_fac, rows = tree_reduce(leaves, merge_factors)
     red = TriangularReduction(fac.n_regressors + fac.d)
-    for states, inputs in windows:
-        red.add(lifter.pair_rows(fac, np.asarray(states, float), np.asarray(inputs, float)))
+    red.r, red.rows = r_fac, int(rows)
     return red
 
 
@@ -282,20 +318,14 @@ def dask_triangular_factor(
 
     Each chunk of a trajectory's states (with the first row of the next chunk, so that the pair
     across the boundary is not lost) is lifted and reduced to its ``R`` by a task; the factors
-    are merged pairwise in a tree of tasks (TSQR); only the final ``c × c`` factor comes back.
-    ``client`` is a ``distributed.Client`` (None: Dask's current scheduler).
+    are merged pairwise in the tree of :func:`tree_reduce` (TSQR), the local reduction's tree
+    when the chunks are its windows; only the final ``c × c`` factor comes back. ``client`` is
+    a ``distributed.Client`` (None: Dask's current scheduler).
     """
     import dask
 
     n_cols = fac.n_regressors + fac.d
-
-    def chunk_factor(states: np.ndarray, inputs: np.ndarray) -> tuple[np.ndarray, int]:
-        rows = lifter.pair_rows(fac, np.asarray(states, float), np.asarray(inputs, float))
-        return triangular_factor(rows), rows.shape[0]
-
-    def merge(a: tuple[np.ndarray, int], b: tuple[np.ndarray, int]) -> tuple[np.ndarray, int]:
-        return triangular_factor(np.concatenate([a[0], b[0]], axis=0)), a[1] + b[1]
-
+    leaf = dask.delayed(window_factor)
     tasks = []
     for t in trajs:
         states, inputs = t.states, t.inputs
@@ -303,14 +333,10 @@ def dask_triangular_factor(
         for a, b in itertools.pairwise(edges):
             stop = min(int(b), inputs.shape[0])  # pairs a .. stop - 1
             if stop > a:
-                part = dask.delayed(chunk_factor)(states[a : stop + 1], inputs[a:stop])
-                tasks.append(part)
+                tasks.append(leaf(lifter, fac, states[a : stop + 1], inputs[a:stop]))
     if not tasks:
         raise ValueError("no snapshot pairs in the Dask-backed trajectories")
-    while len(tasks) > 1:  # a balanced tree of merges
-        pairs = [dask.delayed(merge)(x, y) for x, y in zip(tasks[::2], tasks[1::2], strict=False)]
-        tasks = pairs + ([tasks[-1]] if len(tasks) % 2 else [])
-    final = tasks[0]
+    final = tree_reduce(tasks, dask.delayed(merge_factors))
     r_fac, rows = client.compute(final).result() if client is not None else final.compute()
     red = TriangularReduction(n_cols)
     red.r, red.rows = r_fac, int(rows)
@@ -361,6 +387,21 @@ def as_dask_trajectories(data: Any) -> list[DaskTrajectory] | None:
     return out
 
 
+def dask_backed(trajs: Sequence[Any], block_rows: int) -> list[DaskTrajectory]:
+    """Numpy trajectories as Dask arrays in chunks of ``block_rows`` samples (for a fit given
+    a ``client`` and in-memory data: the chunks are sent to the cluster and reduced there)."""
+    import dask.array as da
+
+    return [
+        DaskTrajectory(
+            da.from_array(np.asarray(t.states, float), chunks=(block_rows, -1)),
+            da.from_array(np.asarray(t.inputs, float), chunks=(block_rows, -1)),
+            t.dt,
+        )
+        for t in trajs
+    ]
+
+
 def dask_embedded_range(trajs: Sequence[DaskTrajectory], embedding: Any, client: Any = None):
     """Per-variable min and max of the embedded states of Dask-backed trajectories."""
     import dask
@@ -409,10 +450,12 @@ def blocked_factorization(
 
     if scaling == "standard":
         raise ValueError("a blocked fit supports scaling='domain' or 'none', not 'standard'")
-    dask_data = isinstance(trajs[0], DaskTrajectory)
     d, r = alpha_set.shape[0], trajs[0].n_inputs
     fac = QRFactorization.from_triangular(np.zeros((0, 0)), d, r, **qr_args, layout_only=True)
     rows = block_rows or default_block_rows(fac.n_regressors + d)
+    if client is not None and not isinstance(trajs[0], DaskTrajectory):
+        trajs = dask_backed(trajs, rows)
+    dask_data = isinstance(trajs[0], DaskTrajectory)
     cached = None if reductions is None else reductions.get(reduction_key)
     if cached is not None:
         e_range = cached[0]

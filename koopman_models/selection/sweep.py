@@ -409,8 +409,9 @@ def _plan(n_states: int, a: Mapping[str, Any]) -> SweepPlan:
     )
 
 
-#: Keywords of ``PQEDMD.fit`` a sweep passes on (``fit_kw``).
-SWEEP_FIT_KEYWORDS: tuple[str, ...] = ("block_rows",)
+#: Keywords of ``PQEDMD.fit`` a sweep passes on (``fit_kw``): ``client`` (a
+#: ``distributed.Client``) reduces the blocked fits' blocks on its cluster.
+SWEEP_FIT_KEYWORDS: tuple[str, ...] = ("block_rows", "client")
 
 
 def _checked_fit_kw(fit_kw: Mapping[str, Any] | None) -> dict[str, Any]:

@@ -109,6 +109,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--n-jobs", type=n_jobs, default=1, help="joblib workers of the sweep")
     parser.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="Dask scheduler (tcp://host:8786): the blocked fits' blocks reduced on that "
+        "cluster (extra: distributed; implies --fit-mode blocked)",
+    )
+    parser.add_argument(
         "--fit-mode",
         choices=("auto", "memory", "blocked"),
         default="auto",

@@ -15,7 +15,18 @@ from koopman_pendulum.fit.prepare import (
     split_and_window,
 )
 
-__all__ = ["fit_memory_plan", "layout_from_args", "load_data", "select_model"]
+__all__ = [
+    "SCHEDULER_TIMEOUT_S",
+    "connect_scheduler",
+    "fit_memory_plan",
+    "layout_from_args",
+    "load_data",
+    "select_model",
+]
+
+#: Seconds to wait for the scheduler: a cluster answers within a second on a network, and a
+#: wrong address should fail at once, not after distributed's default 30 s.
+SCHEDULER_TIMEOUT_S = 10
 
 
 def layout_from_args(args: argparse.Namespace) -> LogLayout:
@@ -174,6 +185,29 @@ def fit_memory_plan(
     }
 
 
+def connect_scheduler(address: str) -> Any:
+    """A ``distributed.Client`` of the scheduler at ``address`` (Dask imported only here).
+
+    Raises
+    ------
+    LogError
+        If the ``distributed`` extra is not installed, or no scheduler answers at ``address``.
+    """
+    try:
+        from distributed import Client
+    except ImportError:
+        raise LogError(
+            "argument --scheduler: a Dask cluster needs the `distributed` extra: "
+            "pip install 'koopman-pendulum[distributed]'"
+        ) from None
+    try:
+        return Client(address, timeout=SCHEDULER_TIMEOUT_S)
+    except (OSError, ValueError, TimeoutError) as exc:  # unreachable or malformed address
+        raise LogError(
+            f"argument --scheduler: cannot reach the Dask scheduler {address!r}: {exc}"
+        ) from None
+
+
 def select_model(
     data: FitData, args: argparse.Namespace, cfg: FitConfig
 ) -> tuple[Any, Any, dict[str, Any]]:
@@ -205,12 +239,27 @@ def select_model(
         "n_jobs": args.n_jobs,
     }
     plan = sweep_plan(n, **options)
+    scheduler = getattr(args, "scheduler", None)
     mode = getattr(args, "fit_mode", "auto")
+    if scheduler and mode == "memory":
+        raise LogError("--scheduler fits blocked; drop --fit-mode memory")
+    mode = "blocked" if scheduler else mode
+    if scheduler and args.n_jobs != 1:
+        raise LogError("--scheduler runs the sweep's fits on the cluster; drop --n-jobs")
     fitting = fit_memory_plan(data, plan, r, 2 if args.mirror else 1, cfg, mode)
     data.summary["fit"] = fitting
-    if fitting["block_rows"] is not None:
-        plan = sweep_plan(n, **options, fit_kw={"block_rows": fitting["block_rows"]})
-    result = run_sweep(plan, data.train, data.validation, progress=False)
+    client = connect_scheduler(scheduler) if scheduler else None
+    try:
+        if fitting["block_rows"] is not None:
+            fit_kw = {"block_rows": fitting["block_rows"]}
+            if client is not None:
+                fit_kw["client"] = client
+                fitting["scheduler"] = str(scheduler)
+            plan = sweep_plan(n, **options, fit_kw=fit_kw)
+        result = run_sweep(plan, data.train, data.validation, progress=False)
+    finally:
+        if client is not None:
+            client.close()
     if result.best is None:
         statuses = sorted({r["status"] for r in result.table})
         raise LogError(
