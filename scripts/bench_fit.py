@@ -13,7 +13,8 @@ fly (``--distinct`` simulated episodes of 500 samples, repeated under new episod
 the size, written in chunks to a temporary folder and deleted after its fits), fitted by the
 default command (``--fit-mode auto``) and, up to ``--memory-up-to`` rows, by ``--fit-mode
 memory`` beside it; wall time, CPU time (user + system: less sensitive to a loaded machine) and
-peak RSS of each command (``/usr/bin/time``).
+peak RSS of each command (``/usr/bin/time``). ``--reader 1e5,1e6,2e6`` prints the peak RSS
+of reading the log alone (no fit) and the bytes per row it grows by.
 """
 
 from __future__ import annotations
@@ -99,6 +100,46 @@ def timed_fit(log: Path, out: Path, mode: str) -> dict:
     }
 
 
+#: The reader alone (``--reader``): ``load_data`` of the fit job's arguments, in a subprocess.
+LOAD_ONLY = (
+    "import sys; from koopman_pendulum.cli import build_parser; "
+    "from koopman_pendulum.fit.config import DEFAULT; "
+    "from koopman_pendulum.fit.stages import load_data; "
+    "d = load_data(build_parser().parse_args(sys.argv[1:]), DEFAULT); "
+    "print(d.summary['snapshot_pairs'])"
+)
+
+
+def reader_table(sizes: list[int], distinct: int) -> int:
+    """Peak RSS of reading, checking, splitting and Kalman-filtering a log of each size (no
+    fit), and the bytes per row above the smallest size: flat reading would show the rollouts'
+    own 40 bytes per row (4 estimated states and 1 input as float64)."""
+    print("| rows | wall [s] | CPU [s] | peak RSS [MB] | bytes per row above the first |")
+    print("| --- | --- | --- | --- | --- |", flush=True)
+    first = None
+    for rows in sizes:
+        with tempfile.TemporaryDirectory() as tmp:
+            log = make_tiled_log(Path(tmp) / "log.csv", rows, distinct)
+            cmd = [
+                "/usr/bin/time", "-f", "TIME %e %U %S %M", sys.executable, "-c", LOAD_ONLY,
+                "fit", str(log), "--time", "t", "--episode", "ep", "--states", "x,theta",
+                "--inputs", "u", "--angles", "theta", "--estimate-velocities",
+            ]  # fmt: skip
+            proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
+        line = [ln for ln in proc.stderr.splitlines() if ln.startswith("TIME ")]
+        if proc.returncode != 0 or not line:
+            print(f"| {rows:,} | exit {proc.returncode}: {proc.stderr.strip()[-200:]} | | | |")
+            continue
+        wall, user, system, kb = (float(v) for v in line[-1].split()[1:])
+        first = first or (rows, kb)
+        per_row = (kb - first[1]) * 1024 / (rows - first[0]) if rows > first[0] else float("nan")
+        print(
+            f"| {rows:,} | {wall:.1f} | {user + system:.1f} | {kb / 1024:.0f} | {per_row:.0f} |",
+            flush=True,
+        )
+    return 0
+
+
 def scaling_table(sizes: list[int], distinct: int, memory_up_to: int) -> int:
     """Print the scaling table (markdown) of ``sizes`` rows, one line per size as it ends."""
     print("| rows | command | fit | wall [s] | CPU [s] | peak RSS [MB] | test ε | selected |")
@@ -125,9 +166,12 @@ def main() -> int:
     parser.add_argument("--rows", type=int, default=10_000)
     parser.add_argument("--keep", type=Path, help="folder for the log and outputs")
     parser.add_argument("--scaling", help="comma-separated row counts, e.g. 1e4,1e5,1e6,1e7")
+    parser.add_argument("--reader", help="row counts: peak RSS of reading the log alone")
     parser.add_argument("--distinct", type=int, default=40, help="simulated episodes (tiled)")
     parser.add_argument("--memory-up-to", type=float, default=1e6, help="in-memory fit up to")
     args = parser.parse_args()
+    if args.reader:
+        return reader_table([int(float(v)) for v in args.reader.split(",")], args.distinct)
     if args.scaling:
         sizes = [int(float(v)) for v in args.scaling.split(",")]
         return scaling_table(sizes, args.distinct, int(args.memory_up_to))
