@@ -49,6 +49,7 @@ larger intensity (a causal filter trades noise against lag).
 
 from __future__ import annotations
 
+import functools
 from typing import Literal
 
 import control
@@ -191,8 +192,19 @@ def steady_state_gain(
     >>> K.shape, bool(0.0 < K[0] < 1.0)
     ((3,), True)
     """
-    F, H, Q = constant_acceleration_model(dt, jerk_intensity, process_model)
     r = float(_positive("measurement_std", measurement_std)) ** 2
+    K, P = _riccati_gain(float(dt), r, float(jerk_intensity), process_model)
+    return K.copy(), P.copy()
+
+
+@functools.lru_cache(maxsize=64)
+def _riccati_gain(
+    dt: float, r: float, jerk_intensity: float, process_model: ProcessModel
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """:func:`steady_state_gain` from the noise variance ``r``, kept per argument: an offline
+    estimate filters every rollout of a log with one gain, and the Riccati solve is most of
+    the time of filtering a 500-sample rollout."""
+    F, H, Q = constant_acceleration_model(dt, jerk_intensity, process_model)
     # G = I with the full Q: dlqe then solves the same Riccati equation for both jerk models.
     _, P, _ = control.dlqe(F, np.eye(3), H[None, :], Q, np.array([[r]]))
     P = np.asarray(P, dtype=float)
