@@ -2,7 +2,9 @@
 
 Run as ``koopman-pendulum fit LOG --time t --episode ep --states x,theta --inputs u --angles
 theta [--estimate-velocities] [--dt DT] [--counts-per-meter C] [--counts-per-rev R] --out DIR``
-or ``koopman-pendulum fit minari:DATASET_ID --out DIR``.
+or ``koopman-pendulum fit minari:DATASET_ID --out DIR``. ``LOG`` may be a folder of Parquet
+files (one log, in name order); ``--scheduler ADDRESS`` reduces the blocked fits' blocks on a
+Dask cluster.
 
 The log is read and checked completely before anything is written (:mod:`.log`,
 :mod:`.prepare`): a bad log exits with code 2 and one line naming the row and column, and
