@@ -50,6 +50,7 @@ larger intensity (a causal filter trades noise against lag).
 from __future__ import annotations
 
 import functools
+from collections.abc import Iterator
 from typing import Literal
 
 import control
@@ -451,15 +452,21 @@ class ConstantAccelerationKalman:
         if self.steady_state:
             return np.broadcast_to(self.steady_gain, (n_steps, self.n_channels, 3)).copy()
         out = np.empty((n_steps, self.n_channels, 3))
+        for k, (K, _) in zip(range(n_steps), self._covariance_updates(), strict=False):
+            out[k] = K
+        return out
+
+    def _covariance_updates(self) -> Iterator[tuple[NDArray[np.float64], NDArray[np.float64]]]:
+        """``(K_k, P_k)``, the gain and posterior covariance of each reading k = 0, 1, ... of
+        the recursion from the start covariance (an endless generator)."""
         P = self._P0.copy()
         F, Q, r = self.transition, self._Q, self._r
-        for k in range(n_steps):
+        while True:
             P_prior = F @ P @ F.T + Q
             S = P_prior[:, 0, 0] + r
             K = P_prior[:, :, 0] / S[:, None]
             P = P_prior - K[:, :, None] * K[:, None, :] * S[:, None, None]
-            out[k] = K
-        return out
+            yield K, P
 
     def filter(
         self, measurements: ArrayLike, method: Literal["auto", "lfilter", "loop"] = "auto"
@@ -541,14 +548,8 @@ class ConstantAccelerationKalman:
         if self.steady_state:
             return np.broadcast_to(self._steady_post, (n_steps, self.n_channels, 3, 3)).copy()
         out = np.empty((n_steps, self.n_channels, 3, 3))
-        P = self._P0.copy()
-        F, Q, r = self.transition, self._Q, self._r
-        out[0] = P
-        for k in range(1, n_steps):
-            P_prior = F @ P @ F.T + Q
-            S = P_prior[:, 0, 0] + r
-            K = P_prior[:, :, 0] / S[:, None]
-            P = P_prior - K[:, :, None] * K[:, None, :] * S[:, None, None]
+        out[0] = self._P0
+        for k, (_, P) in zip(range(1, n_steps), self._covariance_updates(), strict=False):
             out[k] = P
         return out
 
