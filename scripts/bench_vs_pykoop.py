@@ -54,39 +54,46 @@ from koopman_pendulum.bench.cross_validation import (  # noqa: E402
 )
 from koopman_pendulum.bench.protocols import PROTOCOLS, protocol_data  # noqa: E402
 from koopman_pendulum.bench.pykoop_compare import (  # noqa: E402
+    CASE_FORMAT,
     METHODS,
     cell_markdown,
-    run_case,
+    run_cell,
     subgrid_markdown,
     summary_markdown,
 )
 from koopman_pendulum.reporting import write_json, write_text  # noqa: E402
+from koopman_pendulum.rl.distributed import SchedulerUnavailable, run_units  # noqa: E402
 from pendulum_env.constants import MIRROR_SYMMETRY  # noqa: E402
 
 DEFAULT_SEEDS = (7, 8, 9, 10, 11)
 #: ``--symmetry``: the prior every method's fit is given (the same mirrored data for all).
 SYMMETRIES = {"none": None, "mirror": MIRROR_SYMMETRY}
-#: Version of a cached case's layout (older files are recomputed): 2 adds the refitted methods,
-#: 3 the sub-grids, 4 angles on the circle in the 10× rule (θ wrapped).
-CASE_FORMAT = 4
 
 
 def case_line(case: dict, suffixes: tuple[str, ...] = ("", "_refit")) -> str:
-    """Printed lines: per method test ε / ε_M, bounded, time; then the ratios (as selected, and
-    refitted on training + validation; ``suffixes``: which of them, e.g. ``("_cv",)``)."""
+    """Printed lines: test ε / ε_M, bounded and time of ours, of every pykoop method and of
+    DMD; then the ratios to the best pykoop method and DMD (as selected, and refitted on
+    training + validation; ``suffixes``: which of them, e.g. ``("_cv",)``), and for the
+    selection the CPU seconds and whether ours leads on pykoop's own score."""
     lines = []
     for suffix in suffixes:
-        names = tuple(m + suffix for m in METHODS)
         parts = [f"{case['protocol']:>8} seed {case['seed']:>3}{suffix:>6}"]
-        for name in names:
-            r = case["methods"][name]
+        for method in METHODS:
+            r = case["methods"].get(method + suffix)
+            if r is None:
+                continue
             parts.append(
-                f"{name} ε {r['test_mean_abs']:.3g} ε_M {r['test_max_abs']:.3g} "
+                f"{method} ε {r['test_mean_abs']:.3g} "
                 f"{'bounded' if r['bounded_10x'] else 'OUT'} {r['fit_time']:.1f}s"
             )
         ratio = case["ratio" + suffix]
-        parts.append(f"ours/pykoop {ratio:.2f}" if ratio is not None else "ours/pykoop —")
+        parts.append(f"ours/best pykoop {ratio:.2f}" if ratio is not None else "ours/pykoop —")
         parts.append(f"ours/dmd {case['ratio_dmd' + suffix]:.2f}")
+        if suffix == "" and "cpu" in case:
+            cpu = case["cpu"]
+            ours = "—" if cpu["ours"] is None else f"{cpu['ours']:.1f}"
+            parts.append(f"CPU ours {ours}s pykoop grid {cpu['pykoop_grid']:.1f}s")
+            parts.append(f"ahead on pykoop score: {case['pykoop_score_ahead']}")
         lines.append(" | ".join(parts))
     return "\n".join(lines)
 
@@ -114,33 +121,41 @@ def run(
     fold_check: bool = True,
     aggregate: str = "mean",
     symmetry: str = "none",
+    scheduler: str | None = None,
 ) -> list[dict]:
     """Run (or load) every case; returns them in protocol, seed order (with ``cv``: the
     cross-validated records merged into each case; ``symmetry`` "mirror": every method fitted
     on the training rollouts and their mirror images under
-    :data:`pendulum_env.constants.MIRROR_SYMMETRY`)."""
-    cases = []
+    :data:`pendulum_env.constants.MIRROR_SYMMETRY`; ``scheduler``: a Dask scheduler address,
+    one task per case not yet cached, as the rl job runs its units)."""
     sym = SYMMETRIES[symmetry]
+    cached: dict[tuple[str, int], dict] = {}
+    specs = []
     for proto in protocols:
         for seed in seeds:
-            path = out / f"{proto}_seed{seed}.json"
-            case = _cached(path, quick, force, symmetry)
-            data = None
-            if case is None:
-                data = protocol_data(proto, seed, quick=quick)
-                case = {
-                    "protocol": proto,
-                    "seed": seed,
-                    "quick": quick,
-                    "format": CASE_FORMAT,
-                    "symmetry": symmetry,
-                    **run_case(data, quick=quick, n_jobs=n_jobs, symmetry=sym),
-                }
-                write_json(path, case)
-                case = json.loads(path.read_text())  # the stored form (inf -> None)
-                print(case_line_safe(case), flush=True)
-            else:
+            case = _cached(out / f"{proto}_seed{seed}.json", quick, force, symmetry)
+            if case is not None:
+                cached[(proto, seed)] = case
                 print(case_line_safe(case), "(cached)", flush=True)
+            else:
+                specs.append(
+                    {"name": f"{proto}_seed{seed}", "protocol": proto, "seed": seed,
+                     "quick": quick, "n_jobs": n_jobs, "symmetry": symmetry}
+                )  # fmt: skip
+
+    def store(spec: dict, case: dict) -> None:
+        path = out / f"{spec['name']}.json"
+        write_json(path, case)
+        cached[(spec["protocol"], spec["seed"])] = stored = json.loads(path.read_text())
+        print(case_line_safe(stored), f"({case.get('worker', 'local')})", flush=True)
+
+    run_units(specs, run_cell, scheduler=scheduler, on_done=store)
+    cases = []
+    for proto in protocols:
+        for seed in seeds:
+            case = cached[(proto, seed)]
+            case.pop("worker", None)
+            data = None
             if cv:
                 cv_path = out / f"{proto}_seed{seed}_{cv_tag(cv, fold_check, aggregate)}.json"
                 cv_case = _cached(cv_path, quick, force, symmetry)
@@ -224,6 +239,23 @@ def case_line_safe(case: dict, suffixes: tuple[str, ...] = ("", "_refit")) -> st
     return case_line(case, suffixes)
 
 
+def _run_args(args: argparse.Namespace) -> list[dict]:
+    """:func:`run` with the parsed command line."""
+    return run(
+        args.seeds,
+        args.protocols,
+        args.out,
+        quick=args.quick,
+        force=args.force,
+        n_jobs=args.n_jobs,
+        cv=args.cv,
+        fold_check=not args.cv_refit_only,
+        aggregate=args.cv_aggregate,
+        symmetry=args.symmetry,
+        scheduler=args.scheduler,
+    )
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--seeds", type=int, nargs="+", default=list(DEFAULT_SEEDS))
@@ -231,7 +263,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=Path("results/bench_vs_pykoop"))
     ap.add_argument("--quick", action="store_true", help="tiny data and grids (tests)")
     ap.add_argument("--force", action="store_true", help="recompute cached cases")
-    ap.add_argument("--n-jobs", type=int, default=2)
+    ap.add_argument(
+        "--n-jobs",
+        type=int,
+        default=1,
+        help="joblib workers of our sweep per case (1: its CPU seconds are measured)",
+    )
+    ap.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="Dask scheduler (tcp://host:8786): one task per case on that cluster "
+        "(extra: distributed); default: in this process",
+    )
     ap.add_argument(
         "--cv", type=int, default=0, metavar="K", help="also K-fold cross-validated (0: off)"
     )
@@ -256,18 +300,11 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.cv and args.cv < 2:
         ap.error(f"--cv must be 0 (off) or at least 2 folds, got {args.cv}")
-    cases = run(
-        args.seeds,
-        args.protocols,
-        args.out,
-        quick=args.quick,
-        force=args.force,
-        n_jobs=args.n_jobs,
-        cv=args.cv,
-        fold_check=not args.cv_refit_only,
-        aggregate=args.cv_aggregate,
-        symmetry=args.symmetry,
-    )
+    try:
+        cases = _run_args(args)
+    except SchedulerUnavailable as exc:
+        print(f"bench_vs_pykoop: error: {exc}", file=sys.stderr)
+        return 2
     for c in cases:
         case_line_safe(c)
     table = "\n".join(

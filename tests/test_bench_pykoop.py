@@ -12,6 +12,7 @@ pytest.importorskip("pykoop")
 
 from _scripts import load_script
 
+from koopman_pendulum.bench.methods import PYKOOP_METHODS
 from koopman_pendulum.bench.protocols import LARGE_SWING_LIMIT, protocol_data
 from koopman_pendulum.bench.pykoop_compare import METHODS, REFIT_METHODS, run_case
 from koopman_pendulum.bench.subgrids import SUBGRIDS
@@ -26,6 +27,8 @@ RECORD_KEYS = {
     "bounded_10x",
     "long_max_dev",
     "fit_time",
+    "cpu_time",
+    "test_pykoop_score",
 }
 
 
@@ -55,10 +58,25 @@ def test_json_shape(quick_case):
         assert rec["fit_time"] >= 0
     assert case["methods"]["pykoop_relifted"]["config"]["relift_state"] is True
     assert case["methods"]["pykoop_lifted"]["config"]["relift_state"] is False
+    for k in PYKOOP_METHODS:
+        lifting = case["methods"][k]["config"]["lifting"]
+        assert ("bilinear" in k) == (lifting == "bilinear"), k
     assert case["methods"]["ours"]["config"]["selected_as"] in ("stable", "least_diverging")
     ours = case["methods"]["ours"]["test_mean_abs"]
-    pk = min(case["methods"][k]["test_mean_abs"] for k in ("pykoop_relifted", "pykoop_lifted"))
+    pk = min(case["methods"][k]["test_mean_abs"] for k in PYKOOP_METHODS)
     assert case["ratio"] == pytest.approx(ours / pk)
+    best = min(PYKOOP_METHODS, key=lambda k: case["methods"][k]["test_mean_abs"])
+    assert case["best_pykoop"]["selected"].startswith(case["methods"][best]["config"]["lifting"])
+    scores = [case["methods"][k]["test_pykoop_score"] for k in PYKOOP_METHODS]
+    assert case["pykoop_score_ahead"] == all(
+        case["methods"]["ours"]["test_pykoop_score"] > (v if v is not None else -np.inf)
+        for v in scores
+    )
+    cpu = case["cpu"]  # --n-jobs 1: our sweep's CPU seconds are measured in this process
+    assert cpu["ours"] > 0 and cpu["pykoop_grid"] > 0
+    assert cpu["ratio"] == pytest.approx(cpu["ours"] / cpu["pykoop_grid"])
+    for k in PYKOOP_METHODS:  # each lifting's grid is counted once
+        assert case["methods"][k]["cpu_time"] <= cpu["pykoop_grid"]
     for name in REFIT_METHODS:  # refitted on train + validation (ours: if it passes the rule)
         refit = case["methods"][name]["config"]["refit"]
         assert refit == "train+validation" or (name == "ours_refit" and refit.startswith("train"))
@@ -116,9 +134,7 @@ def test_cross_validated_methods_ignore_the_test_rollouts():
     assert set(case["methods"]) == set(CV_METHODS) and case["fold_check"] is True
     ours = case["methods"]["ours_cv"]
     assert ours["config"]["folds"] == 2 and ours["config"]["selected_as"] == "stable"
-    pk = min(
-        case["methods"][k]["test_mean_abs"] for k in ("pykoop_relifted_cv", "pykoop_lifted_cv")
-    )
+    pk = min(case["methods"][k + "_cv"]["test_mean_abs"] for k in PYKOOP_METHODS)
     assert case["ratio_cv"] == pytest.approx(ours["test_mean_abs"] / pk)
     rng = np.random.default_rng(2)
     data["test"] = [(s + rng.normal(0, 1, s.shape), u, dt) for s, u, dt in data["test"]]
@@ -133,6 +149,8 @@ def test_cv_aggregate_selects_every_method_from_the_same_fold_errors():
     recomputed) and ranks ours the same way."""
     from koopman_models.selection.cv import aggregate_fold_errors
     from koopman_pendulum.bench.cross_validation import run_cv_case
+    from koopman_pendulum.bench.methods import pykoop_method
+    from koopman_pendulum.bench.pykoop_pipelines import LIFTINGS
 
     data = protocol_data("upright", 0, quick=True)
     base = run_cv_case(data, folds=2, quick=True)
@@ -140,11 +158,16 @@ def test_cv_aggregate_selects_every_method_from_the_same_fold_errors():
     assert np.array(rec["errors"]["pykoop_relifted"]).shape == (2, len(rec["options"]))
     case = run_cv_case(data, folds=2, quick=True, aggregate="log_mean", reuse=base["fold_errors"])
     assert case["fold_errors"] == base["fold_errors"]  # the same seconds: reused
-    for name in ("pykoop_relifted", "pykoop_lifted"):
-        score = aggregate_fold_errors(np.array(rec["errors"][name]), "log_mean")
-        cfg = case["methods"][name + "_cv"]["config"]
-        assert [cfg["order"], cfg["alpha"]] == rec["options"][int(np.argmin(score))]
-        assert cfg["aggregate"] == "log_mean"
+    for predictor in ("pykoop_relifted", "pykoop_lifted"):
+        errors = np.array(rec["errors"][predictor])
+        for lifting in LIFTINGS:  # each lifting selected among its own options
+            cols = [j for j, o in enumerate(rec["options"]) if o[0] == lifting]
+            score = aggregate_fold_errors(errors[:, cols], "log_mean")
+            name = pykoop_method(lifting, predictor == "pykoop_relifted")
+            cfg = case["methods"][name + "_cv"]["config"]
+            want = rec["options"][cols[int(np.argmin(score))]]
+            assert [cfg["lifting"], cfg["order"], cfg["alpha"]] == want
+            assert cfg["aggregate"] == "log_mean"
     dmd = base["fold_errors"]["dmd"]
     score = aggregate_fold_errors(np.array(dmd["errors"]["dmd"]), "log_mean")
     assert case["methods"]["dmd_cv"]["config"]["alpha"] == dmd["options"][int(np.argmin(score))]

@@ -5,9 +5,12 @@ The same folds (:func:`koopman_models.selection.cv.fold_splits`, round robin) fo
 
 * ours: :func:`koopman_models.selection.cv.cross_validated_sweep` on the default grid (with its
   ``fold_check``: every fold's model must pass that fold's stability rule, then the refit);
-* pykoop: each (order, α) of :data:`~koopman_pendulum.bench.methods.PYKOOP_ORDERS` ×
+* pykoop: each (lifting, order, α) of
+  :data:`~koopman_pendulum.bench.pykoop_pipelines.PIPELINE_ORDERS` ×
   :data:`~koopman_pendulum.bench.methods.PYKOOP_ALPHAS` fitted on K-1 folds and scored on the
-  held-out one, per predictor (re-lifted, lifted); the best mean refitted on all rollouts —
+  held-out one, per predictor (re-lifted, lifted); per lifting and predictor
+  (:data:`~koopman_pendulum.bench.methods.PYKOOP_METHODS`) the best mean refitted on all
+  rollouts —
   ``GridSearchCV`` with ``GroupKFold`` and ``refit=True``, as scikit-learn (and so pykoop, whose
   estimators are scikit-learn estimators) does it;
 * DMD: α of :data:`~koopman_pendulum.bench.methods.DMD_ALPHAS` the same way.
@@ -32,14 +35,16 @@ from koopman_pendulum.bench.methods import (
     DMD_ALPHAS,
     OURS_KEYS,
     PYKOOP_ALPHAS,
-    PYKOOP_ORDERS,
+    PYKOOP_METHODS,
     Fitted,
     dmd_fit,
     dmd_predictor,
     pykoop_fit,
+    pykoop_method,
     pykoop_predictor,
     rollout_errors,
 )
+from koopman_pendulum.bench.pykoop_pipelines import LIFTINGS, PIPELINE_ORDERS
 
 __all__ = [
     "CV_METHODS",
@@ -52,9 +57,7 @@ __all__ = [
 
 #: Name of a method's cross-validated version: ``<method>_cv``.
 CV_SUFFIX = "_cv"
-CV_METHODS: tuple[str, ...] = tuple(
-    m + CV_SUFFIX for m in ("ours", "pykoop_relifted", "pykoop_lifted", "dmd")
-)
+CV_METHODS: tuple[str, ...] = tuple(m + CV_SUFFIX for m in ("ours", *PYKOOP_METHODS, "dmd"))
 
 
 def fold_errors(
@@ -93,9 +96,15 @@ def _stored(options: Sequence[Any]) -> list[Any]:
 
 
 def _baseline_options(quick: bool) -> dict[str, list[Any]]:
-    """The baselines' options: pykoop (order, α) and DMD α (``quick``: pykoop orders 1-2)."""
-    orders = (1, 2) if quick else PYKOOP_ORDERS
-    return {"pykoop": [(o, a) for o in orders for a in PYKOOP_ALPHAS], "dmd": list(DMD_ALPHAS)}
+    """The baselines' options: pykoop (lifting, order, α) and DMD α (``quick``: pykoop orders
+    1-2)."""
+    pykoop = [
+        (lifting, o, a)
+        for lifting in LIFTINGS
+        for o in ((1, 2) if quick else PIPELINE_ORDERS[lifting])
+        for a in PYKOOP_ALPHAS
+    ]
+    return {"pykoop": pykoop, "dmd": list(DMD_ALPHAS)}
 
 
 _PYKOOP_PREDICTORS: dict[str, Callable[[Any], Any]] = {
@@ -120,7 +129,7 @@ def baseline_fold_errors(
     per fold); the caller keeps records of another ``symmetry`` apart."""
     splits = fold_splits(list(rollouts), folds)
     fits = {
-        "pykoop": lambda r, oa: pykoop_fit(r, *oa, symmetry=symmetry),
+        "pykoop": lambda r, loa: pykoop_fit(r, loa[1], loa[2], symmetry, loa[0]),
         "dmd": lambda r, a: dmd_fit(r, a, symmetry),
     }
     preds = {"pykoop": _PYKOOP_PREDICTORS, "dmd": {"dmd": dmd_predictor}}
@@ -195,19 +204,24 @@ def fit_cv_methods(
 
     record = baseline_fold_errors(rollouts, folds, quick=quick, reuse=reuse, symmetry=symmetry)
     options = _baseline_options(quick)
-    for name, predictor in _PYKOOP_PREDICTORS.items():
-        errors = np.array(record["pykoop"]["errors"][name], dtype=float)
-        score, (order, alpha) = _cv_best(errors, options["pykoop"], aggregate)
-        t1 = time.perf_counter()
-        kp = pykoop_fit(rollouts, order, alpha, symmetry)
-        cfg = {"order": order, "alpha": alpha, "relift_state": name == "pykoop_relifted"}
-        out[name + CV_SUFFIX] = Fitted(
-            name + CV_SUFFIX,
-            predictor(kp),
-            {**cfg, "folds": folds, "aggregate": aggregate},
-            score,
-            record["pykoop"]["seconds"] + time.perf_counter() - t1,
-        )
+    for predictor_name, predictor in _PYKOOP_PREDICTORS.items():
+        errors = np.array(record["pykoop"]["errors"][predictor_name], dtype=float)
+        relift = predictor_name == "pykoop_relifted"
+        for lifting in LIFTINGS:
+            cols = [j for j, o in enumerate(options["pykoop"]) if o[0] == lifting]
+            opts = [options["pykoop"][j] for j in cols]
+            score, (_, order, alpha) = _cv_best(errors[:, cols], opts, aggregate)
+            t1 = time.perf_counter()
+            kp = pykoop_fit(rollouts, order, alpha, symmetry, lifting)
+            cfg = {"lifting": lifting, "order": order, "alpha": alpha, "relift_state": relift}
+            name = pykoop_method(lifting, relift) + CV_SUFFIX
+            out[name] = Fitted(
+                name,
+                predictor(kp),
+                {**cfg, "folds": folds, "aggregate": aggregate},
+                score,
+                record["pykoop"]["seconds"] + time.perf_counter() - t1,
+            )
     errors = np.array(record["dmd"]["errors"]["dmd"], dtype=float)
     score, alpha = _cv_best(errors, options["dmd"], aggregate)
     t1 = time.perf_counter()

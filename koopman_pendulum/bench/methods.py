@@ -3,11 +3,13 @@
 - **ours**: the default :func:`koopman_models.selection.sweep.sweep` (``trig=[2]``), its own
   selection rule (smallest validation ε among the candidates whose 10× validation rollout stays
   in the box);
-- **pykoop**: ``KoopmanPipeline(AnglePreprocessor(θ), PolynomialLiftingFn(order))`` +
-  ``Edmd(alpha)``, order 1-3 × alpha {0, 1e-6, 1e-3}; the polynomial lifting of ``[x, u]``
-  contains ``u ψ(x)`` terms (pykoop's lifted inputs). One fit per configuration, selected
-  separately for each predictor: re-lifted (pykoop's default ``relift_state=True``) and lifted
-  (``relift_state=False``), by the smallest validation ε;
+- **pykoop**: ``KoopmanPipeline`` with ``AnglePreprocessor(θ)`` and each lifting of
+  :mod:`koopman_pendulum.bench.pykoop_pipelines`: ``polynomial`` (monomials of ``[x, u]``,
+  order 1-3; its lifted inputs hold ``u ψ(x)`` terms) and ``bilinear`` (split pipeline with
+  ``BilinearInputLiftingFn``, order 1-4: the model class of ``inputs="bilinear"``), each with
+  ``Edmd(alpha)``, alpha {0, 1e-6, 1e-3}. One fit per configuration, selected separately for
+  each lifting and predictor: re-lifted (pykoop's default ``relift_state=True``) and lifted
+  (``relift_state=False``), by the smallest validation ε (:data:`PYKOOP_METHODS`);
 - **dmd**: linear DMD, ``x⁺ = W [1, x, u]`` by (ridge) least squares, alpha {0, 1e-6, 1e-3}
   selected by validation ε.
 
@@ -38,6 +40,12 @@ from koopman_models.model_factory import make_model
 from koopman_models.predict.metrics import trajectory_errors
 from koopman_models.selection.candidate import StabilityRule
 from koopman_models.selection.sweep import sweep
+from koopman_pendulum.bench.pykoop_pipelines import (
+    LIFTINGS,
+    PIPELINE_ORDERS,
+    make_pipeline,
+    pipeline_matrix,
+)
 from koopman_pendulum.bench.subgrids import passing_in_order
 
 __all__ = [
@@ -45,6 +53,7 @@ __all__ = [
     "DMD_ALPHAS",
     "OURS_KEYS",
     "PYKOOP_ALPHAS",
+    "PYKOOP_METHODS",
     "PYKOOP_ORDERS",
     "REFIT_SUFFIX",
     "REFIT_TRIES",
@@ -55,6 +64,7 @@ __all__ = [
     "fit_ours",
     "fit_pykoop",
     "pykoop_fit",
+    "pykoop_method",
     "pykoop_predictor",
     "refit_ours",
     "rollout_errors",
@@ -77,7 +87,8 @@ def with_mirrors(rollouts: Sequence[Any], symmetry: Any) -> list[Any]:
     return list(rollouts) + [(t.states, t.inputs, t.dt) for t in mirrored]
 
 
-PYKOOP_ORDERS: tuple[int, ...] = (1, 2, 3)
+#: Orders of the polynomial lifting (the cross-validated protocol's pykoop grid).
+PYKOOP_ORDERS: tuple[int, ...] = PIPELINE_ORDERS["polynomial"]
 PYKOOP_ALPHAS: tuple[float, ...] = (0.0, 1e-6, 1e-3)
 DMD_ALPHAS: tuple[float, ...] = (0.0, 1e-6, 1e-3)
 
@@ -97,6 +108,8 @@ class Fitted:
     val_mean_abs: float
     fit_time: float
     extra: dict[str, Any] = field(default_factory=dict)
+    #: CPU seconds of this process (None where the work ran in other processes too).
+    cpu_time: float | None = None
 
 
 def rollout_errors(predict: Predictor, rollouts: Sequence[Any]) -> dict[str, float]:
@@ -150,11 +163,12 @@ def fit_ours(
     kw: dict[str, Any] = {"p": [2, 3], "q": [1.0]} if quick else {}
     if symmetry is not None:
         kw["model_kw"] = {"symmetry": symmetry}
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         res = sweep(train, validation, trig=[2], n_jobs=n_jobs, progress=False, **kw)
     elapsed = time.perf_counter() - t0
+    cpu_time = time.process_time() - c0 if n_jobs == 1 else None  # workers' CPU not counted
     statuses = [r["status"] for r in res.table]
     extra = {
         "n_candidates": len(res.table),
@@ -162,6 +176,7 @@ def fit_ours(
         "warnings": [str(w.message) for w in caught if issubclass(w.category, UserWarning)],
     }
     ours = selected_fitted("ours", res.best_row, res.best, elapsed, extra)
+    ours.cpu_time = cpu_time
     rule = StabilityRule.for_sweep(
         res.settings, as_trajectories(train), as_trajectories(validation)
     )
@@ -229,14 +244,6 @@ def refit_ours(
     )
 
 
-def _pykoop_matrix(rollouts: Sequence[Any]) -> np.ndarray:
-    """pykoop's data matrix: episode index, state, input, one row per snapshot."""
-    rows = [
-        np.column_stack([np.full(len(u), ep), s[:-1], u]) for ep, (s, u, _) in enumerate(rollouts)
-    ]
-    return np.vstack(rows)
-
-
 def pykoop_predictor(kp: Any, relift: bool) -> Predictor:
     def predict(x0: np.ndarray, u: np.ndarray) -> np.ndarray:
         # pykoop returns x̂_0 … x̂_{T-1} for T inputs: one padding input gives x̂_T.
@@ -246,76 +253,112 @@ def pykoop_predictor(kp: Any, relift: bool) -> Predictor:
     return predict
 
 
-def pykoop_fit(rollouts: Sequence[Any], order: int, alpha: float, symmetry: Any = None) -> Any:
-    """pykoop's ``KoopmanPipeline`` (angle preprocessing, polynomial lifting) fitted on
+def pykoop_fit(
+    rollouts: Sequence[Any],
+    order: int,
+    alpha: float,
+    symmetry: Any = None,
+    lifting: str = "polynomial",
+) -> Any:
+    """pykoop's ``KoopmanPipeline`` of ``lifting`` (angle preprocessing, then polynomial or
+    bilinear lifting, :func:`koopman_pendulum.bench.pykoop_pipelines.make_pipeline`) fitted on
     ``rollouts`` (and their mirror images with ``symmetry``, :func:`with_mirrors`)."""
-    import pykoop  # optional dependency, only here
-
     rollouts = with_mirrors(rollouts, symmetry)
-
-    kp = pykoop.KoopmanPipeline(
-        lifting_functions=[
-            ("angle", pykoop.AnglePreprocessor(angle_features=np.array(ANGLE_STATES))),
-            ("poly", pykoop.PolynomialLiftingFn(order=int(order))),
-        ],
-        regressor=pykoop.Edmd(alpha=float(alpha)),
-    )
+    kp = make_pipeline(lifting, order, alpha, ANGLE_STATES)
     with np.errstate(all="ignore"), warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        kp.fit(_pykoop_matrix(rollouts), n_inputs=rollouts[0][1].shape[1], episode_feature=True)
+        kp.fit(pipeline_matrix(rollouts), n_inputs=rollouts[0][1].shape[1], episode_feature=True)
     return kp
 
 
-def fit_pykoop(
-    train: Sequence[Any],
-    validation: Sequence[Any],
-    *,
-    orders: Sequence[int] = PYKOOP_ORDERS,
-    alphas: Sequence[float] = PYKOOP_ALPHAS,
-    symmetry: Any = None,
-) -> dict[str, Fitted]:
-    """pykoop's best per predictor: ``{"pykoop_relifted", "pykoop_lifted"}``, and their refits
-    on ``train + validation`` (``"<name>_refit"``); every fit on the mirrored data too with
-    ``symmetry``.
+def pykoop_method(lifting: str, relift: bool) -> str:
+    """Name of a pykoop method: ``pykoop_relifted`` / ``pykoop_lifted`` (polynomial lifting),
+    ``pykoop_bilinear_relifted`` / ``pykoop_bilinear_lifted``."""
+    prefix = "pykoop_" if lifting == "polynomial" else f"pykoop_{lifting}_"
+    return prefix + ("relifted" if relift else "lifted")
 
-    ``fit_time`` of each: all fits plus that predictor's validation rollouts (plus the refit).
-    """
-    fit_total = 0.0
+
+#: Every pykoop method of a case (each lifting × predictor).
+PYKOOP_METHODS: tuple[str, ...] = tuple(
+    pykoop_method(lifting, relift) for lifting in LIFTINGS for relift in (True, False)
+)
+
+
+def _pykoop_candidates(
+    train: Sequence[Any],
+    lifting: str,
+    orders: Sequence[int],
+    alphas: Sequence[float],
+    symmetry: Any,
+) -> tuple[list[tuple[dict[str, Any], Any]], float, float]:
+    """Every (order, α) pipeline of ``lifting`` fitted on ``train``: (candidates, wall, CPU
+    seconds)."""
+    wall, cpu = time.perf_counter(), time.process_time()
     cands: list[tuple[dict[str, Any], Any]] = []
     for order in orders:
         for alpha in alphas:
-            t0 = time.perf_counter()
-            kp = pykoop_fit(train, order, alpha, symmetry)
-            fit_total += time.perf_counter() - t0
+            kp = pykoop_fit(train, order, alpha, symmetry, lifting)
             cfg = {
+                "lifting": lifting,
                 "order": int(order),
                 "alpha": float(alpha),
                 "n_lifted_states": int(kp.n_states_out_),
                 "n_lifted_inputs": int(kp.n_inputs_out_),
             }
             cands.append((cfg, kp))
+    return cands, time.perf_counter() - wall, time.process_time() - cpu
+
+
+def fit_pykoop(
+    train: Sequence[Any],
+    validation: Sequence[Any],
+    *,
+    orders: Mapping[str, Sequence[int]] | None = None,
+    alphas: Sequence[float] = PYKOOP_ALPHAS,
+    symmetry: Any = None,
+) -> dict[str, Fitted]:
+    """pykoop's best per lifting and predictor (:data:`PYKOOP_METHODS`), each selected by its
+    validation ε, and their refits on ``train + validation`` (``"<name>_refit"``); every fit on
+    the mirrored data too with ``symmetry``. ``orders``: per lifting (default
+    :data:`~koopman_pendulum.bench.pykoop_pipelines.PIPELINE_ORDERS`).
+
+    ``fit_time`` / ``cpu_time`` of each [s]: all fits of its lifting plus that predictor's
+    validation rollouts (plus the refit).
+    """
+    orders = PIPELINE_ORDERS if orders is None else orders
     out: dict[str, Fitted] = {}
-    for relift, name in ((True, "pykoop_relifted"), (False, "pykoop_lifted")):
-        t0 = time.perf_counter()
-        best: tuple[float, dict[str, Any], Any] | None = None
-        for cfg, kp in cands:
-            v = rollout_errors(pykoop_predictor(kp, relift), validation)["mean_abs"]
-            if best is None or v < best[0]:  # first in grid order on ties; inf never wins
-                best = (v, cfg, kp)
-        assert best is not None
-        v, cfg, kp = best
-        elapsed = fit_total + time.perf_counter() - t0
-        config = {**cfg, "relift_state": relift}
-        out[name] = Fitted(name, pykoop_predictor(kp, relift), config, v, elapsed)
-        t0 = time.perf_counter()
-        kp_all = pykoop_fit(list(train) + list(validation), cfg["order"], cfg["alpha"], symmetry)
-        out[name + REFIT_SUFFIX] = Fitted(
-            name + REFIT_SUFFIX,
-            pykoop_predictor(kp_all, relift),
-            {**config, "refit": "train+validation"},
-            v,
-            elapsed + time.perf_counter() - t0,
+    for lifting in LIFTINGS:
+        cands, fit_wall, fit_cpu = _pykoop_candidates(
+            train, lifting, orders[lifting], alphas, symmetry
         )
+        for relift in (True, False):
+            name = pykoop_method(lifting, relift)
+            wall, cpu = time.perf_counter(), time.process_time()
+            best: tuple[float, dict[str, Any], Any] | None = None
+            for cfg, kp in cands:
+                v = rollout_errors(pykoop_predictor(kp, relift), validation)["mean_abs"]
+                if best is None or v < best[0]:  # first in grid order on ties; inf never wins
+                    best = (v, cfg, kp)
+            assert best is not None
+            v, cfg, kp = best
+            elapsed = fit_wall + time.perf_counter() - wall
+            cpu_time = fit_cpu + time.process_time() - cpu
+            config = {**cfg, "relift_state": relift}
+            out[name] = Fitted(
+                name, pykoop_predictor(kp, relift), config, v, elapsed,
+                extra={"grid_fit_cpu": fit_cpu}, cpu_time=cpu_time,
+            )  # fmt: skip
+            wall, cpu = time.perf_counter(), time.process_time()
+            both = list(train) + list(validation)
+            kp_all = pykoop_fit(both, cfg["order"], cfg["alpha"], symmetry, lifting)
+            out[name + REFIT_SUFFIX] = Fitted(
+                name + REFIT_SUFFIX,
+                pykoop_predictor(kp_all, relift),
+                {**config, "refit": "train+validation"},
+                v,
+                elapsed + time.perf_counter() - wall,
+                cpu_time=cpu_time + time.process_time() - cpu,
+            )
     return out
 
 
@@ -355,7 +398,7 @@ def fit_dmd(
 ) -> tuple[Fitted, Fitted]:
     """Linear DMD with a constant: ``x⁺ = A x + B u + c``, ridge ``alpha`` selected on validation
     (the least-squares problem of :func:`dmd_fit`), and its refit on ``train + validation``."""
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     best: tuple[float, float, np.ndarray] | None = None
     for alpha in alphas:
         W = dmd_fit(train, alpha, symmetry)
@@ -364,7 +407,10 @@ def fit_dmd(
             best = (v, float(alpha), W)
     assert best is not None
     v, alpha, W = best
-    dmd = Fitted("dmd", dmd_predictor(W), {"alpha": alpha}, v, time.perf_counter() - t0)
+    dmd = Fitted(
+        "dmd", dmd_predictor(W), {"alpha": alpha}, v, time.perf_counter() - t0,
+        cpu_time=time.process_time() - c0,
+    )  # fmt: skip
     W_all = dmd_fit(list(train) + list(validation), alpha, symmetry)
     refit = Fitted(
         "dmd" + REFIT_SUFFIX,
@@ -372,5 +418,6 @@ def fit_dmd(
         {"alpha": alpha, "refit": "train+validation"},
         v,
         time.perf_counter() - t0,
+        cpu_time=time.process_time() - c0,
     )
     return dmd, refit

@@ -28,6 +28,7 @@ import numpy as np
 from koopman_models.selection.candidate import StabilityRule, state_deviations
 from koopman_pendulum.bench.methods import (
     ANGLE_STATES,
+    PYKOOP_METHODS,
     REFIT_SUFFIX,
     Fitted,
     fit_dmd,
@@ -37,9 +38,11 @@ from koopman_pendulum.bench.methods import (
     rollout_errors,
     selected_fitted,
 )
+from koopman_pendulum.bench.pykoop_pipelines import LIFTINGS, pykoop_score
 from koopman_pendulum.bench.subgrids import SUBGRIDS, passing_in_order, subgrid_selections
 
 __all__ = [
+    "CASE_FORMAT",
     "LONG_FACTOR",
     "METHODS",
     "REFIT_METHODS",
@@ -49,11 +52,12 @@ __all__ = [
     "method_record",
     "ratios_to_references",
     "run_case",
+    "run_cell",
     "subgrid_markdown",
     "summary_markdown",
 ]
 
-METHODS: tuple[str, ...] = ("ours", "pykoop_relifted", "pykoop_lifted", "dmd")
+METHODS: tuple[str, ...] = ("ours", *PYKOOP_METHODS, "dmd")
 #: The same methods refitted on training + validation after their selection.
 REFIT_METHODS: tuple[str, ...] = tuple(m + REFIT_SUFFIX for m in METHODS)
 #: Length of the long rollout (multiple of each test rollout) and the allowed deviation (widths).
@@ -100,10 +104,12 @@ def method_record(fitted: Fitted, data: Mapping[str, Any], box: tuple[Any, Any])
         "val_mean_abs": fitted.val_mean_abs,
         "test_mean_abs": test["mean_abs"],
         "test_max_abs": test["max_abs"],
+        "test_pykoop_score": pykoop_score(fitted.predict, data["test"], angles=ANGLE_STATES),
         "bounded_10x": bounded,
         "long_max_dev": dev,
         "long_max_dev_unwrapped": dev_unwrapped,
         "fit_time": fitted.fit_time,
+        "cpu_time": fitted.cpu_time,
         **fitted.extra,
     }
 
@@ -133,7 +139,7 @@ def _subgrid_records(
         for key, fit in (("selected", chosen), ("refit", refit)):
             r = method_record(fit, data, box)
             sfx = REFIT_SUFFIX if key == "refit" else ""
-            pk = min(methods[f"pykoop_{p}{sfx}"]["test_mean_abs"] for p in ("relifted", "lifted"))
+            pk = min(_num(methods[m + sfx]["test_mean_abs"]) for m in PYKOOP_METHODS)
             r["ratio"] = r["test_mean_abs"] / pk if pk > 0 else None
             r["ratio_dmd"] = r["test_mean_abs"] / methods["dmd" + sfx]["test_mean_abs"]
             rec[key] = r
@@ -144,11 +150,48 @@ def _subgrid_records(
 def ratios_to_references(
     methods: Mapping[str, Mapping[str, Any]], suffix: str
 ) -> tuple[Any, float]:
-    """(ours / better pykoop, ours / DMD) of the methods with the name ``suffix``."""
+    """(ours / best pykoop method, ours / DMD) of the methods with the name ``suffix``; the
+    best pykoop method is the one of smallest *test* ε (the strictest reference for ours)."""
     ours = methods["ours" + suffix]["test_mean_abs"]
-    pk = min(methods[f"pykoop_{p}{suffix}"]["test_mean_abs"] for p in ("relifted", "lifted"))
+    pk = min(_num(methods[m + suffix]["test_mean_abs"]) for m in PYKOOP_METHODS)
     # ours / inf = 0 when pykoop diverged
     return (ours / pk if pk > 0 else None), ours / methods["dmd" + suffix]["test_mean_abs"]
+
+
+def best_pykoop(methods: Mapping[str, Mapping[str, Any]], suffix: str = "") -> str:
+    """The pykoop method of smallest test ε among those named ``<method><suffix>``, with its
+    configuration: e.g. ``"bilinear o2 α0 re-lifted"``."""
+    name = min(PYKOOP_METHODS, key=lambda m: _num(methods[m + suffix]["test_mean_abs"]))
+    return config_label(methods[name + suffix]["config"])
+
+
+def config_label(cfg: Mapping[str, Any]) -> str:
+    """Short label of a pykoop configuration (lifting, order, α, predictor)."""
+    predictor = "re-lifted" if cfg["relift_state"] else "lifted"
+    return f"{cfg.get('lifting', 'polynomial')} o{cfg['order']} α{cfg['alpha']:g} {predictor}"
+
+
+def pykoop_score_ahead(methods: Mapping[str, Mapping[str, Any]], suffix: str = "") -> bool:
+    """Whether ours scores above every pykoop method on pykoop's own scorer (negative MSE of
+    the test rollouts; NaN, a diverged prediction, counts as the worst score)."""
+
+    def score(name: str) -> float:
+        v = methods[name + suffix]["test_pykoop_score"]
+        return -math.inf if v is None or not math.isfinite(v) else float(v)
+
+    return all(score("ours") > score(m) for m in PYKOOP_METHODS)
+
+
+def cpu_record(methods: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
+    """CPU seconds of the selections of one case: ours (None when its sweep ran in worker
+    processes), pykoop's whole grid (every lifting's fits and both predictors' validation),
+    and their ratio."""
+    grid = 0.0
+    for i in range(0, len(PYKOOP_METHODS), 2):  # (re-lifted, lifted) of each lifting
+        rel, lift = (methods[m] for m in PYKOOP_METHODS[i : i + 2])
+        grid += rel["cpu_time"] + lift["cpu_time"] - rel["grid_fit_cpu"]
+    ours = methods["ours"]["cpu_time"]
+    return {"ours": ours, "pykoop_grid": grid, "ratio": None if ours is None else ours / grid}
 
 
 def run_case(
@@ -167,7 +210,7 @@ def run_case(
     fitted["ours"], fitted["ours" + REFIT_SUFFIX], res, rule = fit_ours(
         train, val, quick=quick, n_jobs=n_jobs, symmetry=symmetry
     )
-    orders = (1, 2) if quick else (1, 2, 3)
+    orders = {lifting: (1, 2) for lifting in LIFTINGS} if quick else None
     fitted.update(fit_pykoop(train, val, orders=orders, symmetry=symmetry))
     fitted["dmd"], fitted["dmd" + REFIT_SUFFIX] = fit_dmd(train, val, symmetry=symmetry)
     box = data_box(train + val)
@@ -175,6 +218,7 @@ def run_case(
     ratio, ratio_dmd = ratios_to_references(methods, "")
     ratio_refit, ratio_dmd_refit = ratios_to_references(methods, REFIT_SUFFIX)
     subgrids = _subgrid_records(res, rule, train, val, data, box, methods)
+    best = {sfx or "selected": best_pykoop(methods, sfx) for sfx in ("", REFIT_SUFFIX)}
     theta = np.concatenate([s[:, 2] for s, _, _ in train + val])
     return {
         "methods": methods,
@@ -183,6 +227,10 @@ def run_case(
         "ratio_refit": ratio_refit,
         "ratio_dmd_refit": ratio_dmd_refit,
         "subgrids": subgrids,
+        "best_pykoop": best,
+        "pykoop_score_ahead": pykoop_score_ahead(methods, ""),
+        "pykoop_score_ahead_refit": pykoop_score_ahead(methods, REFIT_SUFFIX),
+        "cpu": cpu_record(methods),
         "data": {
             split: {
                 "n_rollouts": len(data[split]),
@@ -191,6 +239,31 @@ def run_case(
             for split in ("train", "validation", "test")
         },
         "theta_range": [float(theta.min()), float(theta.max())],
+    }
+
+
+#: Layout version of a case (older cached files are recomputed): 2 adds the refitted methods,
+#: 3 the sub-grids, 4 angles on the circle in the 10× rule, 5 pykoop's bilinear pipeline, pykoop's
+#: score and CPU seconds.
+CASE_FORMAT = 5
+
+
+def run_cell(spec: Mapping[str, Any]) -> dict[str, Any]:
+    """One case from its picklable ``spec`` (``protocol``, ``seed``, ``quick``, ``n_jobs``,
+    ``symmetry``: "none" or "mirror"): the task of a cell, in this process or on a Dask worker
+    (:func:`koopman_pendulum.rl.distributed.run_units`)."""
+    from koopman_pendulum.bench.protocols import protocol_data
+    from pendulum_env.constants import MIRROR_SYMMETRY
+
+    symmetry = {"none": None, "mirror": MIRROR_SYMMETRY}[spec["symmetry"]]
+    data = protocol_data(spec["protocol"], spec["seed"], quick=spec["quick"])
+    return {
+        "protocol": spec["protocol"],
+        "seed": spec["seed"],
+        "quick": spec["quick"],
+        "format": CASE_FORMAT,
+        "symmetry": spec["symmetry"],
+        **run_case(data, quick=spec["quick"], n_jobs=spec["n_jobs"], symmetry=symmetry),
     }
 
 
@@ -210,77 +283,101 @@ def _med_range(values: Sequence[float | None]) -> str:
 def summary_markdown(
     cases: Sequence[Mapping[str, Any]], *, refit: bool = False, suffix: str = ""
 ) -> str:
-    """Per protocol: median [min–max] over seeds of the test ε of every method, the ratios,
-    the fraction of seeds whose 10× rollout stays bounded, and the median fit time of ours.
-    ``refit``: the methods refitted on training + validation (:data:`REFIT_METHODS`); ``suffix``:
-    the methods named ``<method><suffix>`` (e.g. ``"_cv"``, the cross-validated ones)."""
+    """Per protocol: median [min–max] over seeds of the test ε of ours, of the best pykoop
+    method per case (smallest test ε of every lifting × predictor) and of DMD, the ratios and
+    how many cases reach ≤ 0.5× / ≤ 0.8× the best pykoop, ours' bounded 10× count, ours ahead
+    on pykoop's scorer, and the median CPU seconds of ours and of pykoop's grid.
+    ``refit``: the methods refitted on training + validation (:data:`REFIT_METHODS`);
+    ``suffix``: the methods named ``<method><suffix>`` (e.g. ``"_cv"``)."""
     suffix = REFIT_SUFFIX if refit else suffix
-    names = tuple(m + suffix for m in METHODS)
     header = [
         "protocol",
         "seeds",
         "ours ε",
-        "pykoop re-lifted ε",
-        "pykoop lifted ε",
+        "best pykoop ε",
         "DMD ε",
-        "ours / pykoop",
+        "ours / best pykoop",
+        "≤ 0.5×",
+        "≤ 0.8×",
         "ours / DMD",
-        "bounded 10× (ours, pk re, pk lift, DMD)",
-        "ours fit [s]",
-        "pykoop fit [s]",
+        "ours bounded 10×",
+        "ahead on pykoop's score",
+        "ours CPU [s]",
+        "pykoop grid CPU [s]",
     ]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for proto in dict.fromkeys(c["protocol"] for c in cases):
         cs = [c for c in cases if c["protocol"] == proto]
-        m = {k: [c["methods"][k] for c in cs] for k in names}
-        bounded = ", ".join(f"{sum(r['bounded_10x'] for r in m[k])}/{len(cs)}" for k in names)
-        cells = [proto, str(len(cs))]
-        cells += [_med_range([r["test_mean_abs"] for r in m[k]]) for k in names]
+        ours = [c["methods"]["ours" + suffix] for c in cs]
+        pk = [
+            min(_num(c["methods"][m + suffix]["test_mean_abs"]) for m in PYKOOP_METHODS) for c in cs
+        ]
+        ratios = [_num(c["ratio" + suffix]) for c in cs]
+        ahead = [c.get("pykoop_score_ahead" + suffix) for c in cs]
+        cpu = [c.get("cpu", {}) for c in cs]
+        cells = [proto, str(len(cs)), _med_range([r["test_mean_abs"] for r in ours])]
         cells += [
-            _med_range([c["ratio" + suffix] for c in cs]),
-            _med_range([c["ratio_dmd" + suffix] for c in cs]),
+            _med_range(pk),
+            _med_range([c["methods"]["dmd" + suffix]["test_mean_abs"] for c in cs]),
         ]
         cells += [
-            bounded,
-            f"{np.median([r['fit_time'] for r in m[names[0]]]):.0f}",
-            f"{np.median([r['fit_time'] for r in m[names[1]]]):.1f}",
+            _med_range(ratios),
+            str(sum(r <= 0.5 for r in ratios)),
+            str(sum(r <= 0.8 for r in ratios)),
+        ]
+        cells += [_med_range([c["ratio_dmd" + suffix] for c in cs])]
+        cells += [f"{sum(bool(r['bounded_10x']) for r in ours)}/{len(cs)}"]
+        cells += [f"{sum(bool(a) for a in ahead)}/{len(cs)}" if None not in ahead else "—"]
+        cells += [
+            _median_of([c.get("ours") for c in cpu]),
+            _median_of([c.get("pykoop_grid") for c in cpu]),
         ]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
 
+def _median_of(values: Sequence[float | None]) -> str:
+    v = [x for x in values if x is not None]
+    return f"{np.median(v):.1f}" if v else "—"
+
+
 def cell_markdown(cases: Sequence[Mapping[str, Any]]) -> str:
-    """One row per case (protocol × seed): test ε of ours, the better pykoop and DMD, the
-    ratios, ours' 10× bound, as selected and refitted."""
+    """One row per case (protocol × seed): test ε of ours, of the best pykoop method (named)
+    and of DMD, the ratios, ours' 10× bound, pykoop's score of ours and of the best pykoop
+    method by that score, CPU seconds, as selected; then ours / best pykoop refitted."""
     header = [
         "protocol",
         "seed",
         "ours ε",
-        "pykoop ε",
+        "best pykoop ε",
+        "best pykoop",
         "DMD ε",
         "ours / pykoop",
         "ours / DMD",
         "ours bounded",
-        "refit: ours ε",
-        "pykoop ε",
-        "DMD ε",
-        "ours / pykoop",
-        "ours bounded",
+        "pykoop score: ours",
+        "best pykoop",
+        "CPU ours / pykoop [s]",
+        "refit: ours / pykoop",
     ]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for c in cases:
-        cells = [c["protocol"], str(c["seed"])]
-        for suffix in ("", REFIT_SUFFIX):
-            m = c["methods"]
-            pk = min(
-                _num(m[f"pykoop_{p}{suffix}"]["test_mean_abs"]) for p in ("relifted", "lifted")
-            )
-            cells += [_fmt(_num(m["ours" + suffix]["test_mean_abs"])), _fmt(pk)]
-            cells += [_fmt(_num(m["dmd" + suffix]["test_mean_abs"]))]
-            cells += [_fmt(c.get("ratio" + suffix))]
-            if not suffix:
-                cells += [_fmt(c.get("ratio_dmd"))]
-            cells += ["yes" if m["ours" + suffix]["bounded_10x"] else "**no**"]
+        m = c["methods"]
+        pk = min(_num(m[k]["test_mean_abs"]) for k in PYKOOP_METHODS)
+        scores = [m[k].get("test_pykoop_score") for k in PYKOOP_METHODS]
+        finite = [x for x in scores if x is not None and math.isfinite(x)]
+        cpu = c.get("cpu", {})
+        cells = [c["protocol"], str(c["seed"]), _fmt(_num(m["ours"]["test_mean_abs"])), _fmt(pk)]
+        cells += [c.get("best_pykoop", {}).get("selected", "—")]
+        cells += [
+            _fmt(_num(m["dmd"]["test_mean_abs"])),
+            _fmt(c.get("ratio")),
+            _fmt(c.get("ratio_dmd")),
+        ]
+        cells += ["yes" if m["ours"]["bounded_10x"] else "**no**"]
+        cells += [_fmt(m["ours"].get("test_pykoop_score")), _fmt(max(finite) if finite else None)]
+        cells += [f"{_fmt(cpu.get('ours'))} / {_fmt(cpu.get('pykoop_grid'))}"]
+        cells += [_fmt(c.get("ratio" + REFIT_SUFFIX))]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
