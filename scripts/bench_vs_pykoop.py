@@ -61,6 +61,7 @@ from koopman_pendulum.bench.pykoop_compare import (  # noqa: E402
     subgrid_markdown,
     summary_markdown,
 )
+from koopman_pendulum.bench.variants import OURS_VARIANTS, run_variants  # noqa: E402
 from koopman_pendulum.reporting import write_json, write_text  # noqa: E402
 from koopman_pendulum.rl.distributed import SchedulerUnavailable, run_units  # noqa: E402
 from pendulum_env.constants import MIRROR_SYMMETRY  # noqa: E402
@@ -239,6 +240,35 @@ def case_line_safe(case: dict, suffixes: tuple[str, ...] = ("", "_refit")) -> st
     return case_line(case, suffixes)
 
 
+def variants_markdown(cases: list[dict], args: argparse.Namespace) -> str:
+    """Run (or load) ``args.variants`` on every case; one row per case and variant."""
+    lines = [
+        "| protocol | seed | variant | ours ε | ours / best pykoop | ours / default | bounded |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for case in cases:
+        path = args.out / f"{case['protocol']}_seed{case['seed']}_variants.json"
+        stored = json.loads(path.read_text()) if path.exists() and not args.force else {}
+        todo = [v for v in args.variants if v not in stored]
+        if todo:
+            data = protocol_data(case["protocol"], case["seed"], quick=args.quick)
+            stored.update(run_variants(data, case, todo, n_jobs=args.n_jobs))
+            write_json(path, stored)
+            stored = json.loads(path.read_text())
+        lines.append(
+            f"| {case['protocol']} | {case['seed']} | default | "
+            f"{case['methods']['ours']['test_mean_abs']:.3g} | {case['ratio']:.3g} | 1 | "
+            f"{case['methods']['ours']['bounded_10x']} |"
+        )
+        for v in args.variants:
+            r = stored[v]
+            lines.append(
+                f"| {case['protocol']} | {case['seed']} | {v} | {r['test_mean_abs']:.3g} | "
+                f"{r['ratio']:.3g} | {r['ratio_default']:.3g} | {r['bounded_10x']} |"
+            )
+    return "\n".join(lines) + "\n"
+
+
 def _run_args(args: argparse.Namespace) -> list[dict]:
     """:func:`run` with the parsed command line."""
     return run(
@@ -292,6 +322,14 @@ def main(argv: list[str] | None = None) -> int:
         "(x, v, θ, ω, u) -> -(x, v, θ, ω, u); use another --out",
     )
     ap.add_argument(
+        "--variants",
+        nargs="+",
+        choices=tuple(OURS_VARIANTS),
+        default=(),
+        help="also these variants of our sweep on every case (development seeds only), "
+        "cached in <out>/<protocol>_seed<seed>_variants.json",
+    )
+    ap.add_argument(
         "--cv-aggregate",
         choices=AGGREGATES,
         default="mean",
@@ -307,6 +345,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     for c in cases:
         case_line_safe(c)
+    variants = variants_markdown(cases, args) if args.variants else ""
     table = "\n".join(
         [
             *(
@@ -332,6 +371,11 @@ def main(argv: list[str] | None = None) -> int:
             cell_markdown(cases),
             "Smaller grids (the sweep's rule on a subset of the default grid's rows):\n",
             subgrid_markdown(cases),
+            *(
+                ["Variants of our sweep (test ε / best pykoop, / default):\n", variants]
+                if variants
+                else []
+            ),
         ]
     )
     write_text(args.out / "summary.md", table)

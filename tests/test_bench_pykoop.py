@@ -203,3 +203,36 @@ def test_mirror_cases_are_kept_apart_from_plain_ones(quick_case, tmp_path, capsy
     a = pykoop_predictor(pykoop_fit(train, 2, 0.0, MIRROR), True)(x0, u)
     b = pykoop_predictor(pykoop_fit(with_mirrors(train, MIRROR), 2, 0.0), True)(x0, u)
     np.testing.assert_allclose(a, b)
+
+
+def test_cells_on_a_dask_cluster_match_the_local_run(quick_case, tmp_path):
+    """``--scheduler``: the cell runs as a task on a worker (recorded in its JSON) and selects
+    and scores as the in-process run does."""
+    distributed = pytest.importorskip("distributed")
+    _, local = quick_case
+    out = tmp_path / "dask"
+    argv = ["--quick", "--seeds", "0", "--protocols", "paper", "--out", str(out)]
+    cluster = distributed.LocalCluster(
+        n_workers=1, processes=True, threads_per_worker=1, dashboard_address=None
+    )
+    try:
+        assert _script().main([*argv, "--scheduler", cluster.scheduler_address]) == 0
+    finally:
+        cluster.close()
+    case = json.loads((out / "paper_seed0.json").read_text())
+    assert case["worker"].startswith("tcp://")
+    for name in METHODS + REFIT_METHODS:
+        assert case["methods"][name]["config"] == local["methods"][name]["config"], name
+        want = local["methods"][name]["test_mean_abs"]
+        assert case["methods"][name]["test_mean_abs"] == pytest.approx(want, rel=1e-9), name
+
+
+def test_an_unreachable_scheduler_is_one_line_and_exit_code_2(tmp_path, capsys):
+    dask = pytest.importorskip("dask")
+    pytest.importorskip("distributed")
+    argv = ["--quick", "--seeds", "0", "--protocols", "paper", "--out", str(tmp_path)]
+    with dask.config.set({"distributed.comm.timeouts.connect": "1s"}):
+        code = _script().main([*argv, "--scheduler", "tcp://127.0.0.1:1"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "cannot reach the Dask scheduler" in err[0]
+    assert not list(tmp_path.glob("*.json"))

@@ -156,11 +156,14 @@ def fit_ours(
     quick: bool = False,
     n_jobs: int = 2,
     symmetry: Any = None,
+    sweep_kw: Mapping[str, Any] | None = None,
 ) -> tuple[Fitted, Fitted, Any, StabilityRule]:
     """The default sweep (``trig=[2]``; ``quick``: p 2-3, q 1 only, same variants; every model
-    with ``symmetry``), its refit on ``train + validation`` (module doc), the
-    :class:`SweepResult` and its stability rule."""
+    with ``symmetry``; ``sweep_kw``: further arguments of the sweep, a variant of ours), its
+    refit on ``train + validation`` (module doc), the :class:`SweepResult` and its stability
+    rule."""
     kw: dict[str, Any] = {"p": [2, 3], "q": [1.0]} if quick else {}
+    kw.update(sweep_kw or {})
     if symmetry is not None:
         kw["model_kw"] = {"symmetry": symmetry}
     t0, c0 = time.perf_counter(), time.process_time()
