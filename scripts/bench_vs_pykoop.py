@@ -123,12 +123,14 @@ def run(
     aggregate: str = "mean",
     symmetry: str = "none",
     scheduler: str | None = None,
+    cached_only: bool = False,
 ) -> list[dict]:
     """Run (or load) every case; returns them in protocol, seed order (with ``cv``: the
     cross-validated records merged into each case; ``symmetry`` "mirror": every method fitted
     on the training rollouts and their mirror images under
     :data:`pendulum_env.constants.MIRROR_SYMMETRY`; ``scheduler``: a Dask scheduler address,
-    one task per case not yet cached, as the rl job runs its units)."""
+    one task per case not yet cached, as the rl job runs its units; ``cached_only``: the cases
+    already on disk, nothing computed)."""
     sym = SYMMETRIES[symmetry]
     cached: dict[tuple[str, int], dict] = {}
     specs = []
@@ -138,7 +140,7 @@ def run(
             if case is not None:
                 cached[(proto, seed)] = case
                 print(case_line_safe(case), "(cached)", flush=True)
-            else:
+            elif not cached_only:
                 specs.append(
                     {"name": f"{proto}_seed{seed}", "protocol": proto, "seed": seed,
                      "quick": quick, "n_jobs": n_jobs, "symmetry": symmetry}
@@ -154,6 +156,8 @@ def run(
     cases = []
     for proto in protocols:
         for seed in seeds:
+            if (proto, seed) not in cached:
+                continue  # cached_only: not run yet
             case = cached[(proto, seed)]
             case.pop("worker", None)
             data = None
@@ -283,6 +287,7 @@ def _run_args(args: argparse.Namespace) -> list[dict]:
         aggregate=args.cv_aggregate,
         symmetry=args.symmetry,
         scheduler=args.scheduler,
+        cached_only=args.cached_only,
     )
 
 
@@ -322,6 +327,11 @@ def main(argv: list[str] | None = None) -> int:
         "(x, v, θ, ω, u) -> -(x, v, θ, ω, u); use another --out",
     )
     ap.add_argument(
+        "--cached-only",
+        action="store_true",
+        help="only the tables of the cases already in --out (nothing computed)",
+    )
+    ap.add_argument(
         "--variants",
         nargs="+",
         choices=tuple(OURS_VARIANTS),
@@ -343,6 +353,9 @@ def main(argv: list[str] | None = None) -> int:
     except SchedulerUnavailable as exc:
         print(f"bench_vs_pykoop: error: {exc}", file=sys.stderr)
         return 2
+    if not cases:
+        print(f"bench_vs_pykoop: no case in {args.out}", file=sys.stderr)
+        return 0
     for c in cases:
         case_line_safe(c)
     variants = variants_markdown(cases, args) if args.variants else ""
