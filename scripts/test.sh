@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # The README's test command: set up ./.venv, lint, check formatting, run the whole suite (CI runs
-# this). `bash scripts/test.sh --fast` runs the fast subset instead (`pytest -m "not slow"`: every
-# module covered, the end-to-end jobs left out) and prints its wall time on the last line; any
-# other arguments go to pytest.
+# this). `bash scripts/test.sh --fast` runs the fast subset instead (`pytest -m "not slow"` on two
+# worker processes: every module covered, the end-to-end jobs left out). Both print the slowest 15
+# tests and their wall time on the last line; any other arguments go to pytest.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 fast=0
@@ -16,7 +16,7 @@ export SDL_VIDEODRIVER=${SDL_VIDEODRIVER:-dummy} MPLBACKEND=${MPLBACKEND:-Agg}
 .venv/bin/ruff format --check .
 start=$(date +%s)
 if [ "$fast" = 1 ]; then
-    .venv/bin/python -m pytest -m "not slow" --durations=15 ${args[@]+"${args[@]}"}
+    .venv/bin/python -m pytest -m "not slow" -n 2 --durations=15 ${args[@]+"${args[@]}"}
     label="fast subset"
 else
     .venv/bin/python -m pytest --durations=15 ${args[@]+"${args[@]}"}

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 pykoop = pytest.importorskip("pykoop")
+pytestmark = pytest.mark.slow  # the bench extra, and several pykoop fits
 
 from _toy_systems import bilinear_rollout  # noqa: E402
 

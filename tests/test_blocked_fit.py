@@ -147,6 +147,7 @@ def test_blocked_fit_refuses_what_it_cannot_do():
         PQEDMD(p=2).fit(train, block_rows=0)
 
 
+@pytest.mark.slow
 def test_dask_fit_on_a_local_cluster_equals_the_local_fit():
     da = pytest.importorskip("dask.array")
     distributed = pytest.importorskip("distributed")

@@ -34,6 +34,7 @@ def _rel(a, b):
     return float(np.max(np.abs(a - b)) / max(np.max(np.abs(b)), 1e-300))
 
 
+@pytest.mark.slow
 def test_fit_with_numpy_data_and_a_client_reduces_on_the_cluster(cluster):
     from tests.test_blocked_fit import bilinear_data
 
@@ -70,7 +71,10 @@ def test_fit_job_on_a_parquet_folder_with_a_scheduler_equals_the_local_fit(
         assert _rel(getattr(remote, name), getattr(local, name)) <= 1e-10, name
 
 
-def test_an_unreachable_scheduler_is_one_line_and_exit_code_2(tmp_path, table, capsys):
+def test_an_unreachable_scheduler_is_one_line_and_exit_code_2(tmp_path, table, capsys, monkeypatch):
+    import koopman_pendulum.fit.stages as stages
+
+    monkeypatch.setattr(stages, "SCHEDULER_TIMEOUT_S", 1)  # nothing listens there: no wait
     log = write_parquet(tmp_path / "l.parquet", table)
     argv = fit_argv(log, tmp_path / "o", *GRID, "--scheduler", "tcp://127.0.0.1:9")
     assert main(argv) == 2

@@ -36,17 +36,20 @@ def test_reproduce_on_tiny_grids_writes_its_report(tmp_path, monkeypatch):
 
 def test_lqr_on_a_tiny_grid_writes_its_summary(tmp_path, monkeypatch):
     import koopman_pendulum.lqr.config as config
+    import koopman_pendulum.lqr.figures as figures
     import koopman_pendulum.lqr.stages as stages
-    from koopman_pendulum.lqr.config import MISMATCH
 
     tiny = dataclasses.replace(
         config.QUICK, n_rollouts=40, families=("legendre",), p=(2,), q=(1.0,), n_theta=5, n_x=3,
         n_omega=3,
     )  # fmt: skip
     monkeypatch.setattr(config, "QUICK", tiny)
-    monkeypatch.setattr(stages, "MISMATCH", MISMATCH[:1])  # one mismatched rig, not six
+    monkeypatch.setattr(stages, "MISMATCH", ())  # the nominal and noisy rig only, no mismatch
+    maps: list[str] = []  # the 16 region-of-attraction maps are drawn by their own tests
+    monkeypatch.setattr(figures, "plot_success_map", lambda ev, path, title: maps.append(path))
     out = tmp_path / "l"
     assert main(["lqr", "--quick", "--out", str(out), "--n-jobs", "1"]) == 0
+    assert maps and all(str(p).endswith(".png") for p in maps)
     results = json.loads((out / "results.json").read_text())
     assert results["default_design"]
     assert (out / "summary.md").read_text().strip()

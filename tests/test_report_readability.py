@@ -77,6 +77,7 @@ def rl_units_rows():
     return units, add_statistics(summarize(units), units)
 
 
+@pytest.mark.slow
 def test_rl_figures_have_titles_labels_and_legends(captured, rl_units_rows, tmp_path):
     from koopman_pendulum.rl import figures, profiles
 
