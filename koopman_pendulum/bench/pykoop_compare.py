@@ -19,6 +19,7 @@ the per-protocol table (median and range over seeds).
 
 from __future__ import annotations
 
+import importlib.util
 import math
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -104,7 +105,7 @@ def method_record(fitted: Fitted, data: Mapping[str, Any], box: tuple[Any, Any])
         "val_mean_abs": fitted.val_mean_abs,
         "test_mean_abs": test["mean_abs"],
         "test_max_abs": test["max_abs"],
-        "test_pykoop_score": pykoop_score(fitted.predict, data["test"], angles=ANGLE_STATES),
+        "test_pykoop_score": _pykoop_score_if_installed(fitted.predict, data["test"]),
         "bounded_10x": bounded,
         "long_max_dev": dev,
         "long_max_dev_unwrapped": dev_unwrapped,
@@ -112,6 +113,14 @@ def method_record(fitted: Fitted, data: Mapping[str, Any], box: tuple[Any, Any])
         "cpu_time": fitted.cpu_time,
         **fitted.extra,
     }
+
+
+def _pykoop_score_if_installed(predict: Any, test: Any) -> float | None:
+    """pykoop's own score of ``predict`` on ``test``, None without pykoop (the bench extra):
+    the benchmarks that compare no pykoop method run without it."""
+    if importlib.util.find_spec("pykoop") is None:
+        return None
+    return pykoop_score(predict, test, angles=ANGLE_STATES)
 
 
 def _subgrid_records(
