@@ -674,6 +674,24 @@ def kalman_velocity(
     >>> bool(abs(est[-1, 1] - 0.2 * np.cos(2 * t[-1])) < 0.01)
     True
     """
+    y, kf = _readings_and_filter(
+        measurements, dt, measurement_std, jerk_intensity, process_model, steady_state,
+        initial_covariance,
+    )  # fmt: skip
+    return state_estimate(kf.filter(y, method=method))
+
+
+def _readings_and_filter(
+    measurements: ArrayLike,
+    dt: float,
+    measurement_std: ArrayLike,
+    jerk_intensity: ArrayLike,
+    process_model: ProcessModel,
+    steady_state: bool,
+    initial_covariance: ArrayLike | None = None,
+) -> tuple[NDArray[np.float64], ConstantAccelerationKalman]:
+    """The logged ``[x, θ]`` readings, shape-checked, and the two-channel filter of the offline
+    estimates."""
     y = np.asarray(measurements, dtype=float)
     if y.ndim != 2 or y.shape[1] != 2 or y.shape[0] < 1:
         raise ValueError(f"measurements must have shape (T, 2) of [x, theta], got {y.shape}")
@@ -686,7 +704,7 @@ def kalman_velocity(
         initial_covariance=initial_covariance,
         n_channels=2,
     )
-    return state_estimate(kf.filter(y, method=method))
+    return y, kf
 
 
 def smoothed_velocity(
@@ -711,11 +729,7 @@ def smoothed_velocity(
     ValueError
         On a wrong shape or a non-finite reading.
     """
-    y = np.asarray(measurements, dtype=float)
-    if y.ndim != 2 or y.shape[1] != 2 or y.shape[0] < 1:
-        raise ValueError(f"measurements must have shape (T, 2) of [x, theta], got {y.shape}")
-    kf = ConstantAccelerationKalman(
-        dt, measurement_std, jerk_intensity, process_model=process_model,
-        steady_state=steady_state, n_channels=2,
-    )  # fmt: skip
+    y, kf = _readings_and_filter(
+        measurements, dt, measurement_std, jerk_intensity, process_model, steady_state
+    )
     return state_estimate(kf.smooth(y))
