@@ -80,6 +80,11 @@ class BatchRK4:
         self._neg_mg, self._Mmg = _zero_d(neg_mg), _zero_d(Mmg)
         self._h2, self._h, self._h6, self._two = (_zero_d(c) for c in (0.5 * h, h, h / 6.0, 2.0))
         self._substeps = substeps
+        self._gain = _zero_d(k.force_gain)
+        self._gu = np.empty(n)
+        self._absolute = np.empty((4, n))
+        self._in_bounds = np.empty((4, n), dtype=np.bool_)
+        self._outcome = np.zeros(n, dtype=np.int8)
         self._poly_trig = n >= POLY_TRIG_MIN_BATCH
         # Buffers: two state buffers used in turn (the new state cannot overwrite the old one
         # while the stages read it) and three stage buffers.
@@ -128,6 +133,44 @@ class BatchRK4:
                 s[row] = src
             else:
                 s[row, columns] = src
+
+    @property
+    def outcome(self) -> NDArray[np.int8]:
+        """Per env, the code of the last :meth:`advance` (0 ok, 1 out of bounds, 2 non-finite).
+
+        Only filled when some env's step failed (:meth:`advance` returned > 0).
+        """
+        return self._outcome
+
+    def advance(
+        self, u: NDArray[np.float64], high: NDArray[np.float64], obs: NDArray[np.float64]
+    ) -> int:
+        """Step with the clipped commands ``u``; returns how many envs' steps failed.
+
+        ``high``: bounds of rows ``[x, θ, v, ω]``; an env whose new state is outside them or
+        non-finite keeps its state (its code in :attr:`outcome`). ``obs`` (n, 4) gets the
+        observations ``[x, v, θ, ω]``.
+        """
+        np.multiply(u, self._gain, out=self._gu)
+        with np.errstate(all="ignore"):  # overflow is detected below, not warned about
+            new = self.step(self._gu)
+            np.abs(new, out=self._absolute)
+            # NaN compares False, so this also rejects non-finite states.
+            np.less_equal(self._absolute, high[:, None], out=self._in_bounds)
+        failed = 0
+        if not self._in_bounds.all():
+            valid = self._in_bounds.all(axis=0)
+            finite = np.isfinite(new).all(axis=0)
+            self._outcome[:] = np.where(valid, 0, np.where(finite, 1, 2))
+            new[:, ~valid] = self.previous_state[:, ~valid]
+            failed = int((~valid).sum())
+        x, th, v, w = new
+        # one column at a time: a (4, n) → (n, 4) transposing copy takes numpy about 3× longer
+        obs[:, 0] = x
+        obs[:, 1] = v
+        obs[:, 2] = th
+        obs[:, 3] = w
+        return failed
 
     def step(self, gu: NDArray[np.float64]) -> NDArray[np.float64]:
         """Advance every state by ``substeps`` RK4 steps with the motor force ``gu`` [N] held.

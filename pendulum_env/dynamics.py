@@ -13,8 +13,10 @@ The formulas are written once, in :func:`_accelerations` and :func:`rk4_componen
 arithmetic on their arguments and the ``sin``/``cos`` callables they are given. The same code
 therefore runs on Python floats with :mod:`math` (the single env's fast path, where numpy's
 per-call overhead would dominate) and on numpy arrays of any shape (the batched API below).
-The vector env steps :class:`pendulum_env.batch_kernel.BatchRK4`, the same operations in place on
-preallocated buffers (tested against :func:`rk4_components` to 1e-12).
+The vector env compiles these same functions with numba when it is installed
+(:mod:`pendulum_env.compiled_kernel`), or steps :class:`pendulum_env.batch_kernel.BatchRK4`, the
+same operations in place on preallocated buffers (both tested against :func:`rk4_components` to
+1e-12).
 
 The fast-path kernel
 --------------------

@@ -12,6 +12,7 @@ from gymnasium.vector.utils import batch_space
 from numpy.typing import ArrayLike, NDArray
 
 from pendulum_env.batch_kernel import BatchRK4
+from pendulum_env.compiled_kernel import CompiledRK4, compiled_kernel_available
 from pendulum_env.constants import DT
 from pendulum_env.dynamics import CartPendulumParams, motion_constants
 from pendulum_env.env import DEFAULT_SUBSTEPS
@@ -30,15 +31,18 @@ __all__ = ["CartPendulumVectorEnv"]
 
 _REASON_STRINGS = np.array(REASONS)
 _KERNEL_ROWS = (0, 2, 1, 3)  # rows [x, θ, v, ω] of BatchRK4.state in the order [x, v, θ, ω]
+KERNELS = ("auto", "numba", "numpy")
 
 
 class CartPendulumVectorEnv(SimulatorViews, VectorEnv):
     """``num_envs`` independent cart-pendulums with the physics and tasks of CartPendulumEnv.
 
     Every env follows :class:`pendulum_env.env.CartPendulumEnv` (same equations, same RK4 scheme,
-    same task objects); the state of all envs is advanced by one in-place numpy RK4 on arrays of
-    length ``num_envs`` (:class:`pendulum_env.batch_kernel.BatchRK4`, which agrees with the single
-    env's kernel to rounding), without per-env Python loops.
+    same task objects); the state of all envs is advanced by one RK4 pass over arrays of length
+    ``num_envs``, without per-env Python loops: compiled with numba when it is installed
+    (:class:`pendulum_env.compiled_kernel.CompiledRK4`, the ``fast`` extra), else in-place numpy
+    (:class:`pendulum_env.batch_kernel.BatchRK4`); both agree with the single env's kernel to
+    rounding.
 
     Actions: an array of shape ``(num_envs, 1)`` (the batched ``action_space``) or
     ``(num_envs,)``; finite values outside [−1, 1] are clipped, NaN/inf or another shape raise
@@ -67,6 +71,10 @@ track_limit, substeps, angle_limit
         Truncation length in steps (default: the task's ``default_max_episode_steps``).
     render_mode : {"rgb_array"}, optional
         ``render()`` then returns one frame per env.
+    kernel : {"auto", "numba", "numpy"}
+        The RK4 pass: ``"auto"`` (default) is numba's when numba is installed, 2-3× faster at
+        1024 envs (docs/benchmarks.md, "Vector env"); ``"numba"`` raises ``ImportError``
+        without it.
     """
 
     metadata: ClassVar[dict[str, Any]] = {
@@ -93,7 +101,10 @@ track_limit, substeps, angle_limit
         angle_limit: float | None = None,
         max_episode_steps: int | None = None,
         render_mode: str | None = None,
+        kernel: str = "auto",
     ) -> None:
+        if kernel not in KERNELS:
+            raise ValueError(f"kernel must be one of {KERNELS}, got {kernel!r}")
         self.num_envs = check_integer("num_envs", num_envs)
         self._params = resolve_params(
             params,
@@ -123,18 +134,17 @@ track_limit, substeps, angle_limit
         self._h = self._dt / self._substeps
         n = self.num_envs
         # The state lives in the kernel as rows [x, θ, v, ω], each contiguous over envs.
-        self._rk4 = BatchRK4(self._k, n, self._h, self._substeps)
+        compiled = kernel == "numba" or (kernel == "auto" and compiled_kernel_available())
+        self.kernel = "numba" if compiled else "numpy"
+        kernel_type = CompiledRK4 if compiled else BatchRK4
+        self._rk4 = kernel_type(self._k, n, self._h, self._substeps)
         self._rk4.set_state(np.asarray(self._task.start_center, dtype=np.float64)[:, None])
-        self._high_kernel = high[list(_KERNEL_ROWS)][:, None]
+        self._high_kernel = np.ascontiguousarray(high[list(_KERNEL_ROWS)])
         self._steps = np.zeros(n, dtype=np.int64)
         self._prev_done = np.zeros(n, dtype=np.bool_)
         # Preallocated per-step buffers, and constants as 0-d arrays (a Python float operand
         # costs numpy about 1 µs more per call).
         self._u = np.empty(n)
-        self._gu = np.empty(n)
-        self._abs = np.empty((4, n))
-        self._in_bounds = np.empty((4, n), dtype=np.bool_)
-        self._gain = np.array(self._k[6])
         self._one, self._minus_one = np.array(1.0), np.array(-1.0)
         self._one_step = np.array(1, dtype=np.int64)
         self._max_steps = np.array(self.max_episode_steps, dtype=np.int64)
@@ -206,18 +216,13 @@ track_limit, substeps, angle_limit
     ]:
         """Step every env by ``dt`` (envs done on the previous step are reset instead)."""
         u = self._actions(actions)
-        np.multiply(u, self._gain, out=self._gu)
-        with np.errstate(all="ignore"):  # overflow is detected below, not warned about
-            new = self._rk4.step(self._gu)  # rows [x, θ, v, ω]
-            # NaN compares False, so this also rejects non-finite states.
-            np.abs(new, out=self._abs)
-            np.less_equal(self._abs, self._high_kernel, out=self._in_bounds)
-        all_valid = bool(self._in_bounds.all())
-        if not all_valid:  # keep the last valid state of the envs whose step failed
-            valid = self._in_bounds.all(axis=0)
-            finite = np.isfinite(new).all(axis=0)
-            failed = ~valid
-            new[:, failed] = self._rk4.previous_state[:, failed]
+        obs = np.empty((self.num_envs, 4))
+        failed = self._rk4.advance(u, self._high_kernel, obs)
+        all_valid = failed == 0
+        if not all_valid:  # those envs kept their last valid state
+            outcome = self._rk4.outcome
+            valid, finite = outcome == 0, outcome != 2
+        new = self._rk4.state  # rows [x, θ, v, ω]
         x, th, v, w = new
         terminated, code = self._termination(x, th, None if all_valid else (valid, finite))
         reward = np.asarray(self._task.reward_at(x, v, th, w, u, np), dtype=np.float64)
@@ -233,7 +238,9 @@ track_limit, substeps, angle_limit
         done = self._prev_done
         if done.any():
             k_done = int(done.sum())
-            self._rk4.set_state(self._task.initial_state(self.np_random, k_done).T, done)
+            starts = self._task.initial_state(self.np_random, k_done)
+            self._rk4.set_state(starts.T, done)
+            obs[done] = starts
             self._steps[done] = 0
             reward[done] = 0.0
             terminated[done] = False
@@ -247,7 +254,7 @@ track_limit, substeps, angle_limit
             else _REASON_STRINGS[code]
         )
         info = {"termination": reasons, "_termination": terminated}
-        return self._observation(), reward, terminated, truncated, info
+        return obs, reward, terminated, truncated, info
 
     def _termination(
         self,

@@ -4,7 +4,8 @@ Single env: steps/s through ``gym.make`` (same wrapper stack for both), random a
 included. Vector env: env-steps/s of CartPendulumVectorEnv against CartPoleVectorEnv at
 ``--num-envs`` envs, actions sampled once beforehand so both time only ``step``. Prints both ratios
 (targets: single >= 0.5, vector >= 1.0; the vector env steps RK4, four derivative evaluations a
-step, where CartPoleVectorEnv steps Euler: docs/benchmarks.md, "Vector env").
+step, where CartPoleVectorEnv steps Euler: docs/benchmarks.md, "Vector env"). The vector ratio is
+printed for the kernel the env picks (numba's when installed) and for its numpy kernel.
 
     python scripts/bench_env.py --seconds 3 --num-envs 1024
 """
@@ -47,9 +48,14 @@ def single_rate(env_id: str, seconds: float, seed: int = 0, presampled: bool = F
     return rate
 
 
-def vector_rate(env_id: str, num_envs: int, seconds: float, seed: int = 0) -> float:
-    """Env-steps per second of the id's vector_entry_point env under pre-drawn random actions."""
-    envs = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point")
+def vector_rate(env_id: str, num_envs: int, seconds: float, seed: int = 0, **kwargs) -> float:
+    """Env-steps per second of the id's vector_entry_point env under pre-drawn random actions.
+
+    ``kwargs`` go to the env (e.g. ``kernel="numpy"`` for CartPendulumVectorEnv).
+    """
+    envs = gym.make_vec(
+        env_id, num_envs=num_envs, vectorization_mode="vector_entry_point", **kwargs
+    )
     envs.action_space.seed(seed)
     envs.reset(seed=seed)
     actions = [envs.action_space.sample() for _ in range(64)]
@@ -75,8 +81,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--repeats", type=int, default=3, help="best of this many measurements")
     args = parser.parse_args(argv)
 
-    def best(fn, *a):  # the best of several runs is the least disturbed by other load
-        return max(fn(*a) for _ in range(args.repeats))
+    def best(fn, *a, **kw):  # the best of several runs is the least disturbed by other load
+        return max(fn(*a, **kw) for _ in range(args.repeats))
 
     ours = best(single_rate, "pendulum_env/CartPendulum-v0", args.seconds)
     cartpole = best(single_rate, "CartPole-v1", args.seconds)
@@ -88,14 +94,26 @@ def main(argv: list[str] | None = None) -> None:
         f"single, actions drawn beforehand: {ours_p:12,.0f} vs {cartpole_p:12,.0f} steps/s, "
         f"ratio {ours_p / cartpole_p:.2f}"
     )
-    vours = best(vector_rate, "pendulum_env/CartPendulum-v0", args.num_envs, args.seconds)
+    ours_id = "pendulum_env/CartPendulum-v0"
     vcart = best(vector_rate, "CartPole-v1", args.num_envs, args.seconds)
-    print(
-        f"vector  CartPendulumVectorEnv {vours:14,.0f} env-steps/s   "
-        f"CartPoleVectorEnv {vcart:14,.0f} env-steps/s  ({args.num_envs} envs)"
-    )
-    verdict = "met" if vours >= vcart else "not met"
-    print(f"vector  ratio {vours / vcart:.2f}  (target >= 1.0: {verdict})")
+    for kernel in ("auto", "numpy"):
+        if kernel == "auto":
+            envs = gym.make_vec(ours_id, num_envs=2, vectorization_mode="vector_entry_point")
+            kernel_used = envs.unwrapped.kernel  # numba when installed (the "fast" extra)
+            envs.close()
+        elif kernel_used == "numpy":
+            break
+        else:
+            kernel_used = kernel
+        vours = best(vector_rate, ours_id, args.num_envs, args.seconds, kernel=kernel)
+        print(
+            f"vector  CartPendulumVectorEnv ({kernel_used} kernel) {vours:14,.0f} env-steps/s   "
+            f"CartPoleVectorEnv {vcart:14,.0f} env-steps/s  ({args.num_envs} envs)"
+        )
+        verdict = "met" if vours >= vcart else "not met"
+        print(
+            f"vector  ratio ({kernel_used} kernel) {vours / vcart:.2f}  (target >= 1.0: {verdict})"
+        )
 
 
 if __name__ == "__main__":
