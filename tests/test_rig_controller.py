@@ -202,3 +202,22 @@ print("ok")
     res = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
                          cwd=ROOT, env={"PYTHONPATH": str(ROOT), "PATH": ""})  # fmt: skip
     assert res.returncode == 0 and res.stdout.strip() == "ok", res.stderr
+
+
+def test_runtime_lqr_single_observation_path_matches_the_batch_path() -> None:
+    """The rig loop's one-observation path gives the general path's commands bit for bit."""
+    from agents.runtime import LinearFeedback
+
+    rng = np.random.default_rng(4)
+    law = LinearFeedback(rng.normal(size=(2, 4)), [0.1, 0.0, np.pi, 0.0], [0.05, -0.02],
+                         [-0.5, -1.0], [0.7, 1.0], angle_states=(2,), dt=0.01)  # fmt: skip
+    obs = rng.normal(size=(500, 4)) * [0.2, 0.5, 20.0, 3.0]  # angles many turns away
+    batch = np.array([law.step(o[None, :])[0] for o in obs])  # (1, n): the general path
+    single = np.array([law.step(o) for o in obs])
+    np.testing.assert_array_equal(single, batch)
+    np.testing.assert_allclose(law.step(obs), batch, rtol=1e-13, atol=1e-15)
+    assert np.any(batch == 0.7) and np.any(batch == -0.5)  # the bounds were active
+    with pytest.raises(ValueError, match="finite"):
+        law.step(np.array([0.0, np.nan, 0.0, 0.0]))
+    with pytest.raises(ValueError, match="shape"):
+        law.step(np.zeros(3))
