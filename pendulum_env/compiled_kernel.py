@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from pendulum_env import dynamics
+import pendulum_env.dynamics as dynamics
 from pendulum_env.dynamics import MotionConstants, rk4_components
 
 __all__ = ["CompiledRK4", "compiled_kernel_available"]
