@@ -26,15 +26,19 @@ returns) is saved through its ``options_``: the keywords it was built with.
 from __future__ import annotations
 
 import dataclasses
-import json
 import tempfile
-import zipfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from koopman_models.io.files import npz_path, write_npz
+from koopman_models.io.files import (
+    invalid_file,
+    npz_path,
+    read_json_header,
+    read_npz_members,
+    write_json_npz,
+)
 from koopman_models.version import VERSION
 
 __all__ = ["CONTROLLER_FORMAT", "CONTROLLER_VERSION", "KINDS", "load_controller", "save_controller"]
@@ -54,7 +58,7 @@ KINDS: tuple[str, ...] = tuple(_RESTORED)
 
 
 def _invalid(path: Path | str, problem: str) -> ValueError:
-    return ValueError(f"{path}: not a valid {CONTROLLER_FORMAT} file: {problem}")
+    return invalid_file(path, problem, CONTROLLER_FORMAT)
 
 
 def _describe(controller: Any) -> tuple[str, dict[str, Any], dict[str, np.ndarray], Any]:
@@ -132,37 +136,17 @@ def save_controller(controller: Any, path: str | Path) -> Path:
         "kind": kind, "options": options, "arrays": {k: list(v.shape) for k, v in arrays.items()},
         "has_model": model is not None,
     }  # fmt: skip
-    try:
-        text = json.dumps(header, allow_nan=False)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"cannot save the {kind}: its options are not JSON ({exc})") from exc
-    return write_npz(path, {"__controller__": np.array(text), **members})
+    problem = f"cannot save the {kind}: its options are not JSON"
+    return write_json_npz(path, "__controller__", header, members, problem)
 
 
 def _read(path: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     if not path.is_file():
         raise FileNotFoundError(f"no such controller file: {path}")
-    try:
-        with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as npz:
-            data = {name: npz[name] for name in npz.files}
-    except (OSError, EOFError, ValueError, zipfile.BadZipFile, KeyError) as exc:
-        raise _invalid(path, f"truncated or not an .npz archive ({type(exc).__name__})") from exc
-    raw = data.pop("__controller__", None)
-    if raw is None or raw.dtype.kind != "U" or raw.shape != ():
-        raise _invalid(path, "the '__controller__' entry is missing")
-    try:
-        header = json.loads(str(raw))
-    except json.JSONDecodeError as exc:
-        raise _invalid(path, f"'__controller__' is not valid JSON ({exc})") from exc
-    if not isinstance(header, dict) or header.get("format") != CONTROLLER_FORMAT:
-        raise _invalid(
-            path, f"format is {header.get('format') if isinstance(header, dict) else None!r}"
-        )
-    if header.get("version") != CONTROLLER_VERSION:
-        raise ValueError(
-            f"{path}: controller file version {header.get('version')!r} is not supported "
-            f"(this package reads version {CONTROLLER_VERSION})"
-        )
+    data = read_npz_members(path, CONTROLLER_FORMAT)
+    header = read_json_header(
+        path, data, "__controller__", CONTROLLER_FORMAT, (CONTROLLER_VERSION,)
+    )
     if header.get("kind") not in _RESTORED or not isinstance(header.get("options"), dict):
         raise _invalid(path, f"unknown kind {header.get('kind')!r}")
     for name, shape in dict(header.get("arrays", {})).items():

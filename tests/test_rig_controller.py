@@ -146,6 +146,45 @@ def test_truncated_controller_file_is_refused_with_its_path(model: PQEDMD, tmp_p
         load_runtime(doc)
 
 
+def _with_header(path: Path, out: Path, changes: dict[str, object] | None) -> Path:
+    """A copy of the controller file ``path`` at ``out``, its JSON header updated with
+    ``changes`` (None: without the header)."""
+    with np.load(path) as npz:
+        members = {k: npz[k] for k in npz.files}
+    header = json.loads(str(members.pop("__controller__")))
+    if changes is not None:
+        members["__controller__"] = np.array(json.dumps({**header, **changes}))
+    np.savez(out, **members)
+    return out
+
+
+@pytest.mark.parametrize(
+    ("changes", "problem"),
+    [
+        ({"format": "other.format"}, "format is 'other.format', expected 'agents.controller'"),
+        ({"version": 7}, "version 7 is not supported (this package reads versions 1)"),
+        ({"kind": "Nothing"}, "unknown kind 'Nothing'"),
+        (None, "the '__controller__' entry is missing"),
+    ],
+)
+def test_controller_file_with_a_foreign_header_is_refused_with_its_path(
+    tmp_path: Path, changes: dict[str, object] | None, problem: str
+) -> None:
+    saved = save_controller(LinearizedLQR(), tmp_path / "c.npz")
+    edited = _with_header(saved, tmp_path / "edited.npz", changes)
+    with pytest.raises(ValueError) as excinfo:
+        load_controller(edited)
+    assert str(edited) in str(excinfo.value) and problem in str(excinfo.value)
+
+
+def test_controller_with_options_that_are_not_json_is_not_written(tmp_path: Path) -> None:
+    ctrl = LinearizedLQR()
+    ctrl.dt = float("nan")  # NaN has no JSON form
+    with pytest.raises(ValueError, match="cannot save the LinearizedLQR: its options are not JSON"):
+        save_controller(ctrl, tmp_path / "c.npz")
+    assert not list(tmp_path.iterdir())
+
+
 def test_cli_lqr_model_writes_controller_json_and_runtime_reloads_it(
     model: PQEDMD, model_file: Path, tmp_path: Path
 ) -> None:

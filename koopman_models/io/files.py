@@ -66,7 +66,10 @@ __all__ = [
     "READABLE_VERSIONS",
     "invalid_file",
     "npz_path",
+    "read_json_header",
+    "read_npz_members",
     "read_state",
+    "write_json_npz",
     "write_npz",
     "write_state",
 ]
@@ -97,25 +100,17 @@ ATTRIBUTES: tuple[str, ...] = (
 _SECTIONS = ("params", "embedding", "family", "scaling", "attributes")
 
 
-def invalid_file(path: Path | str, problem: str) -> ValueError:
-    """The error for a file that is not a valid model file (names the path and the problem)."""
-    return ValueError(f"{path}: not a valid {FORMAT_NAME} file: {problem}")
+def invalid_file(path: Path | str, problem: str, format_name: str = FORMAT_NAME) -> ValueError:
+    """The error for a file that is not a valid ``format_name`` file (names the path and the
+    problem)."""
+    return ValueError(f"{path}: not a valid {format_name} file: {problem}")
 
 
 def write_state(state: Mapping[str, Any], path: str | Path) -> Path:
-    """Write a state dict to ``path`` (``.npz`` appended), atomically.
+    """Write a state dict to ``path`` (``.npz`` appended), atomically; returns the file written.
 
-    Returns
-    -------
-    pathlib.Path
-        The file written.
-
-    Raises
-    ------
-    ValueError
-        If ``config`` is not JSON-serialisable (nothing is written then).
+    A ``config`` that is not JSON-serialisable raises a ValueError (nothing is written then).
     """
-    path = npz_path(path)
     arrays = {k: np.asarray(v) for k, v in state["arrays"].items()}
     config = {
         "format": FORMAT_NAME,
@@ -124,12 +119,24 @@ def write_state(state: Mapping[str, Any], path: str | Path) -> Path:
         **{k: state["config"][k] for k in _SECTIONS},
         "arrays": {k: list(v.shape) for k, v in arrays.items()},
     }
+    problem = "cannot save the model: its configuration is not serialisable"
+    return write_json_npz(npz_path(path), "__config__", config, arrays, problem)
+
+
+def write_json_npz(
+    path: Path, key: str, header: Mapping[str, Any], members: Mapping[str, np.ndarray], problem: str
+) -> Path:
+    """``header`` as a JSON document in the 0-d string member ``key``, beside ``members``, written
+    to ``path`` by :func:`write_npz`; returns ``path``.
+
+    A ``header`` that is not JSON (NaN included) raises ``ValueError(f"{problem} (...)")`` and
+    nothing is written.
+    """
     try:
-        text = json.dumps(config, allow_nan=False)
+        text = json.dumps(header, allow_nan=False)
     except (TypeError, ValueError) as exc:
-        msg = f"cannot save the model: its configuration is not serialisable ({exc})"
-        raise ValueError(msg) from exc
-    return write_npz(path, {"__config__": np.array(text), **arrays})
+        raise ValueError(f"{problem} ({exc})") from exc
+    return write_npz(path, {key: np.array(text), **members})
 
 
 def npz_path(path: str | Path) -> Path:
@@ -161,43 +168,67 @@ def _umask() -> int:
     return mask
 
 
-def _read_members(path: Path) -> dict[str, np.ndarray]:
+def read_npz_members(path: Path, format_name: str = FORMAT_NAME) -> dict[str, np.ndarray]:
+    """Every member of the ``.npz`` archive at ``path``, read without pickle; anything else (a
+    truncated archive, another kind of file, pickled objects) raises :func:`invalid_file`."""
     try:
         # Our own file handle, so that it is closed whatever np.load raises.
         with open(path, "rb") as fh:
             npz = np.load(fh, allow_pickle=False)
             if not isinstance(npz, np.lib.npyio.NpzFile):
-                raise invalid_file(path, "not an .npz archive")
+                raise invalid_file(path, "not an .npz archive", format_name)
             with npz:
                 return {name: npz[name] for name in npz.files}
     except ValueError as exc:
         # Raised e.g. for object arrays (pickle refused) and for non-numpy files; numpy's text
-        # then suggests allow_pickle=True, which must not be followed for a model file.
+        # then suggests allow_pickle=True, which must not be followed for these files.
         if str(exc).startswith(str(path)):
             raise
-        raise invalid_file(path, "not a numpy .npz archive, or it holds pickled objects") from exc
+        problem = "not a numpy .npz archive, or it holds pickled objects"
+        raise invalid_file(path, problem, format_name) from exc
     except (OSError, EOFError, zipfile.BadZipFile, KeyError) as exc:
-        raise invalid_file(path, f"corrupt archive ({type(exc).__name__}: {exc})") from exc
+        problem = f"corrupt archive ({type(exc).__name__}: {exc})"
+        raise invalid_file(path, problem, format_name) from exc
+
+
+def read_json_header(
+    path: Path,
+    data: Mapping[str, np.ndarray],
+    key: str,
+    format_name: str,
+    versions: tuple[int, ...],
+) -> dict[str, Any]:
+    """The JSON document in the member ``key`` of a file's ``data`` (as written by
+    :func:`write_json_npz`), checked to name ``format_name`` and one of ``versions``.
+
+    Raises
+    ------
+    ValueError
+        When the member is missing, not a JSON string or not valid JSON, or the format or the
+        version is another (the message names the path and the problem).
+    """
+    raw = data.get(key)
+    if raw is None:
+        raise invalid_file(path, f"the {key!r} entry is missing", format_name)
+    if raw.dtype.kind != "U" or raw.shape != ():
+        raise invalid_file(path, f"{key!r} is not a JSON string", format_name)
+    try:
+        header = json.loads(str(raw))
+    except json.JSONDecodeError as exc:
+        raise invalid_file(path, f"{key!r} is not valid JSON ({exc})", format_name) from exc
+    if not isinstance(header, dict) or header.get("format") != format_name:
+        fmt = header.get("format") if isinstance(header, dict) else None
+        raise invalid_file(path, f"format is {fmt!r}, expected {format_name!r}", format_name)
+    if header.get("version") not in versions:
+        raise ValueError(
+            f"{path}: {format_name} file version {header.get('version')!r} is not supported "
+            f"(this package reads versions {', '.join(str(v) for v in versions)})"
+        )
+    return header
 
 
 def _read_config(path: Path, data: Mapping[str, np.ndarray]) -> dict[str, Any]:
-    if "__config__" not in data:
-        raise invalid_file(path, "the '__config__' entry is missing")
-    raw = data["__config__"]
-    if raw.dtype.kind != "U" or raw.shape != ():
-        raise invalid_file(path, "'__config__' is not a JSON string")
-    try:
-        config = json.loads(str(raw))
-    except json.JSONDecodeError as exc:
-        raise invalid_file(path, f"'__config__' is not valid JSON ({exc})") from exc
-    if not isinstance(config, dict) or config.get("format") != FORMAT_NAME:
-        fmt = config.get("format") if isinstance(config, dict) else None
-        raise invalid_file(path, f"format is {fmt!r}, expected {FORMAT_NAME!r}")
-    if config.get("version") not in READABLE_VERSIONS:
-        raise ValueError(
-            f"{path}: {FORMAT_NAME} file version {config.get('version')!r} is not supported "
-            f"(this package reads versions {READABLE_VERSIONS})"
-        )
+    config = read_json_header(path, data, "__config__", FORMAT_NAME, READABLE_VERSIONS)
     for key in (*_SECTIONS, "arrays"):
         if not isinstance(config.get(key), dict):
             raise invalid_file(path, f"the configuration lacks {key!r}")
@@ -289,7 +320,7 @@ def read_state(path: str | Path) -> dict[str, Any]:
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"no such model file: {path}")
-    data = _read_members(path)
+    data = read_npz_members(path)
     config = _read_config(path, data)
     arrays = _read_arrays(path, data, config["arrays"], int(config["version"]))
     attrs = config["attributes"]
