@@ -36,6 +36,7 @@ __all__ = [
     "to_jsonable",
     "write_csv",
     "write_json",
+    "write_summary",
     "write_text",
 ]
 
@@ -121,6 +122,15 @@ def write_text(path: str | Path, text: str, *, newline: str | None = None) -> Pa
 def write_json(path: str | Path, obj: Any, *, indent: int = 1) -> Path:
     """Write :func:`to_jsonable` of ``obj`` as JSON (``indent`` spaces) atomically."""
     return write_text(path, json.dumps(to_jsonable(obj), indent=indent))
+
+
+def write_summary(out: str | Path, text: str) -> Path:
+    """Write a benchmark's summary ``text`` to ``<out>/summary.md`` atomically, then print it
+    after a blank line; returns the file written."""
+    path = write_text(Path(out) / "summary.md", text)
+    print()
+    print(text)
+    return path
 
 
 def write_csv(

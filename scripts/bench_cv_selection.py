@@ -27,10 +27,9 @@ where a selection rule is chosen; the benchmark's seeds only measure it. Resumab
 
 from __future__ import annotations
 
-import os
+from koopman_pendulum.threads import limit_blas_threads
 
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+limit_blas_threads(only_before_numpy=False)
 
 import argparse  # noqa: E402
 import json  # noqa: E402
@@ -45,7 +44,7 @@ from koopman_models.selection.cv import AGGREGATES, cross_validated_sweep, resel
 from koopman_pendulum.bench.methods import OURS_KEYS, Fitted, fit_ours  # noqa: E402
 from koopman_pendulum.bench.protocols import PROTOCOLS, protocol_data  # noqa: E402
 from koopman_pendulum.bench.pykoop_compare import data_box, method_record  # noqa: E402
-from koopman_pendulum.reporting import write_json, write_text  # noqa: E402
+from koopman_pendulum.reporting import write_json, write_summary  # noqa: E402
 from pendulum_env.constants import MIRROR_SYMMETRY  # noqa: E402
 
 METHODS = ("split", "split_refit", "split_mirror", *(f"cv_{a}" for a in AGGREGATES))
@@ -155,9 +154,7 @@ def main(argv: list[str] | None = None) -> int:
             cells[proto, seed] = rec
             print(proto, seed, *(f"{m} {_eps(rec, m):.3g}" for m in METHODS), flush=True)
     table = summary(cells)
-    write_text(args.out / "summary.md", table)
-    print()
-    print(table)
+    write_summary(args.out, table)
     return 0
 
 

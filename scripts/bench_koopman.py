@@ -14,14 +14,14 @@ rollouts of 245, and 2 rollouts 10× longer for the long-horizon checks.
 
 from __future__ import annotations
 
-import os
+from koopman_pendulum.threads import limit_blas_threads
 
 # One BLAS thread per process (set before numpy loads): the fits are small, threads only add
 # contention, and the sweep's joblib workers inherit the same count (identical tables).
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+limit_blas_threads(only_before_numpy=False)
 
 import argparse  # noqa: E402
+import os  # noqa: E402
 import time  # noqa: E402
 
 import numpy as np  # noqa: E402

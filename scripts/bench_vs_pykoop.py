@@ -34,12 +34,11 @@ rollouts stay as they are. Its cases record ``"symmetry": "mirror"`` (keep them 
 
 from __future__ import annotations
 
-import os
+from koopman_pendulum.threads import limit_blas_threads
 
 # One BLAS thread per process (set before numpy loads): small fits, the sweep's workers
 # inherit it and its table does not depend on the thread count.
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+limit_blas_threads(only_before_numpy=False)
 
 import argparse  # noqa: E402
 import json  # noqa: E402
@@ -62,7 +61,7 @@ from koopman_pendulum.bench.pykoop_compare import (  # noqa: E402
     summary_markdown,
 )
 from koopman_pendulum.bench.variants import OURS_VARIANTS, run_variants  # noqa: E402
-from koopman_pendulum.reporting import write_json, write_text  # noqa: E402
+from koopman_pendulum.reporting import write_json, write_summary  # noqa: E402
 from koopman_pendulum.rl.distributed import SchedulerUnavailable, run_units  # noqa: E402
 from pendulum_env.constants import MIRROR_SYMMETRY  # noqa: E402
 
@@ -391,9 +390,7 @@ def main(argv: list[str] | None = None) -> int:
             ),
         ]
     )
-    write_text(args.out / "summary.md", table)
-    print()
-    print(table)
+    write_summary(args.out, table)
     return 0
 
 

@@ -16,6 +16,7 @@ from koopman_pendulum.reporting import (
     to_jsonable,
     write_csv,
     write_json,
+    write_summary,
     write_text,
 )
 
@@ -69,6 +70,14 @@ def test_write_csv_refuses_unknown_keys(tmp_path):
     with pytest.raises(ValueError, match="not columns"):
         write_csv(tmp_path / "t.csv", ("a",), [{"a": 1, "zz": 2}])
     assert not (tmp_path / "t.csv").exists()
+
+
+def test_write_summary_writes_summary_md_and_prints_it(tmp_path, capsys):
+    table = "| a | b |\n|---|---|\n| 1 | 2 |"
+    path = write_summary(tmp_path / "run", table)
+    assert path == tmp_path / "run" / "summary.md"
+    assert path.read_text(encoding="utf-8") == table
+    assert capsys.readouterr().out == "\n" + table + "\n"
 
 
 def test_markdown_table_escapes_pipes():
