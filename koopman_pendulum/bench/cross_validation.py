@@ -239,31 +239,21 @@ def run_cv_case(
     data: Mapping[str, Sequence[Any]],
     *,
     folds: int = 4,
-    quick: bool = False,
-    n_jobs: int = 1,
     fold_check: bool = True,
     aggregate: str = "mean",
-    reuse: Mapping[str, Any] | None = None,
-    symmetry: Any = None,
+    **fit_options: Any,
 ) -> dict[str, Any]:
     """The cross-validated methods of one case, scored on ``data["test"]`` as
     :func:`koopman_pendulum.bench.pykoop_compare.run_case` scores the others: ``{"folds",
     "fold_check", "aggregate", "methods": {name: record}, "ratio_cv", "ratio_dmd_cv",
-    "fold_errors"}`` (``reuse``: the ``fold_errors`` of an earlier case of the same data and
-    folds, taken instead of being computed again)."""
+    "fold_errors"}``. ``fit_options`` (``quick``, ``n_jobs``, ``reuse``: the ``fold_errors`` of
+    an earlier case of the same data and folds, taken instead of being computed again,
+    ``symmetry``) go to :func:`fit_cv_methods` with the rest."""
     from koopman_pendulum.bench.pykoop_compare import data_box, method_record, ratios_to_references
 
     train, val = list(data["train"]), list(data["validation"])
     fitted, record = fit_cv_methods(
-        train,
-        val,
-        folds=folds,
-        quick=quick,
-        n_jobs=n_jobs,
-        fold_check=fold_check,
-        aggregate=aggregate,
-        reuse=reuse,
-        symmetry=symmetry,
+        train, val, folds=folds, fold_check=fold_check, aggregate=aggregate, **fit_options
     )
     box = data_box(train + val)
     methods = {name: method_record(fitted[name], data, box) for name in CV_METHODS}
