@@ -84,6 +84,13 @@ def main(argv: list[str] | None = None) -> int:
     runs: dict[str, dict[str, dict]] = {}
     if args.out.is_file():
         runs = json.loads(args.out.read_text(encoding="utf-8")).get("runs", {})
+    # The training cap and the evaluation rule, the same for every run.
+    budget = {
+        "max_steps": args.max_steps,
+        "eval_freq": args.eval_freq,
+        "eval_episodes": args.eval_episodes,
+        "threshold": args.threshold,
+    }
     t_start = time.perf_counter()
     labels = []
     for algo in args.algos:
@@ -94,15 +101,7 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"[cached] {label} seed {seed}", flush=True)
                 continue
             print(f"[run] {label} seed {seed}", flush=True)
-            res = steps_to_threshold(
-                algo,
-                seed,
-                max_steps=args.max_steps,
-                eval_freq=args.eval_freq,
-                eval_episodes=args.eval_episodes,
-                threshold=args.threshold,
-                **VARIANTS[args.variant][algo],
-            )
+            res = steps_to_threshold(algo, seed, **budget, **VARIANTS[args.variant][algo])
             runs.setdefault(label, {})[str(seed)] = res
             write_json(args.out, {"env": "InvertedPendulum-v5", "runs": runs}, indent=1)
             print(
