@@ -20,6 +20,22 @@ from koopman_pendulum.reproduce.selection import SweepOutcome
 
 __all__ = ["md_data", "md_edmd", "md_encoder", "md_headline", "md_long", "md_pq", "md_trig"]
 
+#: Columns of a model's test errors beside the paper's, the cells of :func:`_beside_paper`.
+_BESIDE_PAPER = ("ε test", "paper ε", "ε_M test", "paper ε_M", "3× ε / ε_M")
+
+
+def _beside_paper(mean_abs: str, max_abs: str, paper_result: Any, long_pair: str) -> list[str]:
+    """The :data:`_BESIDE_PAPER` cells: our test ε and ε_M (formatted), each followed by the
+    paper's of ``paper_result`` (``–`` when it is None), then our 3× pair ``long_pair``."""
+    pr = paper_result
+    return [
+        mean_abs,
+        "–" if pr is None else md_num(pr.mean_abs),
+        max_abs,
+        "–" if pr is None else md_num(pr.max_abs),
+        long_pair,
+    ]
+
 
 def md_headline(paper_res: dict[str, Any], enc: dict[str, Any]) -> str:
     """One table with the paper's headline numbers beside ours (paper protocol)."""
@@ -142,28 +158,18 @@ def md_edmd(res: dict[str, Any], paper: bool) -> str:
                 f"Jacobi(5,3) full tensor p = {p}",
                 f"{r['n_observables']} (+1)",
                 pr.basis if paper else "–",
-                md_num(r["test"]["mean_abs"]),
-                md_num(pr.mean_abs) if paper else "–",
-                md_num(r["test"]["max_abs"]),
-                md_num(pr.max_abs) if paper else "–",
-                error_pair(r, "long"),
+                *_beside_paper(
+                    md_num(r["test"]["mean_abs"]),
+                    md_num(r["test"]["max_abs"]),
+                    pr if paper else None,
+                    error_pair(r, "long"),
+                ),
                 error_pair(r, "stability"),
                 md_num(r["spectral_radius"]),
             ]
         )
     return markdown_table(
-        [
-            "model",
-            "basis",
-            "paper basis",
-            "ε test",
-            "paper ε",
-            "ε_M test",
-            "paper ε_M",
-            "3× ε / ε_M",
-            "10× ε / ε_M",
-            "ρ(A)",
-        ],
+        ["model", "basis", "paper basis", *_BESIDE_PAPER, "10× ε / ε_M", "ρ(A)"],
         rows,
     )
 
@@ -181,11 +187,9 @@ def md_pq(oc: SweepOutcome, paper: bool) -> str:
                 sel,
                 *c[:3],
                 md_num(r.get("val_mean_abs")) if r else "–",
-                c[3],
-                md_num(pr.mean_abs) if paper else "–",
-                c[4],
-                md_num(pr.max_abs) if paper else "–",
-                error_pair(r, "long") if r else "–",
+                *_beside_paper(
+                    c[3], c[4], pr if paper else None, error_pair(r, "long") if r else "–"
+                ),
                 c[5],
             ]
         )
@@ -199,19 +203,7 @@ def md_pq(oc: SweepOutcome, paper: bool) -> str:
         head
         + "\n\n"
         + markdown_table(
-            [
-                "selection",
-                "p",
-                "q",
-                "basis",
-                "ε val",
-                "ε test",
-                "paper ε",
-                "ε_M test",
-                "paper ε_M",
-                "3× ε / ε_M",
-                "status; fit",
-            ],
+            ["selection", "p", "q", "basis", "ε val", *_BESIDE_PAPER, "status; fit"],
             rows,
         )
     )
