@@ -54,6 +54,7 @@ class BasisOptions:
     indices: Any = None
     trig: Sequence[int] | None = None
     trig_mode: str = "append"
+    linear_states: Sequence[int] | None = None
     functions: Mapping[str, tuple[int, str | Callable[..., Any]]] | None = None
     scaling: str = "domain"
     max_observables: int = DEFAULT_MAX_OBSERVABLES

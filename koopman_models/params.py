@@ -111,6 +111,34 @@ def check_stabilize(value: Any) -> str | None:
     return value
 
 
+def check_linear_states(
+    value: Any, n_states: int, trig: list[int], trig_mode: str
+) -> tuple[int, ...]:
+    """``linear_states`` as a sorted tuple of state indices (ValueError naming the bad one).
+
+    A state replaced by its cos and sin (``trig_mode="replace"``) is not an embedded variable,
+    so it cannot enter linearly.
+    """
+    if value is None:
+        return ()
+    raw = [value] if np.isscalar(value) else list(value)
+    out: list[int] = []
+    for i in raw:
+        if not is_integer(i) or not 0 <= int(i) < n_states:
+            raise ValueError(
+                f"linear_states: {i!r} is not a state index (valid: 0 .. {n_states - 1})"
+            )
+        if trig_mode == "replace" and int(i) in trig:
+            raise ValueError(
+                f"linear_states: state {int(i)} is an angle replaced by its cos and sin "
+                '(trig_mode="replace"), not a variable of the basis'
+            )
+        out.append(int(i))
+    if len(set(out)) != len(out):
+        raise ValueError(f"linear_states repeat: {out}")
+    return tuple(sorted(out))
+
+
 def check_params(
     params: Mapping[str, Any], n_states: int, n_inputs: int | None = None
 ) -> dict[str, Any]:
@@ -122,8 +150,9 @@ def check_params(
     dict
         ``family_obj`` (the :class:`~koopman_models.bases.polynomials.PolynomialFamily`), ``family``
         (its name), ``family_params``, ``p`` (int when integral, else float), ``q`` (float),
-        ``trig`` (list of int), ``alpha`` (float), ``bilinear`` (bool), ``predictor``,
-        ``relift_margin`` (float or None), ``multistep`` (int or None), ``multistep_kw``,
+        ``trig`` (list of int), ``linear_states`` (sorted tuple of int), ``alpha`` (float),
+        ``bilinear`` (bool), ``predictor``, ``relift_margin`` (float or None), ``multistep``
+        (int or None), ``multistep_kw``,
         ``stabilize`` (its current name) and ``symmetry`` (a
         :class:`~koopman_models.fit.symmetry.Reflection` or None).
 
@@ -174,6 +203,7 @@ def check_params(
         if len(set(trig)) != len(trig):
             raise ValueError(f"trig indices repeat: {trig}")
     out["trig"] = trig
+    out["linear_states"] = check_linear_states(v.linear_states, n_states, trig, v.trig_mode)
     if v.functions is not None and not isinstance(v.functions, Mapping):
         raise ValueError(
             "functions must be a dict {name: (state_index, function)}, function being a "

@@ -157,6 +157,13 @@ class PQEDMD(ParamsMixin):
     trig_mode : {"append", "replace"}, default "append"
         ``"append"`` adds cos and sin as new variables; ``"replace"`` substitutes them for θ
         (recovered by ``atan2`` + unwrap; ``C`` then gives the embedded variables).
+    linear_states : sequence of int, optional
+        States that enter the basis only as themselves (degree one, in no product): coordinates
+        the dynamics do not depend on, such as a cart's position on its rail (translation
+        invariance). Their products with the other variables, which such data cannot pin down
+        (the position wanders with the excitation), are left out; measured on hanging-only logs
+        of randomized cart-pendulum rigs, they are what put the model's upright off
+        (``docs/benchmarks.md``, "Balance from a hanging-only log").
     functions : dict, optional
         Extra named function embeddings ``{name: (state_index, function)}``, appended as
         variables; ``function`` is a name of
@@ -279,6 +286,7 @@ class PQEDMD(ParamsMixin):
         indices: Any = None,
         trig: Sequence[int] | None = None,
         trig_mode: str = "append",
+        linear_states: Sequence[int] | None = None,
         functions: Mapping[str, tuple[int, str | Callable[[np.ndarray], np.ndarray]]] | None = None,
         scaling: str = "domain",
         symmetry: Any = None,
@@ -303,6 +311,7 @@ class PQEDMD(ParamsMixin):
         self.indices = indices
         self.trig = trig
         self.trig_mode = trig_mode
+        self.linear_states = linear_states
         self.functions = functions
         self.scaling = scaling
         self.symmetry = symmetry
@@ -419,7 +428,7 @@ class PQEDMD(ParamsMixin):
             n, trig=cfg["trig"] or None, trig_mode=self.trig_mode, functions=functions
         )
         n_pairs = sum(t.n_steps for t in trajs)
-        alpha_set = self._index_set(embedding.n_outputs, n_pairs, r, cfg)
+        alpha_set = self._index_set(embedding, n_pairs, r, cfg)
         replace = self.trig_mode == "replace" and bool(cfg["trig"])
         target_rows = None if replace else state_rows(embedding, n)
         if blocked:
@@ -477,13 +486,17 @@ class PQEDMD(ParamsMixin):
 
     # -- the steps of fit -----------------------------------------------------------------------
 
-    def _index_set(self, m: int, n_pairs: int, r: int, cfg: Mapping[str, Any]) -> np.ndarray:
-        """The multi-index set on ``m`` embedded variables; its size is checked (against the
+    def _index_set(
+        self, embedding: Any, n_pairs: int, r: int, cfg: Mapping[str, Any]
+    ) -> np.ndarray:
+        """The multi-index set on the embedded variables; its size is checked (against the
         cap and the number of snapshot pairs) before anything is allocated."""
-        cap = int(self.max_observables)
+        cap, m = int(self.max_observables), int(embedding.n_outputs)
         custom = None if self.indices is None else check_custom_indices(self.indices, m, cap)
+        columns = embedding.state_output_indices
+        linear = tuple(sorted(columns[i] for i in cfg["linear_states"]))
         spec = IndexSetSpec(
-            m, cfg["p"], cfg["q"], custom, bool(self.full_tensor), self.index_tol, cap
+            m, cfg["p"], cfg["q"], custom, bool(self.full_tensor), self.index_tol, cap, linear
         )
         require_enough_pairs(n_pairs, spec.size(), r, cfg["bilinear"])
         return spec.build()

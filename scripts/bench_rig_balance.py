@@ -9,13 +9,15 @@ For each rig (the nominal rig first, then :func:`pendulum_env.rigs.draw_rig` per
    ``resonant``: :func:`pendulum_env.resonant_excitation.resonant_hanging_log` (frequency from a
    free swing, amplitude staircase to swings of 1.6-2.2 rad, ≤ 2.3 rad kept);
    ``paper``: the paper's sinusoids (A ∈ (0.1, 1), ω ∈ (π, 3π)), 400 steps.
-3. **Fit** as ``koopman-pendulum fit LOG --angles theta`` does: its grid
-   (:data:`koopman_pendulum.fit.config.DEFAULT`: Legendre, p ∈ {2, 3, 4}, q ∈ {0.7, 1.0}, plain
-   and clipped fits) with trig on θ and the sweep's default bilinear re-lifted candidates; 9
-   rollouts train, 3 validate.
+3. **Fit**, 9 rollouts train, 3 validate: ``default``, as ``koopman-pendulum fit LOG --angles
+   theta`` does: its grid (:data:`koopman_pendulum.fit.config.DEFAULT`: Legendre, p ∈ {2, 3, 4},
+   q ∈ {0.7, 1.0}, plain and clipped fits) with trig on θ and the sweep's default bilinear
+   re-lifted candidates; ``invariant``, as ``fit LOG --angles theta --mirror --trig-mode replace
+   --linear x --p 4,5,6,7,8 --q 1`` does (:data:`INVARIANT`): θ as (cos θ, sin θ) only, the
+   mirror symmetry, and x in no product (the cart's dynamics do not depend on where it is).
 4. **Design**: (a) :class:`agents.lqr.KoopmanLQR` with its defaults (the nominal rig's
    ``DEFAULT_Q``), (b) :func:`agents.rig_design.design_rig_lqr` (Bryson weights from the rig's
-   track, the input bound and the data), run by the rig runtime.
+   track, the input bound and the data), run by the rig runtime; on the ``invariant`` fit (b).
 5. **Judge** on the rig for 10 s from rest at θ0 ∈ {±0.05, ±0.1, ±0.15} rad:
    :data:`agents.success.BALANCE_SETTLED` with the rig's track; a rig counts as balanced when
    all 6 starts succeed.
@@ -58,33 +60,53 @@ def paper_log(rig: dict[str, float], seed: int) -> list:
     return [r.as_tuple() for r in rolls]
 
 
-def fit(rollouts: list) -> Any:
+#: The ``invariant`` fit's sweep options (the ``fit`` command line of the module docstring).
+INVARIANT = {
+    "families": ["legendre"], "p": [4, 5, 6, 7, 8], "q": [1.0], "trig_mode": "replace",
+    "inputs": "bilinear", "predictor": "relifted",
+    "model_kw": {"symmetry": ((-1.0,) * 4, (-1.0,)), "linear_states": [0]},
+}  # fmt: skip
+
+
+def fit(rollouts: list, invariant: bool = False) -> Any:
     from koopman_models.selection.sweep import sweep
     from koopman_pendulum.fit.config import DEFAULT
 
-    res = sweep(rollouts[:9], rollouts[9:], families=list(DEFAULT.families), p=list(DEFAULT.p),
-                q=list(DEFAULT.q), trig=[2], stabilize=list(DEFAULT.stabilize),
-                progress=False)  # fmt: skip
+    grid = INVARIANT if invariant else {
+        "families": list(DEFAULT.families), "p": list(DEFAULT.p), "q": list(DEFAULT.q),
+    }  # fmt: skip
+    res = sweep(rollouts[:9], rollouts[9:], trig=[2], stabilize=list(DEFAULT.stabilize),
+                progress=False, **grid)  # fmt: skip
     return res.best
 
 
-def controllers(model: Any, rig: dict[str, float]) -> tuple[dict[str, int], str]:
-    """Starts balanced by each design, and the upright check's verdict."""
-    from agents.lqr import KoopmanLQR
+def bryson(model: Any, rig: dict[str, float]) -> tuple[int, str]:
+    """Starts balanced by the Bryson-weighted rig LQR of ``model``, and its upright check."""
     from agents.rig_design import RuntimePolicy, design_rig_lqr
 
-    out, check = {}, ""
-    try:
-        out["default_Q"] = judge(KoopmanLQR(model), rig)
-    except ValueError:
-        out["default_Q"] = 0
+    if model is None:
+        return 0, "no model passed the sweep's stability filter"
     try:
         design = design_rig_lqr(model, track_limit=rig["track_limit"])
-        out["bryson"] = judge(RuntimePolicy(design.controller), rig)
-        check = "ok" if design.check.ok else "; ".join(design.check.messages)[:100]
     except ValueError as exc:
-        out["bryson"], check = 0, f"design failed: {exc}"[:100]
-    return out, check
+        return 0, f"design failed: {exc}"[:100]
+    check = "ok" if design.check.ok else "; ".join(design.check.messages)[:100]
+    return judge(RuntimePolicy(design.controller), rig), check
+
+
+def controllers(rollouts: list, rig: dict[str, float]) -> tuple[dict[str, int], str]:
+    """Starts balanced by each design, and the upright checks' verdicts."""
+    from agents.lqr import KoopmanLQR
+
+    out = {}
+    model = fit(rollouts)
+    try:
+        out["default_Q"] = judge(KoopmanLQR(model), rig)
+    except (ValueError, AttributeError):  # no model, or no design on it
+        out["default_Q"] = 0
+    out["bryson"], check = bryson(model, rig)
+    out["invariant"], check_inv = bryson(fit(rollouts, invariant=True), rig)
+    return out, f"{check} / invariant: {check_inv}"
 
 
 def run_rig(k: int, rig: dict[str, float], excitations: list[str]) -> dict[str, Any] | None:
@@ -105,10 +127,11 @@ def run_rig(k: int, rig: dict[str, float], excitations: list[str]) -> dict[str, 
         else:
             rolls, extra = paper_log(rig, seed=1000 + k), "400 steps"
         swing = max(float(np.max(np.abs(s[:, 2] - math.pi))) for s, _, _ in rolls)
-        res, check = controllers(fit(rolls), rig)
+        res, check = controllers(rolls, rig)
         row[exc] = res
         print(f"{k} | {vals} | {exc}: swing {swing:.2f} rad ({extra}) | default_Q "
-              f"{res['default_Q']}/6 | bryson {res['bryson']}/6 | {check}", flush=True)  # fmt: skip
+              f"{res['default_Q']}/6 | bryson {res['bryson']}/6 | invariant "
+              f"{res['invariant']}/6 | {check}", flush=True)  # fmt: skip
     print(f"  ({time.perf_counter() - t0:.0f} s)", flush=True)
     return row
 
@@ -125,7 +148,8 @@ def main() -> None:
     args = ap.parse_args()
     excitations = args.excitations.split(",")
     rng = np.random.default_rng(args.seed)
-    print("rig | " + " ".join(NOMINAL) + " | excitation | default_Q | bryson | upright check")
+    print("rig | " + " ".join(NOMINAL) + " | excitation | default_Q | bryson | invariant | "
+          "upright checks")  # fmt: skip
     rows = []
     for k in range(args.rigs + 1):
         rig = dict(NOMINAL) if k == 0 else draw_rig(rng)
@@ -133,7 +157,7 @@ def main() -> None:
     kept = [r for r in rows if r is not None]
     print(f"feasible rigs: {len(kept)} of {len(rows)} ({len(rows) - len(kept)} dropped)")
     for exc in excitations:
-        for key in ("default_Q", "bryson"):
+        for key in ("default_Q", "bryson", "invariant"):
             n = sum(r[exc][key] == THETAS.size for r in kept)
             print(f"{exc} / {key}: balanced (all 6 starts) on {n} of {len(kept)} feasible rigs "
                   f"({100 * n / max(len(kept), 1):.0f} %)")  # fmt: skip

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import sys
 
@@ -180,4 +181,32 @@ def test_bad_options_exit_2(tmp_path, table, capsys):
     argv[argv.index("x,theta")] = "theta,x"  # the angle first: not [position, angle]
     assert main(argv) == 2
     assert "--estimate-velocities needs --states POSITION,ANGLE" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
+
+
+def test_linear_states_and_trig_mode_reach_the_model(tmp_path, table):
+    log = write_csv(tmp_path / "log.csv", table)
+    argv = fit_argv(log, tmp_path / "lin", "--linear", "x", "--trig-mode", "replace")
+    assert main(argv) == 0
+    model = load_model(tmp_path / "lin" / "model.npz")
+    assert list(model.linear_states) == [0] and model.trig_mode == "replace"
+    x_col = model.embedding_.state_output_indices[0]
+    alpha = model.indices_initial_
+    assert np.all((alpha[:, x_col] == 0) | (alpha.sum(axis=1) == 1))
+    fit = json.loads((tmp_path / "lin" / "fit.json").read_text(encoding="utf-8"))
+    assert fit["sweep"]["linear"] == ["x"] and fit["sweep"]["trig_mode"] == "replace"
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (("--linear", "y"), "--linear y: the states are"),
+        (("--linear", "theta", "--trig-mode", "replace"), "--linear theta: an angle replaced"),
+    ],
+)
+def test_bad_linear_states_are_one_line_and_exit_code_2(tmp_path, table, capsys, extra, message):
+    log = write_csv(tmp_path / "log.csv", table)
+    assert main(fit_argv(log, tmp_path / "o", *extra)) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0]
     assert not (tmp_path / "o").exists()

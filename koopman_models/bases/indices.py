@@ -46,6 +46,7 @@ __all__ = [
     "count_full_tensor_indices",
     "count_pq_indices",
     "full_tensor_indices",
+    "linear_in",
     "pq_indices",
     "require_enough_pairs",
 ]
@@ -456,12 +457,48 @@ def check_custom_indices(value: Any, m: int, cap: int) -> np.ndarray:
     return arr
 
 
+def linear_in(alpha_set: np.ndarray, linear: tuple[int, ...]) -> np.ndarray:
+    """The rows of ``alpha_set`` in which the variables ``linear`` enter only as themselves.
+
+    A row is kept when it is zero in every column of ``linear``, or when it is the order-one
+    row of one of them: the observables are products of the other variables, plus each linear
+    variable alone. Row order is kept (a graded set stays graded).
+    """
+    alpha = np.asarray(alpha_set, dtype=np.int64)
+    if not linear:
+        return alpha
+    cols = list(linear)
+    in_linear = alpha[:, cols].sum(axis=1)
+    keep = (in_linear == 0) | ((in_linear == 1) & (alpha.sum(axis=1) == 1))
+    return alpha[keep]
+
+
+def _with_linear_columns(
+    rest: np.ndarray, m: int, linear: tuple[int, ...], order_one: bool
+) -> np.ndarray:
+    """The graded set on ``m`` variables from ``rest``, a graded set on the variables not in
+    ``linear`` (constant first): ``rest`` with zero columns inserted, and (when the set has
+    order one, ``order_one``) the order-one rows of the linear variables among the order-one
+    rows: the set :func:`linear_in` keeps of the whole set."""
+    others = [j for j in range(m) if j not in linear]
+    wide = np.zeros((rest.shape[0], m), dtype=np.int64)
+    wide[:, others] = rest
+    degree = rest.sum(axis=1)
+    units = np.eye(m, dtype=np.int64)
+    present = set(np.flatnonzero(wide[degree == 1].any(axis=0)).tolist())
+    present |= set(linear) if order_one else set()
+    order_one = units[sorted(present)]
+    return np.concatenate([wide[degree == 0], order_one, wide[degree > 1]])
+
+
 @dataclass(frozen=True)
 class IndexSetSpec:
     """The index set of a fit on ``m`` embedded variables.
 
     A custom set (``custom``, already checked), the full tensor set or the p-q set; at most
-    ``cap`` observables.
+    ``cap`` observables. The variables ``linear`` (columns) enter only as themselves
+    (:func:`linear_in`): the set is built on the other variables, so that its size is known
+    and refused before the rows are allocated.
     """
 
     m: int
@@ -471,6 +508,7 @@ class IndexSetSpec:
     full_tensor: bool
     index_tol: float
     cap: int
+    linear: tuple[int, ...] = ()
 
     def size(self) -> int:
         """Number of observables ``d0``; ValueError when it exceeds ``cap``.
@@ -479,12 +517,14 @@ class IndexSetSpec:
         message states the size), beyond that counting stops.
         """
         m, p, q, cap, full_tensor = self.m, self.p, self.q, self.cap, self.full_tensor
+        k = len(self.linear)
         if self.custom is not None:
-            d0 = self.custom.shape[0]
+            d0 = linear_in(self.custom, self.linear).shape[0]
         elif full_tensor:
-            d0 = (p + 1) ** m
+            d0 = (p + 1) ** (m - k) + k
         else:
-            d0 = count_pq_indices(m, p, q, tol=self.index_tol, limit=1000 * cap)
+            rest = count_pq_indices(m - k, p, q, tol=self.index_tol, limit=1000 * cap)
+            d0 = rest + (k if self._has_order_one() else 0)
         if d0 > cap:
             kind = "full tensor" if full_tensor else "p-q"
             size = str(d0) if full_tensor or d0 <= 1000 * cap else f"more than {1000 * cap}"
@@ -498,12 +538,20 @@ class IndexSetSpec:
     def build(self) -> np.ndarray:
         """The ``(d0, m)`` int64 multi-indices (constant first, graded order when built)."""
         if self.custom is not None:
-            alpha_set = self.custom
-        elif self.full_tensor:
-            alpha_set = full_tensor_indices(self.m, self.p, max_size=self.cap)
+            return linear_in(self.custom, self.linear)
+        m = self.m - len(self.linear)
+        if self.full_tensor:
+            rest = full_tensor_indices(m, self.p, max_size=self.cap)
         else:
-            alpha_set = pq_indices(self.m, self.p, self.q, tol=self.index_tol, max_size=self.cap)
-        return np.asarray(alpha_set, dtype=np.int64)
+            rest = pq_indices(m, self.p, self.q, tol=self.index_tol, max_size=self.cap)
+        rest = np.asarray(rest, dtype=np.int64)
+        if not self.linear:
+            return rest
+        return _with_linear_columns(rest, self.m, self.linear, self._has_order_one())
+
+    def _has_order_one(self) -> bool:
+        """Whether the set holds the order-one observables (p-q: ``1 < p``)."""
+        return self.full_tensor or count_pq_indices(1, self.p, self.q, tol=self.index_tol) > 1
 
 
 def require_enough_pairs(n_pairs: int, d0: int, r: int, bilinear: bool = False) -> None:

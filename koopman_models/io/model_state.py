@@ -29,7 +29,7 @@ def json_params(params: dict[str, Any]) -> dict[str, Any]:
     params = dict(params)
     # Callables are stored through the embedding's own config, not as parameters.
     params["functions"] = None if params.get("functions") is None else "<see embedding>"
-    for key in ("trig",):
+    for key in ("trig", "linear_states"):
         if params.get(key) is not None:
             params[key] = [int(i) for i in np.atleast_1d(params[key])]
     if params.get("indices") is not None:

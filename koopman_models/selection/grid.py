@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from koopman_models.bases.embeddings import build_embedding
-from koopman_models.bases.indices import full_tensor_indices, pq_indices
+from koopman_models.bases.indices import full_tensor_indices, linear_in, pq_indices
 from koopman_models.selection.candidate import Candidate
 from koopman_models.selection.result import format_cell
 
@@ -35,13 +35,16 @@ def grid_values(value: Any) -> tuple[Any, ...]:
     return tuple(value)
 
 
-def index_key(m: int, p: Any, q: Any, full_tensor: bool, index_tol: float) -> tuple[bytes, int]:
-    """A hashable key of the index set of ``(m, p, q)``, and its size."""
+def index_key(
+    m: int, p: Any, q: Any, full_tensor: bool, index_tol: float, linear: tuple[int, ...] = ()
+) -> tuple[bytes, int]:
+    """A hashable key of the index set of ``(m, p, q)`` (the variables ``linear`` only as
+    themselves, :func:`~koopman_models.bases.indices.linear_in`), and its size."""
     if full_tensor:
         alpha = full_tensor_indices(m, int(p))
     else:
         alpha = pq_indices(m, p, q, tol=index_tol)
-    alpha = np.ascontiguousarray(np.asarray(alpha, dtype=np.int64))
+    alpha = np.ascontiguousarray(linear_in(np.asarray(alpha, dtype=np.int64), linear))
     return alpha.tobytes() + bytes(str(alpha.shape), "ascii"), int(alpha.shape[0])
 
 
@@ -66,10 +69,15 @@ class Grid:
         return [name for name in dims if len(getattr(self, name)) == 0]
 
     def expand(
-        self, n_states: int, functions: Any = None, index_tol: float = 1e-9
+        self,
+        n_states: int,
+        functions: Any = None,
+        index_tol: float = 1e-9,
+        linear_states: Any = None,
     ) -> tuple[list[Candidate], list[dict[str, Any]]]:
         """``(candidates, rows)``: the distinct bases in grid order, and one row per grid point
-        (family, options, p, q, ``id`` of its candidate, ``n_initial``).
+        (family, options, p, q, ``id`` of its candidate, ``n_initial``; ``linear_states`` as
+        the models' parameter, for the sizes).
 
         Raises
         ------
@@ -80,6 +88,7 @@ class Grid:
         candidates: list[Candidate] = []
         key_to_id: dict[tuple[Any, ...], int] = {}
         n_emb: dict[str, int] = {}
+        lin_cols: dict[str, tuple[int, ...]] = {}
         index_keys: dict[tuple[Any, ...], tuple[bytes, int]] = {}  # one index set per (m, p, q)
         dims = (self.families, self.variants, self.alpha, self.prune, self.stabilize)
         for fam, var, alp, prn, stb in itertools.product(*dims):
@@ -91,19 +100,22 @@ class Grid:
                 trig = self.trig or None
                 emb = build_embedding(n_states, trig=trig, trig_mode=mode, functions=functions)
                 n_emb[mode] = len(emb.names)
-            m = n_emb[mode]
+                lin_cols[mode] = _linear_columns(emb, linear_states)
+            m, linear = n_emb[mode], lin_cols[mode]
             fparams = self.family_params.get(fam)
             for pp, qq in itertools.product(self.p, self.q):
                 opts = (
                     fam, format_cell(fparams), mode, inputs, predictor, margin, float(alp), prn,
                     stb,
                 )  # fmt: skip
-                if (m, pp, qq) not in index_keys:
+                if (m, pp, qq, linear) not in index_keys:
                     try:
-                        index_keys[m, pp, qq] = index_key(m, pp, qq, self.full_tensor, index_tol)
+                        index_keys[m, pp, qq, linear] = index_key(
+                            m, pp, qq, self.full_tensor, index_tol, linear
+                        )
                     except ValueError as exc:  # invalid p or q: a clear error for the whole sweep
                         raise ValueError(f"invalid grid point p={pp!r}, q={qq!r}: {exc}") from exc
-                ikey, size = index_keys[m, pp, qq]
+                ikey, size = index_keys[m, pp, qq, linear]
                 key = (*opts, ikey)
                 if key not in key_to_id:
                     key_to_id[key] = len(candidates)
@@ -142,6 +154,17 @@ class Grid:
                     }
                 )
         return candidates, rows
+
+
+def _linear_columns(embedding: Any, linear_states: Any) -> tuple[int, ...]:
+    """The embedded columns of ``linear_states`` (the invalid ones are left to the fit's
+    parameter check, which names them)."""
+    if linear_states is None:
+        return ()
+    raw = [linear_states] if np.isscalar(linear_states) else list(linear_states)
+    columns = embedding.state_output_indices
+    picked = {columns[int(i)] for i in raw if 0 <= int(i) < len(columns)}
+    return tuple(sorted(c for c in picked if c >= 0))
 
 
 def table_row(cid: int, cand: Candidate, result: Mapping[str, Any]) -> dict[str, Any]:

@@ -389,7 +389,8 @@ def _plan(n_states: int, a: Mapping[str, Any]) -> SweepPlan:
     if max_observables is not None:
         mkw["max_observables"] = int(max_observables)
     index_tol = float(mkw.get("index_tol", 1e-9))
-    candidates, rows = grid.expand(n_states, mkw.get("functions"), index_tol)
+    linear = mkw.get("linear_states")
+    candidates, rows = grid.expand(n_states, mkw.get("functions"), index_tol, linear)
     return SweepPlan(
         n_states=int(n_states),
         grid=grid,

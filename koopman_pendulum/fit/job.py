@@ -60,6 +60,8 @@ def run(args: argparse.Namespace) -> int:
         "n_fits": result.n_fits,
         "elapsed": result.elapsed,
         "mirror": bool(args.mirror),
+        "linear": list(getattr(args, "linear", []) or []),
+        "trig_mode": getattr(args, "trig_mode", None),
     }
     out = args.out
     out.mkdir(parents=True, exist_ok=True)

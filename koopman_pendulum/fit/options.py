@@ -74,6 +74,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "motion (a cart-pendulum with theta = 0 upright): fit every rollout with its mirror image",
     )
     parser.add_argument(
+        "--linear",
+        type=column_list,
+        default=[],
+        metavar="STATES",
+        help="states that enter the basis only as themselves, in no product: coordinates the "
+        "dynamics do not depend on (x, a cart's position on its rail)",
+    )
+    parser.add_argument(
+        "--trig-mode",
+        choices=("append", "replace"),
+        help="the --angles as [θ, cos θ, sin θ] (append) or [cos θ, sin θ] (replace), with "
+        "bilinear inputs and the re-lifted predictor; default: both modes",
+    )
+    parser.add_argument(
         "--counts-per-meter",
         type=positive_float,
         help="the non-angle states are encoder counts: divide by this",

@@ -226,11 +226,23 @@ def select_model(
         raise LogError(f"--families: unknown {unknown}; the families are {list(FAMILIES)}")
     states, inputs, _ = data.train[0]
     n, r = states.shape[1], inputs.shape[1]
-    model_kw = None
+    model_kw: dict[str, Any] = {}
     if args.mirror:  # every state and input negated: PQEDMD(symmetry=)
-        model_kw = {"symmetry": ((-1.0,) * n, (-1.0,) * r)}
+        model_kw["symmetry"] = ((-1.0,) * n, (-1.0,) * r)
+    linear = list(getattr(args, "linear", []) or [])
+    unknown = [name for name in linear if name not in data.state_names]
+    if unknown:
+        raise LogError(f"--linear {','.join(unknown)}: the states are {data.state_names}")
+    replaced = [data.state_names[i] for i in data.angle_indices]
+    if getattr(args, "trig_mode", None) == "replace" and set(linear) & set(replaced):
+        raise LogError(
+            f"--linear {','.join(sorted(set(linear) & set(replaced)))}: an angle replaced by "
+            "its cos and sin (--trig-mode replace) is not a variable of the basis"
+        )
+    if linear:
+        model_kw["linear_states"] = [data.state_names.index(name) for name in linear]
     options = {
-        "model_kw": model_kw,
+        "model_kw": model_kw or None,
         "families": list(args.families),
         "p": list(args.p),
         "q": list(args.q),
@@ -238,6 +250,8 @@ def select_model(
         "stabilize": list(cfg.stabilize),
         "n_jobs": args.n_jobs,
     }
+    if getattr(args, "trig_mode", None):  # the recommended variant of that mode
+        options.update(trig_mode=args.trig_mode, inputs="bilinear", predictor="relifted")
     plan = sweep_plan(n, **options)
     scheduler = getattr(args, "scheduler", None)
     mode = getattr(args, "fit_mode", "auto")
