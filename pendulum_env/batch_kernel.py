@@ -29,6 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pendulum_env.dynamics import MotionConstants
+from pendulum_env.rk4_kernel import RK4Kernel
 
 __all__ = ["BatchRK4"]
 
@@ -51,26 +52,10 @@ def _zero_d(value: float) -> NDArray[np.float64]:
     return np.array(value, dtype=np.float64)
 
 
-class BatchRK4:
+class BatchRK4(RK4Kernel):
     """Classical RK4 over ``n`` cart-pendulums on preallocated buffers (see the module docstring).
 
-    Parameters
-    ----------
-    k : MotionConstants
-        From :func:`pendulum_env.dynamics.motion_constants`.
-    n : int
-        Batch size.
-    h : float
-        RK4 step [s] (``dt / substeps``).
-    substeps : int
-        RK4 steps per call of :meth:`step`, >= 1.
-
-    Attributes
-    ----------
-    state : ndarray, shape (4, n)
-        The current rows ``[x, θ, v, ω]`` (note the order: [m], [rad], [m/s], [rad/s]); a view
-        into the kernel's buffers, replaced by :meth:`step`. Write start states with
-        :meth:`set_state`.
+    The numpy :class:`~pendulum_env.rk4_kernel.RK4Kernel` (constructor parameters there).
     """
 
     def __init__(self, k: MotionConstants, n: int, h: float, substeps: int) -> None:
@@ -118,39 +103,13 @@ class BatchRK4:
 
     @property
     def previous_state(self) -> NDArray[np.float64]:
-        """The rows ``[x, θ, v, ω]`` before the last :meth:`step`."""
         if self._start is not None:
             return self._start
         return self._z[1 - self._cur, :4]
 
-    def set_state(
-        self, x_v_th_w: NDArray[np.float64], columns: NDArray[np.bool_] | None = None
-    ) -> None:
-        """Write states given as rows ``[x, v, θ, ω]`` (shape (4, n), or (4, k) for ``columns``)."""
-        s = self.state
-        for row, src in zip((0, 2, 1, 3), x_v_th_w, strict=True):
-            if columns is None:
-                s[row] = src
-            else:
-                s[row, columns] = src
-
-    @property
-    def outcome(self) -> NDArray[np.int8]:
-        """Per env, the code of the last :meth:`advance` (0 ok, 1 out of bounds, 2 non-finite).
-
-        Only filled when some env's step failed (:meth:`advance` returned > 0).
-        """
-        return self._outcome
-
     def advance(
         self, u: NDArray[np.float64], high: NDArray[np.float64], obs: NDArray[np.float64]
     ) -> int:
-        """Step with the clipped commands ``u``; returns how many envs' steps failed.
-
-        ``high``: bounds of rows ``[x, θ, v, ω]``; an env whose new state is outside them or
-        non-finite keeps its state (its code in :attr:`outcome`). ``obs`` (n, 4) gets the
-        observations ``[x, v, θ, ω]``.
-        """
         np.multiply(u, self._gain, out=self._gu)
         with np.errstate(all="ignore"):  # overflow is detected below, not warned about
             new = self.step(self._gu)
@@ -173,10 +132,6 @@ class BatchRK4:
         return failed
 
     def step(self, gu: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Advance every state by ``substeps`` RK4 steps with the motor force ``gu`` [N] held.
-
-        Returns the new :attr:`state` (rows ``[x, θ, v, ω]``).
-        """
         if self._start is not None:
             np.copyto(self._start, self.state)
         for _ in range(self._substeps):

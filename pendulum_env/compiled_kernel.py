@@ -38,6 +38,7 @@ from numpy.typing import NDArray
 
 import pendulum_env.dynamics as dynamics
 from pendulum_env.dynamics import MotionConstants, rk4_components
+from pendulum_env.rk4_kernel import RK4Kernel
 
 __all__ = ["CompiledRK4", "compiled_kernel_available"]
 
@@ -221,23 +222,12 @@ def checked_advance() -> Any:
     return advance
 
 
-class CompiledRK4:
+class CompiledRK4(RK4Kernel):
     """Classical RK4 over ``n`` cart-pendulums in one compiled pass (see the module docstring).
 
-    The interface of :class:`pendulum_env.batch_kernel.BatchRK4`, plus :meth:`advance`, the
-    vector env's fused step. The first instance in a process compiles the kernel (about 3 s,
-    then numba's on-disk cache makes it about 0.3 s).
-
-    Parameters
-    ----------
-    k : MotionConstants
-        From :func:`pendulum_env.dynamics.motion_constants`.
-    n : int
-        Batch size.
-    h : float
-        RK4 step [s] (``dt / substeps``).
-    substeps : int
-        RK4 steps per call, >= 1.
+    The numba :class:`~pendulum_env.rk4_kernel.RK4Kernel` (constructor parameters there). The
+    first instance in a process compiles the kernel (about 3 s, then numba's on-disk cache makes
+    it about 0.3 s).
     """
 
     def __init__(self, k: MotionConstants, n: int, h: float, substeps: int) -> None:
@@ -255,32 +245,13 @@ class CompiledRK4:
 
     @property
     def state(self) -> NDArray[np.float64]:
-        """The rows ``[x, θ, v, ω]`` (shape (4, n)), a view replaced by each step."""
         return self._z[self._cur]
 
     @property
     def previous_state(self) -> NDArray[np.float64]:
-        """The rows ``[x, θ, v, ω]`` before the last step."""
         return self._z[1 - self._cur]
 
-    @property
-    def outcome(self) -> NDArray[np.int8]:
-        """Per env, the code of the last :meth:`advance` (0 ok, 1 out of bounds, 2 non-finite)."""
-        return self._outcome
-
-    def set_state(
-        self, x_v_th_w: NDArray[np.float64], columns: NDArray[np.bool_] | None = None
-    ) -> None:
-        """Write states given as rows ``[x, v, θ, ω]`` (shape (4, n), or (4, k) for ``columns``)."""
-        s = self.state
-        for row, src in zip((0, 2, 1, 3), x_v_th_w, strict=True):
-            if columns is None:
-                s[row] = src
-            else:
-                s[row, columns] = src
-
     def step(self, gu: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Advance every state by ``substeps`` RK4 steps with the motor force ``gu`` [N] held."""
         obs = np.empty((self._ones.shape[0], 4))
         gu = np.ascontiguousarray(gu, dtype=np.float64)
         self._run(gu, 1.0, self._no_bounds, obs)
@@ -289,12 +260,6 @@ class CompiledRK4:
     def advance(
         self, u: NDArray[np.float64], high: NDArray[np.float64], obs: NDArray[np.float64]
     ) -> int:
-        """Step with the clipped commands ``u``; returns how many envs' steps failed.
-
-        ``high``: bounds of rows ``[x, θ, v, ω]``; an env whose new state is outside them or
-        non-finite keeps its state (its code in :attr:`outcome`). ``obs`` (n, 4) gets the
-        observations ``[x, v, θ, ω]``.
-        """
         return self._run(u, self._gain, high, obs)
 
     def _run(self, u, gain, high, obs) -> int:

@@ -24,13 +24,13 @@ from pendulum_env.env_setup import (
     resolve_params,
     resolve_task,
 )
+from pendulum_env.rk4_kernel import STATE_ROWS, RK4Kernel
 from pendulum_env.tasks import ANGLE, BOUNDS, NONE, NONFINITE, REASONS, TRACK, Task
 from pendulum_env.validation import check_integer
 
 __all__ = ["CartPendulumVectorEnv"]
 
 _REASON_STRINGS = np.array(REASONS)
-_KERNEL_ROWS = (0, 2, 1, 3)  # rows [x, θ, v, ω] of BatchRK4.state in the order [x, v, θ, ω]
 KERNELS = ("auto", "numba", "numpy")
 
 
@@ -137,9 +137,9 @@ track_limit, substeps, angle_limit
         compiled = kernel == "numba" or (kernel == "auto" and compiled_kernel_available())
         self.kernel = "numba" if compiled else "numpy"
         kernel_type = CompiledRK4 if compiled else BatchRK4
-        self._rk4 = kernel_type(self._k, n, self._h, self._substeps)
+        self._rk4: RK4Kernel = kernel_type(self._k, n, self._h, self._substeps)
         self._rk4.set_state(np.asarray(self._task.start_center, dtype=np.float64)[:, None])
-        self._high_kernel = np.ascontiguousarray(high[list(_KERNEL_ROWS)])
+        self._high_kernel = np.ascontiguousarray(high[list(STATE_ROWS)])
         self._steps = np.zeros(n, dtype=np.int64)
         self._prev_done = np.zeros(n, dtype=np.bool_)
         # Preallocated per-step buffers, and constants as 0-d arrays (a Python float operand
