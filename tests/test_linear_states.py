@@ -24,6 +24,8 @@ from koopman_models.selection.sweep import sweep
         (4, 3, 1.0, True, (1,)),
         (4, 2.5, 0.5, False, (2, 3)),
         (3, 1, 1.0, False, (0,)),  # the constant only: no order-one row to keep
+        (2, 4, 1.0, False, (0, 1)),  # every variable linear: the affine (DMD) basis
+        (2, 2, 1.0, True, (0, 1)),
     ],
 )
 def test_the_built_set_is_the_whole_set_without_the_products_of_linear_variables(

@@ -523,7 +523,9 @@ class IndexSetSpec:
         elif full_tensor:
             d0 = (p + 1) ** (m - k) + k
         else:
-            rest = count_pq_indices(m - k, p, q, tol=self.index_tol, limit=1000 * cap)
+            rest = (
+                count_pq_indices(m - k, p, q, tol=self.index_tol, limit=1000 * cap) if k < m else 1
+            )
             d0 = rest + (k if self._has_order_one() else 0)
         if d0 > cap:
             kind = "full tensor" if full_tensor else "p-q"
@@ -540,7 +542,9 @@ class IndexSetSpec:
         if self.custom is not None:
             return linear_in(self.custom, self.linear)
         m = self.m - len(self.linear)
-        if self.full_tensor:
+        if m == 0:  # every variable linear: the constant, then each variable alone
+            rest = np.zeros((1, 0), dtype=np.int64)
+        elif self.full_tensor:
             rest = full_tensor_indices(m, self.p, max_size=self.cap)
         else:
             rest = pq_indices(m, self.p, self.q, tol=self.index_tol, max_size=self.cap)
