@@ -78,6 +78,7 @@ __all__ = [
     "check_swingup_env",
     "env_filter",
     "excitation_episodes",
+    "excitation_pieces",
     "fit_model",
     "interface_fact",
     "learn_swingup",
@@ -367,6 +368,15 @@ def excitation_episodes(
     return episodes
 
 
+def excitation_pieces(excitation_steps: int, excitation_rollout: int, segment: int) -> int:
+    """Rollouts of at least 10 steps that :func:`training_rollouts` cuts from an excitation of
+    ``excitation_steps`` in rollouts of ``excitation_rollout`` (none ending early)."""
+    full, rest = divmod(int(excitation_steps), max(int(excitation_rollout), 1))
+    lengths = [int(excitation_rollout)] * full + ([rest] if rest else [])
+    seg = max(int(segment), 1)
+    return sum((L // seg if seg >= 10 else 0) + (L % seg >= 10) for L in lengths)
+
+
 def training_rollouts(
     episodes: Sequence[EpisodeRecord], dt: float, segment: int, holdout: int
 ) -> tuple[list[tuple[Any, Any, float]], list[tuple[Any, Any, float]]]:
@@ -378,6 +388,11 @@ def training_rollouts(
             stop = min(start + segment, ep.n_steps)
             if stop - start >= 10:
                 pieces.append((ep.fit_states[start : stop + 1], ep.inputs[start:stop, None], dt))
+    if len(pieces) < 2:
+        raise ValueError(
+            f"the episodes give {len(pieces)} rollout(s) of at least 10 steps to fit; at least 2 "
+            "are needed (one is held out for validation): give a longer excitation"
+        )
     held = [i % holdout == holdout - 1 for i in range(len(pieces))]
     if not any(held):
         held[-1] = True
@@ -531,6 +546,13 @@ def learn_swingup(
     track = interface_fact(env, "track_limit", track_limit)
     if max_real_steps < excitation_steps + 1:
         raise ValueError(f"max_real_steps={max_real_steps} leaves nothing after the excitation")
+    pieces = excitation_pieces(excitation_steps, excitation_rollout, segment)
+    if pieces < 2:  # refused before the rig moves
+        raise ValueError(
+            f"excitation_steps={excitation_steps} in rollouts of {excitation_rollout} steps cut "
+            f"into segments of {segment} gives {pieces} rollout(s) to fit; at least 2 are needed "
+            "(one is held out for validation)"
+        )
     rng = np.random.default_rng(seed)
     episodes = excitation_episodes(env, excitation_steps, excitation_rollout, rng, dt)
     smoother = env_filter(env) if smooth_estimates else None

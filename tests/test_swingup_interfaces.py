@@ -11,7 +11,7 @@ import pytest
 
 import pendulum_env  # noqa: F401  (registers the ids)
 from agents.constrained_mpc import ConstrainedKoopmanMPC, problem_defect
-from agents.swingup_learning import HoldMonitor, learn_swingup
+from agents.swingup_learning import HoldMonitor, excitation_pieces, learn_swingup
 from koopman_models import PQEDMD
 
 SWINGUP = "pendulum_env/CartPendulumSwingUp-v0"
@@ -50,6 +50,16 @@ def test_a_wrongly_shaped_env_is_refused_at_once(reshape, message) -> None:
     with pytest.raises(ValueError, match=message):
         learn_swingup(env)
     assert env.steps == 0  # refused at the first reset, before any excitation
+
+
+def test_an_excitation_too_short_to_validate_is_refused_before_the_rig_moves() -> None:
+    env = CountSteps(gym.make(SWINGUP))
+    with pytest.raises(ValueError, match=r"gives 1 rollout\(s\) to fit; at least 2"):
+        learn_swingup(env, excitation_steps=200, excitation_rollout=200)
+    assert env.steps == 0
+    assert excitation_pieces(400, 200, 200) == 2  # the defaults
+    assert excitation_pieces(205, 200, 200) == 1  # a 5-step tail is not a rollout
+    assert excitation_pieces(200, 200, 100) == 2
 
 
 def test_a_bad_observation_after_a_step_names_the_step() -> None:
