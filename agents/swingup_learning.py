@@ -71,6 +71,7 @@ __all__ = [
     "EXCITATION_RANGES",
     "PATIENCE_PERIODS",
     "SWINGUP_MPC_OPTIONS",
+    "SWINGUP_PRIORS",
     "EpisodeRecord",
     "HoldMonitor",
     "SwingUpResult",
@@ -401,25 +402,37 @@ def training_rollouts(
     return train, val
 
 
+#: The physical priors of the fits (``priors=True``): every rollout with its mirror image
+#: (``(x, v, θ, ω, u) → −(x, v, θ, ω, u)`` maps a motion of the cart-pendulum onto a motion,
+#: θ = 0 upright) and the cart's position in no product of the basis (its dynamics do not
+#: depend on where the cart is on the rail).
+SWINGUP_PRIORS: dict[str, Any] = {
+    "symmetry": ((-1.0, -1.0, -1.0, -1.0), (-1.0,)),
+    "linear_states": [0],
+}
+
+
 def fit_model(
     train: Sequence[Any],
     val: Sequence[Any],
     grid_p: Sequence[int],
     grid_alpha: Sequence[float],
+    priors: bool = True,
 ) -> tuple[Any, dict[str, Any]]:
-    """Sweep (bilinear, re-lifted, trig-replace Legendre) on ``train``, select on ``val``, refit
-    the selected configuration on both. Returns the model and ``{"config", "val_error"}``."""
+    """Sweep (bilinear, re-lifted, trig-replace Legendre; with :data:`SWINGUP_PRIORS` when
+    ``priors``) on ``train``, select on ``val``, refit the selected configuration on both.
+    Returns the model and ``{"config", "val_error"}``."""
     import warnings
 
     from koopman_models import make_model, sweep
 
+    model_kw = {"inputs": "bilinear", "predictor": "relifted", **(SWINGUP_PRIORS if priors else {})}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         res = sweep(
             train, val, families=["legendre"], p=list(grid_p), q=[1.0], trig=[2],
             trig_mode=["replace"], alpha=list(grid_alpha), progress=False,
-            radius_tol=math.inf, divergence_factor=1e6,
-            model_kw={"inputs": "bilinear", "predictor": "relifted"},
+            radius_tol=math.inf, divergence_factor=1e6, model_kw=model_kw,
         )  # fmt: skip
     if res.best_row is None:
         raise RuntimeError("no model of the sweep could be fitted on the data")
@@ -489,6 +502,7 @@ def learn_swingup(
     final_fit: bool = True,
     log: Callable[[str], None] | None = None,
     smooth_estimates: bool = False,
+    priors: bool = True,
 ) -> SwingUpResult:
     """Learn to swing up and balance from data only (module docstring).
 
@@ -535,6 +549,11 @@ def learn_swingup(
         often, and seed 2 failed within 8000 steps (its catches fell: the model, fitted without
         the filter's lag, meets lagging estimates at control time).
 
+    priors : bool
+        Fit with :data:`SWINGUP_PRIORS` (the mirror symmetry, the cart's position in no
+        product). Measured on the nominal rig through encoders, seeds 0-4 (``docs/benchmarks.md``,
+        Swing-up): median 2581 total steps with them, 4290 without.
+
     Raises
     ------
     ValueError
@@ -573,7 +592,7 @@ def learn_swingup(
     while real_steps < max_real_steps and not success:
         iteration += 1
         train, val = training_rollouts(episodes, dt, segment, holdout)
-        model, fit = fit_model(train, val, grid_p, grid_alpha)
+        model, fit = fit_model(train, val, grid_p, grid_alpha, priors)
         controller = ConstrainedKoopmanMPC(model, track_limit=track, **mpc_kw)
         budget = min(episode_steps, max_real_steps - real_steps)
         monitor = HoldMonitor(
@@ -610,7 +629,7 @@ def learn_swingup(
     final_info = None
     if final_fit and history:
         train, val = training_rollouts(episodes, dt, segment, holdout)
-        model, fit = fit_model(train, val, grid_p, grid_alpha)
+        model, fit = fit_model(train, val, grid_p, grid_alpha, priors)
         controller = ConstrainedKoopmanMPC(model, track_limit=track, **mpc_kw)
         final_info = {
             "model": {k: fit["config"].get(k) for k in ("family", "p", "q", "alpha")},
