@@ -21,6 +21,7 @@ __all__ = [
     "fit_memory_plan",
     "layout_from_args",
     "load_data",
+    "model_priors",
     "select_model",
 ]
 
@@ -208,6 +209,27 @@ def connect_scheduler(address: str) -> Any:
         ) from None
 
 
+def model_priors(args: argparse.Namespace, data: FitData, n: int, r: int) -> dict[str, Any]:
+    """The models' keywords of ``--mirror`` (``symmetry``) and ``--linear`` (``linear_states``);
+    a LogError naming a state that is not one, or an angle that ``--trig-mode replace`` removes."""
+    model_kw: dict[str, Any] = {}
+    if args.mirror:  # every state and input negated: PQEDMD(symmetry=)
+        model_kw["symmetry"] = ((-1.0,) * n, (-1.0,) * r)
+    linear = list(getattr(args, "linear", []) or [])
+    unknown = [name for name in linear if name not in data.state_names]
+    if unknown:
+        raise LogError(f"--linear {','.join(unknown)}: the states are {data.state_names}")
+    replaced = {data.state_names[i] for i in data.angle_indices}
+    if getattr(args, "trig_mode", None) == "replace" and set(linear) & replaced:
+        raise LogError(
+            f"--linear {','.join(sorted(set(linear) & replaced))}: an angle replaced by "
+            "its cos and sin (--trig-mode replace) is not a variable of the basis"
+        )
+    if linear:
+        model_kw["linear_states"] = [data.state_names.index(name) for name in linear]
+    return model_kw
+
+
 def select_model(
     data: FitData, args: argparse.Namespace, cfg: FitConfig
 ) -> tuple[Any, Any, dict[str, Any]]:
@@ -226,23 +248,8 @@ def select_model(
         raise LogError(f"--families: unknown {unknown}; the families are {list(FAMILIES)}")
     states, inputs, _ = data.train[0]
     n, r = states.shape[1], inputs.shape[1]
-    model_kw: dict[str, Any] = {}
-    if args.mirror:  # every state and input negated: PQEDMD(symmetry=)
-        model_kw["symmetry"] = ((-1.0,) * n, (-1.0,) * r)
-    linear = list(getattr(args, "linear", []) or [])
-    unknown = [name for name in linear if name not in data.state_names]
-    if unknown:
-        raise LogError(f"--linear {','.join(unknown)}: the states are {data.state_names}")
-    replaced = [data.state_names[i] for i in data.angle_indices]
-    if getattr(args, "trig_mode", None) == "replace" and set(linear) & set(replaced):
-        raise LogError(
-            f"--linear {','.join(sorted(set(linear) & set(replaced)))}: an angle replaced by "
-            "its cos and sin (--trig-mode replace) is not a variable of the basis"
-        )
-    if linear:
-        model_kw["linear_states"] = [data.state_names.index(name) for name in linear]
     options = {
-        "model_kw": model_kw or None,
+        "model_kw": model_priors(args, data, n, r) or None,
         "families": list(args.families),
         "p": list(args.p),
         "q": list(args.q),
