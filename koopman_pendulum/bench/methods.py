@@ -52,6 +52,7 @@ __all__ = [
     "ANGLE_STATES",
     "DMD_ALPHAS",
     "OURS_KEYS",
+    "OURS_LINEAR_STATES",
     "PYKOOP_ALPHAS",
     "PYKOOP_METHODS",
     "PYKOOP_ORDERS",
@@ -149,6 +150,12 @@ OURS_KEYS: tuple[str, ...] = (
 )
 
 
+#: The states of ours that enter the basis only as themselves: the cart's position, which the
+#: dynamics do not depend on. On the development seeds 1-3 (paper, resonant, large) it lowered
+#: our test ε 1.3-180× in 9 of 9 cells (``docs/benchmarks.md``, "Against pykoop").
+OURS_LINEAR_STATES: tuple[int, ...] = (0,)
+
+
 def fit_ours(
     train: Sequence[Any],
     validation: Sequence[Any],
@@ -158,14 +165,15 @@ def fit_ours(
     symmetry: Any = None,
     sweep_kw: Mapping[str, Any] | None = None,
 ) -> tuple[Fitted, Fitted, Any, StabilityRule]:
-    """The default sweep (``trig=[2]``; ``quick``: p 2-3, q 1 only, same variants; every model
-    with ``symmetry``; ``sweep_kw``: further arguments of the sweep, a variant of ours), its
-    refit on ``train + validation`` (module doc), the :class:`SweepResult` and its stability
-    rule."""
+    """The default sweep (``trig=[2]``, :data:`OURS_LINEAR_STATES`; ``quick``: p 2-3, q 1 only,
+    same variants; every model with ``symmetry``; ``sweep_kw``: further arguments of the sweep,
+    a variant of ours, its ``model_kw`` over ours), its refit on ``train + validation`` (module
+    doc), the :class:`SweepResult` and its stability rule."""
     kw: dict[str, Any] = {"p": [2, 3], "q": [1.0]} if quick else {}
     kw.update(sweep_kw or {})
-    if symmetry is not None:
-        kw["model_kw"] = {"symmetry": symmetry}
+    model_kw = {"linear_states": list(OURS_LINEAR_STATES), "symmetry": symmetry}
+    model_kw.update((sweep_kw or {}).get("model_kw") or {})
+    kw["model_kw"] = {k: v for k, v in model_kw.items() if v is not None}
     t0, c0 = time.perf_counter(), time.process_time()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")

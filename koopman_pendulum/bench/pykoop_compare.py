@@ -253,8 +253,8 @@ def run_case(
 
 #: Layout version of a case (older cached files are recomputed): 2 adds the refitted methods,
 #: 3 the sub-grids, 4 angles on the circle in the 10× rule, 5 pykoop's bilinear pipeline, pykoop's
-#: score and CPU seconds.
-CASE_FORMAT = 5
+#: score and CPU seconds, 6 ours with the cart's position linear (``OURS_LINEAR_STATES``).
+CASE_FORMAT = 6
 
 
 def run_cell(spec: Mapping[str, Any]) -> dict[str, Any]:

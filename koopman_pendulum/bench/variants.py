@@ -22,8 +22,8 @@ OURS_VARIANTS: dict[str, dict[str, Any]] = {
     "alpha": {"alpha": (0.0, 1e-6, 1e-3)},
     "alpha_small": {"alpha": (0.0, 1e-8, 1e-6)},
     "margins_wide": {"relift_margin": (0.25, 1.0, 3.0, None)},
-    # The cart's position in no product: its dynamics do not depend on where it is.
-    "linear_x": {"model_kw": {"linear_states": [0]}},
+    # Ours without OURS_LINEAR_STATES: the cart's position in products too.
+    "x_in_products": {"model_kw": {"linear_states": None}},
 }
 
 
