@@ -42,8 +42,15 @@ from typing import Any
 import numpy as np
 
 from koopman_models.data import Trajectory
+from koopman_models.io.store import TrajectoryStore
 
-__all__ = ["Reflection", "check_symmetry", "mirror_trajectory", "with_mirror_images"]
+__all__ = [
+    "Reflection",
+    "branch_shifts",
+    "check_symmetry",
+    "mirror_trajectory",
+    "with_mirror_images",
+]
 
 
 class Reflection:
@@ -105,20 +112,53 @@ def check_symmetry(value: Any, n_states: int, n_inputs: int | None = None) -> Re
     return Reflection(s, r)
 
 
+def _flipped_angles(g: Reflection, angles: Sequence[int]) -> list[int]:
+    """The angles the reflection negates: their mirror images are moved to another branch."""
+    return [int(i) for i in angles if g.states[i] < 0]
+
+
+def branch_shifts(states: np.ndarray, g: Reflection, angles: Sequence[int] = ()) -> np.ndarray:
+    """What is added to the negated angles of the mirror image ``states * S`` [rad], one per
+    angle of :func:`_flipped_angles`: the 2π multiple that brings the image's mean nearest the
+    original's (``states``: one rollout, (T+1, n))."""
+    mirrored = states * g.states
+    return np.array(
+        [
+            2 * np.pi * np.round((states[:, i].mean() - mirrored[:, i].mean()) / (2 * np.pi))
+            for i in _flipped_angles(g, angles)
+        ],
+        dtype=float,
+    )
+
+
 def mirror_trajectory(traj: Trajectory, g: Reflection, angles: Sequence[int] = ()) -> Trajectory:
     """The mirror image ``(S x_k, R u_k)`` of ``traj``, angles on the branch of the original."""
     states = traj.states * g.states
-    for i in angles:
-        if g.states[i] < 0:  # -θ: shift by the 2π multiple nearest the original's mean
-            k = np.round((traj.states[:, i].mean() - states[:, i].mean()) / (2 * np.pi))
-            states[:, i] += 2 * np.pi * k
+    for i, shift in zip(
+        _flipped_angles(g, angles), branch_shifts(traj.states, g, angles), strict=True
+    ):
+        states[:, i] += shift
     return Trajectory(states, traj.inputs * g.inputs, dt=traj.dt)
 
 
 def with_mirror_images(
-    trajs: Sequence[Trajectory], g: Reflection | None, angles: Sequence[int] = ()
-) -> list[Trajectory]:
-    """``trajs`` followed by their mirror images (``trajs`` alone when ``g`` is None)."""
+    trajs: Sequence[Any], g: Reflection | None, angles: Sequence[int] = ()
+) -> list[Trajectory] | TrajectoryStore:
+    """``trajs`` followed by their mirror images (``trajs`` alone when ``g`` is None).
+
+    A :class:`koopman_models.io.store.TrajectoryStore` gives a store view whose images are
+    computed as they are read (:meth:`~koopman_models.io.store.TrajectoryStore.with_images`;
+    the same numbers as :func:`mirror_trajectory`): the branch shifts are found reading one
+    rollout at a time, nothing is copied.
+    """
+    if isinstance(trajs, TrajectoryStore):
+        if g is None:
+            return trajs
+        columns = _flipped_angles(g, angles)
+        shifts = np.array([branch_shifts(np.asarray(t.states), g, angles) for t in trajs])
+        return trajs.with_images(
+            g.states, g.inputs, columns, shifts.reshape(len(trajs), len(columns))
+        )
     trajs = list(trajs)
     if g is None:
         return trajs
