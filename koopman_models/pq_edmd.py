@@ -88,6 +88,7 @@ from koopman_models.fit.state_recovery import recovery_matrix, state_rows
 from koopman_models.fit.symmetry import with_mirror_images
 from koopman_models.io.files import invalid_file, read_state, write_state
 from koopman_models.io.model_state import model_state, restore_state
+from koopman_models.io.store import TrajectoryStore, trajectory_set
 from koopman_models.options import (
     DEFAULT_MAX_OBSERVABLES,
     RECOMMENDED,
@@ -104,9 +105,9 @@ from koopman_models.params import (
     check_predictor,
     check_relift_margin,
 )
-from koopman_models.predict.metrics import trajectory_errors
+from koopman_models.predict.metrics import ErrorTotals, trajectory_errors
 from koopman_models.predict.relift import StepLifter, clipping_box, relifted_rollout
-from koopman_models.predict.rollout import batched_inputs, linear_rollout, trajectory_predictions
+from koopman_models.predict.rollout import batched_inputs, linear_rollout, prediction_batches
 from koopman_models.predict.statespace import operating_point_matrices
 
 __all__ = [
@@ -373,9 +374,11 @@ class PQEDMD(ParamsMixin):
 
         Parameters
         ----------
-        trajectories : Trajectory, (states, inputs[, dt]) tuple, or a list of them
+        trajectories : Trajectory, (states, inputs[, dt]) tuple, a list of them, or a store
             Snapshot pairs are taken inside each trajectory only. Tuples of Dask arrays are
-            fitted blocked, chunk by chunk on the cluster.
+            fitted blocked, chunk by chunk on the cluster. A
+            :class:`koopman_models.io.store.TrajectoryStore` fitted blocked is read a window at
+            a time (memory of the block, not of the data); fitted in memory, it is loaded.
         y : None
             Ignored (sklearn convention).
         block_rows : int, optional
@@ -406,12 +409,14 @@ class PQEDMD(ParamsMixin):
         """
         t_start = time.perf_counter()
         dask_trajs = as_dask_trajectories(trajectories)
-        trajs = dask_trajs or as_trajectories(trajectories)
+        trajs = dask_trajs or trajectory_set(trajectories)
         n, r, dt = trajs[0].n_states, trajs[0].n_inputs, trajs[0].dt
         cfg = check_params(self.get_params(), n, r)
         blocked = block_rows is not None or dask_trajs is not None
         if blocked:
             check_blocked_options(self.get_params(), cfg, block_rows, dask_trajs is not None)
+        elif isinstance(trajs, TrajectoryStore):  # the in-memory fit lifts every sample at once
+            trajs = as_trajectories(trajs.load())
         if dask_trajs is None:
             trajs = with_mirror_images(trajs, cfg["symmetry"], cfg["trig"])
         functions = dict(self.functions) if self.functions else None
@@ -764,8 +769,11 @@ class PQEDMD(ParamsMixin):
         Each trajectory is predicted from its first state with its recorded inputs; the errors
         run over every state of every sample, ``x_0`` included (see
         :func:`koopman_models.predict.metrics.trajectory_errors`). In replace mode, the replaced
-        angles are
-        compared modulo 2π.
+        angles are compared modulo 2π. ``trajectories``: anything
+        :func:`koopman_models.data.as_trajectories` accepts, or a
+        :class:`koopman_models.io.store.TrajectoryStore`; they are predicted in batches of
+        :func:`koopman_models.predict.rollout.prediction_batches` (memory bounded by a batch,
+        64 MiB of lifted values; a store is read a batch at a time).
 
         Returns
         -------
@@ -776,8 +784,9 @@ class PQEDMD(ParamsMixin):
             ``(mean_abs, max_abs)``).
         """
         self._check_fitted()
-        trajs = as_trajectories(trajectories)
-        for i, t in enumerate(trajs):
+        trajs = trajectory_set(trajectories)
+        # a store's rollouts share n, r and dt: its first one stands for all
+        for i, t in enumerate([trajs[0]] if isinstance(trajs, TrajectoryStore) else trajs):
             if t.n_states != self.n_states_ or t.n_inputs != self.n_inputs_:
                 raise ValueError(
                     f"trajectory {i} has {t.n_states} states and {t.n_inputs} inputs; the model "
@@ -788,16 +797,15 @@ class PQEDMD(ParamsMixin):
                     f"trajectory {i} has dt={t.dt} s, the model was fitted with dt={self.dt_} s"
                 )
         angles = list(self.embedding_.angle_indices) if self.replaces_angles_ else []
-        preds = trajectory_predictions(self, trajs)
-        true = np.concatenate([t.states for t in trajs], axis=0)
-        res = trajectory_errors(true, np.concatenate(preds, axis=0), angle_states=angles)
-        res["per_trajectory"] = [
-            (float(e["mean_abs"]), float(e["max_abs"]))
-            for e in (
-                trajectory_errors(t.states, p, angle_states=angles)
-                for t, p in zip(trajs, preds, strict=True)
-            )
-        ]
+        totals = ErrorTotals(angles)
+        per_trajectory = []
+        for states, preds in prediction_batches(self, trajs):
+            totals.add(np.concatenate(states, axis=0), np.concatenate(preds, axis=0))
+            for x, p in zip(states, preds, strict=True):
+                e = trajectory_errors(x, p, angle_states=angles)
+                per_trajectory.append((float(e["mean_abs"]), float(e["max_abs"])))
+        res = totals.result()
+        res["per_trajectory"] = per_trajectory
         return res
 
     def eigenvalues(self) -> np.ndarray:

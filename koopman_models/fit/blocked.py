@@ -25,6 +25,7 @@ refused (:data:`BLOCKED_UNSUPPORTED`).
 from __future__ import annotations
 
 import itertools
+import os
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -35,6 +36,7 @@ import scipy.linalg.lapack
 
 from koopman_models.data import TrajectoryShape
 from koopman_models.fit.stability import ReducedRows
+from koopman_models.io.store import TrajectoryStore
 
 __all__ = [
     "BLOCKED_UNSUPPORTED",
@@ -52,6 +54,7 @@ __all__ = [
     "pair_windows",
     "reduction_key",
     "triangular_factor",
+    "workers_read",
 ]
 
 #: Options of PQEDMD whose step reads every lifted sample again: not available blocked.
@@ -376,19 +379,38 @@ def as_dask_trajectories(data: Any) -> list[DaskTrajectory] | None:
     return out
 
 
-def dask_backed(trajs: Sequence[Any], block_rows: int) -> list[DaskTrajectory]:
-    """Numpy trajectories as Dask arrays in chunks of ``block_rows`` samples (for a fit given
-    a ``client`` and in-memory data: the chunks are sent to the cluster and reduced there)."""
+def dask_backed(trajs: Sequence[Any], block_rows: int, client: Any = None) -> list[DaskTrajectory]:
+    """Trajectories as Dask arrays in chunks of ``block_rows`` samples (for a fit given a
+    ``client`` and data that are not Dask arrays: the chunks are reduced on the cluster).
+
+    Numpy trajectories are sent with the graph. A store's
+    (:class:`koopman_models.io.store.TrajectoryStore`) stay in its files when every worker of
+    ``client`` finds them (the same machine, or the folder on a shared file system): the tasks
+    carry the stored views (paths and rows) and each worker reads its chunks; otherwise each
+    rollout is read here and sent, as numpy data are.
+    """
     import dask.array as da
 
+    def chunked(x: Any) -> Any:
+        return da.from_array(x, chunks=(block_rows, -1), name=False)
+
+    if isinstance(trajs, TrajectoryStore) and workers_read(client, trajs.states_path):
+        return [DaskTrajectory(chunked(t.states), chunked(t.inputs), t.dt) for t in trajs]
     return [
         DaskTrajectory(
-            da.from_array(np.asarray(t.states, float), chunks=(block_rows, -1)),
-            da.from_array(np.asarray(t.inputs, float), chunks=(block_rows, -1)),
-            t.dt,
+            chunked(np.asarray(t.states, float)), chunked(np.asarray(t.inputs, float)), t.dt
         )
         for t in trajs
     ]
+
+
+def workers_read(client: Any, path: Any) -> bool:
+    """Whether every worker of the ``distributed.Client`` ``client`` finds the file ``path``
+    (False without a client or a worker)."""
+    if client is None or not hasattr(client, "run"):
+        return False
+    found = client.run(os.path.isfile, str(path))
+    return bool(found) and all(found.values())
 
 
 def dask_embedded_range(trajs: Sequence[DaskTrajectory], embedding: Any, client: Any = None):
@@ -443,7 +465,7 @@ def blocked_factorization(
     fac = QRFactorization.from_triangular(np.zeros((0, 0)), d, r, **qr_args, layout_only=True)
     rows = block_rows or default_block_rows(fac.n_regressors + d)
     if client is not None and not isinstance(trajs[0], DaskTrajectory):
-        trajs = dask_backed(trajs, rows)
+        trajs = dask_backed(trajs, rows, client)
     dask_data = isinstance(trajs[0], DaskTrajectory)
     cached = None if reductions is None else reductions.get(reduction_key)
     if cached is not None:

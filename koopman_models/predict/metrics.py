@@ -23,10 +23,11 @@ Examples
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
-__all__ = ["angle_difference", "trajectory_errors"]
+__all__ = ["ErrorTotals", "absolute_errors", "angle_difference", "trajectory_errors"]
 
 
 def angle_difference(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -36,27 +37,12 @@ def angle_difference(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.where(w == -np.pi, np.pi, w)
 
 
-def trajectory_errors(
+def absolute_errors(
     x_true: np.ndarray, x_pred: np.ndarray, angle_states: Sequence[int] = ()
-) -> dict[str, float | np.ndarray]:
-    """Errors between true and predicted states.
-
-    Parameters
-    ----------
-    x_true, x_pred : array_like, shape (..., n)
-        Same shape; every leading axis counts as samples.
-    angle_states : sequence of int
-        State columns compared modulo 2π.
-
-    Returns
-    -------
-    dict
-        ``"mean_abs"`` (ε), ``"max_abs"`` (ε_M), ``"rmse"`` (over all entries) as floats;
-        ``"per_state_mean"``, ``"per_state_max"``, ``"per_state_rmse"`` as ``(n,)`` arrays;
-        ``"n_samples"`` (number of compared states) and ``"finite"`` (whether every prediction is
-        finite). Non-finite predictions give ``inf``/``nan`` errors rather than an exception: a
-        diverging model is scored, not refused.
-    """
+) -> tuple[np.ndarray, bool]:
+    """``|x - x̂|`` as (samples, n), the ``angle_states`` wrapped (inf where the prediction is
+    not finite), and whether every prediction is finite; the checks of
+    :func:`trajectory_errors`."""
     xt = np.asarray(x_true, dtype=float)
     xp = np.asarray(x_pred, dtype=float)
     if xt.shape != xp.shape:
@@ -82,6 +68,32 @@ def trajectory_errors(
         # Wrapping maps inf to nan; a diverged angle counts as an infinite error.
         absd = np.abs(diff)
         absd[~np.isfinite(xp)] = np.inf
+    return absd, finite
+
+
+def trajectory_errors(
+    x_true: np.ndarray, x_pred: np.ndarray, angle_states: Sequence[int] = ()
+) -> dict[str, float | np.ndarray]:
+    """Errors between true and predicted states.
+
+    Parameters
+    ----------
+    x_true, x_pred : array_like, shape (..., n)
+        Same shape; every leading axis counts as samples.
+    angle_states : sequence of int
+        State columns compared modulo 2π.
+
+    Returns
+    -------
+    dict
+        ``"mean_abs"`` (ε), ``"max_abs"`` (ε_M), ``"rmse"`` (over all entries) as floats;
+        ``"per_state_mean"``, ``"per_state_max"``, ``"per_state_rmse"`` as ``(n,)`` arrays;
+        ``"n_samples"`` (number of compared states) and ``"finite"`` (whether every prediction is
+        finite). Non-finite predictions give ``inf``/``nan`` errors rather than an exception: a
+        diverging model is scored, not refused.
+    """
+    absd, finite = absolute_errors(x_true, x_pred, angle_states)
+    with np.errstate(invalid="ignore", over="ignore"):
         sq = absd**2
         per_mean = absd.mean(axis=0)
         per_max = absd.max(axis=0)
@@ -93,6 +105,66 @@ def trajectory_errors(
             "per_state_mean": per_mean,
             "per_state_max": per_max,
             "per_state_rmse": per_rmse,
-            "n_samples": int(xt.shape[0]),
+            "n_samples": int(absd.shape[0]),
             "finite": finite,
         }
+
+
+class ErrorTotals:
+    """:func:`trajectory_errors` over samples given in batches, holding one batch at a time.
+
+    With one batch the result is :func:`trajectory_errors` of it, to the bit; with more, the
+    per-state sums, sums of squares and maxima of the batches are added (the means then differ
+    from those of the concatenation by rounding, ~1e-16 relative).
+    """
+
+    def __init__(self, angle_states: Sequence[int] = ()) -> None:
+        self.angles = tuple(angle_states)
+        self._first: tuple[np.ndarray, np.ndarray] | None = None
+        self._sums: list[Any] | None = None  # abs sum, square sum, max (per state), count, finite
+
+    def add(self, x_true: np.ndarray, x_pred: np.ndarray) -> None:
+        """One batch of true and predicted states (samples, n)."""
+        if self._first is None and self._sums is None:
+            self._first = (x_true, x_pred)
+            return
+        if self._first is not None:
+            first, self._first = self._first, None
+            self._sums = self._batch_sums(*first)
+        assert self._sums is not None
+        abs_sum, sq_sum, top, count, finite = self._batch_sums(x_true, x_pred)
+        s = self._sums
+        self._sums = [s[0] + abs_sum, s[1] + sq_sum, np.maximum(s[2], top), s[3] + count,
+                      s[4] and finite]  # fmt: skip
+
+    def _batch_sums(self, x_true: np.ndarray, x_pred: np.ndarray) -> list[Any]:
+        absd, finite = absolute_errors(x_true, x_pred, self.angles)
+        with np.errstate(invalid="ignore", over="ignore"):
+            return [absd.sum(axis=0), (absd**2).sum(axis=0), absd.max(axis=0), absd.shape[0],
+                    finite]  # fmt: skip
+
+    def result(self) -> dict[str, float | np.ndarray]:
+        """The errors of every batch added (:func:`trajectory_errors`' keys).
+
+        Raises
+        ------
+        ValueError
+            Without a batch.
+        """
+        if self._first is not None:
+            return trajectory_errors(*self._first, angle_states=self.angles)
+        if self._sums is None:
+            raise ValueError("no samples to compare")
+        abs_sum, sq_sum, top, count, finite = self._sums
+        entries = count * abs_sum.size
+        with np.errstate(invalid="ignore", over="ignore"):
+            return {
+                "mean_abs": float(abs_sum.sum() / entries),
+                "max_abs": float(top.max()),
+                "rmse": float(np.sqrt(sq_sum.sum() / entries)),
+                "per_state_mean": abs_sum / count,
+                "per_state_max": top,
+                "per_state_rmse": np.sqrt(sq_sum / count),
+                "n_samples": int(count),
+                "finite": bool(finite),
+            }

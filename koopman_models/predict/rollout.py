@@ -8,13 +8,27 @@ matrix product per step for the whole batch; no loop over trajectories).
 
 from __future__ import annotations
 
+from collections.abc import Iterator, Sequence
 from typing import Any
 
 import numpy as np
 
 from koopman_models.checks import as_float_array
+from koopman_models.io.store import StoredTrajectory
 
-__all__ = ["batched_inputs", "linear_rollout", "trajectory_predictions"]
+__all__ = [
+    "PREDICTION_BATCH_FLOATS",
+    "batched_inputs",
+    "linear_rollout",
+    "prediction_batches",
+    "trajectory_predictions",
+]
+
+#: Values of one batch of :func:`prediction_batches` (8 Mi floats, 64 MiB): a batch of
+#: trajectories whose lifted rollouts, ``(T + 1) × max(d, n)`` values each, fit in it. Long
+#: logs give thousands of validation and test windows; predicted at once, a re-lifted model's
+#: rollout of 8000 windows of 200 steps with 77 observables would hold about 1 GB.
+PREDICTION_BATCH_FLOATS = 8 * 2**20
 
 
 def batched_inputs(x0: np.ndarray, inputs: Any, r: int) -> tuple[np.ndarray, np.ndarray, bool]:
@@ -110,3 +124,38 @@ def trajectory_predictions(model: Any, trajectories: Any) -> list[np.ndarray]:
         u[i, : t.n_steps] = t.inputs
     x_hat = model.predict(np.stack([t.states[0] for t in trajectories]), u)
     return [x_hat[i, : t.n_steps + 1] for i, t in enumerate(trajectories)]
+
+
+def prediction_batches(
+    model: Any, trajectories: Sequence[Any], max_floats: int = PREDICTION_BATCH_FLOATS
+) -> Iterator[tuple[list[np.ndarray], list[np.ndarray]]]:
+    """The states of consecutive batches of ``trajectories`` and ``model``'s predictions of
+    them (:func:`trajectory_predictions`), in order: ``(states, predictions)`` lists per batch.
+
+    A batch holds as many trajectories as fit in ``max_floats`` lifted values, ``(T + 1) ×
+    max(d, n)`` each (at least one trajectory): memory bounded by the batch, whatever the
+    number of trajectories; stored trajectories (:mod:`koopman_models.io.store`) are read a
+    batch at a time. Data that fit in one batch are predicted as :func:`trajectory_predictions`
+    predicts them whole.
+    """
+    d = int(np.shape(getattr(model, "A_", np.zeros((1, 1))))[0])
+    width = max(d, int(getattr(model, "n_states_", 1)))
+    steps = getattr(trajectories, "n_steps", None)  # a store's index; else read each one's
+    steps = [t.n_steps for t in trajectories] if steps is None else steps
+    start, floats = 0, 0
+    for i, n_steps in enumerate([*steps, None]):
+        size = 0 if n_steps is None else (int(n_steps) + 1) * width
+        if i > start and (n_steps is None or floats + size > max_floats):
+            batch = [_read(trajectories[k]) for k in range(start, i)]
+            yield [t.states for t in batch], trajectory_predictions(model, batch)
+            start, floats = i, 0
+        floats += size
+
+
+def _read(trajectory: Any) -> Any:
+    """A stored trajectory with its rows read (numpy arrays); any other as it is."""
+    if isinstance(trajectory, StoredTrajectory):
+        return StoredTrajectory(
+            np.asarray(trajectory.states), np.asarray(trajectory.inputs), trajectory.dt
+        )
+    return trajectory

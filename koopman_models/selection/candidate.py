@@ -49,6 +49,7 @@ sweep checks candidates in the order of their validation error until one passes.
 from __future__ import annotations
 
 import copy
+import itertools
 import math
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -59,9 +60,10 @@ import numpy as np
 
 from koopman_models.blas_threads import single_blas_thread
 from koopman_models.data import Trajectory
+from koopman_models.io.store import states_range
 from koopman_models.model_factory import make_model
-from koopman_models.predict.metrics import trajectory_errors
-from koopman_models.predict.rollout import trajectory_predictions
+from koopman_models.predict.metrics import ErrorTotals
+from koopman_models.predict.rollout import prediction_batches
 
 __all__ = [
     "DEFAULT_STRESS",
@@ -113,25 +115,29 @@ def state_deviations(
 
 @dataclass(frozen=True)
 class StressRollouts:
-    """The extended rollouts of rule 2, as one batch.
+    """The extended rollouts of rule 2: their first states and lengths, and the source
+    trajectories whose inputs they repeat (tiled a batch at a time, :meth:`batch_inputs`).
 
     Attributes
     ----------
     x0 : ndarray, shape (B, n)
         First states.
-    inputs : ndarray, shape (B, T, r)
-        Each source trajectory's inputs repeated ``long_horizon`` times (then zero-padded to the
-        longest; the padding is never judged).
     n_steps : ndarray of int, shape (B,)
         Length of each rollout [steps]: ``long_horizon`` × its trajectory's length.
     labels : tuple of str
         ``"<source> <index>"`` of every rollout.
+    sources : tuple
+        ``(trajectories, index, sign)`` of every rollout: its inputs are ``sign`` × those of
+        ``trajectories[index]``, repeated ``long_horizon`` times.
+    long_horizon : int
+        The repetitions.
     """
 
     x0: np.ndarray
-    inputs: np.ndarray
     n_steps: np.ndarray
     labels: tuple[str, ...]
+    sources: tuple[tuple[Any, int, float], ...]
+    long_horizon: int
 
     @classmethod
     def build(
@@ -141,7 +147,9 @@ class StressRollouts:
         sources: Sequence[str] = DEFAULT_STRESS,
         long_horizon: int = 10,
     ) -> StressRollouts:
-        """The stress rollouts of ``sources`` (:data:`STRESS_SOURCES`).
+        """The stress rollouts of ``sources`` (:data:`STRESS_SOURCES`); holds the first states
+        and references to the trajectories, not their inputs tiled (a stored trajectory is
+        read when its batch runs).
 
         Raises
         ------
@@ -158,21 +166,44 @@ class StressRollouts:
         sets = [("validation", validation)]
         if "train" in src or "mirrored" in src:
             sets.append(("train", train))
-        items: list[tuple[str, np.ndarray, np.ndarray]] = []
+        labels, refs, x0, n_steps = [], [], [], []
         for sign, prefix in ((1.0, ""), (-1.0, "mirrored ")):
             for name, trajs in sets:
                 wanted = "mirrored" if sign < 0 else name
                 if wanted not in src:
                     continue
                 for i, t in enumerate(trajs):
-                    u = sign * np.tile(t.inputs, (long_horizon, 1))
-                    items.append((f"{prefix}{name} {i}", t.states[0], u))
-        n_steps = np.array([len(u) for _, _, u in items], dtype=np.int64)
-        inputs = np.zeros((len(items), int(n_steps.max()), items[0][2].shape[1]))
-        for b, (_, _, u) in enumerate(items):
-            inputs[b, : len(u)] = u
-        x0 = np.stack([x for _, x, _ in items])
-        return cls(x0=x0, inputs=inputs, n_steps=n_steps, labels=tuple(s for s, _, _ in items))
+                    labels.append(f"{prefix}{name} {i}")
+                    refs.append((trajs, i, sign))
+                    x0.append(np.asarray(t.states[0], dtype=float))
+                    n_steps.append(long_horizon * t.n_steps)
+        return cls(
+            x0=np.stack(x0),
+            n_steps=np.array(n_steps, dtype=np.int64),
+            labels=tuple(labels),
+            sources=tuple(refs),
+            long_horizon=int(long_horizon),
+        )
+
+    def batch_inputs(self, batch: slice) -> np.ndarray:
+        """The inputs of the rollouts ``batch``, (b, T, r): each source trajectory's inputs
+        repeated ``long_horizon`` times, zero-padded to the longest rollout of all (the
+        padding is never judged)."""
+        rows = range(*batch.indices(len(self.sources)))
+        first = self.sources[0]
+        r = int(first[0][first[1]].n_inputs)
+        out = np.zeros((len(rows), int(self.n_steps.max()), r))
+        for b, k in enumerate(rows):
+            trajs, i, sign = self.sources[k]
+            u = np.asarray(trajs[i].inputs, dtype=float)
+            out[b, : self.n_steps[k]] = sign * np.tile(u, (self.long_horizon, 1))
+        return out
+
+    @property
+    def inputs(self) -> np.ndarray:
+        """The inputs of every rollout at once, (B, T, r) (:meth:`batch_inputs` of all: for
+        small sets; the rule itself reads batches)."""
+        return self.batch_inputs(slice(None))
 
     def deviations(
         self, model: Any, center: np.ndarray, width: np.ndarray, angles: Sequence[int] = ()
@@ -183,8 +214,9 @@ class StressRollouts:
         lifted values (a lifted rollout holds ``(B, T+1, d)``)."""
         out = np.empty(self.x0.shape[0])
         for sl in self._batches(model, 1):
+            inputs = self.batch_inputs(sl)
             with np.errstate(all="ignore"):
-                x_hat = np.asarray(model.predict(self.x0[sl], self.inputs[sl]), dtype=float)
+                x_hat = np.asarray(model.predict(self.x0[sl], inputs), dtype=float)
             out[sl] = self._largest(x_hat, self.n_steps[sl], center, width, angles)
         return out
 
@@ -208,7 +240,7 @@ class StressRollouts:
         k = len(margins)
         out = [np.empty(self.x0.shape[0]) for _ in margins]
         for sl in self._batches(model, k):
-            x0, inputs, n_steps = self.x0[sl], self.inputs[sl], self.n_steps[sl]
+            x0, inputs, n_steps = self.x0[sl], self.batch_inputs(sl), self.n_steps[sl]
             nb = len(x0)
             boxes = [np.repeat(model.relift_box(mu)[:, :, None], nb, axis=2) for mu in margins]
             lifter = StepLifter(
@@ -227,7 +259,7 @@ class StressRollouts:
     def _batches(self, model: Any, copies: int) -> list[slice]:
         """Slices of the rollouts so that ``copies`` lifted copies of a batch hold at most
         :data:`STRESS_BATCH_FLOATS` values."""
-        n_steps = self.inputs.shape[1]
+        n_steps = int(self.n_steps.max())
         d = int(np.asarray(getattr(model, "A_", np.zeros((1, 1)))).shape[0])
         per = (n_steps + 1) * max(d, self.x0.shape[1]) * copies
         batch = max(1, STRESS_BATCH_FLOATS // per)
@@ -298,8 +330,7 @@ class StabilityRule:
         ang = tuple(sorted({int(i) for i in angles}))
         if any(not 0 <= i < n for i in ang):
             raise ValueError(f"angles must be state indices in [0, {n}), got {list(angles)}")
-        all_states = np.concatenate([t.states for t in [*train, *validation]], axis=0)
-        lo, hi = all_states.min(axis=0), all_states.max(axis=0)
+        lo, hi = states_range(itertools.chain(train, validation))  # a rollout at a time
         center = 0.5 * (lo + hi)
         width = np.maximum(hi - lo, 1e-12 * np.maximum(1.0, np.abs(center)))
         rollouts = StressRollouts.build(train, validation, stress, long_horizon)
@@ -541,23 +572,30 @@ def _score(model: Any, validation: list[Trajectory], out: dict[str, Any]) -> boo
     """Set the validation ε / ε_M (``model.score``'s numbers) in ``out``; returns whether the
     prediction could depend on the clipping margin.
 
-    For a re-lifted model with a clipping box the rollout is computed here, as ``score`` does
-    (one batch, inputs zero-padded, each prediction cut to its trajectory), and checked against
-    the box: when no lifted state ``t = S(E(x̂_k))`` touches the box, clipping never acted and any
-    larger margin gives the same rollout (a tolerance of 1e-9 relative counts touching as
-    clipped).
+    The windows are predicted in the batches of
+    :func:`koopman_models.predict.rollout.prediction_batches` (as ``score`` does; one batch
+    for data of up to 64 MiB of lifted values). For a re-lifted model with a clipping box
+    each batch's rollout is checked against the box: when no lifted state ``t = S(E(x̂_k))``
+    touches the box, clipping never acted and any larger margin gives the same rollout (a
+    tolerance of 1e-9 relative counts touching as clipped).
     """
     box = model.relift_box() if model.predictor == "relifted" else None
-    if box is None:
-        score = model.score(validation)
-        out["val_mean_abs"], out["val_max_abs"] = float(score["mean_abs"]), float(score["max_abs"])
-        return model.predictor == "relifted" and model.relift_margin is not None
-    preds = trajectory_predictions(model, validation)
     angles = list(model.embedding_.angle_indices) if model.replaces_angles_ else []
-    true = np.concatenate([t.states for t in validation], axis=0)
-    pred = np.concatenate(preds, axis=0)
-    err = trajectory_errors(true, pred, angle_states=angles)
+    totals = ErrorTotals(angles)
+    clipped = False
+    for states, preds in prediction_batches(model, validation):
+        totals.add(np.concatenate(states, axis=0), np.concatenate(preds, axis=0))
+        if box is not None and not clipped:
+            clipped = _touches_box(model, preds, box)
+    err = totals.result()
     out["val_mean_abs"], out["val_max_abs"] = float(err["mean_abs"]), float(err["max_abs"])
+    if box is None:
+        return model.predictor == "relifted" and model.relift_margin is not None
+    return clipped
+
+
+def _touches_box(model: Any, preds: Sequence[np.ndarray], box: np.ndarray) -> bool:
+    """Whether a lifted state of the predictions ``preds`` touches the clipping ``box``."""
     # The states that were lifted: x̂_0 … x̂_{T-1} of every rollout (x̂_T never is).
     lifted = np.concatenate([p[:-1] for p in preds], axis=0)
     with np.errstate(all="ignore"):

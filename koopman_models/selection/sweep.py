@@ -62,7 +62,8 @@ from typing import Any
 
 from koopman_models.bases.polynomials import FAMILIES, get_family
 from koopman_models.checks import check_choice, is_integer
-from koopman_models.data import Trajectory, as_trajectories
+from koopman_models.data import Trajectory
+from koopman_models.io.store import trajectory_set
 from koopman_models.model_factory import make_model
 from koopman_models.params import (
     INPUT_MODELS,
@@ -173,8 +174,10 @@ def sweep(
     Parameters
     ----------
     train, validation : trajectories
-        Anything :func:`koopman_models.data.as_trajectories` accepts (same ``n``, ``r``, ``dt``).
-        Selection uses ``validation`` only.
+        Anything :func:`koopman_models.data.as_trajectories` accepts (same ``n``, ``r``, ``dt``),
+        or a :class:`koopman_models.io.store.TrajectoryStore` (read a window at a time by the
+        blocked fits of ``fit_kw={"block_rows": ...}``, the stability rule and the validation
+        scores). Selection uses ``validation`` only.
     families : sequence of str, default all seven (:data:`DEFAULT_FAMILIES`)
     p : sequence of int, default (2, 3, 4, 5)
     q : sequence of float, default (0.3, 0.5, 0.7, 0.9, 1.1, 1.3)
@@ -480,7 +483,8 @@ def run_sweep(
     t_start: float | None = None,
 ) -> SweepResult:
     """Fit every candidate of ``plan`` on ``train``, judge it on ``validation`` (anything
-    :func:`koopman_models.data.as_trajectories` accepts) and select: :func:`sweep`'s run."""
+    :func:`koopman_models.data.as_trajectories` accepts, or a store) and select: :func:`sweep`'s
+    run."""
     t_start = time.perf_counter() if t_start is None else t_start
     tr, va = _checked_data(train, validation)
     if tr[0].n_states != plan.n_states:
@@ -594,8 +598,8 @@ def _checked_data(train: Any, validation: Any) -> tuple[list[Any], list[Any]]:
         raise ValueError("sweep needs training trajectories (train is None)")
     if validation is None:
         raise ValueError("sweep needs validation trajectories: selection is on validation only")
-    tr = as_trajectories(train)
-    va = as_trajectories(validation)
+    tr = trajectory_set(train)  # a store is read a window at a time (koopman_models.io.store)
+    va = trajectory_set(validation)
     if (tr[0].n_states, tr[0].n_inputs) != (va[0].n_states, va[0].n_inputs):
         raise ValueError(
             f"validation has {va[0].n_states} states and {va[0].n_inputs} inputs, train has "
