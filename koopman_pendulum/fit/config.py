@@ -47,6 +47,12 @@ class FitConfig:
     #: the sweep fits blocked: the in-memory fit holds about 6 copies of them (measured,
     #: docs/benchmarks.md "Fits that scale"), so its peak stays under about 0.8 GB
     in_memory_lifted_bytes: int = 128 * 2**20
+    #: rows of a log above which its readings and rollouts are kept in temporary files and the
+    #: sweep reads them a window at a time (memory per episode, not per row); None: the rows
+    #: whose largest candidate's lifted pairs would fill ``in_memory_lifted_bytes``
+    #: (``koopman_pendulum.fit.stages.store_threshold``), so that a log fitted in memory is
+    #: held in memory
+    store_above_rows: int | None = None
 
 
 DEFAULT = FitConfig()

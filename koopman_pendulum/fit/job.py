@@ -20,6 +20,7 @@ summary, selected basis, test ε / ε_M, the 10× check), ``test_predictions.png
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 import time
 
@@ -34,8 +35,18 @@ EXIT_BAD_INPUT = 2
 
 
 def run(args: argparse.Namespace) -> int:
-    """Fit a model on ``args.log`` and write the outputs to ``args.out``."""
+    """Fit a model on ``args.log`` and write the outputs to ``args.out``.
+
+    A long log's rollouts are kept in temporary files while the job runs
+    (:func:`koopman_pendulum.fit.stages.load_data`); they are removed when it ends, whether it
+    succeeds, fails or is interrupted.
+    """
     limit_blas_threads()
+    with contextlib.ExitStack() as scratch:
+        return _fit_and_write(args, scratch)
+
+
+def _fit_and_write(args: argparse.Namespace, scratch: contextlib.ExitStack) -> int:
     from koopman_pendulum.fit.log import LogError
     from koopman_pendulum.fit.report import basis_values, markdown, plot_test_predictions
     from koopman_pendulum.fit.stages import load_data, select_model
@@ -43,7 +54,7 @@ def run(args: argparse.Namespace) -> int:
 
     t0 = time.perf_counter()
     try:
-        data = load_data(args, DEFAULT)
+        data = load_data(args, DEFAULT, scratch)
         model, result, test = select_model(data, args, DEFAULT)
     except LogError as exc:
         print(f"koopman-pendulum fit: error: {exc}", file=sys.stderr)

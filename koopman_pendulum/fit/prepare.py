@@ -17,7 +17,16 @@ from typing import Any
 
 import numpy as np
 
+from koopman_models.io.store import TrajectoryStore
+from koopman_pendulum.fit.angles import (
+    MAX_ANGLE_SPAN,
+    MAX_ANGLE_STEP,
+    AngleCheck,
+    angle_plausibility,
+    swing_back_and_forth,
+)
 from koopman_pendulum.fit.config import FitConfig
+from koopman_pendulum.fit.episodes import Episode, HeldEpisodes, Spill, SpilledEpisodes
 from koopman_pendulum.fit.log import Chunk, LogError, RowNames, parse_numbers
 
 __all__ = [
@@ -30,18 +39,13 @@ __all__ = [
     "episodes_from_chunks",
     "episodes_from_columns",
     "split_and_window",
+    "split_ranges",
+    "split_store",
     "swing_back_and_forth",
 ]
 
 #: Units an angle column may be logged in (``--angle-unit``).
 ANGLE_UNITS = ("rad", "deg", "counts")
-#: Largest change of an angle between two samples [rad]: half a turn per sample cannot be told
-#: from the opposite turn (aliasing), so a larger step means the column is not in radians.
-MAX_ANGLE_STEP = math.pi
-#: Span of an angle within one rollout [rad] above which the report warns: two full turns, far
-#: beyond the excitation's swings (about ±1.5 rad around hanging); degrees read as radians.
-MAX_ANGLE_SPAN = 4 * math.pi
-
 Rollout = tuple[np.ndarray, np.ndarray, float]
 
 
@@ -126,16 +130,34 @@ class LogLayout:
 
 @dataclass
 class FitData:
-    """Rollouts ready for the sweep, and what the report says about them."""
+    """Rollouts ready for the sweep, and what the report says about them.
 
-    train: list[Rollout]
-    validation: list[Rollout]
-    test: list[Rollout]
+    ``train``, ``validation``, ``test``: lists of ``(states, inputs, dt)``, or views of one
+    :class:`koopman_models.io.store.TrajectoryStore` (a long log's rollouts in files, read a
+    window at a time; :meth:`load` holds them in memory instead).
+    """
+
+    train: list[Rollout] | TrajectoryStore
+    validation: list[Rollout] | TrajectoryStore
+    test: list[Rollout] | TrajectoryStore
     dt: float
     state_names: list[str]
     input_names: list[str]
     angle_indices: list[int]
     summary: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def stored(self) -> bool:
+        """Whether the sets are views of a store (files), not arrays in memory."""
+        return isinstance(self.train, TrajectoryStore)
+
+    def load(self) -> None:
+        """Read stored sets into memory (``(states, inputs, dt)`` lists, as a log held in
+        memory gives them); sets in memory stay as they are."""
+        if self.stored:
+            self.train, self.validation, self.test = (
+                s.load() for s in (self.train, self.validation, self.test)
+            )
 
 
 def _episode_groups(values: np.ndarray) -> list[np.ndarray]:
@@ -149,116 +171,119 @@ def _episode_groups(values: np.ndarray) -> list[np.ndarray]:
     return np.split(sorted_rows, np.cumsum(counts)[:-1])
 
 
-@dataclass
-class _Episode:
-    """One episode's samples: time [s], states (converted units), inputs and row numbers."""
+def _chunk_readings(columns: dict[str, np.ndarray], rows: RowNames, layout: LogLayout):
+    """A chunk's time, states (converted to the model's units) and inputs, checked."""
+    t = parse_numbers(columns[layout.time], layout.time, rows)
+    states = np.column_stack([parse_numbers(columns[c], c, rows) for c in layout.states])
+    inputs = np.column_stack([parse_numbers(columns[c], c, rows) for c in layout.inputs])
+    _convert_units(states, layout)
+    return t, states, inputs
 
-    t: np.ndarray
-    states: np.ndarray
-    inputs: np.ndarray
-    rows: RowNames
 
-
-def _gather_episodes(chunks: Iterable[Chunk], layout: LogLayout) -> tuple[list[_Episode], int]:
+def _gather_episodes(
+    chunks: Iterable[Chunk], layout: LogLayout, spill: Spill | None = None
+) -> tuple[HeldEpisodes | SpilledEpisodes, int]:
     """The chunks' samples grouped by episode (in order of first appearance; one episode when
     the log has no episode column) and the number of rows. Each chunk is checked, converted
-    to the model's units and split at once; only its float data are kept (the labels are not),
-    and an episode's parts are joined one episode at a time."""
+    to the model's units and split at once; only its float data are kept (the labels are not).
+
+    Held in memory, an episode's parts are joined one episode at a time at the end; once more
+    rows than ``spill`` allows are read, the parts held so far and every later one go to the
+    files of :class:`koopman_pendulum.fit.episodes.SpilledEpisodes` instead.
+    """
     parts: dict[str, list[tuple[np.ndarray, ...]]] = {}
+    spilled: SpilledEpisodes | None = None
     rows0: RowNames | None = None
     n_rows = 0
     for columns, rows in chunks:
-        t = parse_numbers(columns[layout.time], layout.time, rows)
-        states = np.column_stack([parse_numbers(columns[c], c, rows) for c in layout.states])
-        inputs = np.column_stack([parse_numbers(columns[c], c, rows) for c in layout.inputs])
-        _convert_units(states, layout)
+        t, states, inputs = _chunk_readings(columns, rows, layout)
         rows0, n_rows = rows, n_rows + t.size
         if layout.episode is None:
             parts.setdefault("", []).append((t, states, inputs, rows.numbers))
-            continue
-        labels = np.asarray(columns[layout.episode]).astype(str)
-        for g in _episode_groups(labels):
-            piece = (t[g], states[g], inputs[g], rows.numbers[g])
-            parts.setdefault(str(labels[g[0]]), []).append(piece)
-        del columns, labels
+        else:
+            labels = np.asarray(columns[layout.episode]).astype(str)
+            for g in _episode_groups(labels):
+                piece = (t[g], states[g], inputs[g], rows.numbers[g])
+                parts.setdefault(str(labels[g[0]]), []).append(piece)
+            del labels
+        del columns
+        if spill is not None and spilled is None and spill.wanted(n_rows):
+            spilled = spill.readings(states.shape[1], inputs.shape[1], rows)
+        if spilled is not None:  # the parts held so far go to the files, in episode order
+            for label in list(parts):
+                for piece in parts.pop(label):
+                    spilled.add(label, *piece)
     assert rows0 is not None  # the reader refuses a log without rows
+    if spilled is not None:
+        spilled.finish()
+        return spilled, n_rows
     episodes = []
     for key in list(parts):
         t, states, inputs, numbers = (np.concatenate(p) for p in zip(*parts.pop(key), strict=True))
-        episodes.append(_Episode(t, states, inputs, rows0.subset(numbers)))
-    return episodes, n_rows
+        episodes.append(Episode(t, states, inputs, rows0.subset(numbers)))
+    return HeldEpisodes(episodes), n_rows
 
 
-def _sampling_period(episodes: list[_Episode], layout: LogLayout) -> tuple[float, list]:
-    """Checked ``dt`` and the within-episode steps (time increasing, constant up to gaps)."""
-    steps = []
-    for ep in episodes:
-        d = np.diff(ep.t)
+Episodes = HeldEpisodes | SpilledEpisodes
+
+
+def _sampling_period(episodes: Episodes, layout: LogLayout) -> float:
+    """Checked ``dt`` [s] (time increasing within each episode; ``--dt``, else the median of
+    the within-episode steps)."""
+    steps = episodes.steps()
+    for i in range(len(episodes)):
+        t = episodes.times(i)
+        d = np.diff(t)
         bad = np.flatnonzero(d <= 0)
         if bad.size:
-            k = int(bad[0])
+            k, rows = int(bad[0]), episodes.rows(i)
             raise LogError(
-                f"{ep.rows(k + 1)}: time {ep.t[k + 1]:g} s is not after the previous "
-                f"sample's {ep.t[k]:g} s ({ep.rows(k)}) of the same episode"
+                f"{rows(k + 1)}: time {t[k + 1]:g} s is not after the previous "
+                f"sample's {t[k]:g} s ({rows(k)}) of the same episode"
             )
-        steps.append(d)
-    if sum(d.size for d in steps) == 0:
+        steps.add(d)
+    if steps.count == 0:
         raise LogError("too few samples: no episode has two samples")
-    dt = float(layout.dt) if layout.dt is not None else float(np.median(np.concatenate(steps)))
-    return dt, steps
+    return float(layout.dt) if layout.dt is not None else steps.median()
+
+
+Segment = tuple[int, int, int]
 
 
 def _segments(
-    episodes: list[_Episode], steps: list[np.ndarray], dt: float, layout: LogLayout, cfg: FitConfig
-) -> tuple[list[tuple[_Episode, int, int]], int]:
+    episodes: Episodes, dt: float, layout: LogLayout, cfg: FitConfig
+) -> tuple[list[Segment], int]:
     """``(episode, first, stop)`` sample ranges of the rollouts (episodes cut at time gaps),
     and the number of gaps; a step off ``dt`` by more than the tolerance is a LogError."""
     tol = cfg.dt_tolerance
     segments = []
     n_gaps = 0
-    for ep, d in zip(episodes, steps, strict=True):
+    for i in range(len(episodes)):
+        t = episodes.times(i)
+        d = np.diff(t)
         gap = d > cfg.gap_factor * dt
         off = np.flatnonzero(~gap & (np.abs(d - dt) > tol * dt))
         if off.size:
-            k = int(off[0])
+            k, rows = int(off[0]), episodes.rows(i)
             raise LogError(
-                f"{ep.rows(k + 1)}: the time step from {ep.rows(k)} is {d[k]:.6g} s, "
+                f"{rows(k + 1)}: the time step from {rows(k)} is {d[k]:.6g} s, "
                 f"dt is {dt:.6g} s (tolerance {tol:.0%}); inconsistent sampling"
                 + ("" if layout.dt is None else " (dt from --dt)")
             )
-        edges = [0, *(np.flatnonzero(gap) + 1).tolist(), ep.t.size]
+        edges = [0, *(np.flatnonzero(gap) + 1).tolist(), t.size]
         n_gaps += len(edges) - 2
-        segments.extend((ep, a, b) for a, b in itertools.pairwise(edges))
+        segments.extend((i, a, b) for a, b in itertools.pairwise(edges))
     return segments, n_gaps
 
 
-def episodes_from_chunks(
-    chunks: Iterable[Chunk], layout: LogLayout, cfg: FitConfig
-) -> tuple[list[tuple[np.ndarray, np.ndarray]], float, dict[str, Any]]:
-    """Checked rollouts ``(states (T+1, n), inputs (T, r))``, ``dt`` [s] and a data summary,
-    from the chunks of :func:`koopman_pendulum.fit.log.iter_chunks`.
-
-    Held at the peak: the float columns read (time, states, inputs: 8 bytes each per row) and
-    the row numbers (8 bytes per row) once, plus one episode's join; each rollout's Kalman
-    estimate replaces its readings as it is made, and the time column and row numbers are
-    released with the last check.
-
-    Raises
-    ------
-    LogError
-        On a non-numeric or non-finite cell (naming the row and column), time not increasing
-        within an episode, a time step off ``dt`` by more than the tolerance, too few samples.
-    """
-    episodes, n_rows = _gather_episodes(chunks, layout)
-    dt, steps = _sampling_period(episodes, layout)
-    segments, n_gaps = _segments(episodes, steps, dt, layout, cfg)
-    del steps
-    short = [(ep, a, b) for ep, a, b in segments if b - a < cfg.min_episode_samples]
+def _count_pairs(episodes: Episodes, segments: list[Segment], cfg: FitConfig) -> int:
+    """The snapshot pairs of all rollouts; a LogError for a short rollout or too few pairs."""
+    short = [(i, a, b) for i, a, b in segments if b - a < cfg.min_episode_samples]
     if short:
-        ep, a, b = short[0]
+        i, a, b = short[0]
         raise LogError(
-            f"too few samples: the episode starting at {ep.rows(a)} has {b - a} samples "
-            f"(at least {cfg.min_episode_samples} needed; {len(short)} such episodes)"
+            f"too few samples: the episode starting at {episodes.rows(i)(a)} has {b - a} "
+            f"samples (at least {cfg.min_episode_samples} needed; {len(short)} such episodes)"
         )
     n_pairs = sum(b - a - 1 for _, a, b in segments)
     if n_pairs < cfg.min_total_samples:
@@ -266,21 +291,85 @@ def episodes_from_chunks(
             f"too few samples: {n_pairs} snapshot pairs in all, at least "
             f"{cfg.min_total_samples} needed"
         )
-    warnings = angle_plausibility(
-        [(ep.states[a:b], ep.rows.subset(ep.rows.numbers[a:b])) for ep, a, b in segments], layout
-    )
-    rollouts = []
-    for i, (ep, a, b) in enumerate(segments):
-        x = ep.states[a:b]
-        if layout.estimate_velocities:
-            from pendulum_env.estimation import kalman_velocity
+    return n_pairs
 
-            x = kalman_velocity(x, dt)  # the causal filter, started at rest per rollout
-        rollouts.append((x, ep.inputs[a : b - 1]))
-        if i + 1 == len(segments) or segments[i + 1][0] is not ep:  # the episode's last one
-            ep.t = np.empty(0)
-            if layout.estimate_velocities:  # the readings are replaced by the estimate
-                ep.states = np.empty((0, ep.states.shape[1]))
+
+def _rollouts(
+    episodes: Episodes, segments: list[Segment], dt: float, layout: LogLayout, sink: Any
+) -> list[str]:
+    """Append every rollout ``(states, inputs)`` to ``sink`` (``append(x, u)``): the readings,
+    or their Kalman estimate ``[x, v, θ, ω]`` with ``--estimate-velocities``; one episode
+    read at a time, released when its rollouts are made. The angle checks' warnings; a
+    LogError for an angle column that cannot be radians (:mod:`.angles`)."""
+    check = AngleCheck(layout)
+    by_episode = itertools.groupby(segments, key=lambda seg: seg[0])
+    for i, segs in by_episode:
+        ep = episodes.episode(i)
+        for _, a, b in segs:
+            x = ep.states[a:b]
+            check.add(x, ep.rows.subset(ep.rows.numbers[a:b]))
+            if layout.estimate_velocities:
+                from pendulum_env.estimation import kalman_velocity
+
+                x = kalman_velocity(x, dt)  # the causal filter, started at rest per rollout
+            sink.append(x, ep.inputs[a : b - 1])
+        episodes.release(i, layout.estimate_velocities)
+        del ep
+    return check.result()
+
+
+class _RolloutList:
+    """Rollouts ``(states, inputs)`` held in a list (the sink of :func:`_rollouts`)."""
+
+    def __init__(self) -> None:
+        self.rollouts: list[tuple[np.ndarray, np.ndarray]] = []
+
+    def append(self, states: np.ndarray, inputs: np.ndarray) -> None:
+        self.rollouts.append((states, inputs))
+
+
+def episodes_from_chunks(
+    chunks: Iterable[Chunk], layout: LogLayout, cfg: FitConfig, spill: Spill | None = None
+) -> tuple[list[tuple[np.ndarray, np.ndarray]] | TrajectoryStore, float, dict[str, Any]]:
+    """Checked rollouts ``(states (T+1, n), inputs (T, r))``, ``dt`` [s] and a data summary,
+    from the chunks of :func:`koopman_pendulum.fit.log.iter_chunks`.
+
+    Held in memory (no ``spill``, or a log of no more rows than it allows): at the peak the
+    float columns read (time, states, inputs: 8 bytes each per row) and the row numbers (8
+    bytes per row) once, plus one episode's join; each rollout's Kalman estimate replaces its
+    readings as it is made, and the time column and row numbers are released with the last
+    check. The rollouts come as a list.
+
+    Spilled (a longer log, :class:`koopman_pendulum.fit.episodes.Spill`): the readings go to
+    temporary files as they are read and each episode is read back for the checks (twice for
+    the time column, once for the rest) and the estimate; the rollouts go to a temporary
+    :class:`koopman_models.io.store.TrajectoryStore`, which is returned. Memory: one chunk,
+    one episode and an index of a few numbers per episode. The same checks in the same order,
+    the same numbers.
+
+    Raises
+    ------
+    LogError
+        On a non-numeric or non-finite cell (naming the row and column), time not increasing
+        within an episode, a time step off ``dt`` by more than the tolerance, too few samples.
+    """
+    episodes, n_rows = _gather_episodes(chunks, layout, spill)
+    try:
+        dt = _sampling_period(episodes, layout)
+        segments, n_gaps = _segments(episodes, dt, layout, cfg)
+        n_pairs = _count_pairs(episodes, segments, cfg)
+        if isinstance(episodes, SpilledEpisodes):
+            assert spill is not None
+            n, r = len(layout.state_names()), len(layout.inputs)
+            with spill.writer(n, r, dt) as writer:  # removed on an error
+                warnings = _rollouts(episodes, segments, dt, layout, writer)
+            rollouts: Any = writer.store()
+        else:
+            held = _RolloutList()
+            warnings = _rollouts(episodes, segments, dt, layout, held)
+            rollouts = held.rollouts
+    finally:
+        episodes.close()
     summary = {
         "rows": int(n_rows),
         "episodes": len(episodes),
@@ -300,66 +389,8 @@ def episodes_from_columns(
     columns: dict[str, np.ndarray], rows: RowNames, layout: LogLayout, cfg: FitConfig
 ) -> tuple[list[tuple[np.ndarray, np.ndarray]], float, dict[str, Any]]:
     """:func:`episodes_from_chunks` of a log held whole (one chunk)."""
-    return episodes_from_chunks([(columns, rows)], layout, cfg)
-
-
-def swing_back_and_forth(theta: np.ndarray) -> float:
-    """The largest ``h`` such that ``theta`` rises by ``h`` and falls back by ``h`` after it (or
-    falls and rises back): ``max_j min(θ_j - min θ_{≤j}, θ_j - min θ_{≥j})`` over peaks, and
-    the same over valleys. Vectorised with running minima."""
-    best = 0.0
-    for v in (theta, -theta):
-        left = np.minimum.accumulate(v)
-        right = np.minimum.accumulate(v[::-1])[::-1]
-        best = max(best, float(np.max(np.minimum(v - left, v - right))))
-    return best
-
-
-def angle_plausibility(rollouts: list[tuple[np.ndarray, RowNames]], layout: LogLayout) -> list[str]:
-    """Refuse angle columns that cannot be radians; warnings for ones that may not be.
-
-    ``rollouts``: the states of each rollout (converted to rad already) and its rows' names.
-    Within a rollout, a step above :data:`MAX_ANGLE_STEP` between two samples, or a swing of
-    more than a full turn and back by more than a full turn (:func:`swing_back_and_forth`; a
-    rod turns over the top and past hanging, then all the way back: degrees read as radians do
-    this on every swing), is a LogError naming the rows and ``--angle-unit``. A span above
-    :data:`MAX_ANGLE_SPAN` otherwise gives a warning (a rod may really turn over twice in one
-    direction).
-    """
-    warnings = []
-    unit = f"(--angle-unit {layout.angle_unit})"
-    advice = "if it is logged in degrees, pass --angle-unit deg"
-    for j, name in enumerate(layout.states):
-        if name not in layout.angles:
-            continue
-        span_max, span_at = 0.0, ""
-        for states, rows in rollouts:
-            theta = states[:, j]
-            step = np.abs(np.diff(theta))
-            k = int(np.argmax(step))
-            if step[k] > MAX_ANGLE_STEP:
-                raise LogError(
-                    f"column {name!r} changes by {step[k]:.4g} rad {unit} from {rows(k)} "
-                    f"to {rows(k + 1)}, more than half a turn per sample: not an "
-                    f"angle in this unit; {advice}"
-                )
-            swing = swing_back_and_forth(theta)
-            if swing > 2 * math.pi:
-                raise LogError(
-                    f"column {name!r} swings {swing:.4g} rad {unit} and back in the rollout "
-                    f"starting at {rows(0)}, more than a full turn each way: not an "
-                    f"angle in this unit; {advice}"
-                )
-            span = float(theta.max() - theta.min())
-            if span > span_max:
-                span_max, span_at = span, rows(0)
-        if span_max > MAX_ANGLE_SPAN:
-            warnings.append(
-                f"column {name!r} spans {span_max / (2 * math.pi):.1f} turns {unit} in the "
-                f"rollout starting at {span_at}: if it is not in that unit, pass "
-                "--angle-unit deg, rad or counts"
-            )
-    return warnings
+    rollouts, dt, summary = episodes_from_chunks([(columns, rows)], layout, cfg)
+    return list(rollouts), dt, summary
 
 
 def _convert_units(states: np.ndarray, layout: LogLayout) -> None:
@@ -375,42 +406,64 @@ def _convert_units(states: np.ndarray, layout: LogLayout) -> None:
             states[:, j] /= layout.counts_per_meter
 
 
-def _windows(rollouts: list[Rollout], width: int) -> list[Rollout]:
-    """Consecutive windows of ``width`` steps (a shorter rollout is one window)."""
+def _window_ranges(ranges: list[Segment], width: int) -> list[Segment]:
+    """Consecutive windows of ``width`` steps of each ``(rollout, a, b)`` range of pairs (a
+    range of ``width`` pairs or fewer is one window)."""
     out = []
-    for states, inputs, dt in rollouts:
-        if len(inputs) <= width:
-            out.append((states, inputs, dt))
+    for e, a, b in ranges:
+        if b - a <= width:
+            out.append((e, a, b))
             continue
-        for a in range(0, len(inputs) - width + 1, width):
-            out.append((states[a : a + width + 1], inputs[a : a + width], dt))
+        out.extend((e, a + k, a + k + width) for k in range(0, b - a - width + 1, width))
     return out
 
 
-def _cut(states: np.ndarray, inputs: np.ndarray, fractions: tuple[float, ...]):
-    """One rollout cut in time into consecutive parts of the given fractions."""
-    edges = np.round(np.cumsum((0.0, *fractions)) * len(inputs)).astype(int)
-    return [(states[a : b + 1], inputs[a:b]) for a, b in itertools.pairwise(edges)]
+def split_ranges(
+    lengths: list[int], window: int, cfg: FitConfig
+) -> tuple[list[Segment], list[Segment], list[Segment], str]:
+    """Train / validation / test as ``(rollout, a, b)`` ranges of pairs (states ``a .. b``,
+    inputs ``a .. b - 1``) of rollouts of ``lengths`` pairs, validation and test as windows
+    of ``window`` pairs, and how it split.
+
+    With 3 rollouts or more, whole rollouts go to each set (in order, ``cfg.fractions``); with
+    fewer, each rollout is cut in time into the three parts.
+    """
+    if len(lengths) >= 3:
+        from pendulum_env.rollouts import split_rollouts
+
+        groups = split_rollouts(list(range(len(lengths))), cfg.fractions)
+        parts = [[(e, 0, lengths[e]) for e in g] for g in groups]
+        how = "by rollout"
+    else:
+        parts = [[], [], []]
+        for e, n_pairs in enumerate(lengths):
+            edges = np.round(np.cumsum((0.0, *cfg.fractions)) * n_pairs).astype(int)
+            for part, (a, b) in zip(parts, itertools.pairwise(edges.tolist()), strict=True):
+                part.append((e, a, b))
+        how = "each rollout cut in time"
+    train, val, test = ([(e, a, b) for e, a, b in part if b - a >= 1] for part in parts)
+    if not (train and val and test):
+        raise LogError("too few samples to split into train / validation / test")
+    return train, _window_ranges(val, window), _window_ranges(test, window), how
 
 
 def split_and_window(
     rollouts: list[tuple[np.ndarray, np.ndarray]], dt: float, window: int, cfg: FitConfig
 ) -> tuple[list[Rollout], list[Rollout], list[Rollout], str]:
-    """Train / validation / test rollouts (validation and test as windows) and how it split.
+    """Train / validation / test rollouts (validation and test as windows) and how it split
+    (:func:`split_ranges`), as views of the rollouts' arrays."""
+    sets = split_ranges([len(u) for _, u in rollouts], window, cfg)
 
-    With 3 rollouts or more, whole rollouts go to each set (in order, ``cfg.fractions``); with
-    fewer, each rollout is cut in time into the three parts.
-    """
-    if len(rollouts) >= 3:
-        from pendulum_env.rollouts import split_rollouts
+    def views(ranges: list[Segment]) -> list[Rollout]:
+        return [(rollouts[e][0][a : b + 1], rollouts[e][1][a:b], dt) for e, a, b in ranges]
 
-        parts = split_rollouts(list(rollouts), cfg.fractions)
-        how = "by rollout"
-    else:
-        cut = [_cut(s, u, cfg.fractions) for s, u in rollouts]
-        parts = tuple([c[i] for c in cut] for i in range(3))
-        how = "each rollout cut in time"
-    train, val, test = ([(s, u, dt) for s, u in part if len(u) >= 1] for part in parts)
-    if not (train and val and test):
-        raise LogError("too few samples to split into train / validation / test")
-    return train, _windows(val, window), _windows(test, window), how
+    return views(sets[0]), views(sets[1]), views(sets[2]), sets[3]
+
+
+def split_store(
+    store: TrajectoryStore, window: int, cfg: FitConfig
+) -> tuple[TrajectoryStore, TrajectoryStore, TrajectoryStore, str]:
+    """:func:`split_and_window` of the rollouts of a store: the sets as views of it
+    (:meth:`koopman_models.io.store.TrajectoryStore.windows`; nothing is read)."""
+    sets = split_ranges(store.n_steps.tolist(), window, cfg)
+    return store.windows(sets[0]), store.windows(sets[1]), store.windows(sets[2]), sets[3]

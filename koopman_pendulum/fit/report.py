@@ -175,8 +175,9 @@ def plot_test_predictions(model: Any, data: FitData, path: Path, n_plotted: int)
     fig = Figure(figsize=(4 * len(windows), 1.8 * n + 0.6), layout="constrained")
     FigureCanvasAgg(fig)
     axes = fig.subplots(n, len(windows), squeeze=False, sharex="col")
-    for j, (states, inputs, dt) in enumerate(windows):
-        pred = model.predict(states[0], inputs)
+    for j, (stored_states, inputs, dt) in enumerate(windows):
+        states = np.asarray(stored_states)  # a window of the test set, read once
+        pred = model.predict(states[0], np.asarray(inputs))
         t = np.arange(len(states)) * dt
         for i, name in enumerate(data.state_names):
             ax = axes[i, j]

@@ -3,25 +3,31 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 from pathlib import Path
 from typing import Any
 
 from koopman_pendulum.fit.config import MINARI_PREFIX, FitConfig
+from koopman_pendulum.fit.episodes import Spill
 from koopman_pendulum.fit.log import LogError, iter_chunks
 from koopman_pendulum.fit.prepare import (
     FitData,
     LogLayout,
     episodes_from_chunks,
     split_and_window,
+    split_store,
 )
 
 __all__ = [
     "SCHEDULER_TIMEOUT_S",
     "connect_scheduler",
     "fit_memory_plan",
+    "largest_columns",
     "layout_from_args",
     "load_data",
     "select_model",
+    "store_threshold",
+    "sweep_options",
 ]
 
 #: Seconds to wait for the scheduler: a cluster answers within a second on a network, and a
@@ -56,13 +62,21 @@ def _angle_unit(args: argparse.Namespace) -> str:
     return "counts" if args.counts_per_rev is not None else "rad"
 
 
-def _load_log(args: argparse.Namespace, cfg: FitConfig) -> FitData:
+def _load_log(
+    args: argparse.Namespace, cfg: FitConfig, scratch: contextlib.ExitStack | None
+) -> FitData:
     layout = layout_from_args(args)
     path = Path(args.log)
     text = [layout.episode] if layout.episode else []
     chunks = iter_chunks(path, layout.columns(), text=text)
-    rollouts, dt, summary = episodes_from_chunks(chunks, layout, cfg)
-    train, val, test, how = split_and_window(rollouts, dt, args.window, cfg)
+    spill = None if scratch is None else Spill(store_threshold(args, layout, cfg), scratch)
+    rollouts, dt, summary = episodes_from_chunks(chunks, layout, cfg, spill)
+    if isinstance(rollouts, list):
+        train, val, test, how = split_and_window(rollouts, dt, args.window, cfg)
+        summary["held"] = "in memory"
+    else:
+        train, val, test, how = split_store(rollouts, args.window, cfg)
+        summary["held"] = "temporary store (files read a window at a time)"
     summary = {
         "source": str(path),
         "columns": {
@@ -153,11 +167,78 @@ def _load_minari(args: argparse.Namespace, cfg: FitConfig) -> FitData:
     return FitData(train, val, test, dt, names, inputs, angles, summary)
 
 
-def load_data(args: argparse.Namespace, cfg: FitConfig) -> FitData:
-    """The checked, split data of ``args.log``; every problem is a :class:`LogError`."""
+def load_data(
+    args: argparse.Namespace, cfg: FitConfig, scratch: contextlib.ExitStack | None = None
+) -> FitData:
+    """The checked, split data of ``args.log``; every problem is a :class:`LogError`.
+
+    ``scratch``: the job's ``ExitStack``. With it, a log of more rows than
+    :func:`store_threshold` keeps its readings and rollouts in temporary files (removed when
+    ``scratch`` closes) and the sets are views of a store (memory per episode, not per row;
+    :mod:`koopman_pendulum.fit.episodes`); without it, or for a shorter log or a Minari
+    dataset, everything is held in memory.
+    """
     if args.log.startswith(MINARI_PREFIX):
         return _load_minari(args, cfg)
-    return _load_log(args, cfg)
+    return _load_log(args, cfg, scratch)
+
+
+def sweep_options(
+    args: argparse.Namespace, n: int, r: int, angles: list[int], cfg: FitConfig
+) -> dict[str, Any]:
+    """The keywords of :func:`koopman_models.selection.sweep.sweep_plan` of the command line,
+    for data of ``n`` states, ``r`` inputs and the angle states ``angles``."""
+    model_kw = None
+    if args.mirror:  # every state and input negated: PQEDMD(symmetry=)
+        model_kw = {"symmetry": ((-1.0,) * n, (-1.0,) * r)}
+    return {
+        "model_kw": model_kw,
+        "families": list(args.families),
+        "p": list(args.p),
+        "q": list(args.q),
+        "trig": list(angles) or None,
+        "stabilize": list(cfg.stabilize),
+        "n_jobs": args.n_jobs,
+    }
+
+
+def _fit_mode(args: argparse.Namespace) -> str:
+    """``--fit-mode``; blocked with ``--scheduler``."""
+    return "blocked" if getattr(args, "scheduler", None) else getattr(args, "fit_mode", "auto")
+
+
+def largest_columns(plan: Any, r: int) -> int:
+    """Columns of the largest candidate's lifted regressors (observables, inputs and for a
+    bilinear fit the products ``u_i ψ_j``)."""
+    columns = 0
+    for cand in plan.candidates:
+        d = int(cand.n_initial)
+        bilinear = cand.config.get("inputs") == "bilinear"
+        columns = max(columns, d + r + (r * (d - 1) if bilinear else 0))
+    return columns
+
+
+def store_threshold(args: argparse.Namespace, layout: LogLayout, cfg: FitConfig) -> int | None:
+    """Rows of a log above which its rollouts go to a temporary store (None: never).
+
+    ``cfg.store_above_rows`` when set; never with ``--fit-mode memory``; else the pairs whose
+    largest candidate's lifted regressors fill ``cfg.in_memory_lifted_bytes`` (× 2 with
+    ``--mirror``): a log of no more rows has fewer training pairs and is fitted in memory
+    anyway. A grid that cannot be built gives None here (:func:`select_model` reports it).
+    """
+    from koopman_models.selection.sweep import sweep_plan
+
+    if _fit_mode(args) == "memory":
+        return None
+    if cfg.store_above_rows is not None:
+        return int(cfg.store_above_rows)
+    n, r = len(layout.state_names()), len(layout.inputs)
+    try:
+        plan = sweep_plan(n, **sweep_options(args, n, r, layout.angle_indices(), cfg))
+    except ValueError:
+        return None
+    per_pair = 8 * largest_columns(plan, r) * (2 if args.mirror else 1)
+    return int(cfg.in_memory_lifted_bytes // max(per_pair, 1))
 
 
 def fit_memory_plan(
@@ -169,12 +250,9 @@ def fit_memory_plan(
     """
     from koopman_models.fit.blocked import default_block_rows
 
-    n_pairs = copies * sum(len(u) for _, u, _ in data.train)
-    columns = 0
-    for cand in plan.candidates:
-        d = int(cand.n_initial)
-        bilinear = cand.config.get("inputs") == "bilinear"
-        columns = max(columns, d + r + (r * (d - 1) if bilinear else 0))
+    pairs = data.train.total_steps if data.stored else sum(len(u) for _, u, _ in data.train)
+    n_pairs = copies * pairs
+    columns = largest_columns(plan, r)
     lifted = 8 * n_pairs * columns
     blocked = mode == "blocked" or (mode == "auto" and lifted > cfg.in_memory_lifted_bytes)
     return {
@@ -226,28 +304,18 @@ def select_model(
         raise LogError(f"--families: unknown {unknown}; the families are {list(FAMILIES)}")
     states, inputs, _ = data.train[0]
     n, r = states.shape[1], inputs.shape[1]
-    model_kw = None
-    if args.mirror:  # every state and input negated: PQEDMD(symmetry=)
-        model_kw = {"symmetry": ((-1.0,) * n, (-1.0,) * r)}
-    options = {
-        "model_kw": model_kw,
-        "families": list(args.families),
-        "p": list(args.p),
-        "q": list(args.q),
-        "trig": list(data.angle_indices) or None,
-        "stabilize": list(cfg.stabilize),
-        "n_jobs": args.n_jobs,
-    }
+    options = sweep_options(args, n, r, data.angle_indices, cfg)
     plan = sweep_plan(n, **options)
     scheduler = getattr(args, "scheduler", None)
-    mode = getattr(args, "fit_mode", "auto")
-    if scheduler and mode == "memory":
+    if scheduler and getattr(args, "fit_mode", "auto") == "memory":
         raise LogError("--scheduler fits blocked; drop --fit-mode memory")
-    mode = "blocked" if scheduler else mode
     if scheduler and args.n_jobs != 1:
         raise LogError("--scheduler runs the sweep's fits on the cluster; drop --n-jobs")
-    fitting = fit_memory_plan(data, plan, r, 2 if args.mirror else 1, cfg, mode)
+    fitting = fit_memory_plan(data, plan, r, 2 if args.mirror else 1, cfg, _fit_mode(args))
     data.summary["fit"] = fitting
+    if fitting["block_rows"] is None and data.stored:  # the in-memory fit lifts every pair
+        data.load()
+        data.summary["held"] = "in memory (read from the temporary store)"
     client = connect_scheduler(scheduler) if scheduler else None
     try:
         if fitting["block_rows"] is not None:
