@@ -100,6 +100,24 @@ def test_spilled_episodes_give_the_rollouts_held_in_memory(
     assert list(scratch_dir.iterdir()) == []
 
 
+def test_a_log_without_episodes_is_cut_at_its_gaps_in_the_store(
+    tmp_path, table, monkeypatch, scratch_dir
+):
+    rows = table.copy()
+    rows[:, 0] += rows[:, 1] * 2.0  # the episodes one after the other, 0.5 s apart: gaps
+    log = write_csv(tmp_path / "log.csv", rows)
+    monkeypatch.setattr(fit_log, "CHUNK_ROWS", 64)
+    argv = [a for a in fit_argv(log, tmp_path / "o") if a not in ("--episode", "ep")]
+    args = build_parser().parse_args(argv)
+    held = load_data(args, DEFAULT)
+    with contextlib.ExitStack() as scratch:
+        spilled = load_data(args, STORED, scratch)
+        assert spilled.stored and spilled.summary["episodes"] == 1
+        assert spilled.summary["time_gaps_split"] == held.summary["time_gaps_split"] == 4
+        for got, want in zip(_pairs(spilled), _pairs(held), strict=True):
+            np.testing.assert_array_equal(got, want)
+
+
 def _late_problem(table, kind):
     rows = table.copy()
     if kind == "time":

@@ -106,7 +106,7 @@ class StoredArray:
         shift_columns: tuple[int, ...] = (),
         shift: np.ndarray | None = None,
     ) -> None:
-        self.path, self.first, self.length = Path(path), int(first), int(length)
+        self.path, self.first, self.length = path, int(first), int(length)
         self.n_columns = int(n_columns)
         self.scale, self.shift_columns, self.shift = scale, tuple(shift_columns), shift
 
@@ -207,7 +207,7 @@ class TrajectoryStore(Sequence):
     Attributes
     ----------
     folder : Path
-        Where the files are.
+        Where the files are (``states_path``, ``inputs_path``).
     n_states, n_inputs : int
         ``n`` and ``r`` of every rollout.
     dt : float
@@ -229,20 +229,13 @@ class TrajectoryStore(Sequence):
         owner: Any = None,
     ) -> None:
         self.folder = Path(folder)
+        self.states_path, self.inputs_path = self.folder / STATES_FILE, self.folder / INPUTS_FILE
         self.n_states, self.n_inputs, self.dt = int(n_states), int(n_inputs), float(dt)
         first_state, first_input, n_steps = (np.asarray(a, dtype=np.int64) for a in index)
         self.first_state, self.first_input, self.n_steps = first_state, first_input, n_steps
         self._images = images  # image flags, scales, shift columns and shifts (with_images)
         self.image = np.zeros(n_steps.size, bool) if images is None else images["image"]
         self._owner = owner  # the temporary folder (a TemporaryDirectory) of a temporary store
-
-    @property
-    def states_path(self) -> Path:
-        return self.folder / STATES_FILE
-
-    @property
-    def inputs_path(self) -> Path:
-        return self.folder / INPUTS_FILE
 
     @property
     def total_steps(self) -> int:

@@ -5,11 +5,11 @@ The job reads a log chunk by chunk (:mod:`.log`) and groups its samples by episo
 number of rows (:class:`Spill`), every piece of an episode (the rows of one episode in one
 chunk) goes to the files of a temporary folder instead (:class:`SpilledEpisodes`: time,
 states, inputs and row numbers, 40 bytes per row for two states and one input), and the checks
-and the velocity estimate read the episodes back one at a time; their rollouts then go to a
+and the velocity estimate read them back (the time column an episode at a time, the rest a
+rollout at a time); the rollouts then go to a
 :class:`koopman_models.io.store.TrajectoryStore` (:meth:`Spill.writer`). What stays in memory
-is the index of the pieces (a few numbers per episode and chunk) and one episode, so a log of
-many episodes costs memory per episode, not per row; one episode is held whole while it is
-checked and filtered.
+is the index of the pieces (a few numbers per episode and chunk), one episode's time column and
+one rollout: a log of many episodes costs memory per episode, not per row.
 
 The time steps' median (the sampling period) is found in a file as well
 (:class:`SpilledSteps`: an exact selection on the bits of the values, four passes over the
@@ -87,8 +87,10 @@ class HeldEpisodes:
     def rows(self, i: int) -> RowNames:
         return self.episodes[i].rows
 
-    def episode(self, i: int) -> Episode:
-        return self.episodes[i]
+    def segment(self, i: int, a: int, b: int) -> tuple[np.ndarray, np.ndarray, RowNames]:
+        """Samples ``a .. b - 1`` of episode ``i``: states, inputs and their rows."""
+        ep = self.episodes[i]
+        return ep.states[a:b], ep.inputs[a:b], ep.rows.subset(ep.rows.numbers[a:b])
 
     def release(self, i: int, estimated: bool) -> None:
         """Drop episode ``i``'s time column, and its readings when ``estimated`` (its rollouts
@@ -242,9 +244,16 @@ class SpilledEpisodes:
     def __len__(self) -> int:
         return len(self.labels)
 
-    def _read(self, i: int, name: str) -> np.ndarray:
+    def _read(self, i: int, name: str, a: int = 0, b: int | None = None) -> np.ndarray:
+        """Samples ``a .. b - 1`` of episode ``i``'s column ``name`` (all by default)."""
         col = self.columns[name]
-        parts = [col.read(first, n) for first, n in self.pieces[self.labels[i]]]
+        parts, start = [], 0
+        for first, n in self.pieces[self.labels[i]]:
+            end = start + n if b is None else min(b, start + n)
+            lo, hi = max(a, start), end
+            if lo < hi:
+                parts.append(col.read(first + lo - start, hi - lo))
+            start += n
         out = parts[0] if len(parts) == 1 else np.concatenate(parts)
         return out[:, 0] if name in ("t", "numbers") else out
 
@@ -254,10 +263,11 @@ class SpilledEpisodes:
     def rows(self, i: int) -> RowNames:
         return RowNames(self._read(i, "numbers"), self.word, self.files)
 
-    def episode(self, i: int) -> Episode:
-        return Episode(
-            self.times(i), self._read(i, "states"), self._read(i, "inputs"), self.rows(i)
-        )
+    def segment(self, i: int, a: int, b: int) -> tuple[np.ndarray, np.ndarray, RowNames]:
+        """Samples ``a .. b - 1`` of episode ``i``: states, inputs and their rows (only these
+        rows are read)."""
+        rows = RowNames(self._read(i, "numbers", a, b), self.word, self.files)
+        return self._read(i, "states", a, b), self._read(i, "inputs", a, b), rows
 
     def release(self, i: int, estimated: bool) -> None:
         """Nothing held: an episode is read again when asked for."""

@@ -298,23 +298,20 @@ def _rollouts(
     episodes: Episodes, segments: list[Segment], dt: float, layout: LogLayout, sink: Any
 ) -> list[str]:
     """Append every rollout ``(states, inputs)`` to ``sink`` (``append(x, u)``): the readings,
-    or their Kalman estimate ``[x, v, θ, ω]`` with ``--estimate-velocities``; one episode
-    read at a time, released when its rollouts are made. The angle checks' warnings; a
+    or their Kalman estimate ``[x, v, θ, ω]`` with ``--estimate-velocities``; one rollout read
+    at a time, an episode released when its rollouts are made. The angle checks' warnings; a
     LogError for an angle column that cannot be radians (:mod:`.angles`)."""
     check = AngleCheck(layout)
-    by_episode = itertools.groupby(segments, key=lambda seg: seg[0])
-    for i, segs in by_episode:
-        ep = episodes.episode(i)
-        for _, a, b in segs:
-            x = ep.states[a:b]
-            check.add(x, ep.rows.subset(ep.rows.numbers[a:b]))
-            if layout.estimate_velocities:
-                from pendulum_env.estimation import kalman_velocity
+    for k, (i, a, b) in enumerate(segments):
+        x, inputs, rows = episodes.segment(i, a, b)
+        check.add(x, rows)
+        if layout.estimate_velocities:
+            from pendulum_env.estimation import kalman_velocity
 
-                x = kalman_velocity(x, dt)  # the causal filter, started at rest per rollout
-            sink.append(x, ep.inputs[a : b - 1])
-        episodes.release(i, layout.estimate_velocities)
-        del ep
+            x = kalman_velocity(x, dt)  # the causal filter, started at rest per rollout
+        sink.append(x, inputs[:-1])
+        if k + 1 == len(segments) or segments[k + 1][0] != i:  # the episode's last rollout
+            episodes.release(i, layout.estimate_velocities)
     return check.result()
 
 
@@ -341,11 +338,11 @@ def episodes_from_chunks(
     check. The rollouts come as a list.
 
     Spilled (a longer log, :class:`koopman_pendulum.fit.episodes.Spill`): the readings go to
-    temporary files as they are read and each episode is read back for the checks (twice for
-    the time column, once for the rest) and the estimate; the rollouts go to a temporary
+    temporary files as they are read and are read back for the checks (each episode's time
+    column twice) and the estimate (a rollout at a time); the rollouts go to a temporary
     :class:`koopman_models.io.store.TrajectoryStore`, which is returned. Memory: one chunk,
-    one episode and an index of a few numbers per episode. The same checks in the same order,
-    the same numbers.
+    one episode's time column, one rollout and an index of a few numbers per episode and
+    chunk. The same checks in the same order, the same numbers.
 
     Raises
     ------
