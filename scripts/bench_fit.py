@@ -13,8 +13,9 @@ fly (``--distinct`` simulated episodes of 500 samples, repeated under new episod
 the size, written in chunks to a temporary folder and deleted after its fits), fitted by the
 default command (``--fit-mode auto``) and, up to ``--memory-up-to`` rows, by ``--fit-mode
 memory`` beside it; wall time, CPU time (user + system: less sensitive to a loaded machine) and
-peak RSS of each command (``/usr/bin/time``). ``--reader 1e5,1e6,2e6`` prints the peak RSS
-of reading the log alone (no fit) and the bytes per row it grows by.
+peak RSS of each command (``/usr/bin/time``), and where the rollouts were held (in memory, or
+in the temporary store of a long log). ``--reader 1e5,1e6,2e6`` prints the peak RSS of reading
+the log alone (no fit) and the bytes per row it grows by.
 """
 
 from __future__ import annotations
@@ -94,26 +95,30 @@ def timed_fit(log: Path, out: Path, mode: str) -> dict:
         "cpu": user + system,
         "peak_mb": kb / 1024,
         "how": fit["data"].get("fit", {}).get("mode", "?"),
+        "held": "store" if "store" in fit["data"].get("held", "") else "memory",
         "test": fit["test"]["mean_abs"],
         "selected": f"p={fit['selected']['p']} q={fit['selected']['q']} "
         f"{fit['selected'].get('stabilize')}",
     }
 
 
-#: The reader alone (``--reader``): ``load_data`` of the fit job's arguments, in a subprocess.
+#: The reader alone (``--reader``): ``load_data`` of the fit job's arguments, with the job's
+#: scratch (a long log spilled to temporary files, as the command does), in a subprocess.
 LOAD_ONLY = (
-    "import sys; from koopman_pendulum.cli import build_parser; "
+    "import contextlib, sys; from koopman_pendulum.cli import build_parser; "
     "from koopman_pendulum.fit.config import DEFAULT; "
     "from koopman_pendulum.fit.stages import load_data; "
-    "d = load_data(build_parser().parse_args(sys.argv[1:]), DEFAULT); "
-    "print(d.summary['snapshot_pairs'])"
+    "scratch = contextlib.ExitStack(); "
+    "d = load_data(build_parser().parse_args(sys.argv[1:]), DEFAULT, scratch); "
+    "print(d.summary['snapshot_pairs'], d.summary['held']); scratch.close()"
 )
 
 
 def reader_table(sizes: list[int], distinct: int) -> int:
     """Peak RSS of reading, checking, splitting and Kalman-filtering a log of each size (no
-    fit), and the bytes per row above the smallest size: flat reading would show the rollouts'
-    own 40 bytes per row (4 estimated states and 1 input as float64)."""
+    fit), and the bytes per row above the smallest size: a log held in memory shows its
+    rollouts' 40 bytes per row (4 estimated states and 1 input as float64) and the readings';
+    a log spilled to temporary files (above the fit's in-memory limit) a few per episode."""
     print("| rows | wall [s] | CPU [s] | peak RSS [MB] | bytes per row above the first |")
     print("| --- | --- | --- | --- | --- |", flush=True)
     first = None
@@ -142,8 +147,11 @@ def reader_table(sizes: list[int], distinct: int) -> int:
 
 def scaling_table(sizes: list[int], distinct: int, memory_up_to: int) -> int:
     """Print the scaling table (markdown) of ``sizes`` rows, one line per size as it ends."""
-    print("| rows | command | fit | wall [s] | CPU [s] | peak RSS [MB] | test ε | selected |")
-    print("| --- | --- | --- | --- | --- | --- | --- | --- |", flush=True)
+    print(
+        "| rows | command | fit | rollouts | wall [s] | CPU [s] | peak RSS [MB] | test ε | "
+        "selected |"
+    )
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |", flush=True)
     for rows in sizes:
         with tempfile.TemporaryDirectory() as tmp:
             log = make_tiled_log(Path(tmp) / "log.csv", rows, distinct)
@@ -151,11 +159,12 @@ def scaling_table(sizes: list[int], distinct: int, memory_up_to: int) -> int:
             for mode in modes:
                 r = timed_fit(log, Path(tmp) / f"fit-{mode}", mode)
                 if r["status"] != "ok":
-                    print(f"| {rows:,} | --fit-mode {mode} | {r['status']} | | | | | |")
+                    print(f"| {rows:,} | --fit-mode {mode} | {r['status']} | | | | | | |")
                     continue
                 print(
-                    f"| {rows:,} | --fit-mode {mode} | {r['how']} | {r['wall']:.1f} | "
-                    f"{r['cpu']:.1f} | {r['peak_mb']:.0f} | {r['test']:.4g} | {r['selected']} |",
+                    f"| {rows:,} | --fit-mode {mode} | {r['how']} | {r['held']} | "
+                    f"{r['wall']:.1f} | {r['cpu']:.1f} | {r['peak_mb']:.0f} | {r['test']:.4g} | "
+                    f"{r['selected']} |",
                     flush=True,
                 )
     return 0

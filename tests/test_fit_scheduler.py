@@ -71,6 +71,31 @@ def test_fit_job_on_a_parquet_folder_with_a_scheduler_equals_the_local_fit(
         assert _rel(getattr(remote, name), getattr(local, name)) <= 1e-10, name
 
 
+@pytest.mark.slow
+def test_a_stored_log_is_read_by_the_workers_from_its_files(tmp_path, table, cluster, monkeypatch):
+    import dataclasses
+
+    from koopman_models.fit import blocked
+    from koopman_pendulum.fit import job
+    from koopman_pendulum.fit.config import DEFAULT
+
+    monkeypatch.setattr(job, "DEFAULT", dataclasses.replace(DEFAULT, store_above_rows=0))
+    log = write_parquet(tmp_path / "l.parquet", table)
+    assert main(fit_argv(log, tmp_path / "local", *GRID)) == 0
+    found = []
+    workers_read = blocked.workers_read
+    monkeypatch.setattr(
+        blocked, "workers_read", lambda *a: found.append(workers_read(*a)) or found[-1]
+    )
+    address = cluster.scheduler_address
+    assert main(fit_argv(log, tmp_path / "dask", *GRID, "--scheduler", address)) == 0
+    assert found and all(found)  # the workers read the store's files, no rows were sent
+    local = PQEDMD.load(tmp_path / "local" / "model.npz")
+    remote = PQEDMD.load(tmp_path / "dask" / "model.npz")
+    for name in ("A_", "B_", "C_"):
+        assert _rel(getattr(remote, name), getattr(local, name)) <= 1e-10, name
+
+
 def test_an_unreachable_scheduler_is_one_line_and_exit_code_2(tmp_path, table, capsys, monkeypatch):
     import koopman_pendulum.fit.stages as stages
 
