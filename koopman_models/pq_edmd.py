@@ -773,7 +773,7 @@ class PQEDMD(ParamsMixin):
         :func:`koopman_models.data.as_trajectories` accepts, or a
         :class:`koopman_models.io.store.TrajectoryStore`; they are predicted in batches of
         :func:`koopman_models.predict.rollout.prediction_batches` (memory bounded by a batch,
-        64 MiB of lifted values; a store is read a batch at a time).
+        64 MiB of values; a store is read a batch at a time).
 
         Returns
         -------

@@ -201,3 +201,14 @@ def test_the_median_of_spilled_steps_is_numpys(tmp_path, monkeypatch, n):
         spilled.add(part)
     assert spilled.count == n
     assert spilled.median() == np.median(steps)
+
+
+def test_freed_memory_is_handed_back_on_glibc():
+    import platform
+
+    from koopman_pendulum.memory import release_freed_memory
+
+    done = release_freed_memory()
+    assert isinstance(done, bool)
+    if platform.system() == "Linux" and platform.libc_ver()[0] == "glibc":
+        assert done

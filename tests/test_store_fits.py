@@ -80,7 +80,7 @@ def test_scores_of_a_store_in_batches_equal_the_scores_of_the_arrays(
     whole = model.score(arrays)
     _assert_same_scores(model.score(windows), whole)
     # batches of a few windows: the same predictions, the sums added per batch
-    per_window = 21 * max(model.A_.shape[0], 4)
+    per_window = 21 * (model.A_.shape[0] + rollout.STATE_COPIES * 4)
     monkeypatch.setattr(rollout.prediction_batches, "__defaults__", (3 * per_window,))
     sizes = [len(s) for s, _ in rollout.prediction_batches(model, windows)]
     assert sizes[:-1] == [3] * (len(sizes) - 1) and sum(sizes) == len(arrays) > 6

@@ -18,17 +18,23 @@ from koopman_models.io.store import StoredTrajectory
 
 __all__ = [
     "PREDICTION_BATCH_FLOATS",
+    "STATE_COPIES",
     "batched_inputs",
     "linear_rollout",
     "prediction_batches",
     "trajectory_predictions",
 ]
 
-#: Values of one batch of :func:`prediction_batches` (8 Mi floats, 64 MiB): a batch of
-#: trajectories whose lifted rollouts, ``(T + 1) × max(d, n)`` values each, fit in it. Long
-#: logs give thousands of validation and test windows; predicted at once, a re-lifted model's
-#: rollout of 8000 windows of 200 steps with 77 observables would hold about 1 GB.
+#: Values of one batch of :func:`prediction_batches` (8 Mi floats, 64 MiB): as many
+#: trajectories as their lifted rollouts and the copies of states and predictions that
+#: scoring takes, ``(T + 1) × (d + 10 n)`` values each, fit in. Long logs give thousands of
+#: validation and test windows; scored at once, 8000 windows of 200 steps with 77 observables
+#: would hold about 1 GB.
 PREDICTION_BATCH_FLOATS = 8 * 2**20
+#: Copies of a trajectory's states (n values per sample) a scored batch holds: the states
+#: and predictions, their concatenations, the differences, their absolute values and
+#: squares, masks (measured with tracemalloc: about 8; 10 leaves room).
+STATE_COPIES = 10
 
 
 def batched_inputs(x0: np.ndarray, inputs: Any, r: int) -> tuple[np.ndarray, np.ndarray, bool]:
@@ -132,14 +138,14 @@ def prediction_batches(
     """The states of consecutive batches of ``trajectories`` and ``model``'s predictions of
     them (:func:`trajectory_predictions`), in order: ``(states, predictions)`` lists per batch.
 
-    A batch holds as many trajectories as fit in ``max_floats`` lifted values, ``(T + 1) ×
-    max(d, n)`` each (at least one trajectory): memory bounded by the batch, whatever the
-    number of trajectories; stored trajectories (:mod:`koopman_models.io.store`) are read a
-    batch at a time. Data that fit in one batch are predicted as :func:`trajectory_predictions`
-    predicts them whole.
+    A batch holds as many trajectories as fit in ``max_floats`` values, ``(T + 1) × (d +``
+    :data:`STATE_COPIES` ``n)`` each (at least one trajectory): memory bounded by the batch,
+    whatever the number of trajectories; stored trajectories (:mod:`koopman_models.io.store`)
+    are read a batch at a time. Data that fit in one batch are predicted as
+    :func:`trajectory_predictions` predicts them whole.
     """
     d = int(np.shape(getattr(model, "A_", np.zeros((1, 1))))[0])
-    width = max(d, int(getattr(model, "n_states_", 1)))
+    width = d + STATE_COPIES * int(getattr(model, "n_states_", 1))
     steps = getattr(trajectories, "n_steps", None)  # a store's index; else read each one's
     steps = [t.n_steps for t in trajectories] if steps is None else steps
     start, floats = 0, 0

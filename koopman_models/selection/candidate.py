@@ -574,7 +574,7 @@ def _score(model: Any, validation: list[Trajectory], out: dict[str, Any]) -> boo
 
     The windows are predicted in the batches of
     :func:`koopman_models.predict.rollout.prediction_batches` (as ``score`` does; one batch
-    for data of up to 64 MiB of lifted values). For a re-lifted model with a clipping box
+    for data of up to 64 MiB of values). For a re-lifted model with a clipping box
     each batch's rollout is checked against the box: when no lifted state ``t = S(E(x̂_k))``
     touches the box, clipping never acted and any larger margin gives the same rollout (a
     tolerance of 1e-9 relative counts touching as clipped).

@@ -29,6 +29,7 @@ import numpy as np
 
 from koopman_models.io.store import StoreWriter
 from koopman_pendulum.fit.log import RowNames
+from koopman_pendulum.memory import release_freed_memory
 
 __all__ = [
     "CACHE_ROWS",
@@ -297,7 +298,10 @@ class Spill:
         return self.rows is not None and n_rows > self.rows
 
     def readings(self, n_states: int, n_inputs: int, rows: RowNames) -> SpilledEpisodes:
-        """An empty :class:`SpilledEpisodes` in a new temporary folder."""
+        """An empty :class:`SpilledEpisodes` in a new temporary folder; from now on the
+        process hands freed memory back at once (:mod:`koopman_pendulum.memory`: a job that
+        reads its data a window at a time would otherwise grow with the log)."""
+        release_freed_memory()
         folder = tempfile.TemporaryDirectory(prefix="koopman-fit-log-")
         self.scratch.callback(folder.cleanup)
         return SpilledEpisodes(Path(folder.name), n_states, n_inputs, rows, folder.cleanup)
