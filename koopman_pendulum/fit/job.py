@@ -12,6 +12,10 @@ The log is read and checked completely before anything is written (:mod:`.log`,
 :data:`koopman_pendulum.fit.config.DEFAULT` selects a basis on validation (trigonometric
 embedding on the ``--angles``), and the selected model is scored on the test windows.
 
+A log longer than the in-memory limit keeps its readings and rollouts in temporary files
+while the job runs, read a window at a time (:mod:`koopman_pendulum.fit.episodes`,
+:mod:`koopman_models.io.store`); they are removed when it ends, on success, error or Ctrl-C.
+
 Outputs in ``--out``: ``model.npz`` (:meth:`koopman_models.PQEDMD.save`), ``report.md`` (data
 summary, selected basis, test ε / ε_M, the 10× check), ``test_predictions.png``, ``sweep.csv``
 (every candidate) and ``fit.json`` (everything of the report).
