@@ -57,9 +57,12 @@ def _rel(a, b):
     return float(np.max(np.abs(a - b)) / max(np.max(np.abs(b)), 1e-300))
 
 
-def test_the_store_selects_the_model_of_the_in_memory_blocked_fit(tmp_path, table, scratch_dir):
+@pytest.mark.parametrize("extra", [[], ["--mirror"]], ids=["plain", "mirror"])
+def test_the_store_selects_the_model_of_the_in_memory_blocked_fit(
+    tmp_path, table, scratch_dir, extra
+):
     log = write_csv(tmp_path / "log.csv", table)
-    argv = fit_argv(log, tmp_path / "o", "--p", "2,3", "--fit-mode", "blocked")
+    argv = fit_argv(log, tmp_path / "o", "--p", "2,3", "--fit-mode", "blocked", *extra)
     mem, mem_stored, mem_pairs, m_mem, r_mem, t_mem = _fit(argv, DEFAULT)
     sto, sto_stored, sto_pairs, m_sto, r_sto, t_sto = _fit(argv, STORED)
     assert not mem_stored and sto_stored
