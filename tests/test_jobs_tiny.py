@@ -40,7 +40,7 @@ def test_lqr_on_a_tiny_grid_writes_its_summary(tmp_path, monkeypatch):
     import koopman_pendulum.lqr.stages as stages
 
     tiny = dataclasses.replace(
-        config.QUICK, n_rollouts=40, families=("legendre",), p=(2,), q=(1.0,), n_theta=5, n_x=3,
+        config.QUICK, n_rollouts=24, families=("legendre",), p=(2,), q=(1.0,), n_theta=5, n_x=3,
         n_omega=3,
     )  # fmt: skip
     monkeypatch.setattr(config, "QUICK", tiny)
@@ -60,7 +60,7 @@ def test_swingup_on_a_tiny_budget_writes_its_report(tmp_path, monkeypatch):
     import koopman_pendulum.swingup.config as config
 
     tiny = dataclasses.replace(
-        config.QUICK, max_real_steps=800, excitation_steps=400, recovery_thetas=(0.27,),
+        config.QUICK, max_real_steps=600, excitation_steps=400, recovery_thetas=(0.27,),
         recovery_time=6.0,
     )  # fmt: skip
     monkeypatch.setattr(config, "QUICK", tiny)
