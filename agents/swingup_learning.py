@@ -548,7 +548,6 @@ def learn_swingup(
         learned in fewer steps on seeds 0-1 but its final controllers recovered from rest less
         often, and seed 2 failed within 8000 steps (its catches fell: the model, fitted without
         the filter's lag, meets lagging estimates at control time).
-
     priors : bool
         Fit with :data:`SWINGUP_PRIORS` (the mirror symmetry, the cart's position in no
         product). Measured on the nominal rig through encoders, seeds 0-4 (``docs/benchmarks.md``,
