@@ -185,17 +185,12 @@ def load_data(
 
 
 def sweep_options(
-    args: argparse.Namespace,
-    n: int,
-    r: int,
-    angles: list[int],
-    cfg: FitConfig,
-    state_names: list[str],
+    args: argparse.Namespace, state_names: list[str], r: int, angles: list[int], cfg: FitConfig
 ) -> dict[str, Any]:
     """The keywords of :func:`koopman_models.selection.sweep.sweep_plan` of the command line,
-    for data of ``n`` states (``state_names``), ``r`` inputs and the angle states ``angles``."""
+    for data of the states ``state_names``, ``r`` inputs and the angle states ``angles``."""
     options = {
-        "model_kw": model_priors(args, state_names, angles, n, r) or None,
+        "model_kw": model_priors(args, state_names, angles, r) or None,
         "families": list(args.families),
         "p": list(args.p),
         "q": list(args.q),
@@ -240,7 +235,7 @@ def store_threshold(args: argparse.Namespace, layout: LogLayout, cfg: FitConfig)
         return int(cfg.store_above_rows)
     n, r = len(layout.state_names()), len(layout.inputs)
     try:
-        options = sweep_options(args, n, r, layout.angle_indices(), cfg, layout.state_names())
+        options = sweep_options(args, layout.state_names(), r, layout.angle_indices(), cfg)
         plan = sweep_plan(n, **options)
     except LogError:  # a bad --linear: refused before the log is read
         raise
@@ -296,13 +291,13 @@ def connect_scheduler(address: str) -> Any:
 
 
 def model_priors(
-    args: argparse.Namespace, state_names: list[str], angles: list[int], n: int, r: int
+    args: argparse.Namespace, state_names: list[str], angles: list[int], r: int
 ) -> dict[str, Any]:
     """The models' keywords of ``--mirror`` (``symmetry``) and ``--linear`` (``linear_states``);
     a LogError naming a state that is not one, or an angle that ``--trig-mode replace`` removes."""
     model_kw: dict[str, Any] = {}
     if args.mirror:  # every state and input negated: PQEDMD(symmetry=)
-        model_kw["symmetry"] = ((-1.0,) * n, (-1.0,) * r)
+        model_kw["symmetry"] = ((-1.0,) * len(state_names), (-1.0,) * r)
     linear = list(getattr(args, "linear", []) or [])
     unknown = [name for name in linear if name not in state_names]
     if unknown:
@@ -336,7 +331,7 @@ def select_model(
         raise LogError(f"--families: unknown {unknown}; the families are {list(FAMILIES)}")
     states, inputs, _ = data.train[0]
     n, r = states.shape[1], inputs.shape[1]
-    options = sweep_options(args, n, r, data.angle_indices, cfg, data.state_names)
+    options = sweep_options(args, data.state_names, r, data.angle_indices, cfg)
     plan = sweep_plan(n, **options)
     scheduler = getattr(args, "scheduler", None)
     if scheduler and getattr(args, "fit_mode", "auto") == "memory":
