@@ -66,6 +66,7 @@ from numpy.typing import NDArray
 from agents.constrained_mpc import ConstrainedKoopmanMPC
 from agents.step_timing import step_time_stats
 from agents.swingup_settings import NOMINAL_PERIOD, derived_mpc_options, swing_period
+from pendulum_env.constants import MIRROR_SYMMETRY, X
 
 __all__ = [
     "EXCITATION_RANGES",
@@ -406,10 +407,7 @@ def training_rollouts(
 #: (``(x, v, θ, ω, u) → −(x, v, θ, ω, u)`` maps a motion of the cart-pendulum onto a motion,
 #: θ = 0 upright) and the cart's position in no product of the basis (its dynamics do not
 #: depend on where the cart is on the rail).
-SWINGUP_PRIORS: dict[str, Any] = {
-    "symmetry": ((-1.0, -1.0, -1.0, -1.0), (-1.0,)),
-    "linear_states": [0],
-}
+SWINGUP_PRIORS: dict[str, Any] = {"symmetry": MIRROR_SYMMETRY, "linear_states": [X]}
 
 
 def fit_model(

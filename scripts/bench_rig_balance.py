@@ -35,6 +35,8 @@ from typing import Any
 
 import numpy as np
 
+from pendulum_env.constants import MIRROR_SYMMETRY, X
+
 THETAS = np.array([-0.15, -0.1, -0.05, 0.05, 0.1, 0.15])
 NOMINAL = {"cart_mass": 1.12, "pole_mass": 0.0905, "pole_length": 0.365, "cart_friction": 6.65,
            "force_gain": 7.5, "track_limit": 0.5}  # fmt: skip
@@ -64,7 +66,7 @@ def paper_log(rig: dict[str, float], seed: int) -> list:
 INVARIANT = {
     "families": ["legendre"], "p": [4, 5, 6, 7, 8], "q": [1.0], "trig_mode": "replace",
     "inputs": "bilinear", "predictor": "relifted",
-    "model_kw": {"symmetry": ((-1.0,) * 4, (-1.0,)), "linear_states": [0]},
+    "model_kw": {"symmetry": MIRROR_SYMMETRY, "linear_states": [X]},
 }  # fmt: skip
 
 

@@ -34,12 +34,12 @@ from koopman_models.selection.cv import aggregate_fold_errors, cross_validated_s
 from koopman_pendulum.bench.methods import (
     DMD_ALPHAS,
     OURS_KEYS,
-    OURS_LINEAR_STATES,
     PYKOOP_ALPHAS,
     PYKOOP_METHODS,
     Fitted,
     dmd_fit,
     dmd_predictor,
+    ours_model_kw,
     pykoop_fit,
     pykoop_method,
     pykoop_predictor,
@@ -172,8 +172,7 @@ def fit_cv_methods(
 
     t0 = time.perf_counter()
     kw: dict[str, Any] = {"p": [2, 3], "q": [1.0]} if quick else {}
-    model_kw = {"linear_states": list(OURS_LINEAR_STATES), "symmetry": symmetry}
-    kw["model_kw"] = {k: v for k, v in model_kw.items() if v is not None}
+    kw["model_kw"] = ours_model_kw(symmetry)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         res = cross_validated_sweep(

@@ -47,6 +47,7 @@ from koopman_pendulum.bench.pykoop_pipelines import (
     pipeline_matrix,
 )
 from koopman_pendulum.bench.subgrids import passing_in_order
+from pendulum_env.constants import X
 
 __all__ = [
     "ANGLE_STATES",
@@ -64,6 +65,7 @@ __all__ = [
     "fit_dmd",
     "fit_ours",
     "fit_pykoop",
+    "ours_model_kw",
     "pykoop_fit",
     "pykoop_method",
     "pykoop_predictor",
@@ -153,7 +155,15 @@ OURS_KEYS: tuple[str, ...] = (
 #: The states of ours that enter the basis only as themselves: the cart's position, which the
 #: dynamics do not depend on. On the development seeds 1-3 (paper, resonant, large) it lowered
 #: our test ε 1.3-180× in 9 of 9 cells (``docs/benchmarks.md``, "Against pykoop").
-OURS_LINEAR_STATES: tuple[int, ...] = (0,)
+OURS_LINEAR_STATES: tuple[int, ...] = (X,)
+
+
+def ours_model_kw(symmetry: Any = None, overrides: Mapping[str, Any] | None = None) -> dict:
+    """The ``model_kw`` of ours: :data:`OURS_LINEAR_STATES` and ``symmetry``, then
+    ``overrides`` (a variant's own ``model_kw``); a value None leaves the keyword out."""
+    model_kw = {"linear_states": list(OURS_LINEAR_STATES), "symmetry": symmetry}
+    model_kw.update(overrides or {})
+    return {k: v for k, v in model_kw.items() if v is not None}
 
 
 def fit_ours(
@@ -171,9 +181,7 @@ def fit_ours(
     doc), the :class:`SweepResult` and its stability rule."""
     kw: dict[str, Any] = {"p": [2, 3], "q": [1.0]} if quick else {}
     kw.update(sweep_kw or {})
-    model_kw = {"linear_states": list(OURS_LINEAR_STATES), "symmetry": symmetry}
-    model_kw.update((sweep_kw or {}).get("model_kw") or {})
-    kw["model_kw"] = {k: v for k, v in model_kw.items() if v is not None}
+    kw["model_kw"] = ours_model_kw(symmetry, (sweep_kw or {}).get("model_kw"))
     t0, c0 = time.perf_counter(), time.process_time()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
